@@ -1,0 +1,255 @@
+"""A thin, name-based layer over fmpy's ``FMU2Slave`` for one FMU instance.
+
+It owns what every user of an FMU instance needs: the model description, the variables by name,
+instantiation with logging on (the FMU's messages are kept and can be forwarded), typed get/set
+by name, FMU state, and a ``close`` that always terminates and frees.  An FMU call that fails
+raises :class:`FMUError` carrying the instance name and the FMU's own logged messages.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+__all__ = ["FMUError", "FMUInstance", "FMUPackage", "LogMessage"]
+
+_STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+class FMUError(RuntimeError):
+    """An FMU call failed; the message names the instance and quotes the FMU's log."""
+
+    def __init__(self, instance: str, call: str, detail: str, messages: Sequence[str] = ()):
+        self.instance = instance
+        self.call = call
+        self.messages = list(messages)
+        text = f"FMU instance '{instance}': {call} failed: {detail}"
+        if self.messages:
+            text += "\n  FMU log:\n    " + "\n    ".join(self.messages)
+        super().__init__(text)
+
+
+@dataclass(frozen=True)
+class LogMessage:
+    instance: str
+    status: str
+    category: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"[{self.status}] {self.instance}: {self.message}" if not self.message.startswith(
+            self.instance + ":") else f"[{self.status}] {self.message}"
+
+
+class FMUPackage:
+    """An FMU file: its model description and one extracted copy shared by its instances."""
+
+    def __init__(self, path: Path | str):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"FMU file {self.path} does not exist")
+        self.model_description = read_model_description(str(self.path))
+        self.variables = {v.name: v for v in self.model_description.modelVariables}
+        self._unzip_dir: Optional[str] = None
+
+    @property
+    def model_name(self) -> str:
+        return self.model_description.modelName
+
+    @property
+    def guid(self) -> str:
+        return self.model_description.guid
+
+    @property
+    def unzip_dir(self) -> str:
+        if self._unzip_dir is None:
+            self._unzip_dir = extract(str(self.path))
+        return self._unzip_dir
+
+    def cleanup(self) -> None:
+        if self._unzip_dir is not None:
+            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            self._unzip_dir = None
+
+    def variable(self, name: str):
+        try:
+            return self.variables[name]
+        except KeyError:
+            raise KeyError(f"FMU {self.model_name} has no variable '{name}' "
+                           f"(it has {', '.join(self.variables)})") from None
+
+    def instantiate(self, instance_name: str, **kwargs) -> "FMUInstance":
+        return FMUInstance(self, instance_name, **kwargs)
+
+
+class FMUInstance:
+    """One instantiated co-simulation slave, addressed by variable names."""
+
+    def __init__(self, package: FMUPackage, instance_name: str,
+                 on_message: Optional[Callable[[LogMessage], None]] = None):
+        self.package = package
+        self.name = instance_name
+        self.messages: List[LogMessage] = []
+        self._on_message = on_message
+        self._slave = FMU2Slave(guid=package.guid, unzipDirectory=package.unzip_dir,
+                                modelIdentifier=package.model_description.coSimulation.modelIdentifier,
+                                instanceName=instance_name)
+        self._alive = False
+        self._initialized = False
+        self._vr_cache: Dict[str, Tuple[str, int]] = {}
+        self._instantiate()
+
+    # ---------------------------------------------------------------- plumbing
+    def _instantiate(self) -> None:
+        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
+        from fmpy import calloc, free
+
+        def logger(component, instance, status, category, message):
+            msg = LogMessage(instance.decode(errors="replace") if instance else self.name,
+                             _STATUS.get(status, str(status)),
+                             category.decode(errors="replace") if category else "",
+                             message.decode(errors="replace") if message else "")
+            self.messages.append(msg)
+            if self._on_message is not None:
+                self._on_message(msg)
+
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._callbacks = callbacks  # keep the ctypes callbacks alive as long as the instance
+        try:
+            self._slave.instantiate(loggingOn=True, callbacks=callbacks)
+        except Exception as exc:
+            raise FMUError(self.name, "fmi2Instantiate", str(exc), self._log_tail()) from exc
+        self._alive = True
+
+    def _log_tail(self, n: int = 10) -> List[str]:
+        return [f"[{m.status}] {m.message}" for m in self.messages[-n:]]
+
+    def _call(self, call: str, fn, *args):
+        try:
+            return fn(*args)
+        except FMICallException as exc:
+            raise FMUError(self.name, call, str(exc), self._log_tail()) from exc
+
+    def vr(self, name: str) -> Tuple[str, int]:
+        try:
+            return self._vr_cache[name]
+        except KeyError:
+            v = self.package.variable(name)
+            self._vr_cache[name] = (v.type, v.valueReference)
+            return self._vr_cache[name]
+
+    # ---------------------------------------------------------------- FMI calls by name
+    def set(self, **values) -> None:
+        self.set_values(values)
+
+    def set_values(self, values: Dict[str, object]) -> None:
+        groups: Dict[str, Tuple[List[int], List]] = {}
+        for name, value in values.items():
+            typ, vr = self.vr(name)
+            vrs, vals = groups.setdefault(typ, ([], []))
+            vrs.append(vr)
+            vals.append(value)
+        for typ, (vrs, vals) in groups.items():
+            if typ == "Real":
+                self._call("fmi2SetReal", self._slave.setReal, vrs, [float(v) for v in vals])
+            elif typ in ("Integer", "Enumeration"):
+                self._call("fmi2SetInteger", self._slave.setInteger, vrs, [int(v) for v in vals])
+            elif typ == "Boolean":
+                self._call("fmi2SetBoolean", self._slave.setBoolean, vrs, [bool(v) for v in vals])
+            elif typ == "String":
+                self._call("fmi2SetString", self._slave.setString, vrs, [str(v) for v in vals])
+            else:
+                raise TypeError(f"instance '{self.name}': variables of type {typ} are not supported")
+
+    def get(self, *names: str) -> List:
+        out = []
+        for name in names:
+            typ, vr = self.vr(name)
+            if typ == "Real":
+                out.append(self._call("fmi2GetReal", self._slave.getReal, [vr])[0])
+            elif typ in ("Integer", "Enumeration"):
+                out.append(self._call("fmi2GetInteger", self._slave.getInteger, [vr])[0])
+            elif typ == "Boolean":
+                out.append(bool(self._call("fmi2GetBoolean", self._slave.getBoolean, [vr])[0]))
+            else:
+                out.append(self._call("fmi2GetString", self._slave.getString, [vr])[0])
+        return out
+
+    def get_real(self, vrs: Sequence[int]) -> List[float]:
+        return self._call("fmi2GetReal", self._slave.getReal, list(vrs))
+
+    def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        self._call("fmi2SetReal", self._slave.setReal, list(vrs), list(values))
+
+    def initialize(self, start_time: float = 0.0, stop_time: Optional[float] = None,
+                   parameters: Optional[Dict[str, object]] = None) -> None:
+        """setupExperiment, set ``parameters``, enter and exit initialization mode."""
+        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+        if parameters:
+            self.set_values(parameters)
+        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+        self._initialized = True
+
+    def enter_initialization_mode(self, start_time: float = 0.0, stop_time=None) -> None:
+        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
+        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+
+    def exit_initialization_mode(self) -> None:
+        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+        self._initialized = True
+
+    def do_step(self, t: float, h: float) -> int:
+        """fmi2DoStep; returns the FMI status (0 ok, 2 discard); raises on error or fatal."""
+        try:
+            return self._slave.fmi2DoStep(self._slave.component, t, h, True)
+        except FMICallException as exc:
+            if getattr(exc, "status", None) == 2:
+                return 2
+            raise FMUError(self.name, f"fmi2DoStep(t={t!r}, h={h!r})", str(exc),
+                           self._log_tail()) from exc
+
+    def get_state(self):
+        return self._call("fmi2GetFMUstate", self._slave.getFMUstate)
+
+    def set_state(self, state) -> None:
+        self._call("fmi2SetFMUstate", self._slave.setFMUstate, state)
+
+    def free_state(self, state) -> None:
+        self._call("fmi2FreeFMUstate", self._slave.freeFMUstate, state)
+
+    def serialize_state(self, state) -> bytes:
+        return bytes(self._call("fmi2SerializeFMUstate", self._slave.serializeFMUstate, state))
+
+    def deserialize_state(self, data: bytes):
+        return self._call("fmi2DeSerializeFMUstate", self._slave.deSerializeFMUstate, data)
+
+    def close(self) -> None:
+        """Terminate (when initialized) and free the instance; safe to call more than once."""
+        if not self._alive:
+            return
+        self._alive = False
+        try:
+            if self._initialized:
+                try:
+                    self._slave.terminate()
+                except FMICallException:
+                    pass  # an instance in error cannot terminate; it is still freed
+        finally:
+            self._slave.freeInstance()
+
+    def __enter__(self) -> "FMUInstance":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

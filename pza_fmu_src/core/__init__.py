@@ -1,0 +1,1 @@
+"""Numerical cores of the pza-cosim FMUs (numpy/scipy only, no FMI)."""

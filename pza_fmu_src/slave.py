@@ -1,0 +1,351 @@
+"""The FMI plumbing shared by every pza-cosim FMU, written once.
+
+pythonfmu 0.7.0 exports a Python class as an FMI 2.0 co-simulation FMU but leaves out much of
+what a good modelDescription carries and what a robust FMU does.  :class:`PzaSlave` adds it, so
+that each FMU file only declares its variables and calls its numerical core:
+
+* every variable is declared once with a :class:`Var` (name, causality, unit, range,
+  description, which inputs an output depends on directly);
+* the modelDescription gets ``UnitDefinitions``, units, min/max, ``InitialUnknowns`` and the
+  output dependencies (pythonfmu writes none of them);
+* every value set by the host is checked (finite, in range, the variable's own rule) and a bad
+  one ends in an exception whose message names the instance, the variable and the value.  The
+  message is also put in the FMU log; pythonfmu turns the exception into ``fmi2Fatal`` and
+  passes its text to the host's logger when logging is on;
+* the FMU state holds every registered variable *and* the core's internal state
+  (``get_state``/``set_state``), so ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and their
+  serialized form give bit-identical continuations.
+
+Only the standard library and pythonfmu are imported here: the module is packed into each FMU.
+"""
+from __future__ import annotations
+
+import copy
+import ctypes
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar, Dict, Optional, Sequence, Tuple
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.enums import Fmi2Initial
+
+__all__ = ["Var", "PzaSlave", "FMUInputError", "UNITS", "positive", "nonnegative", "finite"]
+
+
+class FMUInputError(ValueError):
+    """A value given to an FMU (parameter or input) that it cannot use."""
+
+
+# SI base-unit exponents of every unit the FMUs use (FMI 2.0 spec, section 2.2.2).
+# kg, m, s, A; the factor converts to the SI base units.
+UNITS: Dict[str, Dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "s2": {"s": 2},
+    "Hz": {"s": -1},
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.s/m": {"kg": 1, "s": -1},
+    "N/m": {"kg": 1, "s": -2},
+    "N/V": {"s": 1, "A": 1, "m": -1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "m/V": {"kg": -1, "m": -1, "s": 3, "A": 1},
+    "V/m": {"kg": 1, "m": 1, "s": -3, "A": -1},
+    "V/(m.s)": {"kg": 1, "m": 1, "s": -4, "A": -1},
+    "V.s/m": {"kg": 1, "m": 1, "s": -2, "A": -1},
+    "V.s2/m": {"kg": 1, "m": 1, "s": -1, "A": -1},
+    "1/m": {"m": -1},
+    "1/m2": {"m": -2},
+}
+
+def _guarded(method):
+    """Let an exception leave a pythonfmu callback without corrupting the host.
+
+    pythonfmu 0.7.0 turns an exception in a callback into fmi2Fatal, and on the way releases its
+    references to the slave instance, its class and its log queue -- which its destructor
+    (fmi2FreeInstance) releases once more.  That double release frees live objects and crashes
+    the host later (seen as a segmentation fault at exit).  Taking one extra reference to each of
+    the three for every exception that escapes balances the books exactly.
+    """
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except BaseException:
+            for obj in (self, type(self), self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            raise
+    return wrapper
+
+
+Check = Tuple[Callable[[Any], bool], str]
+positive: Check = (lambda v: v > 0, "must be > 0")
+nonnegative: Check = (lambda v: v >= 0, "must be >= 0")
+finite: Check = (lambda v: math.isfinite(v), "must be finite")
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMI scalar variable of a :class:`PzaSlave`.
+
+    ``depends`` (outputs only) names the inputs the output depends on *directly* (within the
+    same communication point); an empty tuple means the output is a function of the FMU's state
+    only.  ``getter`` names a method of the slave that computes the value (outputs and
+    calculated parameters); otherwise the value is the slave attribute of the same name.
+    """
+
+    name: str
+    causality: str  # parameter, calculatedParameter, input, output, local
+    type: str = "Real"  # Real, Integer, Boolean
+    start: Any = None
+    unit: Optional[str] = None
+    description: str = ""
+    min: Optional[float] = None
+    max: Optional[float] = None
+    checks: Tuple[Check, ...] = ()
+    depends: Tuple[str, ...] = ()
+    getter: Optional[str] = None
+    variability: Optional[str] = None
+
+    @staticmethod
+    def parameter(name, start, unit=None, description="", *, type="Real", min=None, max=None,
+                  checks=(), variability="fixed") -> "Var":
+        return Var(name, "parameter", type, start, unit, description, min, max, tuple(checks),
+                   variability=variability)
+
+    @staticmethod
+    def input(name, start=0.0, unit=None, description="", *, type="Real") -> "Var":
+        return Var(name, "input", type, start, unit, description)
+
+    @staticmethod
+    def output(name, unit=None, description="", *, depends=(), getter=None, type="Real") -> "Var":
+        return Var(name, "output", type, None, unit, description, depends=tuple(depends),
+                   getter=getter)
+
+    @staticmethod
+    def calculated(name, unit=None, description="", *, getter=None) -> "Var":
+        return Var(name, "calculatedParameter", "Real", None, unit, description, getter=getter,
+                   variability="fixed")
+
+    @property
+    def fmi_variability(self) -> Fmi2Variability:
+        if self.variability:
+            return Fmi2Variability[self.variability]
+        if self.causality in ("input", "output", "local"):
+            return Fmi2Variability.continuous if self.type == "Real" else Fmi2Variability.discrete
+        return Fmi2Variability.fixed
+
+
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.16g}"
+
+
+class PzaSlave(Fmi2Slave):
+    """Base of every pza-cosim FMU.
+
+    A subclass sets ``modelName``-like class attributes (``description``), the tuple
+    ``variables`` and implements:
+
+    * :meth:`setup` -- build the numerical core from the (checked) parameters; called when
+      initialization mode is left, and again after any tunable parameter changed;
+    * :meth:`step` -- advance the core from ``t`` by ``h`` with the current inputs;
+    * :meth:`get_state` / :meth:`set_state` -- the core's internal state as JSON-able data.
+
+    :meth:`check_parameters` may add rules that involve several parameters.
+    """
+
+    author = "pza-cosim developers"
+    license = "MIT"
+    version = "0.1.0"
+    variables: ClassVar[Tuple[Var, ...]] = ()
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = type(self).__name__
+        self._specs: Dict[str, Var] = {}
+        self._ready = False  # set when initialization mode has been left
+        self.time = 0.0
+        for var in self.variables:
+            self._specs[var.name] = var
+            if var.start is not None:
+                setattr(self, var.name, var.start)
+            getter = None
+            if var.getter is not None:
+                method = getattr(self, var.getter)
+                getter = method
+            elif var.causality in ("output", "calculatedParameter"):
+                setattr(self, var.name, 0.0 if var.type == "Real" else var.start)
+            setter = None
+            if var.causality in ("parameter", "input"):
+                setter = self._make_setter(var)
+            cls = _TYPES[var.type]
+            kw = dict(causality=Fmi2Causality[var.causality], description=var.description or None,
+                      variability=var.fmi_variability, getter=getter, setter=setter)
+            if var.causality == "calculatedParameter":
+                kw["initial"] = Fmi2Initial.calculated
+            self.register_variable(cls(var.name, **kw))
+        self._param_names = [v.name for v in self.variables if v.causality == "parameter"]
+
+    # ------------------------------------------------------------------ checks and errors
+    def fail(self, message: str) -> None:
+        """Log ``message`` as an FMI error and raise it (pythonfmu makes it fmi2Fatal)."""
+        text = f"{self.instance_name}: {message}"
+        self.log(text, Fmi2Status.error)
+        raise FMUInputError(text)
+
+    def _invalid(self, var: Var, value: Any, reason: str) -> None:
+        unit = f" {var.unit}" if var.unit and var.unit != "1" else ""
+        self.fail(f"{var.causality} '{var.name}' = {value!r}{unit} is invalid: {reason}")
+
+    def check_value(self, var: Var, value: Any) -> Any:
+        """Convert ``value`` to the variable's type and check it; raise with a clear message."""
+        if var.type == "Real":
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                self._invalid(var, value, "not a number")
+            if not math.isfinite(value):
+                self._invalid(var, value, "must be finite")
+        elif var.type == "Integer":
+            value = int(value)
+        else:
+            value = bool(value)
+        if var.min is not None and value < var.min:
+            self._invalid(var, value, f"must be >= {_fmt(var.min)}")
+        if var.max is not None and value > var.max:
+            self._invalid(var, value, f"must be <= {_fmt(var.max)}")
+        for predicate, reason in var.checks:
+            if not predicate(value):
+                self._invalid(var, value, reason)
+        return value
+
+    def _make_setter(self, var: Var):
+        def setter(value, var=var):
+            value = self.check_value(var, value)
+            if var.causality == "parameter" and self._ready:
+                if var.fmi_variability != Fmi2Variability.tunable:
+                    self.fail(f"parameter '{var.name}' is fixed and cannot change after initialization")
+                setattr(self, var.name, value)
+                self._configure()
+            else:
+                setattr(self, var.name, value)
+        return setter
+
+    def check_parameters(self) -> None:
+        """Rules that involve several parameters; call :meth:`fail` on a violation."""
+
+    def _configure(self) -> None:
+        self.check_parameters()
+        self.setup()
+
+    # ------------------------------------------------------------------ FMI life cycle
+    def exit_initialization_mode(self):
+        self._configure()
+        self._ready = True
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            self.fail(f"communication step size = {step_size!r} s is invalid: must be > 0 and finite")
+        self.step(current_time, step_size)
+        self.time = current_time + step_size
+        for var in self.variables:
+            if var.causality == "output" and var.type == "Real":
+                value = float(getattr(self, var.getter)() if var.getter else getattr(self, var.name))
+                if not math.isfinite(value):
+                    self.fail(f"output '{var.name}' became {value!r} at t = {self.time!r} s "
+                              "(the model diverged)")
+        return True
+
+    # ------------------------------------------------------------------ to be implemented
+    def setup(self) -> None:  # pragma: no cover - every FMU overrides it
+        raise NotImplementedError
+
+    def step(self, t: float, h: float) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def get_state(self) -> Dict[str, Any]:
+        """The core's internal state, as plain JSON-able data (lists, floats, ints)."""
+        return {}
+
+    def set_state(self, state: Dict[str, Any]) -> None:
+        """Restore what :meth:`get_state` returned."""
+
+    # ------------------------------------------------------------------ FMU state
+    def _get_fmu_state(self) -> Dict[str, Any]:
+        values = {v.name: getattr(self, v.name) for v in self.variables
+                  if v.causality in ("parameter", "input")}
+        return {"values": values, "time": self.time, "ready": self._ready,
+                "core": copy.deepcopy(self.get_state()) if self._ready else None}
+
+    def _set_fmu_state(self, state: Dict[str, Any]):
+        for name, value in state["values"].items():
+            setattr(self, name, value)
+        self.time = state["time"]
+        self._ready = state["ready"]
+        if self._ready:
+            self._configure()
+            self.set_state(copy.deepcopy(state["core"]))
+
+    # ------------------------------------------------------------------ modelDescription
+    def to_xml(self, model_options: Dict[str, str] = dict()) -> Element:
+        root = super().to_xml(model_options)
+        root.attrib.pop("generationDateAndTime", None)  # reproducible builds
+        # UnitDefinitions goes before LogCategories (FMI 2.0 schema order)
+        units = sorted({v.unit for v in self.variables if v.unit})
+        if units:
+            defs = Element("UnitDefinitions")
+            for name in units:
+                unit = SubElement(defs, "Unit", name=name)
+                SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
+        # units, ranges and descriptions on every variable
+        index = {}
+        for i, node in enumerate(root.find("ModelVariables")):
+            var = self._specs[node.get("name")]
+            index[var.name] = i + 1
+            typed = node[0]
+            if var.unit:
+                typed.set("unit", var.unit)
+            if var.min is not None:
+                typed.set("min", _fmt(var.min) if var.type == "Real" else str(int(var.min)))
+            if var.max is not None:
+                typed.set("max", _fmt(var.max) if var.type == "Real" else str(int(var.max)))
+            if var.type == "Boolean" and "start" in typed.attrib:
+                typed.set("start", "true" if var.start else "false")
+        # ModelStructure with dependencies and InitialUnknowns
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = [v for v in self.variables if v.causality == "output"]
+        calculated = [v for v in self.variables if v.causality == "calculatedParameter"]
+        params = [index[v.name] for v in self.variables if v.causality == "parameter"]
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for v in outputs:
+                deps = [index[d] for d in v.depends]
+                SubElement(node, "Unknown", index=str(index[v.name]),
+                           dependencies=" ".join(map(str, deps)))
+        if outputs or calculated:
+            node = SubElement(structure, "InitialUnknowns")
+            for v in sorted(outputs + calculated, key=lambda v: index[v.name]):
+                deps = sorted(set(params) | {index[d] for d in v.depends})
+                SubElement(node, "Unknown", index=str(index[v.name]),
+                           dependencies=" ".join(map(str, deps)))
+        return root
+
+
+# Every method pythonfmu's native layer calls on a slave, guarded against the double release.
+for _name in ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+              "do_step", "terminate", "get_integer", "get_real", "get_boolean", "get_string",
+              "set_integer", "set_real", "set_boolean", "set_string", "_get_fmu_state",
+              "_set_fmu_state", "_get_log_queue"):
+    setattr(PzaSlave, _name, _guarded(getattr(PzaSlave, _name)))
+del _name

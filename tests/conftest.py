@@ -1,0 +1,52 @@
+"""Shared fixtures: the FMUs are built once per test session into a temporary folder."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from orchestration.build import available_models, build_fmu
+from orchestration.fmu import FMUPackage
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """A folder holding every FMU of the catalogue that this source tree has, freshly built."""
+    out = tmp_path_factory.mktemp("fmus")
+    for model in available_models():
+        build_fmu(model, out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def fmu_package(fmu_dir):
+    """``fmu_package("Sum")``: the built FMU as an :class:`FMUPackage` (extracted once)."""
+    cache = {}
+
+    def get(model: str) -> FMUPackage:
+        if model not in cache:
+            path = fmu_dir / f"{model}.fmu"
+            if not path.is_file():
+                pytest.fail(f"FMU {model} was not built (no source in pza_fmu_src?)")
+            cache[model] = FMUPackage(path)
+        return cache[model]
+
+    yield get
+    for pkg in cache.values():
+        pkg.cleanup()
+
+
+@pytest.fixture
+def fmu_instance(fmu_package):
+    """``fmu_instance("Sum", "sum1", k1=2.0)``: an initialized instance, closed after the test."""
+    made = []
+
+    def make(model: str, name: str = "instance", start_time: float = 0.0, **parameters):
+        inst = fmu_package(model).instantiate(name)
+        made.append(inst)
+        inst.initialize(start_time=start_time, parameters=parameters)
+        return inst
+
+    yield make
+    for inst in made:
+        inst.close()
