@@ -1,0 +1,929 @@
+"""The co-simulation master: execution, algorithms and observers, kept apart.
+
+Roles, as in libcosim:
+
+* :class:`Execution` owns the instances of a :class:`~orchestration.system.System`: it makes them
+  through a *factory* (:class:`FMUFactory` for real FMUs; tests pass mock slaves the same way),
+  sets the parameters, initializes them with the start values and initial outputs propagated
+  along the connections, transfers values between them, and terminates and frees every instance
+  on every path.
+* An :class:`Algorithm` advances the execution by one communication step: :class:`GaussSeidel`
+  (default) and :class:`Jacobi`.  A new algorithm is one new subclass registered in
+  :data:`ALGORITHMS`.
+* Observers receive the values sampled at every communication point: :class:`ArrayRecorder`
+  (NumPy structured array, first field ``time``), :class:`CSVRecorder` (streams to disk in
+  chunks, repr-exact floats) and :class:`Guard` (stops an unstable run).
+
+The communication points are ``t_n = start + n*h`` (never accumulated).  At each of them the
+values are propagated level by level along the direct-feedthrough graph, so that the inputs and
+outputs recorded at ``t_n`` are consistent.
+
+:func:`simulate` puts the pieces together and returns a :class:`Result`.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import hashlib
+import io
+import json
+import logging
+import math
+import platform
+import sys
+import time as _time
+from abc import ABC, abstractmethod
+from functools import partial
+from operator import itemgetter
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from orchestration.fmu import FMUError, FMUPackage, LogMessage
+from orchestration.system import Component, System, SystemDescriptionError, SystemGraph, split_name
+
+__all__ = [
+    "simulate", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi", "ALGORITHMS",
+    "FMUFactory", "Observer", "ArrayRecorder", "CSVRecorder", "Guard", "Unstable",
+    "DEFAULT_FMU_DIR", "package_versions", "read_csv",
+]
+
+log = logging.getLogger("orchestration.master")
+
+DEFAULT_FMU_DIR = Path(__file__).resolve().parent.parent / "fmus"
+
+_LEVELS = {"ok": logging.DEBUG, "pending": logging.DEBUG, "warning": logging.WARNING,
+           "discard": logging.WARNING, "error": logging.ERROR, "fatal": logging.ERROR}
+
+
+def _log_message(msg: LogMessage) -> None:
+    log.log(_LEVELS.get(msg.status, logging.INFO), "%s", msg)
+
+
+# ====================================================================== factories
+class FMUFactory:
+    """Makes :class:`~orchestration.fmu.FMUInstance` objects; each FMU file is loaded once.
+
+    The FMU of a component is ``component.fmu`` when given, else ``<fmu_dir>/<model>.fmu``.
+    A factory is the hook through which an :class:`Execution` gets its slaves: any object with
+    ``model_description(component)``, ``instantiate(component, on_message)``,
+    ``describe(component)`` and ``close()`` will do (the tests inject mock slaves this way).
+    """
+
+    def __init__(self, fmu_dir: Union[str, Path] = DEFAULT_FMU_DIR):
+        self.fmu_dir = Path(fmu_dir)
+        self._packages: Dict[Path, FMUPackage] = {}
+
+    def path(self, component: Component) -> Path:
+        return Path(component.fmu) if component.fmu else self.fmu_dir / f"{component.model}.fmu"
+
+    def package(self, component: Component) -> FMUPackage:
+        path = self.path(component).resolve()
+        if path not in self._packages:
+            if not path.is_file():
+                raise FileNotFoundError(
+                    f"instance '{component.name}': FMU file {path} does not exist "
+                    f"(build it with `pza-cosim build {component.model}`)")
+            pkg = FMUPackage(path)
+            if pkg.model_name != component.model:
+                raise SystemDescriptionError(
+                    f"instance '{component.name}': {path} holds model '{pkg.model_name}', "
+                    f"not '{component.model}'")
+            self._packages[path] = pkg
+        return self._packages[path]
+
+    def model_description(self, component: Component):
+        return self.package(component).model_description
+
+    def instantiate(self, component: Component, on_message=None):
+        return self.package(component).instantiate(component.name, on_message=on_message)
+
+    def describe(self, component: Component) -> Dict[str, Any]:
+        pkg = self.package(component)
+        digest = hashlib.sha256(pkg.path.read_bytes()).hexdigest()
+        return {"model": pkg.model_name, "guid": pkg.guid, "fmu": str(pkg.path), "sha256": digest,
+                "generationTool": getattr(pkg.model_description, "generationTool", None)}
+
+    def close(self) -> None:
+        for pkg in self._packages.values():
+            pkg.cleanup()
+        self._packages.clear()
+
+
+# ====================================================================== execution
+class Unstable(Exception):
+    """Raised by a guard to stop the run; the verdict becomes ``"unstable"``."""
+
+
+def _real_reader(slave, vrs):
+    get_real = slave.get_real
+    vrs = list(vrs)
+    return partial(get_real, vrs)
+
+
+def _typed_reader(slave, names):
+    get = slave.get
+    names = tuple(names)
+    return partial(get, *names)
+
+
+class _TransferPlan:
+    """A precompiled batch of transfers: read outputs (grouped per instance), then set inputs
+    (grouped per instance).  Value references, gains and offsets are resolved once."""
+
+    def __init__(self, execution: "Execution", connection_indices: Sequence[int]):
+        self.indices = list(connection_indices)
+        ex = execution
+        cons = [ex.system.connections[i] for i in self.indices]
+        # reads: group the sources per (instance, kind); buffer position of each connection
+        read_groups: Dict[Tuple[str, bool], List[str]] = {}
+        for con in cons:
+            inst, var = split_name(con.src)
+            real = ex.graph.variables[inst][var].type == "Real"
+            names = read_groups.setdefault((inst, real), [])
+            if var not in names:
+                names.append(var)
+        self.reads: List[Callable[[], List]] = []
+        pos: Dict[str, int] = {}
+        k = 0
+        for (inst, real), names in read_groups.items():
+            slave = ex.slaves[inst]
+            if real:
+                self.reads.append(_real_reader(slave, [ex.vr(inst, n) for n in names]))
+            else:
+                self.reads.append(_typed_reader(slave, names))
+            for n in names:
+                pos[f"{inst}.{n}"] = k
+                k += 1
+        # writes: group the destinations per (instance, kind)
+        write_groups: Dict[Tuple[str, bool], List[Tuple[str, int, float, float]]] = {}
+        for con in cons:
+            inst, var = split_name(con.dst)
+            real = ex.graph.variables[inst][var].type == "Real"
+            write_groups.setdefault((inst, real), []).append((var, pos[con.src], con.gain,
+                                                              con.offset))
+        self.writes: List[Callable[[List], None]] = []
+        for (inst, real), items in write_groups.items():
+            slave = ex.slaves[inst]
+            names = [it[0] for it in items]
+            idx = [it[1] for it in items]
+            if real:
+                vrs = [ex.vr(inst, n) for n in names]
+                gains = [float(it[2]) for it in items]
+                offsets = [float(it[3]) for it in items]
+                self.writes.append(_real_writer(slave.set_real, vrs, idx, gains, offsets))
+            else:
+                self.writes.append(_typed_writer(slave.set_values, names, idx))
+
+    def __call__(self) -> None:
+        buf: List = []
+        for read in self.reads:
+            buf.extend(read())
+        for write in self.writes:
+            write(buf)
+
+    def values(self) -> List:
+        """Run the plan and return the values read (initialization uses it to see settling)."""
+        buf: List = []
+        for read in self.reads:
+            buf.extend(read())
+        for write in self.writes:
+            write(buf)
+        return buf
+
+
+def _real_writer(set_real, vrs, idx, gains, offsets):
+    identity = all(g == 1.0 for g in gains) and all(o == 0.0 for o in offsets)
+    if identity:
+        if len(idx) == 1:
+            i0 = idx[0]
+            return lambda buf: set_real(vrs, [buf[i0]])
+        pick = itemgetter(*idx)
+        return lambda buf: set_real(vrs, pick(buf))
+    triples = list(zip(idx, gains, offsets))
+    return lambda buf: set_real(vrs, [g * buf[i] + o for i, g, o in triples])
+
+
+def _typed_writer(set_values, names, idx):
+    pairs = list(zip(names, idx))
+    return lambda buf: set_values({n: buf[i] for n, i in pairs})
+
+
+class Execution:
+    """The instances of a system, their connections, and their life cycle.
+
+    Use as a context manager (or call :meth:`close`): every instance is terminated and freed,
+    whatever happens, and the factory releases its FMU files.
+    """
+
+    def __init__(self, system: System, factory=None, *, start_time: float = 0.0,
+                 stop_time: Optional[float] = None,
+                 on_message: Optional[Callable[[LogMessage], None]] = _log_message,
+                 check: bool = True):
+        self.system = system
+        self.factory = factory if factory is not None else FMUFactory()
+        self.start_time = float(start_time)
+        self.stop_time = stop_time
+        self.on_message = on_message
+        self.slaves: Dict[str, Any] = {}
+        self._vrs: Dict[Tuple[str, str], int] = {}
+        self._closed = False
+        try:
+            descriptions = {c.name: self.factory.model_description(c) for c in system.components}
+            self.graph: SystemGraph = system.analyse(descriptions)
+        except BaseException:
+            self.factory.close()
+            raise
+        self.warnings = list(self.graph.warnings)
+        for w in self.warnings:
+            log.info("%s: %s", system.name, w)
+        self.levels: List[_TransferPlan] = []
+
+    # ------------------------------------------------------------------ set-up
+    def vr(self, instance: str, name: str) -> int:
+        key = (instance, name)
+        if key not in self._vrs:
+            self._vrs[key] = self.graph.variables[instance][name].valueReference
+        return self._vrs[key]
+
+    def instantiate(self) -> None:
+        """Instantiate every component (logging on) and set its parameters."""
+        for comp in self.system.components:
+            forward = None
+            if self.on_message is not None:
+                forward = self.on_message
+            self.slaves[comp.name] = self.factory.instantiate(comp, forward)
+        for comp in self.system.components:
+            if comp.parameters:
+                self.slaves[comp.name].set_values(dict(comp.parameters))
+        self.levels = [_TransferPlan(self, level) for level in self.graph.levels]
+
+    def plan(self, connection_indices: Sequence[int]) -> _TransferPlan:
+        """A precompiled transfer of the given connections (for algorithms)."""
+        return _TransferPlan(self, connection_indices)
+
+    def initialize(self) -> None:
+        """Initialization mode for every instance, with the values propagated until they settle."""
+        for comp in self.system.components:
+            self.slaves[comp.name].enter_initialization_mode(self.start_time, self.stop_time)
+        self._settle("initialization mode")
+        for comp in self.system.components:
+            self.slaves[comp.name].exit_initialization_mode()
+        # once more in step mode: the FMUs have computed their initial outputs on exit
+        self._settle("the start time")
+
+    def _settle(self, when: str) -> None:
+        if not self.levels:
+            return
+        previous = None
+        passes = len(self.system.connections) + 1
+        for _ in range(passes):
+            values = [v for plan in self.levels for v in plan.values()]
+            if values == previous:
+                return
+            previous = values
+        log.warning("%s: the values of the connections did not settle at %s after %d passes",
+                    self.system.name, when, passes)
+
+    def propagate(self) -> None:
+        """Transfer every connection, level by level (consistent values at this point)."""
+        for plan in self.levels:
+            plan()
+
+    # ------------------------------------------------------------------ stepping
+    def step_instance(self, name: str, t: float, h: float) -> None:
+        status = self.slaves[name].do_step(t, h)
+        if status:
+            self.step_failed(name, status, t, h)
+
+    def step_failed(self, name: str, status: int, t: float, h: float) -> None:
+        if status == 1:  # fmi2Warning: the step was done
+            return
+        slave = self.slaves[name]
+        tail = [f"[{m.status}] {m.message}" for m in list(getattr(slave, "messages", []))[-10:]]
+        what = {2: "the FMU discarded the step (fmi2Discard)",
+                5: "the FMU returned fmi2Pending (asynchronous steps are not supported)"}
+        raise FMUError(name, f"fmi2DoStep(t={t!r}, h={h!r})",
+                       what.get(status, f"status {status}"), tail)
+
+    # ------------------------------------------------------------------ teardown
+    def close(self) -> None:
+        """Terminate and free every instance (each one, even if another fails), then the FMUs."""
+        if self._closed:
+            return
+        self._closed = True
+        errors = []
+        for name, slave in list(self.slaves.items())[::-1]:
+            try:
+                slave.close()
+            except BaseException as exc:  # noqa: BLE001 - keep closing the others
+                errors.append(f"{name}: {exc}")
+        try:
+            self.factory.close()
+        except Exception as exc:  # noqa: BLE001
+            errors.append(f"factory: {exc}")
+        for e in errors:
+            log.error("%s: closing failed: %s", self.system.name, e)
+
+    def __enter__(self) -> "Execution":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ====================================================================== algorithms
+class Algorithm(ABC):
+    """Advances an execution by one communication step, ``t -> t + h``.
+
+    :meth:`prepare` is called once after initialization (precompute what the loop needs);
+    :meth:`step` must leave the inputs and outputs consistent at ``t + h`` (usually by ending
+    with ``execution.propagate()``).
+    """
+
+    name: str = "?"
+
+    @abstractmethod
+    def prepare(self, execution: Execution) -> None: ...
+
+    @abstractmethod
+    def step(self, t: float, h: float) -> None: ...
+
+    def describe(self) -> Dict[str, Any]:
+        return {"name": self.name}
+
+
+class Jacobi(Algorithm):
+    """Every instance steps with its inputs from the previous communication point."""
+
+    name = "jacobi"
+
+    def prepare(self, execution: Execution) -> None:
+        self.execution = execution
+        self.order = [c.name for c in execution.system.components]
+        self._steps = [(name, execution.slaves[name].do_step) for name in self.order]
+        self._propagate = execution.propagate
+        self._failed = execution.step_failed
+
+    def step(self, t: float, h: float) -> None:
+        for name, do_step in self._steps:
+            status = do_step(t, h)
+            if status:
+                self._failed(name, status, t, h)
+        self._propagate()
+
+
+class GaussSeidel(Algorithm):
+    """Instances step one after the other in the feedthrough order; each one's new outputs are
+    passed on to the instances after it before they step.
+
+    The order comes from the FMUs' output dependencies (see
+    :meth:`orchestration.system.System.analyse`): an instance whose outputs feeding others do
+    not depend directly on its inputs (a plant) steps first.  ``order`` overrides it.
+    """
+
+    name = "gauss-seidel"
+
+    def __init__(self, order: Optional[Sequence[str]] = None):
+        self.requested_order = list(order) if order is not None else None
+
+    def prepare(self, execution: Execution) -> None:
+        self.execution = execution
+        names = [c.name for c in execution.system.components]
+        order = self.requested_order or list(execution.graph.order)
+        if sorted(order) != sorted(names):
+            raise SystemDescriptionError(
+                f"Gauss-Seidel order {order} is not a permutation of the instances {names}")
+        self.order = order
+        position = {name: k for k, name in enumerate(order)}
+        forward: List[List[int]] = [[] for _ in order]
+        for i, con in enumerate(execution.system.connections):
+            s, _ = split_name(con.src)
+            d, _ = split_name(con.dst)
+            if position[d] > position[s]:
+                forward[position[s]].append(i)
+        self._steps = []
+        for k, name in enumerate(order):
+            plan = execution.plan(forward[k]) if forward[k] else None
+            self._steps.append((name, execution.slaves[name].do_step, plan))
+        self._propagate = execution.propagate
+        self._failed = execution.step_failed
+
+    def step(self, t: float, h: float) -> None:
+        for name, do_step, plan in self._steps:
+            status = do_step(t, h)
+            if status:
+                self._failed(name, status, t, h)
+            if plan is not None:
+                plan()
+        self._propagate()
+
+    def describe(self) -> Dict[str, Any]:
+        return {"name": self.name, "order": list(getattr(self, "order", []))}
+
+
+ALGORITHMS: Dict[str, Callable[[], Algorithm]] = {
+    "gauss-seidel": GaussSeidel,
+    "jacobi": Jacobi,
+}
+
+
+def make_algorithm(algorithm: Union[str, Algorithm]) -> Algorithm:
+    if isinstance(algorithm, Algorithm):
+        return algorithm
+    key = str(algorithm).lower().replace("_", "-")
+    if key in ("gaussseidel", "gs"):
+        key = "gauss-seidel"
+    try:
+        return ALGORITHMS[key]()
+    except KeyError:
+        raise ValueError(f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}") from None
+
+
+# ====================================================================== observers
+class Observer:
+    """Receives the sampled values at every communication point ``n`` (time ``t``).
+
+    ``row`` holds the values of ``names`` (given to :meth:`start`) in that order.
+    """
+
+    def start(self, names: Sequence[str], types: Sequence[str], n_max: int) -> None: ...
+
+    def sample(self, n: int, t: float, row: Sequence) -> None: ...
+
+    def finish(self) -> None: ...
+
+
+_DTYPES = {"Real": np.float64, "Integer": np.int32, "Enumeration": np.int32, "Boolean": np.bool_}
+
+
+class ArrayRecorder(Observer):
+    """Keeps every sample; :meth:`result` is a structured array, first field ``time``."""
+
+    def start(self, names, types, n_max):
+        self.names = list(names)
+        self.types = list(types)
+        self._buf = np.empty((n_max + 1, len(self.names) + 1), dtype=np.float64)
+        self._n = 0
+
+    def sample(self, n, t, row):
+        buf = self._buf[self._n]
+        buf[0] = t
+        buf[1:] = row
+        self._n += 1
+
+    def result(self) -> np.ndarray:
+        dtype = [("time", np.float64)] + [(name, _DTYPES.get(typ, np.float64))
+                                          for name, typ in zip(self.names, self.types)]
+        data = np.empty(self._n, dtype=dtype)
+        data["time"] = self._buf[:self._n, 0]
+        for j, name in enumerate(self.names):
+            data[name] = self._buf[:self._n, j + 1]
+        return data
+
+
+def _formatter(typ: str):
+    if typ == "Real":
+        return float.__repr__
+    if typ == "Boolean":
+        return lambda v: "1" if v else "0"
+    return lambda v: str(int(v))
+
+
+class CSVRecorder(Observer):
+    """Streams the samples to a CSV file in chunks; memory stays flat however long the run.
+
+    Header ``time,<instance>.<variable>,...``; floats written with ``repr`` (shortest string
+    that reads back to the same double), so two runs compare bit for bit.
+    """
+
+    def __init__(self, path: Union[str, Path], chunk_rows: int = 4096):
+        self.path = Path(path)
+        self.chunk_rows = int(chunk_rows)
+        self.rows_written = 0
+        self.max_buffered = 0
+        self._file = None
+
+    def start(self, names, types, n_max):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", newline="", encoding="utf-8")
+        self._file.write(",".join(["time", *names]) + "\n")
+        self._fmts = [_formatter(t) for t in types]
+        self._all_real = all(t == "Real" for t in types)
+        self._lines: List[str] = []
+
+    def sample(self, n, t, row):
+        if self._all_real:
+            line = ",".join([float.__repr__(t), *map(float.__repr__, row)])
+        else:
+            line = ",".join([float.__repr__(t), *[f(v) for f, v in zip(self._fmts, row)]])
+        lines = self._lines
+        lines.append(line)
+        if len(lines) >= self.chunk_rows:
+            self.flush()
+
+    def flush(self):
+        if self._lines and self._file is not None:
+            self.max_buffered = max(self.max_buffered, len(self._lines))
+            self._file.write("\n".join(self._lines) + "\n")
+            self.rows_written += len(self._lines)
+            self._lines = []
+
+    def finish(self):
+        if self._file is not None:
+            self.flush()
+            self._file.close()
+            self._file = None
+
+
+class Guard(Observer):
+    """Stops the run when a value leaves its bound (or is not finite): verdict ``unstable``.
+
+    ``bounds`` maps ``"instance.variable"`` to the largest allowed absolute value; ``check``
+    is a callable ``check(t, values) -> bool | str`` with ``values`` a dict of every sampled
+    variable, returning a true value (a string is taken as the reason) to stop.
+    """
+
+    def __init__(self, bounds: Optional[Mapping[str, float]] = None,
+                 check: Optional[Callable[[float, Dict[str, Any]], Any]] = None):
+        self.bounds = dict(bounds or {})
+        self.check = check
+        self.reason: Optional[str] = None
+
+    @property
+    def needs(self) -> List[str]:
+        return list(self.bounds)
+
+    def start(self, names, types, n_max):
+        self.names = list(names)
+        self._pos = [(self.names.index(name), float(bound), name)
+                     for name, bound in self.bounds.items()]
+
+    def sample(self, n, t, row):
+        for j, bound, name in self._pos:
+            v = row[j]
+            if not abs(v) <= bound:  # also catches NaN
+                self.reason = f"|{name}| = {abs(v)!r} exceeds {bound!r} at t = {t!r} s"
+                raise Unstable(self.reason)
+        if self.check is not None:
+            verdict = self.check(t, dict(zip(self.names, row)))
+            if verdict:
+                self.reason = verdict if isinstance(verdict, str) else \
+                    f"the stop condition was met at t = {t!r} s"
+                raise Unstable(self.reason)
+
+
+class _Sampler:
+    """Reads the observed variables at a communication point, grouped per instance."""
+
+    def __init__(self, execution: Execution, names: Sequence[str]):
+        self.names = list(names)
+        groups: Dict[Tuple[str, bool], List[Tuple[int, str]]] = {}
+        self.types = []
+        for j, qualified in enumerate(self.names):
+            inst, var = split_name(qualified)
+            v = execution.graph.variables[inst][var]
+            self.types.append(v.type)
+            groups.setdefault((inst, v.type == "Real"), []).append((j, var))
+        self.reads = []
+        order = []
+        for (inst, real), items in groups.items():
+            slave = execution.slaves[inst]
+            if real:
+                self.reads.append(_real_reader(slave, [execution.vr(inst, n) for _, n in items]))
+            else:
+                self.reads.append(_typed_reader(slave, [n for _, n in items]))
+            order.extend(j for j, _ in items)
+        # raw position k holds column order[k]: a permutation back to the column order
+        inverse = [0] * len(order)
+        for k, j in enumerate(order):
+            inverse[j] = k
+        self.permute = None if inverse == list(range(len(order))) else (
+            itemgetter(*inverse) if len(inverse) > 1 else None)
+
+    def __call__(self) -> List:
+        raw: List = []
+        for read in self.reads:
+            raw.extend(read())
+        if self.permute is not None:
+            return list(self.permute(raw))
+        return raw
+
+
+# ====================================================================== result
+def read_csv(path: Union[str, Path]) -> np.ndarray:
+    """A CSV written by :class:`CSVRecorder` as a structured array (names kept as written)."""
+    path = Path(path)
+    with open(path, encoding="utf-8") as f:
+        header = f.readline().strip().split(",")
+    values = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    data = np.empty(values.shape[0], dtype=[(n, np.float64) for n in header])
+    for j, n in enumerate(header):
+        data[n] = values[:, j]
+    return data
+
+
+class Result:
+    """What a run gives: the data, how it ended, and where it came from.
+
+    ``verdict`` is ``"ok"`` (reached the stop time), ``"unstable"`` (a guard stopped it; not an
+    error) or ``"error"`` (an FMU error or discard stopped it: ``partial`` is True and ``error``
+    holds the message, naming the instance and quoting the FMU's log).
+    """
+
+    def __init__(self, system: System, names: List[str], data: Optional[np.ndarray],
+                 csv_path: Optional[Path], provenance: Dict[str, Any], *, partial: bool = False,
+                 error: Optional[str] = None, exception: Optional[BaseException] = None,
+                 verdict: str = "ok", reason: Optional[str] = None, end_time: float = 0.0,
+                 warnings: Sequence[str] = ()):
+        self.system = system
+        self.names = names
+        self.data = data
+        self.csv_path = csv_path
+        self.provenance = provenance
+        self.partial = partial
+        self.error = error
+        self.exception = exception
+        self.verdict = verdict
+        self.reason = reason
+        self.end_time = end_time
+        self.warnings = list(warnings)
+        self._loaded: Optional[np.ndarray] = None
+
+    def __repr__(self) -> str:
+        n = len(self._array()) if (self.data is not None or self.csv_path) else 0
+        return (f"<Result {self.system.name}: {self.verdict}, {n} samples to t={self.end_time!r}"
+                f"{', partial' if self.partial else ''}>")
+
+    @property
+    def ok(self) -> bool:
+        return self.verdict == "ok"
+
+    def _array(self) -> np.ndarray:
+        if self.data is not None:
+            return self.data
+        if self.csv_path is not None:
+            if self._loaded is None:
+                self._loaded = read_csv(self.csv_path)
+            return self._loaded
+        raise ValueError("this result kept no data (record_array=False and no csv_path)")
+
+    @property
+    def time(self) -> np.ndarray:
+        return self._array()["time"]
+
+    def get(self, name: str) -> np.ndarray:
+        data = self._array()
+        if name not in data.dtype.names:
+            raise KeyError(f"'{name}' was not recorded (recorded: {', '.join(self.names)})")
+        return data[name]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.get(name)
+
+    def raise_for_error(self) -> "Result":
+        if self.exception is not None:
+            raise self.exception
+        return self
+
+    def to_csv(self, path: Union[str, Path], provenance: bool = True) -> Path:
+        """Write the data as CSV (same format as the streaming recorder) and ``<stem>.json``."""
+        path = Path(path)
+        data = self._array()
+        rec = CSVRecorder(path)
+        types = [self._type(n) for n in self.names]
+        rec.start(self.names, types, len(data))
+        cols = [data[n].tolist() for n in self.names]
+        for k, t in enumerate(data["time"].tolist()):
+            rec.sample(k, t, [c[k] for c in cols])
+        rec.finish()
+        if provenance:
+            self.write_provenance(path.with_suffix(".json"))
+        return path
+
+    def _type(self, name: str) -> str:
+        kind = self._array().dtype[name].kind
+        return {"f": "Real", "i": "Integer", "b": "Boolean"}.get(kind, "Real")
+
+    def write_provenance(self, path: Union[str, Path]) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.provenance, indent=2, default=str) + "\n", encoding="utf-8")
+        return path
+
+
+def package_versions() -> Dict[str, Optional[str]]:
+    from importlib import metadata
+
+    out: Dict[str, Optional[str]] = {"python": sys.version.split()[0]}
+    for dist in ("fmpy", "pythonfmu", "numpy", "scipy", "control", "pza-cosim"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+# ====================================================================== simulate
+def _n_steps(start: float, stop: float, h: float) -> int:
+    span = stop - start
+    n = int(round(span / h))
+    if abs(start + n * h - stop) > 1e-9 * max(1.0, abs(stop), abs(start)):
+        n = int(math.floor(span / h))
+        log.warning("stop time %r is not start + n*step (step %r); the run ends at %r",
+                    stop, h, start + n * h)
+    return n
+
+
+def simulate(system: System, stop_time: float, step: float, start_time: float = 0.0,
+             algorithm: Union[str, Algorithm] = "gauss-seidel",
+             fmu_dir: Union[str, Path] = DEFAULT_FMU_DIR,
+             csv_path: Optional[Union[str, Path]] = None, record_array: bool = True,
+             guard: Union[None, Mapping[str, float], Callable, Guard] = None,
+             progress: Union[bool, Callable[[int, int], None]] = False,
+             on_message: Optional[Callable[[LogMessage], None]] = _log_message,
+             factory=None, observers: Sequence[Observer] = (), raise_on_error: bool = False,
+             csv_chunk_rows: int = 4096) -> Result:
+    """Co-simulate ``system`` from ``start_time`` to ``stop_time`` with the fixed step ``step``.
+
+    Parameters
+    ----------
+    algorithm : ``"gauss-seidel"`` (default), ``"jacobi"`` or an :class:`Algorithm`.
+    fmu_dir : where ``<model>.fmu`` are found (ignored when ``factory`` is given).
+    csv_path : stream the recorded values to this CSV (and the provenance to ``<stem>.json``).
+    record_array : keep the values in memory as ``Result.data`` (structured array).
+    guard : ``{"instance.variable": bound}``, a callable ``guard(t, values) -> bool | str`` or a
+        :class:`Guard`; when it trips the run stops with ``Result.verdict == "unstable"``.
+    progress : True for a tqdm bar, or a callable ``progress(n, n_total)``.
+    on_message : receives every FMU log message (:class:`~orchestration.fmu.LogMessage`, with
+        the instance name); by default they go to the ``orchestration.master`` logger.
+    factory : makes the slaves (default :class:`FMUFactory` on ``fmu_dir``); the hook for mocks.
+    raise_on_error : raise the :class:`~orchestration.fmu.FMUError` instead of returning the
+        partial result (the CSV and provenance are written first either way).
+    """
+    start_time, stop_time, step = float(start_time), float(stop_time), float(step)
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step = {step!r} s must be > 0 and finite")
+    if not (math.isfinite(stop_time) and math.isfinite(start_time) and stop_time > start_time):
+        raise ValueError(f"stop time {stop_time!r} s must be finite and after the start "
+                         f"time {start_time!r} s")
+    algo = make_algorithm(algorithm)
+    n_total = _n_steps(start_time, stop_time, step)
+    if isinstance(guard, Guard):
+        guard_obs = guard
+    elif callable(guard):
+        guard_obs = Guard(check=guard)
+    elif guard:
+        guard_obs = Guard(bounds=guard)
+    else:
+        guard_obs = None
+    csv_path = Path(csv_path) if csv_path is not None else None
+
+    execution = Execution(system, factory if factory is not None else FMUFactory(fmu_dir),
+                          start_time=start_time, stop_time=stop_time, on_message=on_message)
+    try:
+        recorded = system.recorded(execution.graph)
+        observed = list(recorded)
+        if guard_obs is not None:
+            for name in guard_obs.needs:
+                inst, var = split_name(name, "guarded variable")
+                if var not in execution.graph.variables.get(inst, {}):
+                    raise SystemDescriptionError(
+                        f"system '{system.name}': guarded variable {name!r} does not exist")
+                if name not in observed:
+                    observed.append(name)
+        n_rec = len(recorded)
+        types = [execution.graph.variable(name).type for name in observed]
+
+        array_rec = ArrayRecorder() if record_array else None
+        csv_rec = CSVRecorder(csv_path, csv_chunk_rows) if csv_path is not None else None
+        recorders: List[Observer] = [o for o in (array_rec, csv_rec) if o is not None]
+        recorders += list(observers)
+
+        provenance: Dict[str, Any] = {
+            "system": system.name,
+            "description": system.description,
+            "algorithm": algo.name,
+            "start_time": start_time,
+            "stop_time": stop_time,
+            "step": step,
+            "n_steps": n_total,
+            "components": {},
+            "parameters": {f"{c.name}.{k}": v for c in system.components
+                           for k, v in c.parameters.items()},
+            "seeds": {f"{c.name}.{k}": v for c in system.components
+                      for k, v in c.parameters.items() if "seed" in k.lower()},
+            "connections": [{"src": c.src, "dst": c.dst, "gain": c.gain, "offset": c.offset}
+                            for c in system.connections],
+            "recorded": recorded,
+            "guard": ({"bounds": guard_obs.bounds, "callable": guard_obs.check is not None}
+                      if guard_obs is not None else None),
+            "versions": package_versions(),
+            "platform": platform.platform(),
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        }
+        for comp in system.components:
+            entry = {"model": comp.model, "parameters": dict(comp.parameters)}
+            describe = getattr(execution.factory, "describe", None)
+            if describe is not None:
+                entry.update(describe(comp))
+            provenance["components"][comp.name] = entry
+    except BaseException:
+        execution.close()
+        raise
+
+    partial_run, error, exc_kept, verdict, reason = False, None, None, "ok", None
+    n_done = 0
+    interrupted: Optional[BaseException] = None
+    bar = None
+    try:
+        try:
+            for obs in recorders:
+                obs.start(recorded, types[:n_rec], n_total)
+            if guard_obs is not None:
+                guard_obs.start(observed, types, n_total)
+            execution.instantiate()
+            execution.initialize()
+            algo.prepare(execution)
+            provenance["algorithm_details"] = algo.describe()
+            sampler = _Sampler(execution, observed) if (recorders or guard_obs) else None
+            rec_samples = [o.sample for o in recorders]
+            guard_sample = guard_obs.sample if guard_obs is not None else None
+            trim = n_rec < len(observed)
+
+            # progress reporting every ~0.5 %
+            report = None
+            if progress is True:
+                try:
+                    from tqdm import tqdm
+                    bar = tqdm(total=n_total, desc=system.name, unit="step", leave=False)
+                    report = lambda n, total: bar.update(n - bar.n)  # noqa: E731
+                except ImportError:  # pragma: no cover
+                    log.warning("tqdm is not installed: no progress bar")
+            elif callable(progress):
+                report = progress
+            every = max(1, n_total // 200)
+            next_report = every if report is not None else n_total + 1
+
+            def observe(n: int, t: float) -> None:
+                if sampler is None:
+                    return
+                row = sampler()
+                rec_row = row[:n_rec] if trim else row
+                for s in rec_samples:
+                    s(n, t, rec_row)
+                if guard_sample is not None:
+                    guard_sample(n, t, row)
+
+            observe(0, start_time)
+            algo_step = algo.step
+            h = step
+            t0 = start_time
+            for n in range(n_total):
+                algo_step(t0 + n * h, h)
+                n1 = n + 1
+                n_done = n1
+                if sampler is not None:
+                    observe(n1, t0 + n1 * h)
+                if n1 >= next_report:
+                    report(n1, n_total)
+                    next_report += every
+        except Unstable as exc:
+            verdict, reason = "unstable", str(exc)
+            log.info("%s: stopped, unstable: %s", system.name, reason)
+        except FMUError as exc:
+            partial_run, error, exc_kept, verdict = True, str(exc), exc, "error"
+            log.error("%s: run stopped at t = %r s: %s", system.name,
+                      start_time + n_done * step, exc)
+        except KeyboardInterrupt as exc:
+            partial_run, error, verdict = True, "interrupted (KeyboardInterrupt)", "error"
+            interrupted = exc
+        finally:
+            if bar is not None:
+                bar.close()
+            for obs in recorders:
+                try:
+                    obs.finish()
+                except Exception as exc:  # noqa: BLE001
+                    log.error("%s: observer %r failed to finish: %s", system.name, obs, exc)
+    finally:
+        execution.close()
+
+    end_time = start_time + n_done * step
+    provenance.update({"verdict": verdict, "partial": partial_run, "error": error,
+                       "reason": reason, "end_time": end_time, "steps_done": n_done,
+                       "warnings": execution.warnings})
+    result = Result(system, recorded, array_rec.result() if array_rec is not None else None,
+                    csv_path, provenance, partial=partial_run, error=error, exception=exc_kept,
+                    verdict=verdict, reason=reason, end_time=end_time,
+                    warnings=execution.warnings)
+    if csv_path is not None:
+        result.write_provenance(csv_path.with_suffix(".json"))
+    if interrupted is not None:
+        interrupted.result = result  # type: ignore[attr-defined]
+        raise interrupted
+    if exc_kept is not None and raise_on_error:
+        exc_kept.result = result  # type: ignore[attr-defined]
+        raise exc_kept
+    return result
