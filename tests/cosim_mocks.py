@@ -90,7 +90,8 @@ class MockSlave:
             self.on_message(msg)
 
     def _event(self, call, *args):
-        self.events.append((self.name, call) + args)
+        if self.events is not None:
+            self.events.append((self.name, call) + args)
 
     def _refresh(self):
         for name, value in self.outputs().items():
@@ -151,7 +152,8 @@ class MockSlave:
 
     def do_step(self, t, h):
         self._event("do_step", t, h)
-        self.steps.append((t, h))
+        if self.events is not None:
+            self.steps.append((t, h))
         status = self.advance(t, h)
         self.time = t + h
         return status
@@ -250,8 +252,8 @@ class MockFactory:
     ``real`` maps model names to an :class:`orchestration.master.FMUFactory` for components that
     are real FMUs (mixed diagrams)."""
 
-    def __init__(self, real=None):
-        self.events: List = []
+    def __init__(self, real=None, log_calls: bool = True):
+        self.events: Optional[List] = [] if log_calls else None
         self.made: List[MockSlave] = []
         self.real = real
         self.real_models = set()
