@@ -6,9 +6,8 @@ signal at that time exactly; a time within 1e-9 * max(1 s, |edge|) of an event e
 the edge (right-continuous).  The signal is a function of time only, so the FMU state is the time.
 """
 from pza_fmu_src.core.signals import SignalSourceCore
-from pza_fmu_src.slave import UNITS, PzaSlave, Var, positive
+from pza_fmu_src.slave import PzaSlave, Var, positive
 
-UNITS.setdefault("rad", {"rad": 1})  # the sine's phase (FMI 2.0 base unit rad)
 
 
 class SignalSource(PzaSlave):
@@ -39,9 +38,6 @@ class SignalSource(PzaSlave):
     )
 
     _core = None  # the signal, built by setup()
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.time = float(start_time)
 
     def _make_core(self) -> SignalSourceCore:
         return SignalSourceCore(self.waveform, self.amplitude, self.offset, self.start_time,

@@ -25,9 +25,6 @@ class TransportDelay(PzaSlave):
 
     _core = None  # the numerical core, built by setup()
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.time = float(start_time)
-
     def setup(self) -> None:
         self._core = TransportDelayCore(self.delay, self.y_start)
 

@@ -59,6 +59,7 @@ UNITS: Dict[str, Dict[str, int]] = {
     "V/(m.s)": {"kg": 1, "m": 1, "s": -4, "A": -1},
     "V.s/m": {"kg": 1, "m": 1, "s": -2, "A": -1},
     "V.s2/m": {"kg": 1, "m": 1, "s": -1, "A": -1},
+    "rad": {"rad": 1},
     "1/m": {"m": -1},
     "1/m2": {"m": -2},
 }
@@ -82,6 +83,12 @@ def _guarded(method):
             raise
     return wrapper
 
+
+#: the methods pythonfmu's native layer calls on a slave
+_NATIVE_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+                     "do_step", "terminate", "get_integer", "get_real", "get_boolean",
+                     "get_string", "set_integer", "set_real", "set_boolean", "set_string",
+                     "_get_fmu_state", "_set_fmu_state", "_get_log_queue")
 
 Check = Tuple[Callable[[Any], bool], str]
 positive: Check = (lambda v: v > 0, "must be > 0")
@@ -246,7 +253,16 @@ class PzaSlave(Fmi2Slave):
         self.check_parameters()
         self.setup()
 
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        for name in _NATIVE_CALLBACKS:  # a subclass's own callbacks get the guard too
+            if name in cls.__dict__:
+                setattr(cls, name, _guarded(cls.__dict__[name]))
+
     # ------------------------------------------------------------------ FMI life cycle
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        self.time = float(start_time)
+
     def exit_initialization_mode(self):
         self._configure()
         self._ready = True
@@ -343,9 +359,6 @@ class PzaSlave(Fmi2Slave):
 
 
 # Every method pythonfmu's native layer calls on a slave, guarded against the double release.
-for _name in ("setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
-              "do_step", "terminate", "get_integer", "get_real", "get_boolean", "get_string",
-              "set_integer", "set_real", "set_boolean", "set_string", "_get_fmu_state",
-              "_set_fmu_state", "_get_log_queue"):
+for _name in _NATIVE_CALLBACKS:
     setattr(PzaSlave, _name, _guarded(getattr(PzaSlave, _name)))
 del _name

@@ -38,13 +38,16 @@ def fmu_package(fmu_dir):
 
 @pytest.fixture
 def fmu_instance(fmu_package):
-    """``fmu_instance("Sum", "sum1", k1=2.0)``: an initialized instance, closed after the test."""
+    """``fmu_instance("Sum", "sum1", k1=2.0)``: an initialized instance, closed after the test.
+
+    ``t0`` is the experiment's start time (not ``start_time``: SignalSource has a parameter of
+    that name)."""
     made = []
 
-    def make(model: str, name: str = "instance", start_time: float = 0.0, **parameters):
+    def make(model: str, name: str = "instance", t0: float = 0.0, **parameters):
         inst = fmu_package(model).instantiate(name)
         made.append(inst)
-        inst.initialize(start_time=start_time, parameters=parameters)
+        inst.initialize(start_time=t0, parameters=parameters)
         return inst
 
     yield make

@@ -100,7 +100,7 @@ def test_delay_fmu_matches_core_and_definition(fmu_instance, delay):
     times = t0 + np.concatenate([[0.0], np.cumsum(rng.uniform(0.002, 0.05, size=300))])
     u = piecewise_linear(times, rng)
     y_start = float(u(t0))
-    inst = fmu_instance("TransportDelay", "delay", start_time=t0, delay=delay, y_start=y_start)
+    inst = fmu_instance("TransportDelay", "delay", t0=t0, delay=delay, y_start=y_start)
     y = run_delay_fmu(inst, times, u)
     assert y == run_delay_core_as_fmu(TransportDelayCore(delay, y_start), times, u)
     tau = times - delay
