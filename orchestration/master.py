@@ -44,7 +44,7 @@ from orchestration.fmu import FMUError, FMUPackage, LogMessage
 from orchestration.system import Component, System, SystemDescriptionError, SystemGraph, split_name
 
 __all__ = [
-    "simulate", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi", "ALGORITHMS",
+    "simulate", "check_system", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi", "ALGORITHMS",
     "FMUFactory", "Observer", "ArrayRecorder", "CSVRecorder", "Guard", "Unstable",
     "DEFAULT_FMU_DIR", "package_versions", "read_csv",
 ]
@@ -726,6 +726,16 @@ def package_versions() -> Dict[str, Optional[str]]:
 
 
 # ====================================================================== simulate
+def check_system(system: System, fmu_dir: Union[str, Path] = DEFAULT_FMU_DIR,
+                 factory=None) -> List[str]:
+    """:meth:`System.check` against the FMUs in ``fmu_dir`` (no instance is made)."""
+    factory = factory if factory is not None else FMUFactory(fmu_dir)
+    try:
+        return system.check({c.name: factory.model_description(c) for c in system.components})
+    finally:
+        factory.close()
+
+
 def _n_steps(start: float, stop: float, h: float) -> int:
     span = stop - start
     n = int(round(span / h))

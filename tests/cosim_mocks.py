@@ -243,7 +243,23 @@ class Chatty(Gain):
         return 0
 
 
-MOCKS = {cls.md.modelName: cls for cls in (Integrator, Gain, Constant, Faulty, FailingInit, Chatty)}
+class Counter(MockSlave):
+    """Integer signals: ``n`` counts the steps done, ``twice = 2 * n_in`` (feedthrough)."""
+
+    md = make_md("Counter", inputs={"n_in": (0, None)},
+                 outputs={"n": ((), None), "twice": (("n_in",), None)},
+                 types={"n_in": "Integer", "n": "Integer", "twice": "Integer"})
+
+    def outputs(self):
+        return {"n": len(getattr(self, "_done", ())), "twice": 2 * self.v("n_in")}
+
+    def advance(self, t, h):
+        self._done = getattr(self, "_done", []) + [t]
+        return 0
+
+
+MOCKS = {cls.md.modelName: cls
+         for cls in (Integrator, Gain, Constant, Faulty, FailingInit, Chatty, Counter)}
 
 
 class MockFactory:

@@ -16,7 +16,7 @@ import pytest
 from cosim_mocks import MockFactory
 from orchestration.build import build_fmu
 from orchestration.fmu import FMUError
-from orchestration.master import CSVRecorder, FMUFactory, GaussSeidel, read_csv, simulate
+from orchestration.master import CSVRecorder, FMUFactory, check_system, GaussSeidel, read_csv, simulate
 from orchestration.system import Component, Connection, System, SystemDescriptionError
 
 ALGORITHMS = ["gauss-seidel", "jacobi"]
@@ -197,6 +197,21 @@ def test_decay_converges_to_the_exponential_with_order_one(algorithm):
     assert min(orders) >= 0.9, (errors, orders)
 
 
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_oscillator_converges_with_order_one(algorithm):
+    """Two integrators (no feedthrough): x_a = cos t, x_b = -sin t; here the schemes differ
+    (Jacobi is explicit Euler, Gauss-Seidel symplectic Euler), both of order one."""
+    errors = []
+    for h in (0.01, 0.005, 0.0025):
+        result, _ = run(oscillator(), 2.0, h, algorithm=algorithm)
+        err_a = np.abs(result.get("a.x") - np.cos(result.time))
+        err_b = np.abs(result.get("b.x") + np.sin(result.time))
+        errors.append(max(err_a.max(), err_b.max()))
+    orders = [math.log2(errors[i] / errors[i + 1]) for i in range(2)]
+    assert errors[0] < 0.05
+    assert min(orders) >= 0.9, (errors, orders)
+
+
 # ---------------------------------------------------------------- errors and discards
 def faulty_loop(mode, fail_at=0.5):
     system = decay_loop()
@@ -344,6 +359,28 @@ def test_streaming_keeps_memory_flat(tmp_path):
     assert len(x) == 100_001 and x[-1] == pytest.approx(math.exp(-0.1), rel=1e-5)
 
 
+def test_integer_connections_and_columns(tmp_path):
+    system = System("ints", [Component("c2", "Counter"), Component("c1", "Counter")],
+                    [Connection("c1.n", "c2.n_in")], record=["c1.n", "c2.twice"])
+    result, _ = run(system, 0.5, 0.1, csv_path=tmp_path / "ints.csv")
+    assert result.data.dtype["c2.twice"].kind == "i"
+    assert result.get("c2.twice").tolist() == [2 * n for n in range(6)]
+    assert (tmp_path / "ints.csv").read_text().splitlines()[2] == "0.1,1,2"
+
+
+def test_result_works_with_fmpy_utilities(tmp_path):
+    from fmpy.util import write_csv
+    result, _ = run(decay_loop(), 0.5, 0.1)
+    write_csv(str(tmp_path / "fmpy.csv"), result.data)
+    header = (tmp_path / "fmpy.csv").read_text().splitlines()[0]
+    assert header.replace('"', "") == "time,controller.y,plant.x"
+
+
+def test_progress_bar_runs():
+    result, _ = run(decay_loop(), 1.0, 0.001, progress=True)
+    assert result.verdict == "ok"
+
+
 def test_progress_callback():
     seen = []
     run(decay_loop(), 1.0, 0.001, progress=lambda n, total: seen.append((n, total)))
@@ -383,15 +420,22 @@ def test_loop_through_two_real_sum_fmus(sum_dir, algorithm):
     assert len(real) == 2 and all(not m._alive for m in real)
 
 
+def test_check_system_against_fmu_files(sum_dir):
+    system = System("s", [Component("s1", "Sum"), Component("s2", "Sum")],
+                    [Connection("s1.y", "s2.u1")])
+    assert len(check_system(system, sum_dir)) == 5  # the unconnected inputs
+    with pytest.raises(FileNotFoundError, match="NoSuch.fmu"):
+        check_system(System("n", [Component("x", "NoSuch")], []), sum_dir)
+
+
 def test_real_fmu_error_reaches_the_result(sum_dir):
-    # a non-finite input is rejected by the FMU with a message naming instance and variable
+    """y = 1e308 + 1e308 overflows: the Sum FMU refuses the step; its message reaches us."""
     system = System("bad", [Component("src", "Constant", {"c": 1.0}), Component("s", "Sum")],
-                    [Connection("src.y", "s.u1", gain=1e308), Connection("src.y", "s.u2",
-                                                                         gain=1e308)],
-                    record=["s.y"])
+                    [Connection("src.y", "s.u1", gain=1e308),
+                     Connection("src.y", "s.u2", gain=1e308)], record=["s.y"])
     factory = MockFactory(real=FMUFactory(sum_dir))
     result = simulate(system, 1.0, 0.1, factory=factory)
-    # y = 2e308 overflows: the FMU reports a non-finite output or the run completes with inf;
-    # either way every instance is closed
-    assert all(getattr(m, "_alive", False) is False for m in factory.made if m.name == "s")
-    assert result.verdict in ("ok", "error")
+    assert result.verdict == "error" and result.partial
+    assert "FMU instance 's'" in result.error and "output 'y' became inf" in result.error
+    assert result.time.tolist() == [0.0]
+    assert all(not m._alive for m in factory.made if m.name == "s")
