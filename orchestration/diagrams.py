@@ -1,0 +1,136 @@
+"""The paper's block diagrams as :class:`~orchestration.system.System` descriptions.
+
+Every diagram is made only of catalogue FMUs; the master does no arithmetic (every connection
+is an identity).  Instance names are those of DESIGN.md:
+
+``reference``   SignalSource of the set point r
+``disturbance`` SignalSource of the output disturbance d
+``controller``  PIDController, IMCController, MIMCController or SmithPredictorMIMC
+``plant``       PiezoActuator (u [V] -> x [m])
+``delay``       TransportDelay between the plant and the measurement (where there is one)
+``output``      Sum forming the measured output y = plant output (delayed) + d (Fig. 10a)
+
+Connections of a closed loop::
+
+    reference.y  -> controller.r        controller.u -> plant.u
+    output.y     -> controller.y        plant.x      -> delay.u      (or -> output.u1)
+    disturbance.y -> output.u2          delay.y      -> output.u1
+
+The controller decides which figure the diagram is:
+
+=============  ===================  ===============================================
+``kind``       FMU                  paper
+=============  ===================  ===============================================
+``"IMC"``      IMCController        Fig. 1, classical IMC (inverse + internal model)
+``"MIMC"``     MIMCController       Fig. 2-4 (eq. 6/8); Fig. 5 / eq. 19 with ``design_delay``
+``"SP-MIMC"``  SmithPredictorMIMC   Fig. 6c (eq. 20-21), M-IMC primary controller
+``"PID"``      PIDController        the conventional PID of section 5
+=============  ===================  ===============================================
+"""
+from __future__ import annotations
+
+from typing import Dict, Mapping, Optional
+
+from orchestration.system import Component, Connection, System
+
+__all__ = ["CONTROLLERS", "closed_loop", "open_loop", "constant", "step", "pulse", "noise",
+           "signal"]
+
+#: controller kind -> catalogue model
+CONTROLLERS: Dict[str, str] = {
+    "PID": "PIDController",
+    "IMC": "IMCController",
+    "MIMC": "MIMCController",
+    "SP-MIMC": "SmithPredictorMIMC",
+}
+
+_EXTRA_OUTPUTS = {"IMCController": ["controller.y_model"],
+                  "SmithPredictorMIMC": ["controller.y_pred"]}
+
+
+# ---------------------------------------------------------------------- SignalSource parameters
+def constant(value: float = 0.0) -> Dict[str, float]:
+    return {"waveform": 0, "amplitude": float(value), "offset": 0.0}
+
+
+def step(amplitude: float, start_time: float = 0.0) -> Dict[str, float]:
+    return {"waveform": 1, "amplitude": float(amplitude), "offset": 0.0,
+            "start_time": float(start_time)}
+
+
+def pulse(amplitude: float, start_time: float, width: float) -> Dict[str, float]:
+    return {"waveform": 2, "amplitude": float(amplitude), "offset": 0.0,
+            "start_time": float(start_time), "width": float(width)}
+
+
+def noise(noise_power: float, sample_time: float = 0.1, seed: int = 23341,
+          start_time: float = 0.0) -> Dict[str, float]:
+    return {"waveform": 3, "noise_power": float(noise_power), "sample_time": float(sample_time),
+            "seed": int(seed), "start_time": float(start_time), "offset": 0.0}
+
+
+def signal(**parameters) -> Dict[str, float]:
+    """Any SignalSource parameter set (waveform 0..4 and its parameters)."""
+    return dict(parameters)
+
+
+# ---------------------------------------------------------------------- diagrams
+def closed_loop(kind: str, *, name: Optional[str] = None,
+                controller: Optional[Mapping[str, object]] = None,
+                plant: Optional[Mapping[str, object]] = None,
+                delay: Optional[float] = None,
+                reference: Optional[Mapping[str, object]] = None,
+                disturbance: Optional[Mapping[str, object]] = None,
+                description: str = "") -> System:
+    """One closed loop of the paper (Fig. 1-6 with the disturbance of Fig. 10a).
+
+    ``delay`` (seconds, or None for no ``delay`` instance) is the transport delay between
+    the plant and the measurement (Fig. 5); ``reference`` and ``disturbance`` are SignalSource
+    parameter sets (see :func:`step`, :func:`pulse`, :func:`noise`).
+    """
+    try:
+        model = CONTROLLERS[kind]
+    except KeyError:
+        raise ValueError(f"unknown controller kind {kind!r}; known: {', '.join(CONTROLLERS)}") \
+            from None
+    comps = [
+        Component("reference", "SignalSource", dict(reference or constant(0.0))),
+        Component("disturbance", "SignalSource", dict(disturbance or constant(0.0))),
+        Component("controller", model, dict(controller or {})),
+        Component("plant", "PiezoActuator", dict(plant or {})),
+    ]
+    cons = [
+        Connection("reference.y", "controller.r"),
+        Connection("output.y", "controller.y"),
+        Connection("controller.u", "plant.u"),
+        Connection("disturbance.y", "output.u2"),
+    ]
+    record = ["reference.y", "disturbance.y", "controller.u", "plant.x"]
+    if delay is not None:
+        comps.append(Component("delay", "TransportDelay", {"delay": float(delay)}))
+        cons += [Connection("plant.x", "delay.u"), Connection("delay.y", "output.u1")]
+        record.append("delay.y")
+    else:
+        cons.append(Connection("plant.x", "output.u1"))
+    comps.append(Component("output", "Sum", {"k1": 1.0, "k2": 1.0, "k3": 0.0}))
+    record += _EXTRA_OUTPUTS.get(model, []) + ["output.y"]
+    where = f" with a {delay:g} s measurement delay" if delay else ""
+    return System(name or kind, comps, cons, record=record,
+                  description=description or f"{kind} loop ({model}){where}; "
+                  "y = plant output + d (Fig. 10a)")
+
+
+def open_loop(u: Mapping[str, object], *, plant: Optional[Mapping[str, object]] = None,
+              name: str = "open-loop", description: str = "") -> System:
+    """The plant driven by the voltage ``u`` (a SignalSource parameter set), Fig. 7.
+
+    The ``output`` Sum passes the displacement on (y = x), so that every scenario plots
+    ``output.y``.
+    """
+    comps = [Component("reference", "SignalSource", dict(u)),
+             Component("plant", "PiezoActuator", dict(plant or {})),
+             Component("output", "Sum", {"k1": 1.0, "k2": 0.0, "k3": 0.0})]
+    cons = [Connection("reference.y", "plant.u"), Connection("plant.x", "output.u1")]
+    return System(name, comps, cons, record=["reference.y", "plant.x", "plant.v", "plant.F_h",
+                                             "output.y"],
+                  description=description or "open-loop plant driven by a voltage (Fig. 7)")

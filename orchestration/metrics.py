@@ -1,0 +1,200 @@
+r"""Step- and disturbance-response metrics as the paper quotes them.
+
+Every metric is computed inside a *window* ``[t0, t1)`` that holds one event of the scenario
+(a set-point step, the onset or the end of a disturbance pulse, ...), so that the next event
+does not spoil it.
+
+settling time
+    The *absolute* time (as the paper quotes it: "settles at 28 s") after which the output stays
+    within a band of half-width ``tol`` (2 %) around its final value, up to the end of the
+    window.  The final value is the output at the end of the window.  The band is ``tol``
+    times the size of the event: for a set-point step, the change of the output from just
+    before the step to its final value (2 % of the final value for a step from rest); for a
+    disturbance that the loop rejects back to where it was, the disturbance amplitude (2 % of
+    zero is no band).  The crossing is linearly interpolated between samples.  When the
+    output is still outside the band in the last 5 % of the window it has not settled there:
+    the settling time is ``None``.
+
+overshoot [percent]
+    Step: the largest excursion beyond the final value in the direction of the step, in percent
+    of the step size.  Disturbance: the largest excursion beyond the final value on the side
+    *opposite* to the push of the disturbance, in percent of its amplitude (the output is pushed
+    away by ``d``, returns, and may overshoot through its final value).
+
+IAE
+    :math:`\int_{t_0}^{t_1} |y - r| \, dt` (trapezoidal rule), with ``r`` the set point.
+
+stability
+    A run is unstable when the master's guard stopped it (verdict ``"unstable"``), when its
+    output is not finite, or when the tail test finds growth: after the last event, the largest
+    deviation from the set point in the last quarter is more than ``growth`` (1.5) times that of
+    the quarter before and larger than 5 % of the event size.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+__all__ = ["settling_time", "overshoot", "iae", "rms", "growth_ratio", "is_stable",
+           "window_metrics", "EventWindow"]
+
+
+@dataclass(frozen=True)
+class EventWindow:
+    """One event of a scenario and how to measure it.
+
+    ``kind`` is ``"step"`` (set-point step or open-loop step; ``size`` is then measured from
+    the data), ``"disturbance"`` (``size`` = the disturbance amplitude, signed) or ``"noise"``
+    (no settling; RMS and peak instead).  ``target`` is the set point in the window.
+    """
+
+    name: str
+    start: float
+    end: float
+    kind: str = "step"
+    size: Optional[float] = None
+    target: float = 0.0
+    tol: float = 0.02
+
+    def to_dict(self) -> Dict[str, object]:
+        return asdict(self)
+
+
+def _window(t: np.ndarray, y: np.ndarray, t0: float, t1: float):
+    eps = 1e-9 * max(1.0, abs(t1))
+    m = (t >= t0 - eps) & (t < t1 - eps)
+    return t[m], y[m]
+
+
+def _before(t: np.ndarray, y: np.ndarray, t0: float) -> float:
+    eps = 1e-9 * max(1.0, abs(t0))
+    idx = np.where(t < t0 - eps)[0]
+    return float(y[idx[-1]]) if idx.size else float(y[0])
+
+
+def settling_time(t, y, t0: float, t1: float, band: float, final: Optional[float] = None,
+                  hold: float = 0.05) -> Optional[float]:
+    """Absolute time after which ``|y - final| <= band`` until ``t1``; None if not settled.
+
+    ``final`` defaults to the last sample of the window; ``hold`` is the fraction of the window
+    the output must have stayed inside the band at its end to count as settled.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    tw, yw = _window(t, y, t0, t1)
+    if tw.size < 2 or not np.all(np.isfinite(yw)):
+        return None
+    f = float(yw[-1]) if final is None else float(final)
+    dev = np.abs(yw - f)
+    out = np.where(dev > band)[0]
+    if out.size == 0:
+        return float(tw[0])
+    i = int(out[-1])
+    if i + 1 >= tw.size:
+        return None
+    # interpolate where the deviation crosses the band between samples i and i+1
+    d0, d1 = dev[i], dev[i + 1]
+    frac = (d0 - band) / (d0 - d1) if d0 != d1 else 1.0
+    ts = float(tw[i] + frac * (tw[i + 1] - tw[i]))
+    if ts > t1 - hold * (t1 - t0):
+        return None
+    return ts
+
+
+def overshoot(t, y, t0: float, t1: float, kind: str, size: Optional[float] = None,
+              before: Optional[float] = None) -> float:
+    """Overshoot in percent (see the module docstring); 0 when there is none."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    tw, yw = _window(t, y, t0, t1)
+    if tw.size == 0:
+        return math.nan
+    final = float(yw[-1])
+    if kind == "step":
+        y0 = _before(t, y, t0) if before is None else before
+        span = final - y0
+        if span == 0:
+            return 0.0
+        exc = np.max(np.sign(span) * (yw - final))
+        return float(max(0.0, exc) / abs(span) * 100.0)
+    if kind == "disturbance":
+        if not size:
+            return 0.0
+        exc = np.max(-np.sign(size) * (yw - final))
+        return float(max(0.0, exc) / abs(size) * 100.0)
+    raise ValueError(f"overshoot of a {kind!r} window is not defined")
+
+
+def iae(t, y, t0: float, t1: float, target: float = 0.0) -> float:
+    """Integral of the absolute error ``|y - target|`` over the window (trapezoidal)."""
+    tw, yw = _window(np.asarray(t, float), np.asarray(y, float), t0, t1)
+    if tw.size < 2:
+        return 0.0
+    e = np.abs(yw - target)
+    return float(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(tw)))
+
+
+def rms(t, y, t0: float, t1: float, target: float = 0.0) -> float:
+    tw, yw = _window(np.asarray(t, float), np.asarray(y, float), t0, t1)
+    return float(np.sqrt(np.mean((yw - target) ** 2))) if tw.size else math.nan
+
+
+def growth_ratio(t, y, t_from: float, target: float = 0.0) -> Dict[str, float]:
+    """Largest ``|y - target|`` in the last quarter of ``[t_from, end]`` and the quarter before."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    t_end = float(t[-1])
+    q = (t_end - t_from) / 4.0
+    if q <= 0:
+        return {"last": math.nan, "previous": math.nan, "ratio": math.nan}
+    last = np.abs(y[(t >= t_end - q)] - target)
+    prev = np.abs(y[(t >= t_end - 2 * q) & (t < t_end - q)] - target)
+    a = float(np.max(last)) if last.size else math.nan
+    b = float(np.max(prev)) if prev.size else math.nan
+    return {"last": a, "previous": b, "ratio": a / b if b > 0 else (math.inf if a > 0 else 1.0)}
+
+
+def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float = 0.0,
+              scale: float = 1.0, growth: float = 1.5) -> Dict[str, object]:
+    """The stability verdict of a run (see the module docstring)."""
+    y = np.asarray(y, float)
+    if verdict == "unstable":
+        return {"stable": False, "why": "stopped by the guard"}
+    if not np.all(np.isfinite(y)):
+        return {"stable": False, "why": "non-finite output"}
+    g = growth_ratio(t, y, t_from, target)
+    if g["ratio"] > growth and g["last"] > 0.05 * abs(scale):
+        return {"stable": False, "why": f"growing tail (ratio {g['ratio']:.3g})", **g}
+    return {"stable": True, "why": "bounded, non-growing tail", **g}
+
+
+def window_metrics(t, y, w: EventWindow) -> Dict[str, object]:
+    """Every metric of one event window."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    tw, yw = _window(t, y, w.start, w.end)
+    out: Dict[str, object] = {"window": [w.start, w.end], "kind": w.kind}
+    if tw.size == 0:
+        out.update(settling_time=None, overshoot=None, iae=None, final_value=None)
+        return out
+    out["final_value"] = float(yw[-1])
+    out["iae"] = iae(t, y, w.start, w.end, w.target)
+    out["peak"] = float(yw[np.argmax(np.abs(yw - w.target))])
+    if w.kind == "noise":
+        out.update(settling_time=None, overshoot=None,
+                   rms=rms(t, y, w.start, w.end, w.target))
+        return out
+    if w.kind == "step":
+        y0 = _before(t, y, w.start)
+        size = float(yw[-1]) - y0
+    else:
+        size = float(w.size or 0.0)
+    band = w.tol * abs(size)
+    out["band"] = band
+    out["settling_time"] = settling_time(t, y, w.start, w.end, band) if band > 0 else None
+    out["overshoot"] = overshoot(t, y, w.start, w.end, w.kind,
+                                 size if w.kind == "disturbance" else None)
+    return out

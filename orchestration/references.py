@@ -1,0 +1,598 @@
+r"""Monolithic references of the paper's loops, independent of the FMU cores.
+
+A reference is computed from the *same system description* a co-simulation runs (a
+:class:`~orchestration.system.System`), but each catalogue model is replaced by its linear
+equations written here from the paper (hysteresis off) and the whole diagram is simulated as
+one linear system.  Nothing in this module imports :mod:`pza_fmu_src`; the only things it shares
+with the FMUs are the published interface (model names, ports, parameter names and defaults of
+DESIGN.md, the documented signal conventions).
+
+Models (section 2-4 of the paper):
+
+* ``PiezoActuator`` (eq. 22, hysteresis off): :math:`M\ddot x + D\dot x + K x = T u`;
+* ``MIMCController`` (eq. 6/8 and eq. 19):
+  :math:`u = (K_p + K_i/s + K_d s/(T_f s+1) + K_{dd} s^2/(T_f s+1)^2)(r-y)` with
+  :math:`\alpha' = \alpha + \Delta T/2`, :math:`K_i = 1/(k\alpha')`,
+  :math:`K_p = (\tau_s + \Delta T/2)/(k\alpha')`, :math:`K_d = (\tau_p + \tau_s\Delta T/2)/(k\alpha')`,
+  :math:`K_{dd} = \tau_p \Delta T/2/(k\alpha')` (the numerator of eq. 19 expanded);
+* ``IMCController`` (Fig. 1, eq. 1): :math:`u = Q(r - y + y_m)`, :math:`y_m = \tilde G u`,
+  :math:`Q = \tilde G^{-1}/(\alpha s+1)^n` (n >= 2, proper);
+* ``SmithPredictorMIMC`` (Fig. 6c): :math:`u = C_{M-IMC}(r - y_p)`,
+  :math:`y_p = y + \hat y(t) - \hat y(t-\theta_m)`, :math:`\hat y = \tilde G u`;
+* ``PIDController``: :math:`u = (K_p + K_i/s + K_d s/(T_f s+1))(r-y)` (no limits);
+* ``TransportDelay``: :math:`y(t) = u(t-\theta)`, ``y_start`` before; ``Sum``; ``SignalSource``.
+
+Delays are exact: the diagram is cut at every delay (its input becomes an output ``z`` of the
+delay-free rest, its output an input ``w``), the delay-free rest is discretized exactly on a fine
+grid of step ``h`` (matrix exponential, inputs linear between grid points with their left and
+right limits, so a step or pulse edge on the grid is exact), and ``w(t) = z(t - theta)`` is read
+from the stored history of ``z`` (linear interpolation; exact when ``theta`` is a multiple of
+``h``).  The only approximation is the linear interpolation of the delayed signal between grid
+points, an error of order ``h^2`` times its second derivative; with ``h`` = 1 ms on loops whose
+time constants are seconds the references are accurate to better than 1e-6 of the signal.  This
+is preferred to a Pade approximation because several loops of the paper keep a high-frequency
+loop gain of order one through the delay (M-IMC with a design delay: ``|L(j oo)| =
+(dT/2)/(alpha + dT/2)``), where a rational approximation of ``e^{-theta s}`` is wrong at every
+echo of the delay.  :func:`pade_delay_tf` (python-control's ``pade``) is kept for
+cross-checks of the delay-free parts.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = [
+    "DEFAULTS", "Lti", "ReferenceResult", "reference", "signal_value", "mimc_gains_paper",
+    "plant_tf", "loop_at_delay", "delay_margin", "mimc_unit_step", "pade_delay_tf",
+]
+
+#: Parameter defaults of the catalogue (DESIGN.md, the paper's values)
+DEFAULTS: Dict[str, Dict[str, float]] = {
+    "PiezoActuator": dict(M=0.1828, D=190.154, K=119206.85, T=0.0336, x0=0.0, v0=0.0,
+                          hysteresis=True),
+    "TransportDelay": dict(delay=0.0, y_start=0.0),
+    "PIDController": dict(Kp=0.0, Ki=0.0, Kd=0.0, Tf=1e-4, u_min=-1e30, u_max=1e30),
+    "MIMCController": dict(k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
+                           design_delay=0.0, Tf=1e-4),
+    "IMCController": dict(k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
+                          filter_order=2),
+    "SmithPredictorMIMC": dict(k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
+                               model_delay=0.0, Tf=1e-4),
+    "SignalSource": dict(waveform=1, amplitude=1.0, offset=0.0, start_time=0.0, width=1.0,
+                         frequency=1.0, phase=0.0, noise_power=0.1, sample_time=0.1, seed=23341),
+    "Sum": dict(k1=1.0, k2=1.0, k3=0.0),
+}
+
+
+# ====================================================================== a small LTI with names
+@dataclass
+class Lti:
+    """``x' = A x + B u``, ``y = C x + D u`` with named inputs and outputs.
+
+    ``ext`` names inputs fed from outside the linear system (signal sources, delay outputs);
+    ``delays`` lists ``(z_output, w_input, theta, y_start)``: ``w(t) = z(t - theta)``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    inputs: List[str]
+    outputs: List[str]
+    x0: Optional[np.ndarray] = None
+    delays: List[Tuple[str, str, float, float]] = field(default_factory=list)
+    sources: Dict[str, Dict[str, float]] = field(default_factory=dict)  # ext input -> signal
+
+    @property
+    def nx(self) -> int:
+        return self.A.shape[0]
+
+    @staticmethod
+    def static(D, inputs, outputs) -> "Lti":
+        D = np.atleast_2d(np.asarray(D, float))
+        return Lti(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D,
+                   list(inputs), list(outputs))
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(self.nx) if self.x0 is None else np.asarray(self.x0, float)
+
+    def prefixed(self, prefix: str) -> "Lti":
+        p = lambda names: [f"{prefix}.{n}" for n in names]  # noqa: E731
+        return Lti(self.A, self.B, self.C, self.D, p(self.inputs), p(self.outputs), self.x0,
+                   [(f"{prefix}.{z}", f"{prefix}.{w}", th, ys) for z, w, th, ys in self.delays],
+                   {f"{prefix}.{k}": v for k, v in self.sources.items()})
+
+
+def _tf_lti(num: Sequence[float], den: Sequence[float], inp: str, out: str) -> Lti:
+    """Observable canonical realization of a proper SISO transfer function (numpy only)."""
+    num = np.atleast_1d(np.asarray(num, float))
+    den = np.atleast_1d(np.asarray(den, float))
+    n = len(den) - 1
+    if len(num) > len(den):
+        raise ValueError(f"transfer function {num}/{den} is improper")
+    num = np.concatenate([np.zeros(len(den) - len(num)), num]) / den[0]
+    den = den / den[0]
+    d = num[0]
+    b = num[1:] - d * den[1:]
+    if n == 0:
+        return Lti.static([[d]], [inp], [out])
+    A = np.zeros((n, n))
+    A[:, 0] = -den[1:]
+    A[:-1, 1:] = np.eye(n - 1)
+    B = b.reshape(n, 1)
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    return Lti(A, B, C, np.array([[d]]), [inp], [out])
+
+
+def _parallel(blocks: Sequence[Lti], inp: str, out: str) -> Lti:
+    """Sum of SISO blocks with a common input."""
+    A = _blkdiag([b.A for b in blocks])
+    B = np.vstack([b.B for b in blocks]) if A.size else np.zeros((0, 1))
+    C = np.hstack([b.C for b in blocks]) if A.size else np.zeros((1, 0))
+    D = np.array([[sum(float(b.D[0, 0]) for b in blocks)]])
+    return Lti(A, B.reshape(-1, 1), C.reshape(1, -1), D, [inp], [out])
+
+
+def _blkdiag(mats: Sequence[np.ndarray]) -> np.ndarray:
+    n = sum(m.shape[0] for m in mats)
+    out = np.zeros((n, n))
+    k = 0
+    for m in mats:
+        s = m.shape[0]
+        out[k:k + s, k:k + s] = m
+        k += s
+    return out
+
+
+def connect(blocks: Sequence[Lti], connections: Sequence[Tuple[str, str, float]],
+            inputs: Sequence[str], outputs: Sequence[str],
+            offsets: Optional[Mapping[str, float]] = None) -> Lti:
+    """Interconnect named blocks.
+
+    ``connections``: ``(src_output, dst_input, gain)``; every block input is either a connection
+    destination or one of ``inputs`` (the composite's inputs, by the block input's own name);
+    ``outputs`` are block outputs or block inputs (``"inst.u"``).  The algebraic part
+    ``u = K y + E v`` is solved once: ``y = (I - D K)^{-1} (C x + D E v)``.
+    """
+    in_names = [n for b in blocks for n in b.inputs]
+    out_names = [n for b in blocks for n in b.outputs]
+    if len(set(in_names)) != len(in_names) or len(set(out_names)) != len(out_names):
+        raise ValueError("duplicate signal names in connect()")
+    ii = {n: i for i, n in enumerate(in_names)}
+    oi = {n: i for i, n in enumerate(out_names)}
+    A = _blkdiag([b.A for b in blocks])
+    nx, nu, ny = A.shape[0], len(in_names), len(out_names)
+    B = np.zeros((nx, nu))
+    C = np.zeros((ny, nx))
+    D = np.zeros((ny, nu))
+    xo = uo = yo = 0
+    x0 = []
+    for b in blocks:
+        B[xo:xo + b.nx, uo:uo + len(b.inputs)] = b.B
+        C[yo:yo + len(b.outputs), xo:xo + b.nx] = b.C
+        D[yo:yo + len(b.outputs), uo:uo + len(b.inputs)] = b.D
+        x0.append(b.initial_state())
+        xo += b.nx
+        uo += len(b.inputs)
+        yo += len(b.outputs)
+    K = np.zeros((nu, ny))
+    E = np.zeros((nu, len(inputs) + 1))  # last column: the constant 1 (connection offsets)
+    fed = set()
+    for src, dst, gain in connections:
+        if dst in fed:
+            raise ValueError(f"input {dst} connected twice")
+        fed.add(dst)
+        K[ii[dst], oi[src]] += gain
+    for j, name in enumerate(inputs):
+        if name in fed:
+            raise ValueError(f"{name} is both connected and an input")
+        E[ii[name], j] = 1.0
+        fed.add(name)
+    for name, value in (offsets or {}).items():
+        E[ii[name], -1] += value
+    missing = set(in_names) - fed
+    if missing:
+        raise ValueError(f"unconnected inputs in connect(): {sorted(missing)}")
+    M = np.linalg.inv(np.eye(ny) - D @ K)
+    Ay = M @ C                      # y = Ay x + By v
+    By = M @ D @ E
+    Acl = A + B @ K @ Ay
+    Bcl = B @ K @ By + B @ E
+    Au = K @ Ay                     # u = Au x + Bu v
+    Bu = K @ By + E
+    sel_C, sel_D = [], []
+    for name in outputs:
+        if name in oi:
+            sel_C.append(Ay[oi[name]])
+            sel_D.append(By[oi[name]])
+        elif name in ii:
+            sel_C.append(Au[ii[name]])
+            sel_D.append(Bu[ii[name]])
+        else:
+            raise ValueError(f"unknown signal {name} in connect() outputs")
+    Cc = np.array(sel_C).reshape(len(outputs), nx)
+    Dc = np.array(sel_D).reshape(len(outputs), len(inputs) + 1)
+    # fold the constant input into the model: an extra input named "1" that is always 1
+    delays = [d for b in blocks for d in b.delays]
+    sources = {k: v for b in blocks for k, v in b.sources.items()}
+    return Lti(Acl, Bcl, Cc, Dc, list(inputs) + ["1"], list(outputs),
+               np.concatenate(x0) if x0 else np.zeros(0), delays, sources)
+
+
+# ====================================================================== the paper's models
+def mimc_gains_paper(k: float, tau_prod: float, tau_sum: float, alpha: float,
+                     design_delay: float = 0.0) -> Dict[str, float]:
+    """PID gains of the M-IMC from eq. 8 (``design_delay`` = 0) and eq. 19 expanded."""
+    a = alpha + 0.5 * design_delay
+    h = 0.5 * design_delay
+    return {"Kp": (tau_sum + h) / (k * a), "Ki": 1.0 / (k * a),
+            "Kd": (tau_prod + tau_sum * h) / (k * a), "Kdd": tau_prod * h / (k * a)}
+
+
+def plant_tf(M=0.1828, D=190.154, K=119206.85, T=0.0336):
+    """Eq. 31 as a python-control transfer function ``T/(M s^2 + D s + K)`` [m/V]."""
+    import control
+
+    return control.tf([T], [M, D, K])
+
+
+def _pid_lti(Kp, Ki, Kd, Tf, Kdd=0.0, inp="e", out="u") -> Lti:
+    terms = [Lti.static([[Kp]], [inp], [out])]
+    if Ki:
+        terms.append(_tf_lti([Ki], [1.0, 0.0], inp, out))
+    if Kd:
+        terms.append(_tf_lti([Kd / Tf, 0.0], [1.0, 1.0 / Tf], inp, out))
+    if Kdd:
+        terms.append(_tf_lti([Kdd / Tf ** 2, 0.0, 0.0], [1.0, 2.0 / Tf, 1.0 / Tf ** 2], inp, out))
+    return _parallel(terms, inp, out)
+
+
+def _model_lti(k, tau_prod, tau_sum, inp="u", out="y") -> Lti:
+    """``k/(tau_p s^2 + tau_s s + 1)`` in the physical states (y, y')."""
+    if tau_prod == 0.0:
+        return _tf_lti([k], [tau_sum, 1.0], inp, out)
+    A = np.array([[0.0, 1.0], [-1.0 / tau_prod, -tau_sum / tau_prod]])
+    B = np.array([[0.0], [k / tau_prod]])
+    return Lti(A, B, np.array([[1.0, 0.0]]), np.zeros((1, 1)), [inp], [out])
+
+
+def _error_controller(ctrl: Lti) -> Lti:
+    """``u = ctrl(r - y)`` with inputs r, y."""
+    return connect([Lti.static([[1.0, -1.0]], ["r", "y"], ["e"]),
+                    Lti(ctrl.A, ctrl.B, ctrl.C, ctrl.D, ["e_in"], ["u"])],
+                   [("e", "e_in", 1.0)], ["r", "y"], ["u"])._drop_const()
+
+
+def _drop_const(self: Lti) -> Lti:
+    """Remove the constant input of a composite (no offsets were used)."""
+    if self.inputs and self.inputs[-1] == "1":
+        return Lti(self.A, self.B[:, :-1], self.C, self.D[:, :-1], self.inputs[:-1],
+                   self.outputs, self.x0, self.delays, self.sources)
+    return self
+
+
+Lti._drop_const = _drop_const  # type: ignore[attr-defined]
+
+
+def _block(model: str, params: Mapping[str, float]) -> Lti:
+    """The linear model of one catalogue FMU with ports named as in the FMU."""
+    p = dict(DEFAULTS[model])
+    p.update(params)
+    if model == "PiezoActuator":
+        M, Dm, Kk, T = p["M"], p["D"], p["K"], p["T"]
+        A = np.array([[0.0, 1.0], [-Kk / M, -Dm / M]])
+        B = np.array([[0.0], [T / M]])
+        C = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+        return Lti(A, B, C, np.zeros((3, 1)), ["u"], ["x", "v", "F_h"],
+                   x0=np.array([p["x0"], p["v0"]]))
+    if model == "Sum":
+        return Lti.static([[p["k1"], p["k2"], p["k3"]]], ["u1", "u2", "u3"], ["y"])
+    if model == "SignalSource":
+        blk = Lti.static([[1.0]], ["src"], ["y"])
+        blk.sources = {"src": p}
+        return blk
+    if model == "TransportDelay":
+        blk = Lti.static([[0.0, 1.0], [1.0, 0.0]], ["u", "w"], ["y", "z"])
+        if p["delay"] == 0.0:
+            return Lti.static([[1.0]], ["u"], ["y"])
+        blk.delays = [("z", "w", float(p["delay"]), float(p["y_start"]))]
+        return blk
+    if model == "PIDController":
+        if p["u_min"] > -1e29 or p["u_max"] < 1e29:
+            raise NotImplementedError("the linear reference has no output limits")
+        return _error_controller(_pid_lti(p["Kp"], p["Ki"], p["Kd"], p["Tf"]))
+    if model == "MIMCController":
+        g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], p["design_delay"])
+        return _error_controller(_pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], g["Kdd"]))
+    if model == "IMCController":
+        n = int(p["filter_order"])
+        if n < 2:
+            raise ValueError("filter_order < 2 makes Q = G^-1 G_f improper")
+        k, a = p["k"], p["alpha"]
+        den = np.poly1d([a, 1.0]) ** n
+        Q = _tf_lti(np.array([p["tau_prod"], p["tau_sum"], 1.0]) / k, den.coeffs, "e", "u")
+        Gm = _model_lti(k, p["tau_prod"], p["tau_sum"], "u_m", "y_model")
+        summ = Lti.static([[1.0, -1.0, 1.0]], ["r", "y", "ym_in"], ["e_sum"])
+        Q = Lti(Q.A, Q.B, Q.C, Q.D, ["e_q"], ["u"])
+        return connect([summ, Q, Gm], [("e_sum", "e_q", 1.0), ("u", "u_m", 1.0),
+                                      ("y_model", "ym_in", 1.0)],
+                       ["r", "y"], ["u", "y_model"])._drop_const()
+    if model == "SmithPredictorMIMC":
+        g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], 0.0)
+        Cp = _pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], 0.0, "e_c", "u")
+        Gm = _model_lti(p["k"], p["tau_prod"], p["tau_sum"], "u_m", "z")
+        # y_pred = y + yhat - yhat_delayed ; e = r - y_pred
+        pred = Lti.static([[1.0, 1.0, -1.0]], ["y", "yh_in", "w"], ["y_pred"])
+        err = Lti.static([[1.0, -1.0]], ["r", "yp_in"], ["e"])
+        blk = connect([pred, err, Cp, Gm],
+                      [("z", "yh_in", 1.0), ("y_pred", "yp_in", 1.0), ("e", "e_c", 1.0),
+                       ("u", "u_m", 1.0)], ["r", "y", "w"], ["u", "y_pred", "z"])._drop_const()
+        theta = float(p["model_delay"])
+        if theta == 0.0:  # yhat - yhat = 0: plain M-IMC on y
+            return _error_controller(Cp)
+        blk.delays = [("z", "w", theta, 0.0)]
+        return blk
+    raise ValueError(f"no linear reference model for '{model}'")
+
+
+# ====================================================================== signals
+def _at_or_after(t: float, edge: float, side: str) -> bool:
+    tol = 1e-9 * max(1.0, abs(edge))
+    return t >= edge - tol if side == "right" else t > edge + tol
+
+
+def signal_value(p: Mapping[str, float], t: float, side: str = "right") -> float:
+    """A SignalSource's value at ``t`` (``side``: right or left limit), from DESIGN.md's
+    waveform definitions; the noise follows the documented rule of the catalogue (variance
+    noise_power/sample_time, sample k drawn from ``numpy.random.default_rng([seed, k])``)."""
+    w = int(p["waveform"])
+    off, amp, t0 = p["offset"], p["amplitude"], p["start_time"]
+    if w == 0:
+        return off + amp
+    if w == 1:
+        return off + amp if _at_or_after(t, t0, side) else off
+    if w == 2:
+        on = _at_or_after(t, t0, side) and not _at_or_after(t, t0 + p["width"], side)
+        return off + amp if on else off
+    if w == 3:
+        if not _at_or_after(t, t0, side):
+            return off
+        ts = p["sample_time"]
+        k = (t - t0) / ts
+        kk = int(math.floor(k + 1e-9)) if side == "right" else int(math.ceil(k - 1e-9)) - 1
+        kk = max(kk, 0)
+        n = float(np.random.default_rng([int(p["seed"]), kk]).standard_normal())
+        return off + math.sqrt(p["noise_power"] / ts) * n
+    if w == 4:
+        if not _at_or_after(t, t0, side):
+            return off
+        return off + amp * math.sin(2 * math.pi * p["frequency"] * (t - t0) + p["phase"])
+    raise ValueError(f"unknown waveform {w}")
+
+
+# ====================================================================== the diagram
+def system_lti(system, record: Optional[Sequence[str]] = None) -> Lti:
+    """The whole diagram of ``system`` as one :class:`Lti` (exogenous inputs: the sources'
+    ``src`` and the delays' ``w``; outputs: every port of every block, named ``inst.var``)."""
+    blocks = []
+    ext = []
+    for comp in system.components:
+        blk = _block(comp.model, comp.parameters).prefixed(comp.name)
+        blocks.append(blk)
+        ext += list(blk.sources)
+        ext += [w for _, w, _, _ in blk.delays]
+    cons = []
+    offsets = {}
+    for con in system.connections:
+        cons.append((con.src, con.dst, float(con.gain)))
+        if con.offset:
+            offsets[con.dst] = float(con.offset)
+    fed = {c[1] for c in cons} | set(ext)
+    # unconnected inputs keep their start value: 0 (all catalogue inputs start at 0) or
+    # the value the system sets
+    for comp, blk in zip(system.components, blocks):
+        for name in blk.inputs:
+            if name not in fed:
+                local = name.split(".", 1)[1]
+                offsets[name] = float(comp.parameters.get(local, 0.0))
+                cons.append(("__zero__.y", name, 0.0))
+    blocks.append(Lti.static([[0.0]], ["__zero__.u"], ["__zero__.y"]))
+    ext.append("__zero__.u")
+    outs = [n for b in blocks for n in b.outputs if not n.startswith("__zero__")]
+    outs += [n for b in blocks for n in b.inputs if not n.startswith("__zero__") and n not in ext]
+    return connect(blocks, cons, ext, outs, offsets)
+
+
+@dataclass
+class ReferenceResult:
+    """A reference response: ``time`` and ``values`` keyed by ``"inst.var"``."""
+
+    time: np.ndarray
+    values: Dict[str, np.ndarray]
+
+    def get(self, name: str) -> np.ndarray:
+        return self.values[name]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[name]
+
+    def at(self, name: str, t) -> np.ndarray:
+        return np.interp(t, self.time, self.values[name])
+
+
+def _foh_matrices(A: np.ndarray, B: np.ndarray, h: float):
+    """``x+ = Phi x + G0 v(t) + G1 (v(t+h)^- - v(t)^+)`` for v linear over the step."""
+    n, m = B.shape
+    big = np.zeros((n + 2 * m, n + 2 * m))
+    big[:n, :n] = A * h
+    big[:n, n:n + m] = B * h
+    big[n:n + m, n + m:] = np.eye(m)
+    E = expm(big)
+    return E[:n, :n], E[:n, n:n + m], E[:n, n + m:]
+
+
+def reference(system, stop_time: float, h: float = 1e-3, record: Optional[Sequence[str]] = None,
+              start_time: float = 0.0,
+              exogenous: Optional[Mapping[str, Callable[[float, str], float]]] = None
+              ) -> ReferenceResult:
+    """Simulate the linear reference of ``system`` on the grid ``start + n h``.
+
+    ``exogenous`` may replace a source by a function ``f(t, side)`` (key ``"inst.y"`` of the
+    source instance), for example to drive the reference with a recorded signal.
+    """
+    lti = system_lti(system)
+    n_steps = int(round((stop_time - start_time) / h))
+    times = start_time + h * np.arange(n_steps + 1)
+    ext = lti.inputs  # sources' src, delays' w, __zero__.u, "1"
+    src_fns: List[Callable[[float, str], float]] = []
+    delay_of: Dict[int, Tuple[int, float, float]] = {}
+    z_rows = {name: lti.outputs.index(name) for name, _, _, _ in lti.delays}
+    for j, name in enumerate(ext):
+        if name == "1":
+            src_fns.append(lambda t, s: 1.0)
+        elif name == "__zero__.u":
+            src_fns.append(lambda t, s: 0.0)
+        elif name in lti.sources:
+            inst = name.rsplit(".", 1)[0]
+            override = (exogenous or {}).get(f"{inst}.y")
+            if override is not None:
+                src_fns.append(override)
+            else:
+                p = dict(DEFAULTS["SignalSource"])
+                p.update(lti.sources[name])
+                src_fns.append(lambda t, s, p=p: signal_value(p, t, s))
+        else:
+            z, _, theta, y_start = next(d for d in lti.delays if d[1] == name)
+            if theta < h * (1 - 1e-9):
+                raise ValueError(f"delay {theta} s shorter than the reference step {h} s")
+            delay_of[j] = (z_rows[z], theta, y_start)
+            src_fns.append(None)  # type: ignore[arg-type]
+    for name, _, _, _ in lti.delays:
+        if np.any(lti.D[z_rows[name]] != 0.0):
+            raise ValueError(f"delay input {name} has a direct feedthrough: not supported")
+    Phi, G0, G1 = _foh_matrices(lti.A, lti.B, h)
+    nx, nv = lti.nx, len(ext)
+    X = np.zeros((n_steps + 1, nx))
+    X[0] = lti.initial_state()
+    V = np.zeros((n_steps + 1, nv))
+    Zc = {j: lti.C[row] for j, (row, _, _) in delay_of.items()}
+    zhist = {j: np.zeros(n_steps + 1) for j in delay_of}
+
+    def delayed(j: int, t: float, side: str, n_known: int) -> float:
+        row, theta, y_start = delay_of[j]
+        tau = t - theta - start_time
+        tol = 1e-9 * max(1.0, abs(theta))
+        if tau < -tol or (side == "left" and tau <= tol):
+            return y_start
+        k = max(tau, 0.0) / h
+        i = int(math.floor(k + 1e-9))
+        frac = k - i
+        zh = zhist[j]
+        if frac <= 1e-9:
+            return zh[i]
+        if i + 1 > n_known:
+            raise RuntimeError("delay shorter than the step")
+        return zh[i] + frac * (zh[i + 1] - zh[i])
+
+    static_js = [j for j in range(nv) if j not in delay_of]
+    for n in range(n_steps + 1):
+        t = times[n]
+        for j in delay_of:
+            zhist[j][n] = Zc[j] @ X[n]
+        vr = np.empty(nv)
+        for j in static_js:
+            vr[j] = src_fns[j](t, "right")
+        for j in delay_of:
+            vr[j] = delayed(j, t, "right", n)
+        V[n] = vr
+        if n == n_steps:
+            break
+        t1 = times[n + 1]
+        vl = np.empty(nv)
+        for j in static_js:
+            vl[j] = src_fns[j](t1, "left")
+        for j in delay_of:
+            vl[j] = delayed(j, t1, "left", n)
+        X[n + 1] = Phi @ X[n] + G0 @ vr + G1 @ (vl - vr)
+    Y = X @ lti.C.T + V @ lti.D.T
+    names = list(record) if record else [o for o in lti.outputs]
+    values = {name: Y[:, lti.outputs.index(name)] for name in names}
+    return ReferenceResult(times, values)
+
+
+# ====================================================================== analysis helpers
+def loop_at_delay(system, delay_instance: str = "delay"):
+    """Frequency response helper: the loop cut at a TransportDelay.
+
+    Returns ``(P, theta)`` where ``P(omega)`` is the complex gain from the delay's output ``w``
+    to its input ``z`` with every source at zero, so that the loop gain is
+    ``L(j omega) = -P(j omega) e^{-j omega theta}`` (negative-feedback convention).
+    Only the named delay may be present (no other delay in the loop).
+    """
+    lti = system_lti(system)
+    w = f"{delay_instance}.w"
+    z = f"{delay_instance}.z"
+    if len(lti.delays) != 1:
+        raise ValueError("loop_at_delay needs exactly one delay in the diagram")
+    j = lti.inputs.index(w)
+    i = lti.outputs.index(z)
+    theta = lti.delays[0][2]
+    A, b, c, d = lti.A, lti.B[:, j], lti.C[i], lti.D[i, j]
+    I = np.eye(lti.nx)
+
+    def P(omega):
+        omega = np.atleast_1d(omega)
+        return np.array([c @ np.linalg.solve(1j * wk * I - A, b) + d for wk in omega])
+
+    return P, theta
+
+
+def delay_margin(system, delay_instance: str = "delay",
+                 omegas: Optional[np.ndarray] = None) -> Dict[str, float]:
+    """Gain crossover, phase margin [deg] and the largest delay the loop tolerates [s].
+
+    Computed on the exact delay (``e^{-j omega theta}``), not on a Pade approximation:
+    the delay margin is ``min over crossovers of (phase margin at theta=0)/omega_c``.
+    """
+    P, theta = loop_at_delay(system, delay_instance)
+    if omegas is None:
+        omegas = np.logspace(-4, 5, 20000)
+    L0 = -P(omegas)
+    mag = np.abs(L0)
+    out = {"delay": theta, "crossover": math.nan, "phase_margin_deg": math.nan,
+           "critical_delay": math.inf}
+    idx = np.where(np.diff(np.sign(mag - 1.0)) != 0)[0]
+    best = math.inf
+    for i in idx:
+        # refine by linear interpolation in log(omega)
+        f = (1.0 - mag[i]) / (mag[i + 1] - mag[i])
+        wc = math.exp(math.log(omegas[i]) + f * (math.log(omegas[i + 1]) - math.log(omegas[i])))
+        ph0 = float(np.angle(-P(wc)[0]))  # phase of L at theta = 0, in (-pi, pi]
+        pm0 = math.pi + ph0  # phase margin with no delay
+        pm0 = pm0 % (2 * math.pi)
+        crit = pm0 / wc
+        if crit < best:
+            best = crit
+            pm = pm0 - wc * theta
+            out.update(crossover=wc, phase_margin_deg=math.degrees(
+                (pm + math.pi) % (2 * math.pi) - math.pi), critical_delay=crit)
+    return out
+
+
+def mimc_unit_step(t, alpha: float = 2.0, delay: float = 0.0) -> np.ndarray:
+    """Analytic unit-step response of the ideal M-IMC loop, ``1 - exp(-(t-delay)/alpha)``."""
+    t = np.asarray(t, float)
+    return np.where(t >= delay, 1.0 - np.exp(-(t - delay) / alpha), 0.0)
+
+
+def pade_delay_tf(theta: float, order: int = 10):
+    """``e^{-theta s}`` as python-control's Pade approximation (for cross-checks)."""
+    import control
+
+    num, den = control.pade(theta, order)
+    return control.tf(num, den)
