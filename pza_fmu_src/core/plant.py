@@ -1,0 +1,520 @@
+r"""Numerical core of the ``PiezoActuator`` FMU: mass-spring-damper with Dahl hysteresis.
+
+Model (paper eq. 22-25, 29-30)
+------------------------------
+
+.. math::
+
+    M\ddot x + D\dot x + K x &= T u - F_h, \\
+    \dot p_1 &= p_2 \dot x, \qquad
+    \dot p_2 = -a_2 p_1 \dot x - a_1 p_2 |\dot x| + u_p \dot x, \\
+    F_h &= b_1 p_1 + b_0 p_2 \operatorname{sgn}(\dot x),
+
+state :math:`X = [x, v, p_1, p_2]`, input ``u`` held constant over each communication step
+(zero-order hold).  With ``hysteresis`` off, :math:`F_h = 0` and the plant is the linear
+:math:`T/(Ms^2 + Ds + K)` of eq. 31.
+
+Units.  The Dahl law is rate independent: dividing by :math:`\dot x` gives its x-domain form
+
+.. math::
+
+    \frac{dp_1}{dx} = p_2, \qquad
+    \frac{dp_2}{dx} = -a_2 p_1 - a_1 s\, p_2 + u_p, \qquad s = \operatorname{sgn}(dx),
+
+so with x in m and :math:`u_p` dimensionless, :math:`p_2` is in m, :math:`p_1` in m², and
+:math:`a_1` [1/m], :math:`a_2` [1/m²], :math:`b_1` [N/m²], :math:`b_0` [N/m].  (The paper
+identifies a1, a2 from times, eq. 26-27; its numbers are used as they stand in these units.)
+
+Integration scheme
+------------------
+
+The communication step ``h`` ranges from 1e-5 s to 0.5 s, while the poles of the linear part
+are at about -520 +/- 618j rad/s (:math:`\omega_n = \sqrt{K/M}` = 808 rad/s), so ``h`` is
+anything from 0.008 to 400 times :math:`1/\omega_n`.  Three ingredients make every ``h`` work:
+
+1. *Linear part exact.*  For :math:`z = [x, v]`, :math:`\dot z = A z + B w(t)`,
+   :math:`w = T u - F_h(t)`, and a forcing that is a polynomial in :math:`\tau = t/\delta` over
+   a (sub-)step :math:`\delta`, :math:`w = w_0 - c_1\tau - c_2\tau^2`,
+
+   .. math::  z(\delta) = z_{eq} + \Phi(\delta)\,(z_0 - z_{eq}) - G_1 c_1 - G_2 c_2,
+              \qquad z_{eq} = [w_0/K,\ 0],
+
+   with :math:`\Phi = e^{A\delta}` and :math:`G_k = \int_0^\delta e^{A(\delta-s)} B
+   (s/\delta)^k ds`, taken from one 5x5 matrix exponential (augmented with the polynomial's
+   states) per sub-step size, cached as plain Python floats.  Writing it about the equilibrium
+   (instead of :math:`\Phi z_0 + G_0 w_0`) is the same map and makes rest a bit-exact fixed
+   point: once the deviation underflows, ``x`` stays constant, so nothing can chatter.  With
+   hysteresis off this is the whole step: exact for any ``h``, about a dozen float operations.
+
+2. *Dahl part exact in the x-domain.*  Along a monotone piece of the path (fixed ``s``) the
+   x-domain law is linear with constant coefficients, so over an increment :math:`\Delta x`
+
+   .. math::  p \leftarrow p + \Delta x\, \varphi_1(\Delta x A_s) f(p), \quad
+              A_s = \begin{bmatrix}0 & 1\\ -a_2 & -a_1 s\end{bmatrix},\quad
+              f(p) = \frac{dp}{dx},\quad \varphi_1(N) = \sum_k \frac{N^k}{(k+1)!},
+
+   summed by Horner with as many terms as :math:`\rho = |\Delta x|(a_1 + \sqrt{a_2})` needs for
+   1e-17 relative truncation (2-6 terms in practice; pieces with :math:`\rho > 0.5` are split).
+   ``s`` is the sign of the increment itself, never of a velocity, and a zero increment changes
+   nothing: the Dahl state cannot chatter or stall at rest.  The form has no division by
+   :math:`a_2` and no cancellation; it holds for any finite parameters.
+
+3. *Weak coupling, quadratic in time.*  :math:`F_h` is tiny against the spring force
+   (:math:`F_h/Kx \approx 7\cdot10^{-4}` at 20 um), so it is treated as a known forcing over
+   each internal sub-step :math:`\delta`: a quadratic in time through its values at
+   :math:`t = 0, \delta/2, \delta`.  Predictor: the motion with :math:`F_h` frozen gives the node
+   positions, and :math:`F_h` at them is its second-order Taylor expansion in x along the branch
+   (:math:`dF_h/dx = b_1 p_2 + b_0 s f_2`, :math:`d^2F_h/dx^2 = b_1 f_2 + \dots`, from the law
+   itself).  Corrector: the exact linear map with the quadratic forcing gives the node positions
+   and the end state, and the Dahl state is advanced exactly along the node path
+   :math:`x_0 \to x_{\delta/2} \to x_\delta` of that corrected motion (so p stays consistent
+   with x; no drift).  The node-value error of the predictor only enters at order
+   :math:`(F'_h/K)^1` times the motion, i.e. 1e-3 below the forcing correction itself.
+
+   Accuracy.  The interpolation error of :math:`F_h(t)` is :math:`O((\omega\delta)^3)` relative
+   to its variation over the sub-step and Simpson-like (zero mean for a cubic), and it acts on x
+   through the weak coupling :math:`\kappa = |dF_h/dx|/K`.  :math:`F_h(t)` stays :math:`C^2`
+   across velocity reversals when :math:`b_0 = 0` (:math:`\dot F_h = b_1 p_2 \dot x`), so the
+   order holds there too; a reversal between two nodes only loses the total-variation of the
+   excursion inside the sub-step, which enters at :math:`a_1\,\kappa` times that tiny excursion.
+   With :math:`b_0 \ne 0` the force jumps by :math:`2 b_0 p_2` at each reversal and the scheme
+   is only first order there.  That term is Coulomb-like friction of level :math:`b_0 p_2`:
+   at a turning point where the other forces :math:`|Tu - Kx - b_1 p_1| \le b_0 p_2` the
+   actuator sticks (v = 0, x held, :math:`F_h` the holding force) until a new input breaks it
+   loose; without this rule the sign flip at every reversal sustains a numerical chatter.
+   :math:`b_0 < 0` (anti-friction, no rest state) is rejected; a2, a1 >= 0 keep the loop
+   dissipative.
+
+   Sub-step size.  The local error is estimated as :math:`\kappa\, A\, (\omega\delta)^3` with
+   :math:`A` the amplitude of the free motion about the current equilibrium
+   (:math:`\sqrt{(x-x_{eq})^2 + (v/\omega)^2}`), and the largest dyadic sub-step
+   :math:`\delta = h/2^j` with estimate below ``RTOL`` times the response scale is taken, never
+   finer than :math:`\delta_{min} \approx` ``OMEGA_DELTA_MIN`` :math:`/\omega`.  Fine sub-steps
+   are thus used during transients only; once the motion has decayed (``A`` -> 0) one sub-step
+   covers the whole communication step, whatever ``h``.  Dyadic sizes keep the cache small and
+   the sub-step ends exactly on the communication point.
+
+The scheme was checked against ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10) on random
+piecewise-constant inputs at communication steps from 1e-4 to 0.1 s (``tests/test_plant_core.py``).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+__all__ = ["PAPER_PARAMETERS", "PiezoPlant", "dynamics", "output", "check_parameters"]
+
+#: The paper's parameters: eq. 31 (M, D, K, T) and eq. 26-28 (Dahl).
+PAPER_PARAMETERS: Dict[str, float] = {
+    "M": 0.1828,
+    "D": 190.154,
+    "K": 119206.85,
+    "T": 0.0336,
+    "a1": 115.732,
+    "a2": 1098859.58,
+    "b1": 0.281 * 1098859.58,
+    "b0": 0.0,
+    "u_p": 30.0,
+}
+
+#: Local error target of the coupling, relative to the response scale, per sub-step.
+RTOL = 1e-8
+#: Finest sub-step: omega * delta_min <= this (omega = largest pole modulus).
+OMEGA_DELTA_MIN = 0.6
+#: Dahl increments with rho = |dx| (a1 + sqrt(a2)) above this are split into pieces.
+_RHO_MAX = 0.5
+#: Relative truncation of the phi_1 series.
+_SERIES_TOL = 1e-17
+#: Step sizes kept in the cache before it is cleared (variable-step masters).
+_CACHE_MAX = 64
+
+
+def _series_table() -> Tuple[Tuple[float, int], ...]:
+    """(rho limit, number of terms) so that rho^(m+1)/(m+2)! <= _SERIES_TOL."""
+    table = []
+    for m in range(1, 40):
+        limit = (_SERIES_TOL * math.factorial(m + 2)) ** (1.0 / (m + 1))
+        table.append((limit, m))
+        if limit >= _RHO_MAX:
+            break
+    return tuple(table)
+
+
+_SERIES = _series_table()
+_RECIP = (0.0,) + tuple(1.0 / k for k in range(1, 64))  # _RECIP[k] = 1/k (k >= 1)
+
+
+def check_parameters(params: Mapping[str, float]) -> None:
+    """Raise ``ValueError`` naming the parameter and its value if it cannot be used."""
+    for name in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p"):
+        value = params[name]
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"parameter '{name}' = {value!r} is invalid: must be finite")
+    rules = (("M", lambda v: v > 0, "must be > 0"), ("K", lambda v: v > 0, "must be > 0"),
+             ("D", lambda v: v >= 0, "must be >= 0"), ("a1", lambda v: v >= 0, "must be >= 0"),
+             ("a2", lambda v: v >= 0, "must be >= 0"), ("b0", lambda v: v >= 0, "must be >= 0"))
+    for name, rule, reason in rules:
+        if not rule(params[name]):
+            raise ValueError(f"parameter '{name}' = {params[name]!r} is invalid: {reason}")
+
+
+def _sgn(v: float) -> float:
+    return 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
+
+
+def dynamics(t: float, X, u, params: Optional[Mapping[str, Any]] = None) -> np.ndarray:
+    """Right-hand side of eq. 29-30, python-control's nonlinear signature.
+
+    ``X = [x, v, p1, p2]``, ``u`` the voltage (scalar or 1-element array), ``params`` any of the
+    :data:`PAPER_PARAMETERS` keys and ``hysteresis`` (default True).  ``sgn(0) = 0``, as in the
+    paper's equations; use it with ``control.nlsys(dynamics, output, states=4, inputs=1,
+    outputs=1)``.
+    """
+    p = dict(PAPER_PARAMETERS)
+    hysteresis = True
+    if params:
+        p.update({k: v for k, v in params.items() if k != "hysteresis"})
+        hysteresis = bool(params.get("hysteresis", True))
+    x, v, p1, p2 = (float(X[0]), float(X[1]), float(X[2]), float(X[3]))
+    u = float(np.asarray(u, dtype=float).reshape(-1)[0])
+    s = _sgn(v)
+    F_h = (p["b1"] * p1 + p["b0"] * p2 * s) if hysteresis else 0.0
+    a = (p["T"] * u - F_h - p["D"] * v - p["K"] * x) / p["M"]
+    if hysteresis:
+        dp1 = p2 * v
+        dp2 = -p["a2"] * p1 * v - p["a1"] * p2 * s * v + p["u_p"] * v
+    else:
+        dp1 = dp2 = 0.0
+    return np.array([v, a, dp1, dp2])
+
+
+def output(t: float, X, u, params: Optional[Mapping[str, Any]] = None) -> np.ndarray:
+    """Output of eq. 29: the displacement x."""
+    return np.array([float(X[0])])
+
+
+def _dahl(p1: float, p2: float, dx: float, a1: float, a2: float, up: float,
+          rho_per_m: float) -> Tuple[float, float]:
+    """Advance the Dahl state exactly along a monotone increment ``dx`` (x-domain law)."""
+    if dx == 0.0:
+        return p1, p2
+    adx = dx if dx > 0.0 else -dx
+    rho = adx * rho_per_m
+    pieces = 1
+    if rho > _RHO_MAX:
+        pieces = int(math.ceil(rho / _RHO_MAX))
+        dx /= pieces
+        adx /= pieces
+        rho /= pieces
+    for limit, m in _SERIES:
+        if rho <= limit:
+            break
+    e = a2 * dx
+    g = a1 * adx
+    sa1 = a1 if dx > 0.0 else -a1
+    recip = _RECIP
+    for _ in range(pieces):
+        f1 = p2
+        f2 = up - a2 * p1 - sa1 * p2
+        y1 = f1
+        y2 = f2
+        for k in range(m + 1, 1, -1):
+            r = recip[k]
+            y1, y2 = f1 + dx * y2 * r, f2 - (e * y1 + g * y2) * r
+        p1 += dx * y1
+        p2 += dx * y2
+    return p1, p2
+
+
+def _turning_point(x0: float, x1: float, m0: float, m1: float) -> float:
+    """Extremum of the cubic Hermite interpolant through (x0, slope m0), (x1, slope m1).
+
+    Slopes are per unit of the normalized time (velocity times interval length) and of opposite
+    signs, so the derivative has exactly one root in (0, 1).
+    """
+    dx = x1 - x0
+    a = 3.0 * (m0 + m1) - 6.0 * dx
+    b = 6.0 * dx - 4.0 * m0 - 2.0 * m1
+    c = m0
+    if a == 0.0:
+        tau = -c / b
+    else:
+        disc = b * b - 4.0 * a * c
+        q = -0.5 * (b + math.copysign(math.sqrt(disc if disc > 0.0 else 0.0), b))
+        tau = c / q if q != 0.0 else 0.5
+        if not 0.0 <= tau <= 1.0:
+            tau = q / a
+    if not 0.0 <= tau <= 1.0:
+        tau = 0.5
+    t2 = tau * tau
+    t3 = t2 * tau
+    xt = ((2.0 * t3 - 3.0 * t2 + 1.0) * x0 + (t3 - 2.0 * t2 + tau) * m0
+          + (3.0 * t2 - 2.0 * t3) * x1 + (t3 - t2) * m1)
+    # the extremum lies beyond both ends, on the side the motion started towards
+    if m0 > 0.0:
+        return max(xt, x0, x1)
+    return min(xt, x0, x1)
+
+
+class PiezoPlant:
+    """The piezo actuator of eq. 22-25: ``step(u, h)`` advances it by a held-input interval.
+
+    Parameters are keyword arguments with the names of :data:`PAPER_PARAMETERS` (paper defaults),
+    ``hysteresis`` (``F_h = 0`` when False) and the initial conditions ``x0`` [m], ``v0`` [m/s]
+    (Dahl state initially zero, direction undefined: ``sgn = 0`` until the first motion).
+
+    >>> plant = PiezoPlant()
+    >>> for n in range(200):
+    ...     plant.step(75.0, 1e-3)
+    >>> round(plant.x * 1e6, 1)   # um
+    21.1
+    """
+
+    def __init__(self, *, hysteresis: bool = True, x0: float = 0.0, v0: float = 0.0,
+                 **params: float):
+        unknown = set(params) - set(PAPER_PARAMETERS)
+        if unknown:
+            raise TypeError(f"unknown plant parameter(s): {', '.join(sorted(unknown))}")
+        p = dict(PAPER_PARAMETERS)
+        p.update({k: float(v) for k, v in params.items()})
+        check_parameters(p)
+        for name, value in (("x0", x0), ("v0", v0)):
+            if not math.isfinite(value):
+                raise ValueError(f"initial condition '{name}' = {value!r} is invalid: must be finite")
+        self.params: Dict[str, float] = p
+        self.hysteresis = bool(hysteresis)
+        M, D, K = p["M"], p["D"], p["K"]
+        self._A = np.array([[0.0, 1.0], [-K / M, -D / M]])
+        self._B = np.array([0.0, 1.0 / M])
+        # largest pole modulus: it sets the finest sub-step
+        disc = (D / M) ** 2 - 4.0 * K / M
+        self.omega = math.sqrt(K / M) if disc <= 0 else 0.5 * (D / M + math.sqrt(disc))
+        self._coef = (p["T"], p["K"], p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"],
+                      p["a1"] + math.sqrt(p["a2"]), self.omega, 1.0 / self.omega)
+        self._cache: Dict[float, Any] = {}
+        self._x = float(x0)
+        self._v = float(v0)
+        self._p1 = 0.0
+        self._p2 = 0.0
+        self._s = 0.0
+        self._stuck = 0.0  # 1.0 while held by the b0 (Coulomb-like) term, see the docstring
+        self.u = 0.0
+        self.substeps = 0  # internal sub-steps taken so far (diagnostics)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def x(self) -> float:
+        """Displacement [m]."""
+        return self._x
+
+    @property
+    def v(self) -> float:
+        """Velocity [m/s]."""
+        return self._v
+
+    @property
+    def p1(self) -> float:
+        return self._p1
+
+    @property
+    def p2(self) -> float:
+        return self._p2
+
+    @property
+    def F_h(self) -> float:
+        """Hysteresis force [N] (``sgn`` is the direction of the last motion)."""
+        if not self.hysteresis:
+            return 0.0
+        p = self.params
+        if self._stuck:
+            # static: whatever holds the rest position, within b1 p1 +/- b0 p2
+            return p["T"] * self.u - p["K"] * self._x
+        return p["b1"] * self._p1 + p["b0"] * self._p2 * self._s
+
+    def get_state(self) -> List[float]:
+        """``[x, v, p1, p2, s, stuck, u]`` as plain floats (JSON-able, bit-exact).
+
+        ``s`` is the direction of the last motion (0 before any), ``stuck`` is 1.0 while the
+        b0 term holds the actuator at rest (never with b0 = 0), ``u`` the last held input.
+        """
+        return [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self.u]
+
+    def set_state(self, state: Sequence[float]) -> None:
+        if len(state) != 7:
+            raise ValueError(f"plant state must have 7 entries, got {len(state)}")
+        values = [float(s) for s in state]
+        if not all(math.isfinite(s) for s in values):
+            raise ValueError(f"plant state {state!r} is invalid: must be finite")
+        self._x, self._v, self._p1, self._p2, self._s, self._stuck, self.u = values
+
+    # ------------------------------------------------------------------ discretization
+    def _maps(self, delta: float) -> Tuple[float, ...]:
+        """(Phi11, Phi12, Phi21, Phi22, G1x, G1v, G2x, G2v) for a sub-step ``delta``."""
+        from scipy.linalg import expm
+
+        N = np.zeros((5, 5))
+        N[0:2, 0:2] = self._A * delta
+        N[0:2, 2] = self._B * delta
+        N[2, 3] = 1.0
+        N[3, 4] = 1.0
+        E = expm(N)
+        # input a0 + a1 r + a2 r^2/2 (r = t/delta) enters through columns 2, 3, 4
+        return (float(E[0, 0]), float(E[0, 1]), float(E[1, 0]), float(E[1, 1]),
+                float(E[0, 3]), float(E[1, 3]), float(2.0 * E[0, 4]), float(2.0 * E[1, 4]))
+
+    def _level(self, delta: float) -> Tuple[float, ...]:
+        """Coefficients of one sub-step size: the end map and the x-row of the mid map."""
+        e = self._maps(delta)
+        m = self._maps(0.5 * delta)
+        w = self.omega * delta
+        # mid node: polynomial in t/delta = (t/(delta/2))/2 -> G1/2, G2/4
+        return e + (m[0], m[1], m[2], m[3], 0.5 * m[4], 0.5 * m[5], 0.25 * m[6], 0.25 * m[7],
+                    w * w * w, delta)
+
+    def _plan(self, h: float):
+        plan = self._cache.get(h)
+        if plan is None:
+            if len(self._cache) >= _CACHE_MAX:
+                self._cache.clear()
+            J = 0
+            if self.hysteresis:
+                J = max(0, int(math.ceil(math.log2(h * self.omega / OMEGA_DELTA_MIN))))
+                J = min(J, 40)
+            if self.hysteresis:
+                levels = [self._level(h / (1 << j)) for j in range(J + 1)]
+            else:
+                e = self._maps(h)
+                levels = [e[:4]]
+            plan = [h, J, levels]
+            self._cache[h] = plan
+        return plan
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, u: float, h: float) -> None:
+        """Advance by ``h`` [s] with the voltage ``u`` [V] held constant."""
+        if not (h > 0.0 and h < math.inf):
+            raise ValueError(f"step size h = {h!r} s is invalid: must be > 0 and finite")
+        if not (-math.inf < u < math.inf):
+            raise ValueError(f"input u = {u!r} V is invalid: must be finite")
+        self.u = u
+        plan = self._cache.get(h) or self._plan(h)
+        T, K = self._coef[0], self._coef[1]
+        if not self.hysteresis:
+            P11, P12, P21, P22 = plan[2][0]
+            xe = T * u / K
+            dx = self._x - xe
+            v = self._v
+            self._x = xe + P11 * dx + P12 * v
+            self._v = P21 * dx + P22 * v
+            self.substeps += 1
+            return
+        self._step_hysteresis(u, plan)
+
+    def _step_hysteresis(self, u: float, plan) -> None:
+        T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
+        h, J, levels = plan
+        x, v, p1, p2, s = self._x, self._v, self._p1, self._p2, self._s
+        Tu = T * u
+        if self._stuck:
+            # at rest, held by the b0 term: does the new input break it loose?
+            R = Tu - K * x - b1 * p1
+            fc = b0 * p2
+            if -fc <= R <= fc:
+                self.substeps += 1
+                return
+            self._stuck = 0.0
+            s = 1.0 if R > 0 else -1.0
+        invK = 1.0 / K
+        ab0 = b0 if b0 >= 0 else -b0
+        ab1 = b1 if b1 >= 0 else -b1
+        aup = up if up >= 0 else -up
+        total = 1 << J
+        pos = 0  # position in units of the finest sub-step
+        j = J
+        n = 0
+        tol = RTOL
+        stuck = False
+        while pos < total:
+            F0 = b1 * p1 + b0 * p2 * s
+            w0 = Tu - F0
+            xe = w0 * invK
+            dx0 = x - xe
+            vw = v * inv_omega
+            A = math.sqrt(dx0 * dx0 + vw * vw)
+            # coupling strength |dF_h/dx| / K over a motion of amplitude A
+            f2b = aup + (a2 * p1 if p1 >= 0 else -a2 * p1) + a1 * (p2 if p2 >= 0 else -p2)
+            kappa = (ab1 * ((p2 if p2 >= 0 else -p2) + f2b * A) + ab0 * f2b) * invK
+            scale = A
+            ax = x if x >= 0 else -x
+            if ax > scale:
+                scale = ax
+            axe = xe if xe >= 0 else -xe
+            if axe > scale:
+                scale = axe
+            budget = tol * scale
+            errA = kappa * A
+            # coarsest dyadic level allowed by the error estimate and by the alignment
+            j = J
+            if pos:
+                align = J - ((pos & -pos).bit_length() - 1)  # coarsest level pos lies on
+            else:
+                align = 0
+            while j > align and errA * levels[j - 1][16] <= budget:
+                j -= 1
+            lev = levels[j]
+            (P11, P12, P21, P22, G1x, G1v, G2x, G2v,
+             Q11, Q12, Q21, Q22, H1x, H1v, H2x, H2v, _, delta) = lev
+            # predictor: F_h frozen, node positions, F_h by its Taylor expansion in x
+            xm = xe + Q11 * dx0 + Q12 * v
+            xn = xe + P11 * dx0 + P12 * v
+            sp = 1.0 if xn >= x else -1.0
+            f2 = up - a2 * p1 - sp * a1 * p2
+            k1 = b1 * p2 + b0 * sp * f2
+            k2 = 0.5 * (b1 * f2 + b0 * sp * (-a2 * p2 - sp * a1 * f2))
+            d = xm - x
+            Fm = F0 + d * (k1 + k2 * d)
+            d = xn - x
+            Fn = F0 + d * (k1 + k2 * d)
+            # corrector: quadratic F_h through the nodes, exact linear map
+            c1 = 4.0 * Fm - 3.0 * F0 - Fn
+            c2 = 2.0 * (F0 + Fn) - 4.0 * Fm
+            xm = xe + Q11 * dx0 + Q12 * v - H1x * c1 - H2x * c2
+            vm = Q21 * dx0 + Q22 * v - H1v * c1 - H2v * c2
+            xn = xe + P11 * dx0 + P12 * v - G1x * c1 - G2x * c2
+            vn = P21 * dx0 + P22 * v - G1v * c1 - G2v * c2
+            # Dahl state along the corrected node path, through the turning points
+            half = 0.5 * delta
+            xa = x
+            for xb, va, vb in ((xm, v, vm), (xn, vm, vn)):
+                if va * vb < 0.0:
+                    xt = _turning_point(xa, xb, va * half, vb * half)
+                    d = xt - xa
+                    if d != 0.0:
+                        p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
+                        s = 1.0 if d > 0 else -1.0
+                    xa = xt
+                    if b0 != 0.0:
+                        fc = b0 * p2
+                        R = Tu - K * xt - b1 * p1
+                        if -fc <= R <= fc:  # Coulomb-like b0 term holds it: stick
+                            stuck = True
+                            break
+                d = xb - xa
+                if d != 0.0:
+                    p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
+                    s = 1.0 if d > 0 else -1.0
+                xa = xb
+            if stuck:
+                x = xa
+                v = 0.0
+                n += 1
+                self._stuck = 1.0
+                break
+            v = vn
+            x = xn
+            pos += 1 << (J - j)
+            n += 1
+        self._x, self._v, self._p1, self._p2, self._s = x, v, p1, p2, s
+        self.substeps += n

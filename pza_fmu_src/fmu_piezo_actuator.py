@@ -1,0 +1,73 @@
+"""FMU ``PiezoActuator``: the piezo actuator of eq. 22-25 (mass-spring-damper + Dahl hysteresis).
+
+``M x'' + D x' + K x = T u - F_h``, Dahl state ``dp1/dx = p2``, ``dp2/dx = -a2 p1 - a1 sgn(dx) p2
++ u_p``, ``F_h = b1 p1 + b0 p2 sgn(dx)``; the voltage ``u`` is held over each communication step.
+The numerics (exact linear part, x-domain Dahl, adaptive internal sub-steps; correct at any
+communication step) are in :mod:`pza_fmu_src.core.plant`.  No output depends directly on ``u``.
+"""
+from pza_fmu_src.core.plant import PAPER_PARAMETERS as P, PiezoPlant
+from pza_fmu_src.slave import PzaSlave, Var, finite, nonnegative, positive
+
+_PLANT_PARAMETERS = ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")
+
+
+class PiezoActuator(PzaSlave):
+    description = ("Piezo actuator M x'' + D x' + K x = T u - F_h with Dahl hysteresis F_h "
+                   "(paper eq. 22-31); input held over each communication step")
+    variables = (
+        Var.input("u", 0.0, "V", "input voltage (held constant over each communication step)"),
+        Var.output("x", "m", "displacement", getter="output_x"),
+        Var.output("v", "m/s", "velocity dx/dt", getter="output_v"),
+        Var.output("F_h", "N", "Dahl hysteresis force b1 p1 + b0 p2 sgn(dx) (0 with hysteresis "
+                   "off)", getter="output_F_h"),
+        Var.parameter("M", P["M"], "kg", "moving mass (eq. 22, 31)", min=0.0, checks=(positive,)),
+        Var.parameter("D", P["D"], "N.s/m", "damping coefficient (eq. 22, 31)", min=0.0,
+                      checks=(nonnegative,)),
+        Var.parameter("K", P["K"], "N/m", "stiffness (eq. 22, 31)", min=0.0, checks=(positive,)),
+        Var.parameter("T", P["T"], "N/V", "piezoelectric coefficient, force per volt (eq. 22, 31)",
+                      checks=(finite,)),
+        Var.parameter("a1", P["a1"], "1/m", "Dahl coefficient of p2 |dx| (eq. 25-27; >= 0)",
+                      min=0.0, checks=(nonnegative,)),
+        Var.parameter("a2", P["a2"], "1/m2", "Dahl coefficient of p1 dx (eq. 25, 26, 28; >= 0)",
+                      min=0.0, checks=(nonnegative,)),
+        Var.parameter("b1", P["b1"], "N/m2", "hysteresis force per unit p1 (eq. 25; paper: "
+                      "G_dc * a2 = 0.281 * a2)", checks=(finite,)),
+        Var.parameter("b0", P["b0"], "N/m", "hysteresis force per unit p2 sgn(dx) (eq. 25; "
+                      "paper: initial slope S_0 = 0; >= 0)", min=0.0, checks=(nonnegative,)),
+        Var.parameter("u_p", P["u_p"], "1", "Dahl input gain of dx (eq. 23, 25)", checks=(finite,)),
+        Var.parameter("hysteresis", True, None, "Dahl hysteresis force on (false: F_h = 0, the "
+                      "linear plant T/(M s^2 + D s + K) of eq. 31)", type="Boolean"),
+        Var.parameter("x0", 0.0, "m", "initial displacement", checks=(finite,)),
+        Var.parameter("v0", 0.0, "m/s", "initial velocity", checks=(finite,)),
+    )
+
+    def __init__(self, **kwargs):
+        self._core = None
+        super().__init__(**kwargs)
+
+    # outputs: the initial conditions until the core exists
+    def output_x(self) -> float:
+        return self._core.x if self._core is not None else float(self.x0)
+
+    def output_v(self) -> float:
+        return self._core.v if self._core is not None else float(self.v0)
+
+    def output_F_h(self) -> float:
+        return self._core.F_h if self._core is not None else 0.0
+
+    def setup(self) -> None:
+        params = {name: float(getattr(self, name)) for name in _PLANT_PARAMETERS}
+        try:
+            self._core = PiezoPlant(hysteresis=bool(self.hysteresis), x0=float(self.x0),
+                                    v0=float(self.v0), **params)
+        except ValueError as exc:  # a rule of the core the variable checks did not catch
+            self.fail(str(exc))
+
+    def step(self, t: float, h: float) -> None:
+        self._core.step(self.u, h)
+
+    def get_state(self):
+        return {"plant": self._core.get_state()}
+
+    def set_state(self, state) -> None:
+        self._core.set_state(state["plant"])
