@@ -180,6 +180,7 @@ class PzaSlave(Fmi2Slave):
         self.modelName = type(self).__name__
         self._specs: Dict[str, Var] = {}
         self._ready = False  # set when initialization mode has been left
+        self._stale = True  # the core does not reflect the parameters yet (before _ready)
         self.time = 0.0
         for var in self.variables:
             self._specs[var.name] = var
@@ -245,6 +246,8 @@ class PzaSlave(Fmi2Slave):
                 self._configure()
             else:
                 setattr(self, var.name, value)
+                if var.causality == "parameter":
+                    self._stale = True
         return setter
 
     def check_parameters(self) -> None:
@@ -266,7 +269,27 @@ class PzaSlave(Fmi2Slave):
 
     def exit_initialization_mode(self):
         self._configure()
+        self._stale = False
         self._ready = True
+
+    def _fresh(self) -> None:
+        """Before initialization is done, build the core on demand so that outputs can be read
+        in initialization mode (FMI 2.0 allows it; masters propagate initial outputs)."""
+        if self._stale and not self._ready:
+            self._configure()
+            self._stale = False
+
+    def get_real(self, vrs):
+        self._fresh()
+        return super().get_real(vrs)
+
+    def get_integer(self, vrs):
+        self._fresh()
+        return super().get_integer(vrs)
+
+    def get_boolean(self, vrs):
+        self._fresh()
+        return super().get_boolean(vrs)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if not (math.isfinite(step_size) and step_size > 0.0):
