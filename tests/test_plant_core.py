@@ -222,7 +222,6 @@ def test_step_sizes_can_change_between_steps():
 def test_initial_conditions_free_response():
     plant = PiezoPlant(hysteresis=False, x0=1e-5, v0=-2e-3)
     assert (plant.x, plant.v) == (1e-5, -2e-3)
-    sys = control.ss(control.tf([T], [M, D, K]))
     # free response of x'' = -(D x' + K x)/M, from python-control's initial_response
     ss = control.ss([[0, 1], [-K / M, -D / M]], [[0], [T / M]], [[1, 0]], [[0]])
     t = np.arange(0, 51) * 1e-3
@@ -232,7 +231,6 @@ def test_initial_conditions_free_response():
         plant.step(0.0, 1e-3)
         xs.append(plant.x)
     assert np.max(np.abs(np.array(xs) - ref)) <= 1e-9 * 1e-5
-    del sys
 
 
 @pytest.mark.parametrize("X,u,b0", [([1e-5, 3e-3, 1e-9, 2e-4], 40.0, 0.0),
