@@ -1,0 +1,435 @@
+"""Design functions and numerical cores of the pza-cosim controllers (paper sections 2-3).
+
+The plant model the controllers are designed for is eq. 9/10,
+
+.. math::
+
+    \\tilde G_{PZA}(s) = \\frac{k}{\\tau_p s^2 + \\tau_s s + 1},
+    \\qquad \\tau_p = \\tau_1 \\tau_2, \\; \\tau_s = \\tau_1 + \\tau_2 ,
+
+(``tau_prod`` and ``tau_sum``: the paper's tau1, tau2 are complex, their product and sum real).
+
+Cores (no FMI; every one is exact for any communication step, its inputs held over the step):
+
+* :class:`PIDCore` -- ``u = Kp e + Ki/s e + Kd s/(Tf s + 1) e + Kdd s^2/(Tf s + 1)^2 e``,
+  ``e = r - y``, optional output limits with anti-windup by conditional integration;
+* :class:`MIMCCore` -- the modified IMC of eq. 6/8 (``design_delay`` = 0) or eq. 19
+  (``design_delay`` > 0, first-order Pade eq. 12) realized as a :class:`PIDCore`;
+* :class:`IMCCore` -- classical IMC of Fig. 1 (inverse controller and internal model), one
+  state space with inputs ``(r, y)`` and outputs ``(u, y_model)``;
+* :class:`SmithPredictorCore` -- Fig. 6c / eq. 20-21: delay-free M-IMC as primary controller,
+  delay-free internal model and its exactly delayed copy.
+
+Every core has ``output(r, y)`` (outputs from the current inputs, no change of state),
+``step(r, y, h)`` (advance by ``h`` with the inputs held) and ``get_state``/``set_state``
+(JSON-able).  A parameter that cannot be used raises :class:`ValueError` whose message names
+the parameter and its value (the FMUs pass it on to their host).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from operator import mul
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .lti import LTI, Realization
+
+__all__ = ["mimc_gains", "pid_realization", "imc_realization", "PIDCore", "MIMCCore",
+           "IMCCore", "SmithPredictorCore", "NO_LIMIT"]
+
+#: u_min/u_max at or beyond this magnitude mean "no limit" (FMI start values must be finite)
+NO_LIMIT = 1e30
+
+_GRID = 4294967296.0  # 2**32: piece lengths of the delayed model are multiples of h / 2**32
+
+
+def _bad(name: str, value, unit: str, reason: str) -> ValueError:
+    unit = f" {unit}" if unit else ""
+    return ValueError(f"parameter '{name}' = {value!r}{unit} is invalid: {reason}")
+
+
+def _finite(**values) -> None:
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise _bad(name, value, "", "must be finite")
+
+
+def _check_model(k: float, tau_prod: float, tau_sum: float, *, internal: bool) -> None:
+    """Rules on the plant model (eq. 10).  ``internal``: the model is simulated inside."""
+    _finite(k=k, tau_prod=tau_prod, tau_sum=tau_sum)
+    if k == 0.0:
+        raise _bad("k", k, "m/V", "must be nonzero (the model is inverted)")
+    if tau_prod < 0.0:
+        raise _bad("tau_prod", tau_prod, "s2", "must be >= 0")
+    if internal and not tau_sum > 0.0:
+        raise _bad("tau_sum", tau_sum, "s", "must be > 0: the internal model "
+                   "k/(tau_prod s^2 + tau_sum s + 1) must be a stable lag")
+    if tau_sum < 0.0:
+        raise _bad("tau_sum", tau_sum, "s", "must be >= 0")
+
+
+def _check_alpha(alpha: float) -> None:
+    _finite(alpha=alpha)
+    if not alpha > 0.0:
+        raise _bad("alpha", alpha, "s", "must be > 0 (IMC filter time constant)")
+
+
+# ----------------------------------------------------------------------------------- design
+def mimc_gains(k: float, tau_prod: float, tau_sum: float, alpha: float,
+               design_delay: float = 0.0) -> Dict[str, float]:
+    """PID gains of the modified IMC controller, eq. 6/8 and eq. 19.
+
+    With ``dT = design_delay`` (first-order Pade approximation eq. 12 of the delay),
+
+    .. math::
+
+        G_{M-IMC}(s) = \\frac{(0.5\\,dT\\,s + 1)(\\tau_p s^2 + \\tau_s s + 1)}{k(\\alpha + 0.5\\,dT)s}
+                     = K_p + \\frac{K_i}{s} + K_d s + K_{dd} s^2
+
+    with ``K' = k (alpha + 0.5 dT)``:  ``Kp = (tau_s + 0.5 dT)/K'``, ``Ki = 1/K'``,
+    ``Kd = (tau_p + 0.5 dT tau_s)/K'``, ``Kdd = 0.5 dT tau_p/K'``.  ``dT = 0`` is eq. 8:
+    ``Kp = tau_s/(k alpha)``, ``Ki = 1/(k alpha)``, ``Kd = tau_p/(k alpha)``, ``Kdd = 0``.
+    """
+    _check_model(k, tau_prod, tau_sum, internal=False)
+    _check_alpha(alpha)
+    _finite(design_delay=design_delay)
+    if design_delay < 0.0:
+        raise _bad("design_delay", design_delay, "s", "must be >= 0")
+    half = 0.5 * design_delay
+    kk = k * (alpha + half)
+    return {"Kp": (tau_sum + half) / kk, "Ki": 1.0 / kk,
+            "Kd": (tau_prod + half * tau_sum) / kk, "Kdd": half * tau_prod / kk}
+
+
+def pid_realization(Kp: float, Ki: float, Kd: float, Tf: float, Kdd: float = 0.0) -> Realization:
+    """State space of ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2``.
+
+    Inputs ``(w_i, e)``: ``w_i`` drives the integrator (``e`` normally, 0 while anti-windup
+    holds it), ``e`` everything else.  With ``L = 1/(Tf s + 1)`` and ``s L = (1 - L)/Tf`` the
+    states are the integral ``x_i`` of ``w_i``, ``x_1 = L e`` and ``x_2 = L^2 e``:
+
+    .. math::
+
+        u = K_i x_i + K_p e + \\frac{K_d}{T_f}(e - x_1) + \\frac{K_{dd}}{T_f^2}(e - 2 x_1 + x_2)
+
+    Blocks whose gain is zero get no state.  ``Tf`` must be > 0 when ``Kd`` or ``Kdd`` is
+    nonzero (an ideal derivative is not proper).
+    """
+    _finite(Kp=Kp, Ki=Ki, Kd=Kd, Tf=Tf, Kdd=Kdd)
+    if Tf < 0.0:
+        raise _bad("Tf", Tf, "s", "must be >= 0")
+    if Tf == 0.0 and (Kd != 0.0 or Kdd != 0.0):
+        raise _bad("Tf", Tf, "s", f"must be > 0 when Kd = {Kd!r} (or Kdd = {Kdd!r}) is "
+                   "nonzero: an unfiltered derivative is improper")
+    d = Kp
+    names = []
+    if Ki != 0.0:
+        names.append("i")
+    if Kd != 0.0 or Kdd != 0.0:
+        names.append("l1")
+    if Kdd != 0.0:
+        names.append("l2")
+    n = len(names)
+    A = np.zeros((n, n))
+    B = np.zeros((n, 2))
+    C = np.zeros((1, n))
+    idx = {name: i for i, name in enumerate(names)}
+    if "i" in idx:
+        B[idx["i"], 0] = 1.0
+        C[0, idx["i"]] = Ki
+    if "l1" in idx:
+        j = idx["l1"]
+        A[j, j] = -1.0 / Tf
+        B[j, 1] = 1.0 / Tf
+        C[0, j] -= Kd / Tf
+        d += Kd / Tf
+    if "l2" in idx:
+        j, l1 = idx["l2"], idx["l1"]
+        A[j, j] = -1.0 / Tf
+        A[j, l1] = 1.0 / Tf
+        g = Kdd / (Tf * Tf)
+        C[0, l1] -= 2.0 * g
+        C[0, j] += g
+        d += g
+    return Realization(A, B, C, [[0.0, d]])
+
+
+def _poly(p: Sequence[float]) -> np.ndarray:
+    return np.trim_zeros(np.asarray(p, dtype=float), "f")
+
+
+def imc_realization(k: float, tau_prod: float, tau_sum: float, alpha: float,
+                    filter_order: int = 2) -> Realization:
+    """Classical IMC of Fig. 1 as one state space, inputs ``(r, y)``, outputs ``(u, y_model)``.
+
+    .. math::
+
+        G_{INV} = \\tilde G_{PZA}^{-1} G_f, \\quad G_f = \\frac{1}{(\\alpha s + 1)^n}, \\quad
+        u = G_{INV}\\,(r - y + y_{model}), \\quad y_{model} = \\tilde G_{PZA}\\, u .
+
+    ``n = filter_order`` must be at least the model's relative degree (2 when ``tau_prod`` > 0)
+    so that ``G_INV`` is proper; a smaller order is rejected (no hidden extra filter).  From
+    ``e = r - y`` the controller is ``u = G_INV/(1 - G_f) e``, which has an integrator: the
+    realization keeps the inverse controller's and the model's states (``n + 2``), exactly the
+    structure of Fig. 1, so ``y_model`` is available.
+    """
+    _check_model(k, tau_prod, tau_sum, internal=True)
+    _check_alpha(alpha)
+    if int(filter_order) != filter_order or filter_order < 1:
+        raise _bad("filter_order", filter_order, "", "must be an integer >= 1")
+    n = int(filter_order)
+    model_den = _poly([tau_prod, tau_sum, 1.0])
+    rel_degree = model_den.size - 1
+    if n < rel_degree:
+        raise _bad("filter_order", filter_order, "", f"must be >= {rel_degree}, the relative "
+                   f"degree of the model (tau_prod = {tau_prod!r} s2): with a smaller order "
+                   "G_INV = model^-1 / (alpha s + 1)^n is improper")
+    filt = np.array([1.0])
+    for _ in range(n):
+        filt = np.polymul(filt, [alpha, 1.0])
+    q = Realization.from_tf(model_den / k, filt)        # G_INV
+    m = Realization.from_tf([k], model_den)             # internal model
+    A1, B1, C1, D1 = q.A, q.B, q.C, float(q.D[0, 0])
+    A2, B2, C2, D2 = m.A, m.B, m.C, float(m.D[0, 0])
+    n1, n2 = q.n, m.n
+    g = 1.0 / (1.0 - D1 * D2)
+    # u = g (C1 x1 + D1 C2 x2 + D1 (r - y)),  y_model = C2 x2 + D2 u
+    Cu = g * np.hstack([C1, D1 * C2])
+    Du = g * D1 * np.array([[1.0, -1.0]])
+    Cym = np.hstack([np.zeros((1, n1)), C2]) + D2 * Cu
+    Dym = D2 * Du
+    # x1' = A1 x1 + B1 (r - y + y_model),  x2' = A2 x2 + B2 u
+    A = np.block([[A1, B1 @ C2], [np.zeros((n2, n1)), A2]])
+    Bu = np.vstack([B1 * D2, B2])
+    A = A + Bu @ Cu
+    B = np.vstack([B1 @ np.array([[1.0, -1.0]]), np.zeros((n2, 2))]) + Bu @ Du
+    return Realization(A, B, np.vstack([Cu, Cym]), np.vstack([Du, Dym]))
+
+
+# ----------------------------------------------------------------------------------- cores
+class PIDCore:
+    """PID controller with filtered derivative and optional limits (the PIDController FMU).
+
+    .. math::
+
+        u = \\mathrm{sat}\\Big(K_p e + \\frac{K_i}{s} e + \\frac{K_d s}{T_f s + 1} e
+            + \\frac{K_{dd} s^2}{(T_f s + 1)^2} e\\Big), \\qquad e = r - y
+
+    ``Tf`` is the time constant of the first-order filter on the derivative (> 0 whenever
+    ``Kd`` or ``Kdd`` is nonzero).  ``sat`` clamps to ``[u_min, u_max]``; values with magnitude
+    >= 1e30 mean no limit.
+
+    Anti-windup is *conditional integration* (clamping): over a communication step the
+    integrator is held when the unlimited output ``v`` at the step's start is beyond a limit and
+    the error would drive it further (``v > u_max`` and ``Ki e > 0``, or ``v < u_min`` and
+    ``Ki e < 0``).  It has no tuning parameter, keeps the controller linear while no limit is
+    active (then the core is exactly the linear transfer function, for any step), and never
+    lets the integral grow while the output is saturated.  ``anti_windup=False`` keeps the
+    integrator running (for comparison).
+    """
+
+    def __init__(self, Kp: float = 0.0, Ki: float = 0.0, Kd: float = 0.0, Tf: float = 1e-4,
+                 u_min: float = -NO_LIMIT, u_max: float = NO_LIMIT, Kdd: float = 0.0,
+                 anti_windup: bool = True):
+        _finite(u_min=u_min, u_max=u_max)
+        if u_min > u_max:
+            raise _bad("u_min", u_min, "V", f"must be <= u_max = {u_max!r} V")
+        self.gains = {"Kp": float(Kp), "Ki": float(Ki), "Kd": float(Kd), "Kdd": float(Kdd)}
+        self.Tf = float(Tf)
+        self.lti = LTI(pid_realization(Kp, Ki, Kd, Tf, Kdd))
+        self.u_min = float(u_min)
+        self.u_max = float(u_max)
+        self.limited = u_min > -NO_LIMIT or u_max < NO_LIMIT
+        self.anti_windup = bool(anti_windup)
+        self._Ki = float(Ki)
+
+    # unlimited output from e = r - y; the LTI's inputs are (w_i, e)
+    def _v(self, e: float) -> float:
+        return self.lti.output((e, e))[0]
+
+    def output_e(self, e: float) -> float:
+        v = self._v(e)
+        if self.limited:
+            return min(max(v, self.u_min), self.u_max)
+        return v
+
+    def output(self, r: float, y: float) -> float:
+        return self.output_e(r - y)
+
+    def step_e(self, e: float, h: float) -> None:
+        w = e
+        if self.limited and self.anti_windup and self._Ki != 0.0:
+            v = self._v(e)
+            ki_e = self._Ki * e
+            if (v > self.u_max and ki_e > 0.0) or (v < self.u_min and ki_e < 0.0):
+                w = 0.0
+        self.lti.advance((w, e), h)
+
+    def step(self, r: float, y: float, h: float) -> None:
+        self.step_e(r - y, h)
+
+    def get_state(self) -> Dict[str, List[float]]:
+        return {"x": self.lti.get_state()}
+
+    def set_state(self, state) -> None:
+        self.lti.set_state(state["x"])
+
+
+class MIMCCore(PIDCore):
+    """Modified IMC in PID form (the MIMCController FMU): eq. 6/8, or eq. 19 with Pade eq. 12.
+
+    ``u = Kp e + Ki/s e + Kd s/(Tf s + 1) e + Kdd s^2/(Tf s + 1)^2 e`` with the gains of
+    :func:`mimc_gains`; ``Tf`` makes it proper (the loop with the matched model is then
+    ``1/(alpha s)`` up to the fast ``Tf`` filter).
+
+    Caution for co-simulation: the output at a communication point, ``C x + D e`` with
+    ``D = Kp + Kd/Tf + Kdd/Tf^2``, is held by the plant over the whole step.  With
+    ``design_delay`` > 0 and ``Tf`` = 1e-4 s, ``k D`` is about 50, and the sampled loop with
+    the matched (delay-free) plant is unstable for steps >= 1 ms (spectral radius 12 at 1 ms,
+    57 at 10 ms); ``Tf`` = 1e-2 s keeps it stable at every step up to 0.5 s.  ``design_delay``
+    = 0 is stable at every step with ``Tf`` = 1e-4 s.
+    """
+
+    def __init__(self, k: float = 2.8186e-7, tau_prod: float = 1.5334e-6,
+                 tau_sum: float = 1.5951e-3, alpha: float = 2.0, design_delay: float = 0.0,
+                 Tf: float = 1e-4):
+        g = mimc_gains(k, tau_prod, tau_sum, alpha, design_delay)
+        super().__init__(g["Kp"], g["Ki"], g["Kd"], Tf, Kdd=g["Kdd"])
+
+
+class IMCCore:
+    """Classical IMC of Fig. 1 (the IMCController FMU); see :func:`imc_realization`."""
+
+    def __init__(self, k: float = 2.8186e-7, tau_prod: float = 1.5334e-6,
+                 tau_sum: float = 1.5951e-3, alpha: float = 2.0, filter_order: int = 2):
+        self.lti = LTI(imc_realization(k, tau_prod, tau_sum, alpha, filter_order))
+
+    def output(self, r: float, y: float) -> Tuple[float, float]:
+        """``(u, y_model)`` from the current inputs."""
+        u, ym = self.lti.output((r, y))
+        return u, ym
+
+    def step(self, r: float, y: float, h: float) -> None:
+        self.lti.advance((r, y), h)
+
+    def get_state(self) -> Dict[str, List[float]]:
+        return {"x": self.lti.get_state()}
+
+    def set_state(self, state) -> None:
+        self.lti.set_state(state["x"])
+
+
+class SmithPredictorCore:
+    """Smith predictor with M-IMC primary controller (Fig. 6c, eq. 20-21).
+
+    .. math::
+
+        y_{pred}(t) = y(t) + \\hat y(t) - \\hat y(t - T_m), \\qquad
+        u = C_{M-IMC}\\,(r - y_{pred}), \\qquad \\hat y = \\tilde G_{PZA}\\, u
+
+    with ``T_m = model_delay`` and ``C_M-IMC`` the delay-free modified IMC (eq. 8 gains, ``Tf``
+    derivative filter).  The model is driven by the controller output *as the plant receives
+    it*: the value ``u_k`` at each communication point, held over the step.  The delayed model
+    is the same model driven by that piecewise-constant signal shifted by ``T_m``: it is
+    integrated exactly over the pieces between the shifted breakpoints ``t_j + T_m``, which a
+    buffer of past ``(t_j, u_j)`` holds (at most ``T_m / h + 2`` entries).  So the delay is exact
+    for any step, fixed or variable, whether or not ``T_m`` is a multiple of it.  Before the
+    start time the model is at rest with ``u = 0``.  ``model_delay = 0`` is the plain M-IMC.
+
+    ``step`` takes the communication time ``t`` of the step's start (the master's, so the
+    buffer never accumulates rounding); without it the core keeps its own time.
+    """
+
+    def __init__(self, k: float = 2.8186e-7, tau_prod: float = 1.5334e-6,
+                 tau_sum: float = 1.5951e-3, alpha: float = 2.0, model_delay: float = 0.0,
+                 Tf: float = 1e-4, start_time: float = 0.0):
+        _check_model(k, tau_prod, tau_sum, internal=True)
+        _finite(model_delay=model_delay, start_time=start_time)
+        if model_delay < 0.0:
+            raise _bad("model_delay", model_delay, "s", "must be >= 0")
+        self.controller = MIMCCore(k, tau_prod, tau_sum, alpha, 0.0, Tf)
+        self.gains = self.controller.gains
+        model = Realization.from_tf([k], _poly([tau_prod, tau_sum, 1.0]))
+        self.model = LTI(model)
+        self.delayed = LTI(model)   # shares the realization and its discretization cache
+        self.model_delay = float(model_delay)
+        self.t = float(start_time)
+        self.buffer: deque = deque()  # (t_j, u_j): u_j applied from t_j on
+        self._c_model = [float(v) for v in model.C[0]]
+        if model.D[0, 0] != 0.0:  # pragma: no cover - excluded by tau_sum > 0
+            raise ValueError("the internal model must be strictly proper")
+        self._memo = None
+
+    def _yhat(self, x: List[float]) -> float:
+        return sum(map(mul, self._c_model, x))
+
+    def output(self, r: float, y: float) -> Tuple[float, float]:
+        """``(u, y_pred)`` from the current inputs (memoized until the next step)."""
+        memo = self._memo
+        if memo is not None and memo[0] == r and memo[1] == y:
+            return memo[2], memo[3]
+        y_pred = y + (self._yhat(self.model.x) - self._yhat(self.delayed.x))
+        u = self.controller.output_e(r - y_pred)
+        self._memo = (r, y, u, y_pred)
+        return u, y_pred
+
+    def step(self, r: float, y: float, h: float, t: Optional[float] = None) -> None:
+        t = self.t if t is None else float(t)
+        u, y_pred = self.output(r, y)
+        self._memo = None
+        self.controller.step_e(r - y_pred, h)
+        self.model.advance((u,), h)
+        if self.model_delay == 0.0:
+            self.delayed.x = list(self.model.x)
+        else:
+            self.buffer.append((t, u))
+            self._advance_delayed(t - self.model_delay, t + h - self.model_delay, h)
+        self.t = t + h
+
+    def _advance_delayed(self, a: float, end: float, h: float) -> None:
+        """Integrate the delayed model from ``a`` to ``end`` (delayed time) over the pieces.
+
+        Piece lengths are snapped to the grid ``h / 2**32``: breakpoints closer than that
+        merge, a whole step is exactly ``h``, and the lengths of a fixed-step run repeat
+        exactly, so their discretizations are found in the cache (the time error is below
+        1.2e-10 h per piece).
+        """
+        buf = self.buffer
+        scale = _GRID / h
+        g = h / _GRID
+        half = 0.5 * g
+        j = -1          # index of the entry active at a (-1: before the first one, u = 0)
+        nb = len(buf)
+        while j + 1 < nb and buf[j + 1][0] <= a + half:
+            j += 1
+        advance = self.delayed.advance
+        while True:
+            u = buf[j][1] if j >= 0 else 0.0
+            nxt = buf[j + 1][0] if j + 1 < nb else math.inf
+            if nxt >= end - half:
+                n = round((end - a) * scale)
+                if n > 0:
+                    advance((u,), n * g)
+                break
+            n = round((nxt - a) * scale)
+            if n > 0:
+                advance((u,), n * g)
+            a = nxt
+            j += 1
+        for _ in range(j):  # entries before the one active at ``end`` are no longer needed
+            buf.popleft()
+
+    def get_state(self) -> Dict:
+        return {"controller": self.controller.get_state(), "model": self.model.get_state(),
+                "delayed": self.delayed.get_state(), "buffer": [list(b) for b in self.buffer],
+                "t": self.t}
+
+    def set_state(self, state) -> None:
+        self.controller.set_state(state["controller"])
+        self.model.set_state(state["model"])
+        self.delayed.set_state(state["delayed"])
+        self.buffer = deque((float(t), float(u)) for t, u in state["buffer"])
+        self.t = float(state["t"])
+        self._memo = None

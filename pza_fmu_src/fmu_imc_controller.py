@@ -1,0 +1,87 @@
+"""FMU ``IMCController``: classical internal model control of Fig. 1 (eq. 1-2).
+
+    G_INV = model^-1 G_f,  G_f = 1/(alpha s + 1)^n,  model = k/(tau_prod s^2 + tau_sum s + 1)
+    u = G_INV (r - (y - y_model)),  y_model = model(u)
+
+Inverse controller and internal model are one state space (inputs r, y; outputs u, y_model),
+discretized exactly for any communication step.  ``u`` depends directly on ``r`` and ``y``;
+``y_model`` only on the state.  ``filter_order`` n defaults to 2, the model's relative degree
+and the smallest order that makes G_INV proper; a smaller order is rejected (no extra filter is
+added behind the user's back).  With a matched plant the loop is y/r = G_f.
+"""
+from pza_fmu_src.core.controllers import IMCCore
+from pza_fmu_src.slave import PzaSlave, Var, positive
+
+_nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
+
+
+class IMCController(PzaSlave):
+    description = ("Classical IMC (Fig. 1): G_INV = model^-1/(alpha s+1)^n with the internal "
+                   "model in parallel, one exact state space; filter_order n = 2 by default "
+                   "(the smallest that makes G_INV proper)")
+    variables = (
+        Var.input("r", 0.0, "m", "set point r"),
+        Var.input("y", 0.0, "m", "measured output y"),
+        Var.output("u", "V", "control voltage u = G_INV (r - y + y_model)", depends=("r", "y"),
+                   getter="output_u"),
+        Var.output("y_model", "m", "output of the internal model driven by u",
+                   getter="output_y_model"),
+        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(_nonzero,)),
+        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
+                      min=0.0),
+        Var.parameter("tau_sum", 1.5951e-3, "s", "tau1+tau2 of the plant model (eq. 9/10); > 0 "
+                      "(the internal model must be stable)", min=0.0, checks=(positive,)),
+        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
+                      checks=(positive,)),
+        Var.parameter("filter_order", 2, None, "order n of the IMC filter 1/(alpha s+1)^n; >= the "
+                      "model's relative degree (2), so that G_INV is proper", type="Integer",
+                      min=1),
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._core = None
+        self._key = None
+        self._preview = (None, None)
+
+    def _params(self):
+        return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order)
+
+    def _live(self):
+        if self._ready:
+            return self._core
+        params = self._params()
+        if self._preview[0] != params:
+            try:
+                core = IMCCore(*params)
+            except ValueError:
+                core = None
+            self._preview = (params, core)
+        return self._preview[1]
+
+    def output_u(self) -> float:
+        core = self._live()
+        return core.output(self.r, self.y)[0] if core is not None else 0.0
+
+    def output_y_model(self) -> float:
+        core = self._live()
+        return core.output(self.r, self.y)[1] if core is not None else 0.0
+
+    def setup(self) -> None:
+        params = self._params()
+        if self._core is not None and self._key == params:
+            return  # same parameters (FMU state restored): keep the core and its caches
+        try:
+            self._core = IMCCore(*params)
+        except ValueError as exc:
+            self.fail(str(exc))
+        self._key = params
+
+    def step(self, t: float, h: float) -> None:
+        self._core.step(self.r, self.y, h)
+
+    def get_state(self):
+        return self._core.get_state()
+
+    def set_state(self, state) -> None:
+        self._core.set_state(state)

@@ -1,0 +1,112 @@
+"""FMU ``MIMCController``: modified IMC in PID form (paper eq. 6/8 and eq. 19).
+
+    C(s) = (0.5 dT s + 1)(tau_prod s^2 + tau_sum s + 1) / (k (alpha + 0.5 dT) s)
+         = Kp + Ki/s + Kd s + Kdd s^2,     dT = design_delay (first-order Pade, eq. 12)
+
+realized proper as ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2`` acting on e = r - y
+(``design_delay`` = 0: eq. 8, Kdd = 0).  The gains are calculatedParameters.  Exact for any
+communication step; ``u`` depends directly on ``r`` and ``y``.
+"""
+from pza_fmu_src.core.controllers import MIMCCore, mimc_gains
+from pza_fmu_src.slave import PzaSlave, Var, positive
+
+_nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
+
+
+class MIMCController(PzaSlave):
+    description = ("Modified IMC (M-IMC) controller in PID form, eq. 6/8 (design_delay = 0) or "
+                   "eq. 19 with first-order Pade (design_delay > 0); derivative filter Tf "
+                   "(default 1e-4 s << alpha, so the matched loop stays ~ 1/(alpha s)); exact "
+                   "for any step")
+    variables = (
+        Var.input("r", 0.0, "m", "set point r"),
+        Var.input("y", 0.0, "m", "measured output y"),
+        Var.output("u", "V", "control voltage u = C(s) (r - y)", depends=("r", "y"),
+                   getter="output_u"),
+        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(_nonzero,)),
+        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
+                      min=0.0),
+        Var.parameter("tau_sum", 1.5951e-3, "s", "tau1+tau2 of the plant model (eq. 9/10)",
+                      min=0.0),
+        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
+                      checks=(positive,)),
+        Var.parameter("design_delay", 0.0, "s", "delay dT the design assumes (eq. 12-19); 0: "
+                      "delay-free design eq. 8", min=0.0),
+        Var.parameter("Tf", 1e-4, "s", "derivative filter time constant: Kd s/(Tf s+1), "
+                      "Kdd s^2/(Tf s+1)^2 (default 1e-4 s, well below alpha; with "
+                      "design_delay > 0 the high-frequency gain Kdd/Tf^2 is held over each "
+                      "communication step: use Tf >= ~1e-2 s when the step is >= 1 ms)",
+                      min=0.0),
+        Var.calculated("Kp", "V/m", "proportional gain (tau_sum + dT/2)/(k (alpha + dT/2))",
+                       getter="calc_Kp"),
+        Var.calculated("Ki", "V/(m.s)", "integral gain 1/(k (alpha + dT/2))", getter="calc_Ki"),
+        Var.calculated("Kd", "V.s/m", "derivative gain (tau_prod + tau_sum dT/2)/"
+                       "(k (alpha + dT/2))", getter="calc_Kd"),
+        Var.calculated("Kdd", "V.s2/m", "second-derivative gain tau_prod dT/2/(k (alpha + dT/2))"
+                       " (0 when design_delay = 0)", getter="calc_Kdd"),
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._core = None
+        self._key = None
+        self._preview = (None, None)
+
+    def _params(self):
+        return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.design_delay, self.Tf)
+
+    def _live(self):
+        if self._ready:
+            return self._core
+        params = self._params()
+        if self._preview[0] != params:
+            try:
+                core = MIMCCore(*params)
+            except ValueError:
+                core = None
+            self._preview = (params, core)
+        return self._preview[1]
+
+    def output_u(self) -> float:
+        core = self._live()
+        return core.output(self.r, self.y) if core is not None else 0.0
+
+    def _gain(self, name: str) -> float:
+        core = self._live()
+        if core is not None:
+            return core.gains[name]
+        try:
+            return mimc_gains(*self._params()[:5])[name]
+        except (ValueError, ZeroDivisionError):
+            return 0.0
+
+    def calc_Kp(self) -> float:
+        return self._gain("Kp")
+
+    def calc_Ki(self) -> float:
+        return self._gain("Ki")
+
+    def calc_Kd(self) -> float:
+        return self._gain("Kd")
+
+    def calc_Kdd(self) -> float:
+        return self._gain("Kdd")
+
+    def setup(self) -> None:
+        params = self._params()
+        if self._core is not None and self._key == params:
+            return  # same parameters (FMU state restored): keep the core and its caches
+        try:
+            self._core = MIMCCore(*params)
+        except ValueError as exc:
+            self.fail(str(exc))
+        self._key = params
+
+    def step(self, t: float, h: float) -> None:
+        self._core.step(self.r, self.y, h)
+
+    def get_state(self):
+        return self._core.get_state()
+
+    def set_state(self, state) -> None:
+        self._core.set_state(state)

@@ -1,0 +1,78 @@
+"""FMU ``PIDController``: conventional PID with filtered derivative, limits and anti-windup.
+
+    u = sat( Kp e + Ki/s e + Kd s/(Tf s + 1) e ),   e = r - y
+
+Exact for any communication step (the inputs are held over the step; the core is the exact
+zero-order-hold discretization).  ``u`` depends directly on ``r`` and ``y``.  Anti-windup by
+conditional integration (see :class:`pza_fmu_src.core.controllers.PIDCore`).  The paper does
+not give the conventional PID's tuning: the gains default to 0 (no control action) and the
+scenarios set them.
+"""
+from pza_fmu_src.core.controllers import NO_LIMIT, PIDCore
+from pza_fmu_src.slave import PzaSlave, Var
+
+
+class PIDController(PzaSlave):
+    description = ("PID controller u = Kp e + Ki/s e + Kd s/(Tf s+1) e, e = r - y, output limits "
+                   "u_min/u_max with conditional-integration anti-windup; exact for any step")
+    variables = (
+        Var.input("r", 0.0, "m", "set point r"),
+        Var.input("y", 0.0, "m", "measured output y"),
+        Var.output("u", "V", "control voltage u (limited to [u_min, u_max])",
+                   depends=("r", "y"), getter="output_u"),
+        Var.parameter("Kp", 0.0, "V/m", "proportional gain (the paper leaves the PID tuning "
+                      "open: 0 by default, set by the scenario)"),
+        Var.parameter("Ki", 0.0, "V/(m.s)", "integral gain (0 by default)"),
+        Var.parameter("Kd", 0.0, "V.s/m", "derivative gain (0 by default)"),
+        Var.parameter("Tf", 1e-4, "s", "time constant of the derivative filter Kd s/(Tf s+1); "
+                      "must be > 0 when Kd != 0", min=0.0),
+        Var.parameter("u_min", -NO_LIMIT, "V", "lower output limit (-1e30: none)"),
+        Var.parameter("u_max", NO_LIMIT, "V", "upper output limit (+1e30: none)"),
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._core = None
+        self._key = None
+        self._preview = (None, None)
+
+    def _params(self):
+        return (self.Kp, self.Ki, self.Kd, self.Tf, self.u_min, self.u_max)
+
+    def _make_core(self, params):
+        return PIDCore(*params)
+
+    def _live(self):
+        if self._ready:
+            return self._core
+        params = self._params()
+        if self._preview[0] != params:
+            try:
+                core = self._make_core(params)
+            except ValueError:
+                core = None
+            self._preview = (params, core)
+        return self._preview[1]
+
+    def output_u(self) -> float:
+        core = self._live()
+        return core.output(self.r, self.y) if core is not None else 0.0
+
+    def setup(self) -> None:
+        params = self._params()
+        if self._core is not None and self._key == params:
+            return  # same parameters (FMU state restored): keep the core and its caches
+        try:
+            self._core = self._make_core(params)
+        except ValueError as exc:
+            self.fail(str(exc))
+        self._key = params
+
+    def step(self, t: float, h: float) -> None:
+        self._core.step(self.r, self.y, h)
+
+    def get_state(self):
+        return self._core.get_state()
+
+    def set_state(self, state) -> None:
+        self._core.set_state(state)

@@ -1,0 +1,113 @@
+"""FMU ``SmithPredictorMIMC``: Smith predictor with M-IMC primary controller (Fig. 6c, eq. 20-21).
+
+    y_pred = y + yhat(t) - yhat(t - model_delay),   u = C_M-IMC (r - y_pred),   yhat = model(u)
+
+C_M-IMC is the delay-free modified IMC (eq. 8 gains, derivative filter Tf).  The internal model
+is driven by u as the plant receives it (held over each communication step); its delayed copy
+is integrated exactly across the shifted breakpoints from a bounded buffer of past (t, u), so
+the model delay is exact for any step, fixed or variable.  ``u`` depends directly on ``r`` and
+``y``, ``y_pred`` on ``y``.  model_delay = 0 is the plain M-IMC.
+"""
+from pza_fmu_src.core.controllers import SmithPredictorCore, mimc_gains
+from pza_fmu_src.slave import PzaSlave, Var, positive
+
+_nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
+
+
+class SmithPredictorMIMC(PzaSlave):
+    description = ("Smith predictor with delay-free M-IMC primary controller (Fig. 6c, eq. 20-21);"
+                   " exact model delay for any step; derivative filter Tf (default 1e-4 s)")
+    variables = (
+        Var.input("r", 0.0, "m", "set point r"),
+        Var.input("y", 0.0, "m", "measured (delayed) plant output y"),
+        Var.output("u", "V", "control voltage u = C_M-IMC (r - y_pred)", depends=("r", "y"),
+                   getter="output_u"),
+        Var.output("y_pred", "m", "predictor feedback y + yhat(t) - yhat(t - model_delay)",
+                   depends=("y",), getter="output_y_pred"),
+        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(_nonzero,)),
+        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
+                      min=0.0),
+        Var.parameter("tau_sum", 1.5951e-3, "s", "tau1+tau2 of the plant model (eq. 9/10); > 0 "
+                      "(the internal model must be stable)", min=0.0, checks=(positive,)),
+        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
+                      checks=(positive,)),
+        Var.parameter("model_delay", 0.0, "s", "delay the predictor assumes (a mismatch with the "
+                      "plant's delay is a scenario)", min=0.0),
+        Var.parameter("Tf", 1e-4, "s", "derivative filter time constant of the M-IMC: "
+                      "Kd s/(Tf s+1) (default 1e-4 s, well below alpha)", min=0.0),
+        Var.calculated("Kp", "V/m", "proportional gain of the M-IMC, tau_sum/(k alpha)",
+                       getter="calc_Kp"),
+        Var.calculated("Ki", "V/(m.s)", "integral gain of the M-IMC, 1/(k alpha)",
+                       getter="calc_Ki"),
+        Var.calculated("Kd", "V.s/m", "derivative gain of the M-IMC, tau_prod/(k alpha)",
+                       getter="calc_Kd"),
+    )
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._core = None
+        self._key = None
+        self._preview = (None, None)
+
+    def _params(self):
+        return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.model_delay, self.Tf)
+
+    def _make_core(self, params):
+        return SmithPredictorCore(*params)
+
+    def _live(self):
+        if self._ready:
+            return self._core
+        params = self._params()
+        if self._preview[0] != params:
+            try:
+                core = self._make_core(params)
+            except ValueError:
+                core = None
+            self._preview = (params, core)
+        return self._preview[1]
+
+    def output_u(self) -> float:
+        core = self._live()
+        return core.output(self.r, self.y)[0] if core is not None else 0.0
+
+    def output_y_pred(self) -> float:
+        core = self._live()
+        return core.output(self.r, self.y)[1] if core is not None else self.y
+
+    def _gain(self, name: str) -> float:
+        core = self._live()
+        if core is not None:
+            return core.gains[name]
+        try:
+            return mimc_gains(*self._params()[:4])[name]
+        except (ValueError, ZeroDivisionError):
+            return 0.0
+
+    def calc_Kp(self) -> float:
+        return self._gain("Kp")
+
+    def calc_Ki(self) -> float:
+        return self._gain("Ki")
+
+    def calc_Kd(self) -> float:
+        return self._gain("Kd")
+
+    def setup(self) -> None:
+        params = self._params()
+        if self._core is not None and self._key == params:
+            return  # same parameters (FMU state restored): keep the core and its caches
+        try:
+            self._core = self._make_core(params)
+        except ValueError as exc:
+            self.fail(str(exc))
+        self._key = params
+
+    def step(self, t: float, h: float) -> None:
+        self._core.step(self.r, self.y, h, t)
+
+    def get_state(self):
+        return self._core.get_state()
+
+    def set_state(self, state) -> None:
+        self._core.set_state(state)
