@@ -42,22 +42,14 @@ class IMCController(PzaSlave):
         super().__init__(**kwargs)
         self._core = None
         self._key = None
-        self._preview = (None, None)
 
     def _params(self):
         return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order)
 
     def _live(self):
-        if self._ready:
-            return self._core
-        params = self._params()
-        if self._preview[0] != params:
-            try:
-                core = IMCCore(*params)
-            except ValueError:
-                core = None
-            self._preview = (params, core)
-        return self._preview[1]
+        """The core; PzaSlave builds it on demand (from the current parameters) when an
+        output is read in initialization mode."""
+        return self._core
 
     def output_u(self) -> float:
         core = self._live()

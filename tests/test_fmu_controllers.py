@@ -183,3 +183,20 @@ def test_controller_fmu_rejects_non_finite_input(fmu_instance, model, port, bad)
     with pytest.raises(FMUError) as info:
         inst.set(**{port: bad})
     assert f"controller: input '{port}' = {bad!r}" in str(info.value)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_controller_fmu_outputs_readable_in_initialization_mode(fmu_package, model):
+    inst = fmu_package(model).instantiate("controller")
+    try:
+        inst.enter_initialization_mode()
+        inst.set(**PARAMS[model])
+        inst.set(r=2e-6, y=0.5e-6)
+        before = tuple(inst.get(*OUTPUTS[model]))
+        inst.exit_initialization_mode()
+        after = tuple(inst.get(*OUTPUTS[model]))
+        assert before == after == core_outputs(CORES[model](), 2e-6, 0.5e-6)
+        if model == "MIMCController":
+            assert inst.get("Kdd")[0] == pytest.approx(TP / (K * 3.0), rel=1e-13)
+    finally:
+        inst.close()
