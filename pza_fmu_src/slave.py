@@ -202,6 +202,11 @@ class PzaSlave(Fmi2Slave):
                 kw["initial"] = Fmi2Initial.calculated
             self.register_variable(cls(var.name, **kw))
         self._param_names = [v.name for v in self.variables if v.causality == "parameter"]
+        # (name, reader) of every Real output, for the finite check after each step
+        self._real_outputs = [
+            (v.name, getattr(self, v.getter) if v.getter else
+             (lambda name=v.name: getattr(self, name)))
+            for v in self.variables if v.causality == "output" and v.type == "Real"]
 
     # ------------------------------------------------------------------ checks and errors
     def fail(self, message: str) -> None:
@@ -296,12 +301,11 @@ class PzaSlave(Fmi2Slave):
             self.fail(f"communication step size = {step_size!r} s is invalid: must be > 0 and finite")
         self.step(current_time, step_size)
         self.time = current_time + step_size
-        for var in self.variables:
-            if var.causality == "output" and var.type == "Real":
-                value = float(getattr(self, var.getter)() if var.getter else getattr(self, var.name))
-                if not math.isfinite(value):
-                    self.fail(f"output '{var.name}' became {value!r} at t = {self.time!r} s "
-                              "(the model diverged)")
+        for name, read in self._real_outputs:
+            value = read()
+            if not math.isfinite(value):
+                self.fail(f"output '{name}' became {value!r} at t = {self.time!r} s "
+                          "(the model diverged)")
         return True
 
     # ------------------------------------------------------------------ to be implemented
