@@ -138,6 +138,13 @@ def read_record(path: Path | str) -> Record:
     path = Path(path)
     if not path.is_file():
         raise IdentificationError(f"{path}: no such file")
+    try:
+        return _read_record(path)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise IdentificationError(f"{path}: not a CSV text file ({exc})") from None
+
+
+def _read_record(path: Path) -> Record:
     with path.open(newline="") as fh:
         reader = csv.reader(fh)
         try:
@@ -214,7 +221,8 @@ def dahl_from_readings(t1: float, t2: float, H1: float, H2: float, Hs: float, st
                                   f"(t1={t1!r}): t2 - t1 is the oscillation period")
     if step == 0:
         raise IdentificationError("the step amplitude is zero: no excitation")
-    o1, o2 = H1 - Hs, H2 - Hs
+    sgn = -1.0 if Hs < 0 else 1.0  # a negative step: overshoots are below the steady state
+    o1, o2 = sgn * (H1 - Hs), sgn * (H2 - Hs)
     if not (o1 > 0 and o2 > 0) or o2 >= o1:
         raise IdentificationError(
             f"no decaying oscillation: the peaks must overshoot the steady state and decay "
@@ -434,8 +442,10 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
                 f"{rec.name}: too short: the record ends {tau[-1]:.4g} s after the step; the "
                 f"steady state needs about 3 decay times (3/sigma = {3 / sig:.4g} s)")
         # readings off the fitted curve (derivative ~ A sin(theta) + B cos(theta))
+        # (for a negative step the overshoots are minima: flip the sign)
+        sg = -1.0 if Hsf < 0 else 1.0
         A = Hsf * a2f / wd - S0f * sig / wd
-        phi = math.atan2(S0f, A)
+        phi = math.atan2(sg * S0f, sg * A)
         th1 = math.pi - phi
         while th1 <= 0:
             th1 += 2 * math.pi
@@ -580,6 +590,7 @@ class LinearIdentification:
             "confidence": {
                 "relative_std": self.rel_std,
                 f"relative_std_at_{self.noise_reference * 100:g}pct_noise": self.rel_std_at_noise,
+                "identifiable_to_0.1pct_at_that_noise": self.identifiable(1e-3),
                 "correlation_k_tau_sum_tau_prod": self.correlation,
                 "note": "relative_std from the residual and the Jacobian at the optimum (linear "
                         "approximation, white residual assumed); the second set is what white "

@@ -147,6 +147,16 @@ class TestStepRoundTrip:
         wd = math.sqrt(ref["a2"] - ref["a1"] ** 2 / 4)
         assert rel(r.readings.t2 - r.readings.t1, 2 * math.pi / wd) < 1e-3
 
+    def test_negative_step(self, plant):
+        rec = ex.step_experiment(-75.0, duration=0.15, step=2e-5, parameters={**LINEAR, **FIG7},
+                                 fmu=plant)
+        ref = second_order(FIG7)
+        for method in ("fit", "peaks"):
+            r = identify_step(rec, method=method)
+            assert r.readings.step == -75.0
+            assert rel(r.a1, ref["a1"]) < 1e-3 and rel(r.a2, ref["a2"]) < 1e-3
+            assert rel(r.G_dc, ref["G_dc"]) < 1e-3
+
     def test_si_convention(self, eq31_step):
         r = identify_step(eq31_step, b1_units="m/V")
         ref = second_order(EQ31)
@@ -302,6 +312,12 @@ class TestBadData:
         p = tmp_path / "bad.csv"
         p.write_text("time,voltage,x\n0,0,0\n1,1,1\n")
         with pytest.raises(IdentificationError, match="missing column.*'u'"):
+            read_record(p)
+
+    def test_binary_file(self, tmp_path):
+        p = tmp_path / "bad.csv"
+        p.write_bytes(b"\xff\xfe\x00\x81binary")
+        with pytest.raises(IdentificationError, match="not a CSV text file"):
             read_record(p)
 
     def test_not_numeric(self, tmp_path):
