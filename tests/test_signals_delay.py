@@ -165,8 +165,13 @@ def test_delay_exact_for_any_steps_and_delay(delay, steps, seed):
     u = piecewise_linear_input(times, rng, n_breaks=5)
     y_start = float(u(0.0))
     y = run_delay(TransportDelayCore(delay, y_start), times, u)
-    # round-off plus the documented snapping of delayed times within 1e-9 relative of a sample
-    np.testing.assert_allclose(y, delayed_reference(times, u, delay, y_start), rtol=0, atol=1e-9)
+    # round-off, plus the documented snapping of a delayed time that lies within
+    # 1e-9 * max(1 s, t) of a sample: at most the steepest slope times that window
+    fine = np.linspace(0.0, times[-1], 20001)
+    slope = np.max(np.abs(np.diff(u(fine)) / np.diff(fine)))
+    window = 1e-9 * max(1.0, times[-1])
+    np.testing.assert_allclose(y, delayed_reference(times, u, delay, y_start), rtol=0,
+                               atol=1e-11 + slope * window)
 
 
 @pytest.mark.parametrize("delay", [-1e-3, math.nan, math.inf])
