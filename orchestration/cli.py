@@ -84,6 +84,131 @@ def _cmd_identify(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------- scenarios (section 5)
+def _parse_set(items) -> dict:
+    """``["plant.M=0.2", "plant.hysteresis=false"]`` -> ``{"plant.M": 0.2, ...}``."""
+    out = {}
+    for item in items or []:
+        name, sep, text = item.partition("=")
+        if not sep or "." not in name:
+            raise ValueError(f"--set {item!r}: expected INSTANCE.PARAM=VALUE")
+        low = text.strip().lower()
+        if low in ("true", "false"):
+            value = low == "true"
+        else:
+            try:
+                value = int(text)
+            except ValueError:
+                try:
+                    value = float(text)
+                except ValueError:
+                    value = text
+        out[name.strip()] = value
+    return out
+
+
+def _cmd_list(args) -> int:
+    from orchestration.scenarios import SCENARIOS
+
+    for scn in SCENARIOS.values():
+        print(f"{scn.id:6s} {scn.title}  [{scn.paper}; stop {scn.stop_time:g} s, "
+              f"step {scn.step:g} s]")
+        for run in scn.runs:
+            print(f"         {run.name}")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    import json
+
+    if str(args.scenario).endswith(".ssp"):
+        try:
+            from orchestration import ssp as _ssp  # the SSP engineer's module
+        except ImportError:
+            print("pza-cosim run FILE.ssp: SSP support (orchestration.ssp) is not installed",
+                  file=sys.stderr)
+            return 2
+        runner = getattr(_ssp, "run_ssp", None)
+        if runner is None:
+            print("pza-cosim run FILE.ssp: orchestration.ssp has no run_ssp()", file=sys.stderr)
+            return 2
+        return int(runner(args) or 0)
+    from orchestration import report as _report
+    from orchestration.scenarios import get
+
+    try:
+        scn = get(args.scenario)
+        overrides = _parse_set(args.set)
+    except (KeyError, ValueError) as exc:
+        print(f"pza-cosim run: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+        return 2
+    runs = [args.run] if args.run else scn.run_names
+    out = Path(args.out)
+    results = {}
+    for name in runs:
+        try:
+            scn.run(name)
+        except KeyError as exc:
+            print(f"pza-cosim run: {exc.args[0]}", file=sys.stderr)
+            return 2
+        info = _report.run_scenario(scn, name, out, step=args.step, stop=args.stop,
+                                    overrides=overrides, algorithm=args.algorithm,
+                                    fmu_dir=args.fmu_dir, progress=True)
+        results[name] = info
+        m = info["metrics"]
+        st = m.get("settling_time")
+        print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
+              f"{'-' if st is None else f'{st:.3f} s'}, overshoot "
+              f"{'-' if m.get('overshoot') is None else format(m['overshoot'], '.2f') + ' %'}"
+              f" -> {info['csv']}")
+    _report.plot_scenario(scn, results, out)
+    metrics_path = out / "metrics.json"
+    existing = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+    existing.setdefault(scn.id, {}).update({n: r["metrics"] for n, r in results.items()})
+    metrics_path.write_text(json.dumps(_report._clean(existing), indent=2) + "\n")
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from orchestration import report as _report
+
+    done = _report.reproduce(args.out, workers=args.workers, fmu_dir=args.fmu_dir,
+                             scenarios=args.scenarios or None, step=args.step,
+                             algorithm=args.algorithm)
+    print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "
+          f"{done['wall_time_s']:.1f} s -> {Path(args.out) / 'report.md'}")
+    return 0
+
+
+def _add_scenario_commands(sub) -> None:
+    """The subcommands of the paper's section 5: list, run, reproduce."""
+    from orchestration.master import DEFAULT_FMU_DIR
+
+    p = sub.add_parser("list", help="list the scenarios (paper section 5) and their runs")
+    p.set_defaults(func=_cmd_list)
+
+    p = sub.add_parser("run", help="co-simulate one scenario (all runs, or --run NAME)")
+    p.add_argument("scenario", help="scenario id (fig7, fig11 ... fig17; see `pza-cosim list`)")
+    p.add_argument("--run", help="only this run (default: every run of the scenario)")
+    p.add_argument("--out", default="results", help="output folder (default: results/)")
+    p.add_argument("--step", type=float, help="communication step [s] (default: the scenario's)")
+    p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+    p.add_argument("--set", action="append", metavar="INSTANCE.PARAM=VALUE",
+                   help="set a parameter (repeatable), e.g. --set delay.delay=6")
+    p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("reproduce", help="every paper scenario: report, plots, metrics, CSVs")
+    p.add_argument("--out", default="results", help="output folder (default: results/)")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--step", type=float, help="override every scenario's step [s]")
+    p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.add_argument("scenarios", nargs="*", help="only these scenarios (default: all)")
+    p.set_defaults(func=_cmd_reproduce)
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pza-cosim",
@@ -119,6 +244,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="sine: the scale, one of M, D, K, T fixed (default T=0.0336 N/V, eq. 31)")
     p.set_defaults(func=_cmd_identify)
 
+    _add_scenario_commands(sub)
     return parser
 
 

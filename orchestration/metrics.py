@@ -27,8 +27,9 @@ IAE
 stability
     A run is unstable when the master's guard stopped it (verdict ``"unstable"``), when its
     output is not finite, or when the tail test finds growth: after the last event, the largest
-    deviation from the set point in the last quarter is more than ``growth`` (1.5) times that of
-    the quarter before and larger than 5 % of the event size.
+    deviation from the set point in the last quarter is more than ``growth`` (1.1) times that of
+    the quarter before and larger than 5 % of the event size.  (A stationary random disturbance
+    has no quiet tail; its scenario skips the growth test and relies on the guard.)
 """
 from __future__ import annotations
 
@@ -158,13 +159,16 @@ def growth_ratio(t, y, t_from: float, target: float = 0.0) -> Dict[str, float]:
 
 
 def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float = 0.0,
-              scale: float = 1.0, growth: float = 1.5) -> Dict[str, object]:
+              scale: float = 1.0, growth: float = 1.1,
+              growth_test: bool = True) -> Dict[str, object]:
     """The stability verdict of a run (see the module docstring)."""
     y = np.asarray(y, float)
     if verdict == "unstable":
         return {"stable": False, "why": "stopped by the guard"}
     if not np.all(np.isfinite(y)):
         return {"stable": False, "why": "non-finite output"}
+    if not growth_test:
+        return {"stable": True, "why": "bounded (guard); no growth test for this scenario"}
     g = growth_ratio(t, y, t_from, target)
     if g["ratio"] > growth and g["last"] > 0.05 * abs(scale):
         return {"stable": False, "why": f"growing tail (ratio {g['ratio']:.3g})", **g}

@@ -1,0 +1,416 @@
+"""The experiments of the paper's section 5 as data: scenarios, runs, windows, paper numbers.
+
+A :class:`Scenario` holds the runs of one figure (each run is a
+:class:`~orchestration.system.System` made by :mod:`orchestration.diagrams`), its stop time and
+default communication step, the event windows the metrics are measured in, the numbers the
+paper quotes, and every choice the paper leaves open (:class:`Choice`), so that the report can
+name them.  Nothing here is tuned to the paper's numbers: each choice is argued from the paper's
+text or from a named design rule, and its consequence is reported whatever it is.
+
+Units: the paper plots normalized units (a unit set-point step, a unit disturbance).  Here one
+paper unit is :data:`UNIT` = 1 um = 1e-6 m, within the actuator's 30 um travel (Table 1), and the
+plots are in um.  The loops are linear but for the Dahl hysteresis, whose force at um
+displacements is of the order of 1e-4 of the spring force (it grows as x^2, eq. 25): the
+choice of unit does not change the normalized responses.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Mapping, Optional, Sequence
+
+from orchestration import diagrams as dg
+from orchestration.metrics import EventWindow
+from orchestration.system import System
+
+__all__ = ["UNIT", "Choice", "Run", "Scenario", "SCENARIOS", "get", "PID_TUNING",
+           "pid_rivera_fopdt", "PLANT_VARIATION"]
+
+#: one paper unit (set-point step, disturbance amplitude) in metres
+UNIT = 1e-6
+
+#: the plant model of eq. 9/10 (the controllers' defaults)
+K_PLANT, TAU_PROD, TAU_SUM = 2.8186e-7, 1.5334e-6, 1.5951e-3
+ALPHA = 2.0
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A choice the paper leaves open: what we took and why."""
+
+    key: str
+    value: str
+    why: str
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a scenario: a name (as in DESIGN.md) and the diagram that makes it."""
+
+    name: str
+    build: Callable[[], System]
+    note: str = ""
+
+
+@dataclass
+class Scenario:
+    id: str
+    title: str
+    paper: str                      # section / figure
+    stop_time: float
+    step: float
+    runs: List[Run]
+    windows: List[EventWindow]
+    primary: str                    # window whose metrics are the top-level ones
+    paper_numbers: Dict[str, Dict[str, object]]
+    paper_claim: str
+    choices: List[Choice] = field(default_factory=list)
+    guard_bound: float = 50 * UNIT  # |output.y| beyond this stops the run (unstable)
+    quiet_from: float = 0.0         # start of the tail used by the growth test
+    growth_test: bool = True        # False for a stationary random disturbance (fig12)
+    events: List[float] = field(default_factory=list)  # times marked on the plot
+    xlim: Optional[Sequence[float]] = None
+
+    def run(self, name: str) -> Run:
+        for r in self.runs:
+            if r.name == name:
+                return r
+        raise KeyError(f"scenario {self.id} has no run {name!r} "
+                       f"(its runs: {', '.join(r.name for r in self.runs)})")
+
+    @property
+    def run_names(self) -> List[str]:
+        return [r.name for r in self.runs]
+
+    def system(self, run: str, overrides: Optional[Mapping[str, object]] = None) -> System:
+        sys_ = self.run(run).build()
+        sys_.name = f"{self.id}_{run}"
+        if overrides:
+            sys_ = sys_.with_parameters(overrides)
+        return sys_
+
+    def window(self, name: str) -> EventWindow:
+        for w in self.windows:
+            if w.name == name:
+                return w
+        raise KeyError(name)
+
+
+# ====================================================================== the conventional PID
+def pid_rivera_fopdt(k: float, tau: float, theta: float, lam: float) -> Dict[str, float]:
+    """IMC-PID of Rivera, Morari & Skogestad (1986), Table 1, first-order-plus-dead-time
+    process ``k e^{-theta s}/(tau s + 1)`` with a first-order Pade approximation of the delay:
+
+    ``Kc = (2 tau + theta)/(2 k (lam + theta))``, ``tau_I = tau + theta/2``,
+    ``tau_D = tau theta/(2 tau + theta)``, filter ``tau_F = lam theta/(2 (lam + theta))``.
+
+    Returned in the parallel form of the PIDController FMU: ``Kp = Kc``, ``Ki = Kc/tau_I``,
+    ``Kd = Kc tau_D``, and ``Tf = tau_F`` (the FMU filters the derivative term only).
+    """
+    kc = (2 * tau + theta) / (2 * k * (lam + theta))
+    ti = tau + theta / 2
+    td = tau * theta / (2 * tau + theta)
+    tf = lam * theta / (2 * (lam + theta))
+    return {"Kp": kc, "Ki": kc / ti, "Kd": kc * td, "Tf": tf}
+
+
+#: the FOPDT description of the plant the PID rule is applied to
+PID_DESIGN = {"k": K_PLANT, "tau": TAU_SUM, "theta": 1.5, "lam": ALPHA}
+PID_TUNING = pid_rivera_fopdt(**PID_DESIGN)
+
+PID_CHOICE = Choice(
+    "conventional PID tuning",
+    "IMC-PID rule of Rivera, Morari & Skogestad (1986) for a first-order-plus-dead-time model, "
+    f"k = {K_PLANT:g} m/V, tau = tau_sum = {TAU_SUM:g} s (the plant's first moment), "
+    f"theta = {PID_DESIGN['theta']:g} s, lambda = alpha = {ALPHA:g} s: "
+    f"Kp = {PID_TUNING['Kp']:.6g} V/m, Ki = {PID_TUNING['Ki']:.6g} V/(m s), "
+    f"Kd = {PID_TUNING['Kd']:.6g} V s/m, Tf = tau_F = {PID_TUNING['Tf']:.6g} s; "
+    "the same gains in fig11 and fig17",
+    "The paper does not give its PID.  A conventional PID is tuned once for the actuator and "
+    "the worst delay it must tolerate; the only PID scenario with a delay is fig17 (1.5 s), so "
+    "the rule is applied with theta = 1.5 s, and with the closed-loop time constant lambda = "
+    "alpha = 2 s that every IMC design of the paper uses.  Tuned on the delay-free plant the "
+    "same rule gives exactly the M-IMC gains of eq. 8 (the paper's eq. 6-8 *is* the IMC-PID "
+    "derivation), which would make the PID run a copy of the MIMC run.  The derivative time "
+    "(1.6 ms) is far below the loop's time scale, so the PID acts as a PI there.  Its "
+    "high-frequency gain k*Kp = 0.21 < 1 keeps the co-simulation stable at any step.  The "
+    "fig11 consequence was computed analytically when this rule was chosen; it is not a fit.")
+
+#: fig13: the plant parameters that differ from the nominal model (factors)
+PLANT_VARIATION = {"M": 1.10, "D": 0.90, "K": 0.90, "T": 1.10}
+
+_NOMINAL_PLANT = {"M": 0.1828, "D": 190.154, "K": 119206.85, "T": 0.0336}
+
+HYSTERESIS_CHOICE = Choice(
+    "hysteresis in the plant",
+    "on (PiezoActuator.hysteresis = true, Dahl parameters of eq. 26-28) in every scenario run",
+    "The paper simulates its nonlinear model (Fig. 8).  At um displacements the Dahl force is "
+    "about 1e-4 of the spring force (p1 = u_p x^2/2 for x << 1/a1-scale), so the responses are "
+    "those of the linear model to within that; the monolithic references are linear "
+    "(hysteresis off) and the report gives the difference.")
+
+UNIT_CHOICE = Choice(
+    "units",
+    "1 paper unit = 1 um = 1e-6 m (unit set-point step and unit disturbance); plots in um",
+    "The paper plots normalized units; 1 um is a physically meaningful amplitude within the "
+    "actuator's 30 um travel, and the metrics (settling, overshoot in percent) are "
+    "independent of the unit for a linear loop.")
+
+IMC_CHOICE = Choice(
+    "IMC filter order",
+    "n = 2 (G_f = 1/(alpha s + 1)^2, alpha = 2 s): the lowest order that makes "
+    "Q = G^-1 G_f proper for the second-order plant; internal model equal to the nominal "
+    "eq. 9 model, without delay",
+    "Eq. 1 leaves n open; with n = 1 the classical IMC of Fig. 1 is improper and, with a "
+    "matched model, its loop is identical to the M-IMC one (eq. 6).  The IMCController has "
+    "no delay parameter, so in the delayed scenarios its model is delay free.")
+
+#: derivative filter of the eq. 19 M-IMC (design_delay > 0)
+TF_DELAY_DESIGN = 0.01
+
+MIMC_DELAY_CHOICE = Choice(
+    "M-IMC with plant delay",
+    "MIMCController.design_delay = the plant delay (eq. 19, first-order Pade design); in fig16 "
+    "the design delay is 0.5 s short of the plant's.  Derivative filter Tf = 10 ms for these "
+    "runs (FMU default 0.1 ms)",
+    "Section 3 designs the M-IMC of a delayed plant with eq. 19; the run named MIMC uses it.  "
+    "Eq. 19 is improper (a cubic over a linear polynomial), so the filter is a choice the "
+    "paper does not make.  With Tf = 0.1 ms the second-derivative term Kdd s^2/(Tf s+1)^2 "
+    "has a high-frequency gain k(Kp + Kd/Tf + Kdd/Tf^2) = 57 (fig15): held by the plant for a "
+    "whole 1 ms communication step, its kick at a set-point or disturbance edge is 10 times too "
+    "large and the co-simulated output spikes by 20 um (seen in a first run).  With Tf = 10 ms "
+    "(ten communication steps) the gain is 0.39 and the reference settling time is the same "
+    "to 1e-4 s (8.7279 s for Tf = 0.1 ms, 1 ms and 10 ms).")
+
+SP_CHOICE = Choice(
+    "Smith predictor delay model",
+    "exact delay (a buffer inside SmithPredictorMIMC, model_delay = plant delay), M-IMC "
+    "primary controller of eq. 6/8 with Tf = 1e-4 s",
+    "Fig. 6c has the delay block itself, not its Pade approximation; with a matched model the "
+    "closed loop is eq. 21, the delay-free loop shifted by the delay.")
+
+
+# ====================================================================== helpers
+def _loop(kind: str, *, controller=None, plant=None, delay=None, reference=None,
+          disturbance=None, note: str = "") -> Callable[[], System]:
+    def build() -> System:
+        p = {"hysteresis": True}
+        p.update(plant or {})
+        return dg.closed_loop(kind, controller=dict(controller or {}), plant=p, delay=delay,
+                              reference=reference, disturbance=disturbance, description=note)
+    return build
+
+
+def _pulse_windows(t_on: float, width: float, stop: float, target: float = 0.0,
+                   amp: float = UNIT) -> List[EventWindow]:
+    return [EventWindow("disturbance onset", t_on, t_on + width, "disturbance", amp, target),
+            EventWindow("disturbance end", t_on + width, stop, "disturbance", -amp, target)]
+
+
+# ====================================================================== the scenarios
+def _fig7() -> Scenario:
+    u = dg.step(75.0, 0.0)
+    return Scenario(
+        id="fig7", title="Open-loop response of the actuator to a 75 V step",
+        paper="section 4, Fig. 7, eq. 26-28", stop_time=0.05, step=1e-5,
+        runs=[Run("open-loop", lambda: dg.open_loop(u, plant={"hysteresis": True}),
+                  "PiezoActuator with the paper's parameters, 75 V step at t = 0")],
+        windows=[EventWindow("step", 0.0, 0.05, "step", None, 0.0)],
+        primary="step",
+        paper_numbers={"open-loop": {"final_value_um": 21.1, "first_peak_um": 28.6,
+                                     "second_peak_um": 26.4, "peak_period_s": 0.006}},
+        paper_claim="Final value 21.1 um (G_dc = 21.1/75); the identification of eq. 27 reads "
+                    "the peaks 28.6 and 26.4 um, 6 ms apart, from the measured Fig. 7.",
+        choices=[HYSTERESIS_CHOICE,
+                 Choice("step time", "75 V applied at t = 0, 50 ms recorded at 10 us",
+                        "Fig. 7 shows the step from rest; the damped period is ~10 ms.")],
+        guard_bound=1e-3, events=[0.0])
+
+
+def _fig11() -> Scenario:
+    d = dg.pulse(UNIT, 20.0, 20.0)
+    r = dg.constant(0.0)
+    return Scenario(
+        id="fig11", title="Unit pulse disturbance at the plant output (r = 0)",
+        paper="section 5.1, Fig. 10a/11", stop_time=60.0, step=1e-3,
+        runs=[Run("PID", _loop("PID", controller=PID_TUNING, reference=r, disturbance=d)),
+              Run("IMC", _loop("IMC", reference=r, disturbance=d)),
+              Run("MIMC", _loop("MIMC", reference=r, disturbance=d))],
+        windows=_pulse_windows(20.0, 20.0, 60.0), primary="disturbance onset",
+        paper_numbers={"PID": {"settling_time": 36.0, "overshoot": 0.0},
+                       "IMC": {"settling_time": 31.0, "overshoot": 0.0},
+                       "MIMC": {"settling_time": 28.0, "overshoot": 0.0}},
+        paper_claim="M-IMC settles at 28 s, IMC at 31 s, PID at 36 s; no overshoot.",
+        choices=[UNIT_CHOICE, PID_CHOICE, IMC_CHOICE, HYSTERESIS_CHOICE,
+                 Choice("disturbance", "pulse of 1 um from t = 20 s, width 20 s, at the "
+                        "measured output (Sum 'output')", "Section 5.1 and Fig. 10a."),
+                 Choice("settling window", "[20, 40) s, band 2 % of the 1 um amplitude",
+                        "The paper quotes one settling time per controller, after the onset "
+                        "at t = 20 s; M-IMC: 20 + alpha ln 50 = 27.82 s.")],
+        quiet_from=40.0, events=[20.0, 40.0])
+
+
+def _fig12() -> Scenario:
+    d = dg.noise(0.1 * UNIT ** 2, 0.1, 23341, 0.0)
+    r = dg.constant(0.0)
+    return Scenario(
+        id="fig12", title="Band-limited white noise at the plant output (r = 0)",
+        paper="section 5.2, Fig. 12", stop_time=40.0, step=1e-3,
+        runs=[Run("IMC", _loop("IMC", reference=r, disturbance=d)),
+              Run("MIMC", _loop("MIMC", reference=r, disturbance=d))],
+        windows=[EventWindow("noise", 0.0, 40.0, "noise", None, 0.0)], primary="noise",
+        paper_numbers={"IMC": {"claim": "slower nullification"},
+                       "MIMC": {"claim": "quicker nullification of the noise"}},
+        paper_claim="M-IMC nullifies the band white noise more quickly than IMC (no number).",
+        choices=[UNIT_CHOICE, IMC_CHOICE, HYSTERESIS_CHOICE,
+                 Choice("noise", "Simulink's Band-Limited White Noise defaults scaled to 1 um: "
+                        "noise power 0.1 um^2 s = 1e-13 m^2 s, sample time 0.1 s (paper), "
+                        "seed 23341; variance = power/sample time, standard deviation 1 um",
+                        "The paper names the block and its sample time only; the other "
+                        "values are the block's defaults."),
+                 Choice("metric", "RMS and IAE of y over [0, 40) s, and their ratio to the "
+                        "noise's; no settling time for a stationary disturbance",
+                        "'Quicker nullification' is a statement about the attenuation of the "
+                        "disturbance; the sensitivity functions are S = alpha s/(alpha s+1) "
+                        "(M-IMC) and 1 - 1/(alpha s+1)^2 (IMC, n = 2).")],
+        quiet_from=0.0, growth_test=False, events=[])
+
+
+def _fig13() -> Scenario:
+    plant = {k: _NOMINAL_PLANT[k] * f for k, f in PLANT_VARIATION.items()}
+    r = dg.step(UNIT, 0.0)
+    d = dg.pulse(UNIT, 20.0, 20.0)
+    return Scenario(
+        id="fig13", title="Unit step with a pulse disturbance, 10 % plant parameter variation",
+        paper="section 5.3, Fig. 13", stop_time=60.0, step=1e-3,
+        runs=[Run("IMC", _loop("IMC", plant=plant, reference=r, disturbance=d)),
+              Run("MIMC", _loop("MIMC", plant=plant, reference=r, disturbance=d))],
+        windows=[EventWindow("step", 0.0, 20.0, "step", None, UNIT)]
+        + _pulse_windows(20.0, 20.0, 60.0, target=UNIT),
+        primary="step",
+        paper_numbers={"IMC": {"final_value_um": "settles off 1"},
+                       "MIMC": {"final_value_um": 1.0}},
+        paper_claim="M-IMC regulates to the set point 1 with less settling time; IMC steadies "
+                    "at a slightly shifted value other than one.",
+        choices=[UNIT_CHOICE, IMC_CHOICE, HYSTERESIS_CHOICE,
+                 Choice("parameter variation",
+                        "plant M +10 %, D -10 %, K -10 %, T +10 % (controllers keep the nominal "
+                        "model): DC gain T/K +22 %, natural frequency -9.5 %, damping -9 %",
+                        "The paper says '10 % plant parameter variation' only.  Every identified "
+                        "parameter of eq. 31 is moved by 10 % in the direction that takes the "
+                        "plant farthest from the model (higher gain, lower damping).  Moving "
+                        "all four in the same direction would leave the transfer function "
+                        "unchanged (eq. 31 scales)."),
+                 Choice("events", "unit step of r at t = 0, pulse of 1 um at t = 20 s, "
+                        "width 20 s", "As in section 5.1.")],
+        quiet_from=40.0, events=[0.0, 20.0, 40.0])
+
+
+def _fig14() -> Scenario:
+    d = dg.pulse(UNIT, 20.0, 20.0)
+    r = dg.constant(0.0)
+    return Scenario(
+        id="fig14", title="Large measurement delay (5 s) with a pulse disturbance",
+        paper="section 5.4, Fig. 14a/b", stop_time=100.0, step=1e-3,
+        runs=[Run("SP-MIMC", _loop("SP-MIMC", controller={"model_delay": 5.0}, delay=5.0,
+                                   reference=r, disturbance=d)),
+              Run("IMC", _loop("IMC", delay=5.0, reference=r, disturbance=d))],
+        windows=_pulse_windows(20.0, 20.0, 100.0), primary="disturbance onset",
+        paper_numbers={"SP-MIMC": {"settling_time": 36.5, "overshoot": 13.0, "stable": True},
+                       "IMC": {"stable": False}},
+        paper_claim="SP-M-IMC is stable with 13 % overshoot and settles at 36.5 s; conventional "
+                    "IMC turns unstable.",
+        choices=[UNIT_CHOICE, SP_CHOICE, IMC_CHOICE, HYSTERESIS_CHOICE,
+                 Choice("delay", "TransportDelay 'delay' of 5 s between plant.x and the "
+                        "measurement, y_start = 0", "Fig. 5: the delay is in the measurement."),
+                 Choice("run length", "100 s, so that a growing or slowly decaying "
+                        "oscillation shows", "The paper's Fig. 14b shows the output growing.")],
+        quiet_from=45.0, events=[20.0, 40.0])
+
+
+def _fig15() -> Scenario:
+    r = dg.step(UNIT, 0.0)
+    return Scenario(
+        id="fig15", title="Unit step with a 2 s delay, with and without Smith predictor",
+        paper="section 5.5, Fig. 15", stop_time=40.0, step=1e-3,
+        runs=[Run("SP-MIMC", _loop("SP-MIMC", controller={"model_delay": 2.0}, delay=2.0,
+                                   reference=r)),
+              Run("MIMC", _loop("MIMC", controller={"design_delay": 2.0, "Tf": TF_DELAY_DESIGN},
+                                delay=2.0, reference=r))],
+        windows=[EventWindow("step", 0.0, 40.0, "step", None, UNIT)], primary="step",
+        paper_numbers={"SP-MIMC": {"settling_time": 11.0, "overshoot": "slight"},
+                       "MIMC": {"settling_time": 16.0}},
+        paper_claim="The Smith-predictor design settles at 11 s with a slight overshoot, the "
+                    "design without it at 16 s.",
+        choices=[UNIT_CHOICE, SP_CHOICE, MIMC_DELAY_CHOICE, HYSTERESIS_CHOICE,
+                 Choice("run without predictor", "MIMC with design_delay = 2 s (eq. 19)",
+                        "DESIGN.md names the run MIMC; the paper says 'IMC ... without Smith "
+                        "predictor'.  The report also gives design_delay = 0 from the "
+                        "reference.")],
+        quiet_from=20.0, events=[0.0])
+
+
+def _fig16() -> Scenario:
+    r = dg.constant(0.0)
+    d = dg.step(UNIT, 0.0)
+    return Scenario(
+        id="fig16", title="2 s delay, 0.5 s model-delay mismatch, step disturbance",
+        paper="section 5.6, Fig. 16", stop_time=50.0, step=1e-3,
+        runs=[Run("MIMC", _loop("MIMC", controller={"design_delay": 1.5, "Tf": TF_DELAY_DESIGN},
+                                delay=2.0, reference=r, disturbance=d)),
+              Run("IMC", _loop("IMC", delay=2.0, reference=r, disturbance=d))],
+        windows=[EventWindow("step disturbance", 0.0, 50.0, "disturbance", UNIT, 0.0)],
+        primary="step disturbance",
+        paper_numbers={"MIMC": {"settling_time": 8.5}, "IMC": {"settling_time": 30.0}},
+        paper_claim="M-IMC compensates the step disturbance smoothly and settles at 8.5 s, "
+                    "conventional IMC unevenly at 30 s.",
+        choices=[UNIT_CHOICE, MIMC_DELAY_CHOICE, IMC_CHOICE, HYSTERESIS_CHOICE,
+                 Choice("mismatch sign", "the M-IMC design assumes 1.5 s, the plant has 2 s "
+                        "(the model underestimates the delay by 0.5 s)",
+                        "Unmodelled extra delay is the usual robustness test; the report also "
+                        "gives +0.5 s (design 2.5 s) from the reference."),
+                 Choice("disturbance", "step of 1 um at t = 0 at the measured output, r = 0",
+                        "The paper quotes settling times without an event time; with the step "
+                        "at t = 0 they are both absolute and relative.")],
+        quiet_from=25.0, events=[0.0])
+
+
+def _fig17() -> Scenario:
+    r = dg.step(UNIT, 0.0)
+    d = dg.pulse(UNIT, 60.0, 60.0)  # on until after the end of the run
+    return Scenario(
+        id="fig17", title="Unit step and a pulse disturbance at t = 60 s, 1.5 s delay",
+        paper="section 5.7, Fig. 17", stop_time=100.0, step=1e-3,
+        runs=[Run("PID", _loop("PID", controller=PID_TUNING, delay=1.5, reference=r,
+                               disturbance=d)),
+              Run("IMC", _loop("IMC", delay=1.5, reference=r, disturbance=d)),
+              Run("MIMC", _loop("MIMC", controller={"design_delay": 1.5, "Tf": TF_DELAY_DESIGN},
+                                delay=1.5, reference=r, disturbance=d)),
+              Run("SP-MIMC", _loop("SP-MIMC", controller={"model_delay": 1.5}, delay=1.5,
+                                   reference=r, disturbance=d))],
+        windows=[EventWindow("step", 0.0, 60.0, "step", None, UNIT),
+                 EventWindow("disturbance onset", 60.0, 100.0, "disturbance", UNIT, UNIT)],
+        primary="disturbance onset",
+        paper_numbers={"PID": {"settling_time": 84.0}, "IMC": {"settling_time": 75.0},
+                       "MIMC": {"settling_time": 71.0}, "SP-MIMC": {"settling_time": 69.5}},
+        paper_claim="After the impulse at t = 60 s: PID settles at 84 s, IMC at 75 s, M-IMC at "
+                    "71 s and SP-M-IMC at 69.5 s.",
+        choices=[UNIT_CHOICE, PID_CHOICE, IMC_CHOICE, MIMC_DELAY_CHOICE, SP_CHOICE,
+                 HYSTERESIS_CHOICE,
+                 Choice("pulse width", "1 um from t = 60 s to the end of the run (100 s; the "
+                        "SignalSource pulse is 60 s wide so that it is still on at t = 100 s)",
+                        "The paper gives no width; its PID settling time of 84 s, 24 s after "
+                        "the onset, needs the pulse to last at least that long, so the pulse "
+                        "is kept on for the 40 s left.")],
+        quiet_from=60.0, events=[0.0, 60.0])
+
+
+SCENARIOS: Dict[str, Scenario] = {s.id: s for s in (
+    _fig7(), _fig11(), _fig12(), _fig13(), _fig14(), _fig15(), _fig16(), _fig17())}
+
+
+def get(scenario_id: str) -> Scenario:
+    try:
+        return SCENARIOS[scenario_id]
+    except KeyError:
+        raise KeyError(f"unknown scenario {scenario_id!r}; the scenarios are "
+                       f"{', '.join(SCENARIOS)}") from None

@@ -1,0 +1,91 @@
+"""Metrics on analytic signals (nothing simulated)."""
+import math
+
+import numpy as np
+import pytest
+
+from orchestration.metrics import (EventWindow, growth_ratio, iae, is_stable, overshoot,
+                                   settling_time, window_metrics)
+
+ALPHA = 2.0
+LN50 = math.log(50.0)
+
+
+@pytest.fixture
+def t():
+    return np.round(np.arange(0.0, 60.0 + 1e-9, 1e-3), 12)
+
+
+def test_first_order_step_settles_at_alpha_ln50(t):
+    y = 1.0 - np.exp(-t / ALPHA)
+    ts = settling_time(t, y, 0.0, 60.0, band=0.02 * 1.0, final=1.0)
+    assert ts == pytest.approx(ALPHA * LN50, abs=1e-5)
+
+
+def test_pulse_disturbance_onset_measured_with_band_of_the_amplitude(t):
+    """Fig. 11 for an ideal M-IMC loop: y = A e^{-(t-20)/alpha} on [20, 40)."""
+    A = 1e-6
+    y = np.where((t >= 20) & (t < 40), A * np.exp(-(t - 20) / ALPHA), 0.0)
+    m = window_metrics(t, y, EventWindow("onset", 20.0, 40.0, "disturbance", A, 0.0))
+    # the final value is the output at the window's end, A e^{-10} here: 5 ms earlier than
+    # with the exact final value 0
+    assert m["settling_time"] == pytest.approx(20 + ALPHA * LN50, abs=1e-2)
+    assert settling_time(t, y, 20.0, 40.0, 0.02 * A, final=0.0) == pytest.approx(
+        20 + ALPHA * LN50, abs=1e-4)
+    assert m["overshoot"] == 0.0
+    assert m["band"] == pytest.approx(0.02 * A)
+
+
+def test_second_order_overshoot_matches_formula(t):
+    zeta, wn = 0.3, 2.0
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    phi = math.acos(zeta)
+    y = 1 - np.exp(-zeta * wn * t) * np.sin(wd * t + phi) / math.sqrt(1 - zeta ** 2)
+    expected = 100 * math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2))
+    assert overshoot(t, y, 0.0, 60.0, "step") == pytest.approx(expected, rel=1e-4)
+    m = window_metrics(t, y, EventWindow("step", 0.0, 60.0, "step"))
+    # the 2 % envelope bound e^{-zeta wn t}/sqrt(1-zeta^2) = 0.02 is an upper bound of the
+    # true settling time
+    bound = -math.log(0.02 * math.sqrt(1 - zeta ** 2)) / (zeta * wn)
+    assert 0.8 * bound < m["settling_time"] <= bound
+
+
+def test_disturbance_overshoot_is_the_excursion_through_the_final_value(t):
+    A = 2.0
+    y = np.where(t >= 10, A * np.exp(-(t - 10)) * np.cos(t - 10), 0.0)
+    expected = -np.min(y) / A * 100
+    assert overshoot(t, y, 10.0, 60.0, "disturbance", A) == pytest.approx(expected, rel=1e-9)
+    assert overshoot(t, -y, 10.0, 60.0, "disturbance", -A) == pytest.approx(expected, rel=1e-9)
+
+
+def test_iae_of_exponential_is_alpha(t):
+    assert iae(t, np.exp(-t / ALPHA), 0.0, 60.0) == pytest.approx(ALPHA, rel=1e-6)
+
+
+def test_not_settled_when_still_outside_the_band_at_the_end(t):
+    y = np.sin(t)
+    assert settling_time(t, y, 0.0, 60.0, band=0.02) is None
+
+
+def test_already_settled_returns_window_start(t):
+    assert settling_time(t, np.zeros_like(t), 5.0, 60.0, band=0.02) == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("sigma, stable", [(0.05, False), (-0.05, True), (0.0, True)],
+                         ids=["growing", "decaying", "sustained"])
+def test_growth_test(t, sigma, stable):
+    y = np.exp(sigma * t) * np.sin(1.3 * t)
+    assert is_stable(t, y, t_from=0.0, scale=1.0)["stable"] is stable
+
+
+def test_guard_verdict_and_non_finite_are_unstable(t):
+    assert not is_stable(t, np.zeros_like(t), verdict="unstable")["stable"]
+    y = np.zeros_like(t)
+    y[-1] = np.nan
+    assert not is_stable(t, y)["stable"]
+
+
+def test_growth_ratio_quarters(t):
+    y = np.exp(0.1 * t)
+    g = growth_ratio(t, y, 0.0)
+    assert g["ratio"] == pytest.approx(math.exp(0.1 * 15.0), rel=1e-3)

@@ -1,0 +1,155 @@
+"""The paper's diagrams co-simulated with the built FMUs, against analytic results and the
+monolithic references (hysteresis off, so that the references are exact)."""
+import math
+
+import numpy as np
+import pytest
+
+from orchestration import diagrams as dg
+from orchestration import references as R
+from orchestration import report
+from orchestration.build import CATALOGUE
+from orchestration.master import simulate
+from orchestration.metrics import EventWindow, window_metrics
+from orchestration.scenarios import PID_TUNING, SCENARIOS, UNIT, get
+
+ALPHA = 2.0
+LN50 = math.log(50.0)
+LINEAR = {"plant.hysteresis": False}
+
+
+def _descriptions(fmu_package):
+    return {m: fmu_package(m).model_description for m in CATALOGUE}
+
+
+@pytest.mark.parametrize("sid", list(SCENARIOS))
+def test_every_run_is_a_valid_diagram_of_catalogue_fmus(sid, fmu_package):
+    scn = get(sid)
+    mds = _descriptions(fmu_package)
+    for run in scn.run_names:
+        system = scn.system(run)
+        system.check(mds)
+        names = {c.name for c in system.components}
+        assert {"plant", "output"} <= names
+        assert all(c.model in CATALOGUE for c in system.components)
+        assert all(con.is_identity for con in system.connections)  # no arithmetic in the master
+        if run != "open-loop":
+            assert {"reference", "disturbance", "controller"} <= names
+            pairs = {(c.src, c.dst) for c in system.connections}
+            assert {("reference.y", "controller.r"), ("output.y", "controller.y"),
+                    ("controller.u", "plant.u"), ("disturbance.y", "output.u2")} <= pairs
+
+
+def test_paper_runs_of_design_md():
+    assert get("fig11").run_names == ["PID", "IMC", "MIMC"]
+    assert get("fig14").run_names == ["SP-MIMC", "IMC"]
+    assert get("fig17").run_names == ["PID", "IMC", "MIMC", "SP-MIMC"]
+    assert PID_TUNING["Kp"] > 0 and PID_TUNING["Ki"] > 0
+
+
+def test_mimc_delay_free_unit_step_within_1e3_of_first_order(fmu_dir):
+    s = dg.closed_loop("MIMC", reference=dg.step(UNIT), plant={"hysteresis": False})
+    res = simulate(s, 6.0, 1e-3, fmu_dir=fmu_dir)
+    y = res.get("output.y") / UNIT
+    err = np.abs(y - R.mimc_unit_step(res.time, ALPHA))
+    # after the plant's own transient (~5 ms, five steps) the loop is within 1e-3 ...
+    assert err[res.time >= 5e-3].max() < 1e-3
+    # ... while in the first steps the derivative kick Kd/Tf e(0) of the set-point step, which
+    # lasts Tf = 0.1 ms in the continuous loop, is held by the plant for a whole step h = 1 ms
+    # (zero-order hold of the co-simulation): a transient error of a few 1e-3
+    assert err.max() < 5e-3
+
+
+def test_fig11_mimc_settles_at_27_8(fmu_dir):
+    info = report.run_scenario("fig11", "MIMC", step=1e-2, stop=40.0, overrides=LINEAR,
+                               fmu_dir=fmu_dir)
+    assert info["metrics"]["settling_time"] == pytest.approx(20 + ALPHA * LN50, abs=0.2)
+    assert info["metrics"]["stable"] is True
+    assert info["reference"]["max_abs_diff_units"] < 5e-3
+
+
+def test_fig11_imc_order2_settles_near_31_7(fmu_dir):
+    info = report.run_scenario("fig11", "IMC", step=1e-2, stop=40.0, overrides=LINEAR,
+                               fmu_dir=fmu_dir)
+    # (1 + x) e^{-x} = 0.02 at x = 5.8335: 20 + 2 x = 31.67 s
+    assert info["metrics"]["settling_time"] == pytest.approx(20 + 2 * 5.8335, abs=0.2)
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_smith_predictor_exact_delay_is_the_delay_free_response_shifted(fmu_dir, algorithm):
+    theta, h = 2.0, 1e-3
+    sp = dg.closed_loop("SP-MIMC", controller={"model_delay": theta}, delay=theta,
+                        reference=dg.step(UNIT), plant={"hysteresis": False})
+    free = dg.closed_loop("MIMC", reference=dg.step(UNIT), plant={"hysteresis": False})
+    a = simulate(sp, 8.0, h, fmu_dir=fmu_dir, algorithm=algorithm).get("output.y") / UNIT
+    b = simulate(free, 6.0, h, fmu_dir=fmu_dir, algorithm=algorithm).get("output.y") / UNIT
+    n = int(round(theta / h))
+    assert np.abs(a[:n]).max() < 1e-3
+    diff = np.abs(a[n:] - b)
+    if algorithm == "jacobi":
+        assert diff.max() < 1e-3
+    else:
+        # Gauss-Seidel hands the delay its input at t + h before the delay steps from t, and
+        # the TransportDelay stores it as the sample at t: the delay is one step short, an
+        # O(h) error largest right after the delay has elapsed (steep start of the response)
+        assert diff[5:].max() < 1e-3
+
+
+def test_fig14_imc_stability_agrees_with_the_delay_margin(fmu_dir):
+    """The paper calls the IMC at 5 s unstable.  With the proper n = 2 filter its largest stable
+    delay is 5.48 s (references), so at 5 s it is stable, and beyond it the run must be
+    reported unstable."""
+    scn = get("fig14")
+    crit = R.delay_margin(scn.system("IMC", LINEAR))["critical_delay"]
+    assert 5.0 < crit < 6.0
+    ok = report.run_scenario("fig14", "IMC", step=1e-2, overrides=LINEAR, fmu_dir=fmu_dir)
+    assert ok["metrics"]["stable"] is True and ok["reference"]["stable"] is True
+    bad = report.run_scenario("fig14", "IMC", step=1e-2,
+                              overrides={**LINEAR, "delay.delay": round(1.2 * crit, 1)},
+                              fmu_dir=fmu_dir, with_reference=False)
+    assert bad["metrics"]["stable"] is False
+
+
+def test_uncompensated_mimc_at_5s_is_stopped_by_the_guard(fmu_dir):
+    """The M-IMC without delay compensation (critical delay pi s) at 5 s: the guard stops it."""
+    s = dg.closed_loop("MIMC", delay=5.0, disturbance=dg.pulse(UNIT, 20.0, 20.0),
+                       plant={"hysteresis": False})
+    res = simulate(s, 200.0, 1e-2, fmu_dir=fmu_dir, guard={"output.y": 50 * UNIT})
+    assert res.verdict == "unstable" and res.error is None
+    assert res.end_time < 200.0
+    assert np.all(np.isfinite(res.get("output.y")))
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_master_converges_at_least_first_order(fmu_dir, algorithm):
+    """M-IMC loop, unit step: error against the reference for h, h/2, h/4."""
+    s = dg.closed_loop("MIMC", reference=dg.step(UNIT), plant={"hysteresis": False})
+    ref = R.reference(s, 8.0, 1e-3)
+    errs = []
+    for h in (0.04, 0.02, 0.01):
+        res = simulate(s, 8.0, h, fmu_dir=fmu_dir, algorithm=algorithm)
+        errs.append(np.abs(res.get("output.y") - ref.at("output.y", res.time)).max() / UNIT)
+    orders = [math.log2(e1 / e2) for e1, e2 in zip(errs, errs[1:])]
+    assert min(orders) >= 0.9, (errs, orders)
+
+
+def test_run_scenario_metrics_schema(fmu_dir):
+    info = report.run_scenario("fig15", "SP-MIMC", step=1e-2, overrides=LINEAR, fmu_dir=fmu_dir)
+    m = info["metrics"]
+    for key in ("settling_time", "overshoot", "stable", "iae", "windows"):
+        assert key in m
+    prov = info["provenance"]
+    assert prov["step"] == 1e-2 and prov["algorithm"] == "gauss-seidel"
+    assert prov["components"]["controller"]["guid"]
+    assert prov["versions"]["fmpy"]
+    # the exact-delay Smith predictor: 2 + alpha ln 50
+    assert m["settling_time"] == pytest.approx(2 + ALPHA * LN50, abs=0.2)
+
+
+def test_cli_list(capsys):
+    from orchestration.cli import main
+
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for sid in SCENARIOS:
+        assert sid in out
