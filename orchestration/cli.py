@@ -209,6 +209,76 @@ def _add_scenario_commands(sub) -> None:
     p.set_defaults(func=_cmd_reproduce)
 
 
+def _cmd_sweep(args) -> int:
+    """``sweep``: a parameter sweep of one scenario run on Dask; DIR/sweep.csv, resumable."""
+    from orchestration import sweep as _sweep
+
+    try:
+        grids = [_sweep.parse_grid(g) for g in args.grid or []]
+        ranges = [_sweep.parse_range(r) for r in args.range or []]
+        if ranges and not args.samples:
+            raise _sweep.SweepError("--range needs --samples N")
+        points = _sweep.grid_points(grids) if grids else [{}]
+        if ranges:
+            samples = _sweep.sample_points(ranges, args.samples, args.seed)
+            points = [dict(p, **s) for p in points for s in samples]
+        spec = _sweep.SweepSpec(args.scenario, args.run, _parse_set(args.set), stop=args.stop,
+                                step=args.step, window=args.window, quiet_from=args.quiet_from,
+                                growth=args.growth, fmu_dir=str(Path(args.fmu_dir).resolve()),
+                                algorithm=args.algorithm)
+        done = _sweep.sweep(spec, points, args.out, workers=args.workers,
+                            scheduler=args.scheduler, limit=args.limit)
+    except (_sweep.SweepError, KeyError, ValueError) as exc:
+        print(f"pza-cosim sweep: {exc.args[0] if exc.args else exc}", file=sys.stderr)
+        return 2
+    rows = done["rows"]
+    n_err = sum(1 for r in rows if r.get("verdict") == "error")
+    n_unst = sum(1 for r in rows if r.get("stable") is False)
+    print(f"sweep {args.scenario}/{args.run}: {done['run']} point(s) run, {done['skipped']} "
+          f"already done; {len(rows)} row(s), {n_unst} unstable, {n_err} failed, "
+          f"{done['wall_time_s']:.1f} s -> {done['csv']}")
+    for plot in done["plots"]:
+        print(f"  map: {plot}")
+    return 0
+
+
+def _add_sweep_command(sub) -> None:
+    from orchestration.master import DEFAULT_FMU_DIR
+
+    p = sub.add_parser("sweep", help="parameter sweep / stability map of one scenario run on "
+                                     "Dask (DIR/sweep.csv, resumed on rerun)")
+    p.add_argument("scenario", help="scenario id (see `pza-cosim list`)")
+    p.add_argument("--run", required=True, help="the run to sweep (e.g. MIMC)")
+    p.add_argument("--set", action="append", metavar="INSTANCE.PARAM=VALUE",
+                   help="a fixed parameter (repeatable)")
+    p.add_argument("--grid", action="append", metavar="INSTANCE.PARAM=START:STOP:NUM",
+                   help="swept parameter, linspace START..STOP with NUM values (or V1,V2,...); "
+                        "several --grid make the cartesian product")
+    p.add_argument("--range", action="append", metavar="INSTANCE.PARAM=LOW:HIGH",
+                   help="random parameter, uniform in [LOW, HIGH] (with --samples)")
+    p.add_argument("--samples", type=int, default=0, help="number of random samples")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random samples (default 0)")
+    p.add_argument("--out", required=True, help="output folder (sweep.csv, sweep.json, PNG)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="LocalCluster worker processes (default 2); 0: sequential, no Dask")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler (tcp://host:port); no cluster is started. "
+                        "Its workers need pza-cosim installed and the FMUs at --fmu-dir")
+    p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+    p.add_argument("--step", type=float, help="communication step [s] (default: the scenario's)")
+    p.add_argument("--window", help="event window whose metrics are reported (default: the "
+                                    "scenario's primary window)")
+    p.add_argument("--quiet-from", type=float,
+                   help="start of the growth test's tail [s] (default: the scenario's)")
+    p.add_argument("--growth", type=float, default=1.1,
+                   help="growth test: unstable when the last quarter's peak exceeds GROWTH "
+                        "times the previous quarter's (default 1.1)")
+    p.add_argument("--limit", type=int, help="run at most this many of the missing points")
+    p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.set_defaults(func=_cmd_sweep)
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pza-cosim",
@@ -245,6 +315,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_identify)
 
     _add_scenario_commands(sub)
+    _add_sweep_command(sub)
     return parser
 
 
