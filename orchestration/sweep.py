@@ -495,8 +495,7 @@ def plot_stability_map(rows, x: str, y, out_dir: Union[str, Path], *, title: str
     own = ax is None
     if own:
         fig, ax = plt.subplots(figsize=(7, 4.5 if y is not None else 2.2))
-    cmap = ListedColormap(["#d62728", "#2ca02c"])
-    cmap.set_bad("#bbbbbb")
+    cmap = ListedColormap(["#d62728", "#2ca02c"]).with_extremes(bad="#bbbbbb")
     ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(Z), cmap=cmap, vmin=0, vmax=1,
                   edgecolors="white", linewidth=0.5)
     ax.set_xlabel(x)
