@@ -38,42 +38,16 @@ class IMCController(PzaSlave):
                       min=1),
     )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._core = None
-        self._key = None
+    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "filter_order")
 
-    def _params(self):
-        return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order)
-
-    def _live(self):
-        """The core; PzaSlave builds it on demand (from the current parameters) when an
-        output is read in initialization mode."""
-        return self._core
+    def make_core(self) -> IMCCore:
+        return IMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order)
 
     def output_u(self) -> float:
-        core = self._live()
-        return core.output(self.r, self.y)[0] if core is not None else 0.0
+        return self._core.output(self.r, self.y)[0]
 
     def output_y_model(self) -> float:
-        core = self._live()
-        return core.output(self.r, self.y)[1] if core is not None else 0.0
-
-    def setup(self) -> None:
-        params = self._params()
-        if self._core is not None and self._key == params:
-            return  # same parameters (FMU state restored): keep the core and its caches
-        try:
-            self._core = IMCCore(*params)
-        except ValueError as exc:
-            self.fail(str(exc))
-        self._key = params
+        return self._core.output(self.r, self.y)[1]
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.r, self.y, h)
-
-    def get_state(self):
-        return self._core.get_state()
-
-    def set_state(self, state) -> None:
-        self._core.set_state(state)

@@ -7,7 +7,7 @@ realized proper as ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2`` acting on 
 (``design_delay`` = 0: eq. 8, Kdd = 0).  The gains are calculatedParameters.  Exact for any
 communication step; ``u`` depends directly on ``r`` and ``y``.
 """
-from pza_fmu_src.core.controllers import MIMCCore, mimc_gains
+from pza_fmu_src.core.controllers import MIMCCore
 from pza_fmu_src.slave import PzaSlave, Var, positive
 
 _nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
@@ -46,59 +46,26 @@ class MIMCController(PzaSlave):
                        " (0 when design_delay = 0)", getter="calc_Kdd"),
     )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._core = None
-        self._key = None
+    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "design_delay", "Tf")
 
-    def _params(self):
-        return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.design_delay, self.Tf)
-
-    def _live(self):
-        """The core; PzaSlave builds it on demand (from the current parameters) when an
-        output is read in initialization mode."""
-        return self._core
+    def make_core(self) -> MIMCCore:
+        return MIMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.design_delay,
+                        self.Tf)
 
     def output_u(self) -> float:
-        core = self._live()
-        return core.output(self.r, self.y) if core is not None else 0.0
-
-    def _gain(self, name: str) -> float:
-        core = self._live()
-        if core is not None:
-            return core.gains[name]
-        try:
-            return mimc_gains(*self._params()[:5])[name]
-        except (ValueError, ZeroDivisionError):
-            return 0.0
+        return self._core.output(self.r, self.y)
 
     def calc_Kp(self) -> float:
-        return self._gain("Kp")
+        return self._core.gains["Kp"]
 
     def calc_Ki(self) -> float:
-        return self._gain("Ki")
+        return self._core.gains["Ki"]
 
     def calc_Kd(self) -> float:
-        return self._gain("Kd")
+        return self._core.gains["Kd"]
 
     def calc_Kdd(self) -> float:
-        return self._gain("Kdd")
-
-    def setup(self) -> None:
-        params = self._params()
-        if self._core is not None and self._key == params:
-            return  # same parameters (FMU state restored): keep the core and its caches
-        try:
-            self._core = MIMCCore(*params)
-        except ValueError as exc:
-            self.fail(str(exc))
-        self._key = params
+        return self._core.gains["Kdd"]
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.r, self.y, h)
-
-    def get_state(self):
-        return self._core.get_state()
-
-    def set_state(self, state) -> None:
-        self._core.set_state(state)

@@ -30,41 +30,13 @@ class PIDController(PzaSlave):
         Var.parameter("u_max", NO_LIMIT, "V", "upper output limit (+1e30: none)"),
     )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._core = None
-        self._key = None
+    core_parameters = ("Kp", "Ki", "Kd", "Tf", "u_min", "u_max")
 
-    def _params(self):
-        return (self.Kp, self.Ki, self.Kd, self.Tf, self.u_min, self.u_max)
-
-    def _make_core(self, params):
-        return PIDCore(*params)
-
-    def _live(self):
-        """The core; PzaSlave builds it on demand (from the current parameters) when an
-        output is read in initialization mode."""
-        return self._core
+    def make_core(self) -> PIDCore:
+        return PIDCore(self.Kp, self.Ki, self.Kd, self.Tf, self.u_min, self.u_max)
 
     def output_u(self) -> float:
-        core = self._live()
-        return core.output(self.r, self.y) if core is not None else 0.0
-
-    def setup(self) -> None:
-        params = self._params()
-        if self._core is not None and self._key == params:
-            return  # same parameters (FMU state restored): keep the core and its caches
-        try:
-            self._core = self._make_core(params)
-        except ValueError as exc:
-            self.fail(str(exc))
-        self._key = params
+        return self._core.output(self.r, self.y)
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.r, self.y, h)
-
-    def get_state(self):
-        return self._core.get_state()
-
-    def set_state(self, state) -> None:
-        self._core.set_state(state)

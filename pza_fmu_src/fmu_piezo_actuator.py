@@ -41,33 +41,21 @@ class PiezoActuator(PzaSlave):
         Var.parameter("v0", 0.0, "m/s", "initial velocity", checks=(finite,)),
     )
 
-    def __init__(self, **kwargs):
-        self._core = None
-        super().__init__(**kwargs)
+    core_parameters = _PLANT_PARAMETERS + ("hysteresis", "x0", "v0")
 
-    # outputs: the initial conditions until the core exists
+    def make_core(self) -> PiezoPlant:
+        params = {name: float(getattr(self, name)) for name in _PLANT_PARAMETERS}
+        return PiezoPlant(hysteresis=bool(self.hysteresis), x0=float(self.x0),
+                          v0=float(self.v0), **params)
+
     def output_x(self) -> float:
-        return self._core.x if self._core is not None else float(self.x0)
+        return self._core.x
 
     def output_v(self) -> float:
-        return self._core.v if self._core is not None else float(self.v0)
+        return self._core.v
 
     def output_F_h(self) -> float:
-        return self._core.F_h if self._core is not None else 0.0
-
-    def setup(self) -> None:
-        params = {name: float(getattr(self, name)) for name in _PLANT_PARAMETERS}
-        try:
-            self._core = PiezoPlant(hysteresis=bool(self.hysteresis), x0=float(self.x0),
-                                    v0=float(self.v0), **params)
-        except ValueError as exc:  # a rule of the core the variable checks did not catch
-            self.fail(str(exc))
+        return self._core.F_h
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.u, h)
-
-    def get_state(self):
-        return {"plant": self._core.get_state()}
-
-    def set_state(self, state) -> None:
-        self._core.set_state(state["plant"])

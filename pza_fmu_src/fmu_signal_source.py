@@ -37,24 +37,22 @@ class SignalSource(PzaSlave):
                    getter="output_y"),
     )
 
-    _core = None  # the signal, built by setup()
+    core_parameters = ("waveform", "amplitude", "offset", "start_time", "width", "frequency",
+                       "phase", "noise_power", "sample_time", "seed")
 
-    def _make_core(self) -> SignalSourceCore:
+    def make_core(self) -> SignalSourceCore:
         return SignalSourceCore(self.waveform, self.amplitude, self.offset, self.start_time,
                                 self.width, self.frequency, self.phase, self.noise_power,
                                 self.sample_time, self.seed)
 
-    def setup(self) -> None:
-        try:
-            self._core = self._make_core()
-        except ValueError as exc:  # the variable checks catch these first
-            self.fail(f"invalid parameters: {exc}")
-
     def step(self, t: float, h: float) -> None:
         pass  # a function of time only
 
+    def get_state(self):
+        return {}  # nothing but the time, which the base class keeps in the FMU state
+
+    def set_state(self, state) -> None:
+        pass
+
     def output_y(self) -> float:
-        core = self._core
-        if core is None:  # initialization mode: the parameters may still change
-            core = self._make_core()
-        return core(self.time)
+        return self._core(self.time)

@@ -8,7 +8,7 @@ is integrated exactly across the shifted breakpoints from a bounded buffer of pa
 the model delay is exact for any step, fixed or variable.  ``u`` depends directly on ``r`` and
 ``y``, ``y_pred`` on ``y``.  model_delay = 0 is the plain M-IMC.
 """
-from pza_fmu_src.core.controllers import SmithPredictorCore, mimc_gains
+from pza_fmu_src.core.controllers import SmithPredictorCore
 from pza_fmu_src.slave import PzaSlave, Var, positive
 
 _nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
@@ -43,63 +43,26 @@ class SmithPredictorMIMC(PzaSlave):
                        getter="calc_Kd"),
     )
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self._core = None
-        self._key = None
+    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "model_delay", "Tf")
 
-    def _params(self):
-        return (self.k, self.tau_prod, self.tau_sum, self.alpha, self.model_delay, self.Tf)
-
-    def _make_core(self, params):
-        return SmithPredictorCore(*params)
-
-    def _live(self):
-        """The core; PzaSlave builds it on demand (from the current parameters) when an
-        output is read in initialization mode."""
-        return self._core
+    def make_core(self) -> SmithPredictorCore:
+        return SmithPredictorCore(self.k, self.tau_prod, self.tau_sum, self.alpha,
+                                  self.model_delay, self.Tf)
 
     def output_u(self) -> float:
-        core = self._live()
-        return core.output(self.r, self.y)[0] if core is not None else 0.0
+        return self._core.output(self.r, self.y)[0]
 
     def output_y_pred(self) -> float:
-        core = self._live()
-        return core.output(self.r, self.y)[1] if core is not None else self.y
-
-    def _gain(self, name: str) -> float:
-        core = self._live()
-        if core is not None:
-            return core.gains[name]
-        try:
-            return mimc_gains(*self._params()[:4])[name]
-        except (ValueError, ZeroDivisionError):
-            return 0.0
+        return self._core.output(self.r, self.y)[1]
 
     def calc_Kp(self) -> float:
-        return self._gain("Kp")
+        return self._core.gains["Kp"]
 
     def calc_Ki(self) -> float:
-        return self._gain("Ki")
+        return self._core.gains["Ki"]
 
     def calc_Kd(self) -> float:
-        return self._gain("Kd")
-
-    def setup(self) -> None:
-        params = self._params()
-        if self._core is not None and self._key == params:
-            return  # same parameters (FMU state restored): keep the core and its caches
-        try:
-            self._core = self._make_core(params)
-        except ValueError as exc:
-            self.fail(str(exc))
-        self._key = params
+        return self._core.gains["Kd"]
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.r, self.y, h, t)
-
-    def get_state(self):
-        return self._core.get_state()
-
-    def set_state(self, state) -> None:
-        self._core.set_state(state)

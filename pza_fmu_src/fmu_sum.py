@@ -18,8 +18,5 @@ class Sum(PzaSlave):
     def output_y(self) -> float:
         return self.k1 * self.u1 + self.k2 * self.u2 + self.k3 * self.u3
 
-    def setup(self) -> None:
-        pass
-
     def step(self, t: float, h: float) -> None:
         pass

@@ -23,22 +23,13 @@ class TransportDelay(PzaSlave):
                    "(unit as connected)", depends=("u",), getter="output_y"),
     )
 
-    _core = None  # the numerical core, built by setup()
+    core_parameters = ("delay", "y_start")
 
-    def setup(self) -> None:
-        self._core = TransportDelayCore(self.delay, self.y_start)
+    def make_core(self) -> TransportDelayCore:
+        return TransportDelayCore(self.delay, self.y_start)
 
     def step(self, t: float, h: float) -> None:
         self._core.step(t, h, self.u)
 
     def output_y(self) -> float:
-        core = self._core
-        if core is None:  # initialization mode: nothing sampled yet
-            return self.u if self.delay == 0.0 else self.y_start
-        return core.output(self.time, self.u)
-
-    def get_state(self):
-        return self._core.get_state()
-
-    def set_state(self, state) -> None:
-        self._core.set_state(state)
+        return self._core.output(self.time, self.u)

@@ -162,10 +162,12 @@ class PzaSlave(Fmi2Slave):
     A subclass sets ``modelName``-like class attributes (``description``), the tuple
     ``variables`` and implements:
 
-    * :meth:`setup` -- build the numerical core from the (checked) parameters; called when
-      initialization mode is left, and again after any tunable parameter changed;
-    * :meth:`step` -- advance the core from ``t`` by ``h`` with the current inputs;
-    * :meth:`get_state` / :meth:`set_state` -- the core's internal state as JSON-able data.
+    * :attr:`core_parameters` and :meth:`make_core` -- the numerical core, built from the
+      (checked) parameters when they are known: on demand in initialization mode, when it is
+      left, and after a tunable parameter changed (unchanged parameters keep the core);
+    * :meth:`step` -- advance the core from ``t`` by ``h`` with the current inputs.
+
+    The core's ``get_state()``/``set_state()`` (JSON-able data) become part of the FMU state.
 
     :meth:`check_parameters` may add rules that involve several parameters.
     """
@@ -308,19 +310,41 @@ class PzaSlave(Fmi2Slave):
                           "(the model diverged)")
         return True
 
-    # ------------------------------------------------------------------ to be implemented
-    def setup(self) -> None:  # pragma: no cover - every FMU overrides it
-        raise NotImplementedError
+    # ------------------------------------------------------------------ the numerical core
+    #: the parameters the core is built from; the core is rebuilt only when one of them changed,
+    #: so restoring an FMU state keeps the core and its caches (discretizations per step size)
+    core_parameters: ClassVar[Tuple[str, ...]] = ()
+    _core: Any = None
+    _core_key: Any = None
 
-    def step(self, t: float, h: float) -> None:  # pragma: no cover
+    def make_core(self) -> Any:
+        """Build the numerical core from the parameters (None: the FMU has no core).
+
+        A ``ValueError`` of the core (a rule the variable checks cannot express) becomes an FMI
+        error naming the instance."""
+        return None
+
+    def setup(self) -> None:
+        key = tuple(getattr(self, name) for name in self.core_parameters)
+        if self._core is not None and key == self._core_key:
+            return
+        try:
+            self._core = self.make_core()
+        except ValueError as exc:
+            self.fail(str(exc))
+        self._core_key = key
+
+    def step(self, t: float, h: float) -> None:  # pragma: no cover - every FMU overrides it
         raise NotImplementedError
 
     def get_state(self) -> Dict[str, Any]:
         """The core's internal state, as plain JSON-able data (lists, floats, ints)."""
-        return {}
+        return self._core.get_state() if self._core is not None else {}
 
     def set_state(self, state: Dict[str, Any]) -> None:
         """Restore what :meth:`get_state` returned."""
+        if self._core is not None:
+            self._core.set_state(state)
 
     # ------------------------------------------------------------------ FMU state
     def _get_fmu_state(self) -> Dict[str, Any]:
