@@ -121,18 +121,14 @@ def _cmd_list(args) -> int:
 def _cmd_run(args) -> int:
     import json
 
-    if str(args.scenario).endswith(".ssp"):
+    if str(args.scenario).lower().endswith((".ssp", ".ssd")):
         try:
             from orchestration import ssp as _ssp  # the SSP engineer's module
         except ImportError:
             print("pza-cosim run FILE.ssp: SSP support (orchestration.ssp) is not installed",
                   file=sys.stderr)
             return 2
-        runner = getattr(_ssp, "run_ssp", None)
-        if runner is None:
-            print("pza-cosim run FILE.ssp: orchestration.ssp has no run_ssp()", file=sys.stderr)
-            return 2
-        return int(runner(args) or 0)
+        return _ssp.run_ssp_command(args)
     from orchestration import report as _report
     from orchestration.scenarios import get
 
@@ -279,6 +275,30 @@ def _add_sweep_command(sub) -> None:
     p.set_defaults(func=_cmd_sweep)
 
 
+def _cmd_export_ssp(args) -> int:
+    """``export-ssp SCENARIO --run NAME -o FILE.ssp``: one run's diagram as an SSP 1.0 archive."""
+    from orchestration import scenarios as _scenarios
+    from orchestration import ssp as _ssp
+
+    try:
+        scenario = _scenarios.get(args.scenario)
+        run = args.run or (scenario.run_names[0] if len(scenario.run_names) == 1 else None)
+        if run is None:
+            raise KeyError(f"scenario {scenario.id} has several runs; choose one with --run "
+                           f"({', '.join(scenario.run_names)})")
+        system = scenario.system(run)
+        path = _ssp.export_ssp(system, args.output,
+                               step=args.step if args.step is not None else scenario.step,
+                               stop_time=args.stop if args.stop is not None else scenario.stop_time,
+                               fmu_dir=args.fmu_dir)
+    except (KeyError, ValueError, FileNotFoundError) as exc:
+        print(f"pza-cosim export-ssp: {exc.args[0] if isinstance(exc, KeyError) else exc}",
+              file=sys.stderr)
+        return 2
+    print(f"exported {system.name} -> {path}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pza-cosim",
@@ -316,6 +336,18 @@ def make_parser() -> argparse.ArgumentParser:
 
     _add_scenario_commands(sub)
     _add_sweep_command(sub)
+    p = sub.add_parser("export-ssp", help="a scenario run's block diagram as an SSP 1.0 archive "
+                                          "(FMUs included)")
+    p.add_argument("scenario", help="scenario id (pza-cosim list)")
+    p.add_argument("--run", help="run name (required when the scenario has several runs)")
+    p.add_argument("-o", "--output", required=True, help="FILE.ssp to write")
+    p.add_argument("--step", type=float, help="communication step [s] written to the archive's "
+                                              "experiment (default: the scenario's)")
+    p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
+    p.add_argument("--fmu-dir", default=str(_build.DEFAULT_OUT),
+                   help="where the built FMUs are (default: fmus/)")
+    p.set_defaults(func=_cmd_export_ssp)
+
     return parser
 
 

@@ -64,7 +64,9 @@ SSM_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
 SSB_NS = "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary"
 PZA_NS = "https://pza-cosim.example.org/ssp/1.0"
 OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
-NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS}
+# every namespace is declared on the root: libcosim's annotation reader takes an attribute
+# (such as a namespace declaration) on osp:Algorithm for an algorithm
+NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_NS, "pza": PZA_NS}
 
 PZA_EXPERIMENT = "org.pza-cosim.experiment"
 PZA_SYSTEM = "org.pza-cosim.system"
@@ -256,17 +258,17 @@ def ssd_bytes(system: System, descriptions: Mapping[str, Any], sources: Mapping[
                            stopTime=_num(stop_time))
     anns = etree.SubElement(exp, _q(SSD_NS, "Annotations"))
     ann = etree.SubElement(anns, _q(SSC_NS, "Annotation"), type=PZA_EXPERIMENT)
-    pza = etree.SubElement(ann, _q(PZA_NS, "Experiment"), nsmap={"pza": PZA_NS},
+    pza = etree.SubElement(ann, _q(PZA_NS, "Experiment"),
                            step=_num(step))
     if algorithm:
         pza.set("algorithm", str(algorithm))
     ann = etree.SubElement(anns, _q(SSC_NS, "Annotation"), type=OSP_ANNOTATION)
-    osp = etree.SubElement(ann, _q(OSP_NS, "Algorithm"), nsmap={"osp": OSP_NS})
+    osp = etree.SubElement(ann, _q(OSP_NS, "Algorithm"))
     etree.SubElement(osp, _q(OSP_NS, "FixedStepAlgorithm"), baseStepSize=_num(step))
     if system.record:
         anns = etree.SubElement(root, _q(SSD_NS, "Annotations"))
         ann = etree.SubElement(anns, _q(SSC_NS, "Annotation"), type=PZA_SYSTEM)
-        rec = etree.SubElement(ann, _q(PZA_NS, "Record"), nsmap={"pza": PZA_NS})
+        rec = etree.SubElement(ann, _q(PZA_NS, "Record"))
         for name in system.record:
             etree.SubElement(rec, _q(PZA_NS, "Variable"), name=name)
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
@@ -857,13 +859,14 @@ def _safe_name(name: str) -> str:
 
 
 def run_ssp_command(args) -> int:
-    """The command line's ``run FILE.ssp`` branch (``args.scenario``, ``out``, ``step``,
-    ``stop``); prints where the CSV went."""
+    """The command line's ``run FILE.ssp|FILE.ssd`` (``args.scenario``, ``out``, ``step``,
+    ``stop``, ``algorithm``): writes ``<out>/<system>.csv`` and its provenance ``.json``."""
     import sys
 
     try:
         result = run_ssp(args.scenario, out=getattr(args, "out", None) or ".",
-                         step=getattr(args, "step", None), stop_time=getattr(args, "stop", None))
+                         step=getattr(args, "step", None), stop_time=getattr(args, "stop", None),
+                         algorithm=getattr(args, "algorithm", None), progress=True)
     except (SystemDescriptionError, FileNotFoundError) as exc:
         print(f"pza-cosim run: {exc}", file=sys.stderr)
         return 2
