@@ -191,6 +191,62 @@ class FMUInstance:
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         self._call("fmi2SetReal", self._slave.setReal, list(vrs), list(values))
 
+    # ---------------------------------------------------------------- precompiled fast calls
+    # A master's inner loop calls the same fmi2GetReal/fmi2SetReal with the same value
+    # references at every step.  These closures make the identical FMI calls straight through
+    # the shared library's ctypes functions, with the value-reference and value arrays built
+    # once: fmpy's Python layer (new ctypes arrays and a logging check per call) costs more
+    # than the call itself.  A status above fmi2Warning raises FMUError as before.
+    def real_reader(self, vrs: Sequence[int]) -> Callable[[], List[float]]:
+        """``read()`` -> the values of ``vrs`` (one fmi2GetReal per call)."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        n = len(vrs)
+        c_vrs = (fmi2ValueReference * n)(*vrs)
+        values = (fmi2Real * n)()
+        fn = self._slave.dll.fmi2GetReal
+        component = self._slave.component
+
+        def read() -> List[float]:
+            status = fn(component, c_vrs, n, values)
+            if status > 1:
+                raise FMUError(self.name, "fmi2GetReal", _STATUS.get(status, str(status)),
+                               self._log_tail())
+            return values[:]
+        return read
+
+    def real_writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
+        """``write(values)``: one fmi2SetReal of ``vrs``."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        n = len(vrs)
+        c_vrs = (fmi2ValueReference * n)(*vrs)
+        values = (fmi2Real * n)()
+        fn = self._slave.dll.fmi2SetReal
+        component = self._slave.component
+
+        def write(vals: Sequence[float]) -> None:
+            values[:] = vals
+            status = fn(component, c_vrs, n, values)
+            if status > 1:
+                raise FMUError(self.name, "fmi2SetReal", _STATUS.get(status, str(status)),
+                               self._log_tail())
+        return write
+
+    def stepper(self) -> Callable[[float, float], int]:
+        """``step(t, h)`` -> FMI status of fmi2DoStep (0 ok, 1 warning, 2 discard); raises
+        :class:`FMUError` on error or fatal, like :meth:`do_step`."""
+        fn = self._slave.dll.fmi2DoStep
+        component = self._slave.component
+
+        def step(t: float, h: float) -> int:
+            status = fn(component, t, h, 1)
+            if status > 2 and status != 5:
+                raise FMUError(self.name, f"fmi2DoStep(t={t!r}, h={h!r})",
+                               _STATUS.get(status, str(status)), self._log_tail())
+            return status
+        return step
+
     def initialize(self, start_time: float = 0.0, stop_time: Optional[float] = None,
                    parameters: Optional[Dict[str, object]] = None) -> None:
         """setupExperiment, set ``parameters``, enter and exit initialization mode."""

@@ -117,9 +117,26 @@ class Unstable(Exception):
 
 
 def _real_reader(slave, vrs):
-    get_real = slave.get_real
     vrs = list(vrs)
-    return partial(get_real, vrs)
+    fast = getattr(slave, "real_reader", None)  # FMUInstance: the same fmi2GetReal, precompiled
+    if fast is not None:
+        return fast(vrs)
+    return partial(slave.get_real, vrs)
+
+
+def _real_setter(slave, vrs):
+    """``set(values)`` for ``vrs``: the instance's precompiled fmi2SetReal when it has one."""
+    vrs = list(vrs)
+    fast = getattr(slave, "real_writer", None)
+    if fast is not None:
+        return fast(vrs)
+    return partial(slave.set_real, vrs)
+
+
+def _stepper(slave):
+    """``step(t, h) -> status``: the instance's precompiled fmi2DoStep when it has one."""
+    fast = getattr(slave, "stepper", None)
+    return fast() if fast is not None else slave.do_step
 
 
 def _typed_reader(slave, names):
@@ -172,7 +189,7 @@ class _TransferPlan:
                 vrs = [ex.vr(inst, n) for n in names]
                 gains = [float(it[2]) for it in items]
                 offsets = [float(it[3]) for it in items]
-                self.writes.append(_real_writer(slave.set_real, vrs, idx, gains, offsets))
+                self.writes.append(_real_writer(_real_setter(slave, vrs), idx, gains, offsets))
             else:
                 self.writes.append(_typed_writer(slave.set_values, names, idx))
 
@@ -193,16 +210,16 @@ class _TransferPlan:
         return buf
 
 
-def _real_writer(set_real, vrs, idx, gains, offsets):
+def _real_writer(set_values, idx, gains, offsets):
     identity = all(g == 1.0 for g in gains) and all(o == 0.0 for o in offsets)
     if identity:
         if len(idx) == 1:
             i0 = idx[0]
-            return lambda buf: set_real(vrs, [buf[i0]])
+            return lambda buf: set_values([buf[i0]])
         pick = itemgetter(*idx)
-        return lambda buf: set_real(vrs, pick(buf))
+        return lambda buf: set_values(pick(buf))
     triples = list(zip(idx, gains, offsets))
-    return lambda buf: set_real(vrs, [g * buf[i] + o for i, g, o in triples])
+    return lambda buf: set_values([g * buf[i] + o for i, g, o in triples])
 
 
 def _typed_writer(set_values, names, idx):
@@ -362,7 +379,7 @@ class Jacobi(Algorithm):
     def prepare(self, execution: Execution) -> None:
         self.execution = execution
         self.order = [c.name for c in execution.system.components]
-        self._steps = [(name, execution.slaves[name].do_step) for name in self.order]
+        self._steps = [(name, _stepper(execution.slaves[name])) for name in self.order]
         self._propagate = execution.propagate
         self._failed = execution.step_failed
 
@@ -406,8 +423,16 @@ class GaussSeidel(Algorithm):
         self._steps = []
         for k, name in enumerate(order):
             plan = execution.plan(forward[k]) if forward[k] else None
-            self._steps.append((name, execution.slaves[name].do_step, plan))
-        self._propagate = execution.propagate
+            self._steps.append((name, _stepper(execution.slaves[name]), plan))
+        self.closing = _closing_connections(execution, forward)
+        plans = [execution.plan([i for i in level if i in self.closing])
+                 for level in execution.graph.levels]
+        plans = [p for p in plans if p.indices]
+
+        def propagate() -> None:
+            for plan in plans:
+                plan()
+        self._propagate = propagate
         self._failed = execution.step_failed
 
     def step(self, t: float, h: float) -> None:
@@ -421,6 +446,35 @@ class GaussSeidel(Algorithm):
 
     def describe(self) -> Dict[str, Any]:
         return {"name": self.name, "order": list(getattr(self, "order", []))}
+
+
+def _closing_connections(execution: Execution, forward: Sequence[Sequence[int]]) -> set:
+    """The connections a Gauss-Seidel sweep must transfer once more at its end.
+
+    A forward connection was transferred right after its source stepped, and nothing sets the
+    source's inputs after that within the sweep, so its value is final -- unless the end of the
+    sweep changes one of those inputs.  The end of the sweep transfers the backward connections
+    (to an instance that stepped earlier) and, transitively, every connection whose source
+    output depends directly on an input set there.  Transferring these, level by level, leaves
+    every input and output as consistent as a full propagation, with fewer FMI calls.
+    """
+    cons = execution.system.connections
+    done = {i for f in forward for i in f}
+    closing = {i for i in range(len(cons)) if i not in done}
+    deps = execution.graph.dependencies
+    changed = {cons[i].dst for i in closing}
+    grew = True
+    while grew:
+        grew = False
+        for i, con in enumerate(cons):
+            if i in closing:
+                continue
+            inst, var = split_name(con.src)
+            if any(f"{inst}.{inp}" in changed for inp in deps[inst].get(var, ())):
+                closing.add(i)
+                changed.add(con.dst)
+                grew = True
+    return closing
 
 
 ALGORITHMS: Dict[str, Callable[[], Algorithm]] = {
