@@ -237,6 +237,10 @@ def analysis() -> Dict[str, Any]:
         dg.closed_loop("MIMC", controller={"design_delay": 2.0, "Tf": TF_DELAY_DESIGN},
                        delay=2.0,
                        disturbance=dg.step(UNIT), plant=plant), 50.0, w16)
+    scn16 = get("fig16")
+    for tf in (1e-4, 1e-3, 1e-2):
+        alt[f"fig16 MIMC Tf = {tf:g} s"] = settle(
+            scn16.system("MIMC", {"controller.Tf": tf, "plant.hysteresis": False}), 50.0, w16)
     w11 = get("fig11").window("disturbance onset")
     alt["fig11 PID tuned on the delay-free plant (theta = 0): = M-IMC"] = settle(
         dg.closed_loop("MIMC", disturbance=dg.pulse(UNIT, 20, 20), plant=plant), 60.0, w11)
@@ -326,6 +330,12 @@ def _paper_cell(p: Mapping[str, object], key: str) -> str:
     return _f(v) if v is not None else "-"
 
 
+def _ranked(m: Mapping[str, Mapping[str, Any]], runs: Sequence[str]) -> bool:
+    """True when the runs settle in this order (each one settled)."""
+    ts = [m[r].get("settling_time") for r in runs]
+    return all(v is not None for v in ts) and all(a < b for a, b in zip(ts, ts[1:]))
+
+
 def _explain(sid: str, runs: Mapping[str, Dict[str, Any]], facts: Mapping[str, Any]) -> List[str]:
     """The explanation of the differences, from this run's numbers."""
     m = {rn: info["metrics"] for rn, info in runs.items()}
@@ -359,8 +369,9 @@ def _explain(sid: str, runs: Mapping[str, Dict[str, Any]], facts: Mapping[str, A
                  "unknown; ours come from a named rule (see the choices).  With the same rule "
                  "on the delay-free plant (theta = 0) the PID *is* the M-IMC: "
                  f"{_f(alt.get('fig11 PID tuned on the delay-free plant (theta = 0): = M-IMC', {}).get('settling_time'), '{:.2f}')} s.  "
-                 "The ranking M-IMC < IMC < PID is reproduced; the PID number is a consequence "
-                 "of the rule, not a check of the paper.")
+                 + ("The ranking M-IMC < IMC < PID is reproduced" if _ranked(m, ["MIMC", "IMC", "PID"])
+                    else "The paper's ranking M-IMC < IMC < PID is NOT reproduced")
+                 + "; the PID number is a consequence of the rule, not a check of the paper.")
     elif sid == "fig12":
         L.append(f"- RMS of y: IMC {_f((m['IMC'].get('rms') or 0) / UNIT, '{:.3f}')} um, M-IMC "
                  f"{_f((m['MIMC'].get('rms') or 0) / UNIT, '{:.3f}')} um for a 1 um-RMS noise.  "
@@ -417,11 +428,19 @@ def _explain(sid: str, runs: Mapping[str, Dict[str, Any]], facts: Mapping[str, A
         b = alt.get("fig16 MIMC design_delay = 2 s (matched)", {})
         L.append(f"- M-IMC (design 1.5 s, plant 2 s) settles at {st('MIMC')} s; with the other "
                  f"sign (design 2.5 s) {_f(a.get('settling_time'), '{:.2f}')} s, matched "
-                 f"{_f(b.get('settling_time'), '{:.2f}')} s.  The paper's 8.5 s lies in this range.")
+                 f"{_f(b.get('settling_time'), '{:.2f}')} s.  This settling time is "
+                 "ill-conditioned: the response overshoots by about 3 %, just beyond the 2 % band, "
+                 "and with the derivative filter Tf = 0.1 / 1 / 10 ms the reference gives "
+                 + " / ".join(_f(alt.get(f"fig16 MIMC Tf = {tf:g} s", {}).get("settling_time"),
+                                 "{:.2f}") for tf in (1e-4, 1e-3, 1e-2))
+                 + " s.  The paper's 8.5 s is within that spread; no single number should be "
+                 "read as a confirmation.")
         L.append(f"- IMC settles at {st('IMC')} s with {_f(m['IMC'].get('overshoot'), '{:.0f}')} % "
                  "overshoot (an uneven, oscillatory return: phase margin "
                  f"{_f(dm.get('IMC (n = 2) at 2 s', {}).get('phase_margin_deg'), '{:.1f}')} deg); "
-                 "the paper says 30 s.  The ranking and the character are reproduced.")
+                 "the paper says 30 s.  "
+                 + ("The ranking M-IMC faster than IMC is reproduced." if _ranked(m, ["MIMC", "IMC"])
+                    else "The paper's ranking (M-IMC faster) is NOT reproduced."))
     elif sid == "fig17":
         L.append(f"- After the pulse at 60 s: PID {st('PID')}, IMC {st('IMC')}, M-IMC "
                  f"{st('MIMC')}, SP-M-IMC {st('SP-MIMC')} s (paper 84 / 75 / 71 / 69.5).")

@@ -178,8 +178,11 @@ MIMC_DELAY_CHOICE = Choice(
     "has a high-frequency gain k(Kp + Kd/Tf + Kdd/Tf^2) = 57 (fig15): held by the plant for a "
     "whole 1 ms communication step, its kick at a set-point or disturbance edge is 10 times too "
     "large and the co-simulated output spikes by 20 um (seen in a first run).  With Tf = 10 ms "
-    "(ten communication steps) the gain is 0.39 and the reference settling time is the same "
-    "to 1e-4 s (8.7279 s for Tf = 0.1 ms, 1 ms and 10 ms).")
+    "(ten communication steps) the gain is 0.39.  In the references the settling time does not "
+    "depend on Tf in fig15 (8.7279 s for Tf = 0.1 ms, 1 ms and 10 ms) and fig17 (68.569 s); in "
+    "fig16 it does (5.62, 8.01, 6.01 s) because that response overshoots by 2.9-3.6 %, just "
+    "above the 2 % band, so which ripple leaves the band last is decided by small details "
+    "(the report gives the numbers).")
 
 SP_CHOICE = Choice(
     "Smith predictor delay model",

@@ -153,3 +153,23 @@ def test_cli_list(capsys):
     out = capsys.readouterr().out
     for sid in SCENARIOS:
         assert sid in out
+
+
+def test_cli_run_writes_csv_metrics_png_and_provenance(tmp_path, fmu_dir):
+    import json
+
+    from orchestration.cli import main
+
+    out = tmp_path / "out"
+    assert main(["run", "fig7", "--out", str(out), "--fmu-dir", str(fmu_dir),
+                 "--set", "plant.hysteresis=false"]) == 0
+    header = (out / "fig7_open-loop.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "plant.x" in header and "output.y" in header
+    metrics = json.loads((out / "metrics.json").read_text())
+    m = metrics["fig7"]["open-loop"]
+    assert m["stable"] is True
+    # T u / K of eq. 31, the linear final value (hysteresis off)
+    assert m["final_value"] == pytest.approx(0.0336 * 75 / 119206.85, rel=1e-4)
+    prov = json.loads((out / "fig7_open-loop.json").read_text())
+    assert prov["parameters"]["plant.hysteresis"] is False
+    assert (out / "fig7.png").is_file()
