@@ -676,7 +676,12 @@ class _Reader:
                         record.append(v.get("name"))
         system = System(name=name, components=components, connections=connections,
                         record=record, description=sys_el.get("description", ""))
-        system.check(descriptions)
+        try:
+            system.check(descriptions)
+        except SSPError:
+            raise
+        except SystemDescriptionError as exc:
+            raise SSPError(f"{self.path.name}: {exc}") from exc
         return system, fmus, experiment
 
     def component(self, el, read_model_description, md_cache) -> Component:
