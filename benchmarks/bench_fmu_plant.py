@@ -68,6 +68,50 @@ def bench_fmu_call_overhead(package: FMUPackage, n: int) -> float:
     return bench_fmu(package, 1e-6, False, n, 3)
 
 
+def bench_fmu_exchange(package: FMUPackage, h: float, hysteresis: bool, n: int,
+                       repeats: int) -> float:
+    """One master cycle through fmpy: setReal(u) + getReal(x) + doStep [us]."""
+    us = _inputs(n)
+    times = []
+    for r in range(repeats):
+        inst = package.instantiate(f"plantx{r}")
+        try:
+            inst.initialize(parameters={"hysteresis": hysteresis})
+            vr, vx = inst.vr("u")[1], inst.vr("x")[1]
+            slave = inst._slave
+            do_step, set_real, get_real = slave.doStep, slave.setReal, slave.getReal
+            set_real([vr], [1.0])
+            do_step(0.0, h)
+            t0 = time.perf_counter()
+            for k, u in enumerate(us):
+                set_real([vr], [u])
+                get_real([vx])
+                do_step((k + 1) * h, h)
+            times.append((time.perf_counter() - t0) / n)
+        finally:
+            inst.close()
+    return statistics.median(times) * 1e6
+
+
+def run(steps: int = 2000, repeat: int = 5) -> dict:
+    """The figures at h = 1 ms, in the layout of the other benchmarks' ``run()``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        package = FMUPackage(build_fmu("PiezoActuator", Path(tmp)))
+        try:
+            results = {}
+            for hysteresis in (True, False):
+                label = f"PiezoActuator (hysteresis {'on' if hysteresis else 'off'})"
+                results[label] = {
+                    "doStep_us": bench_fmu(package, 1e-3, hysteresis, steps, repeat),
+                    "exchange_us": bench_fmu_exchange(package, 1e-3, hysteresis, steps, repeat),
+                    "core_us": bench_core(1e-3, hysteresis, steps, repeat),
+                    "budget_us": BUDGET_US[(1e-3, hysteresis)]}
+        finally:
+            package.cleanup()
+    return {"h": 1e-3, "steps": steps, "repeat": repeat, "results": results,
+            "note": "doStep_us is setReal(u) + doStep (the plant's input changes every step)"}
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000, help="steps per measurement at h=1 ms")

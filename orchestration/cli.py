@@ -299,6 +299,34 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    """``bench``: master vs bare fmpy loop, vs libcosim, vs the references, per-FMU costs."""
+    from orchestration import bench as _bench
+
+    png = args.png or (str(Path(args.out).with_suffix(".png")) if args.out else
+                       "out/convergence.png")
+    _bench.run_bench(args.fmu_dir, out=args.out, quick=args.quick,
+                     with_convergence=args.convergence, png=png if args.convergence else None)
+    return 0
+
+
+def _add_bench_command(sub) -> None:
+    from orchestration.master import DEFAULT_FMU_DIR
+
+    p = sub.add_parser("bench", help="the benchmarks side by side with their references "
+                                     "(bare fmpy loop, libcosim, monolithic references, per FMU)")
+    p.add_argument("--out", metavar="FILE.json", help="write the figures to this JSON file")
+    p.add_argument("--convergence", action="store_true",
+                   help="add the order study: max error against the monolithic reference at "
+                        "h = 0.1 ... 0.001 s, Jacobi and Gauss-Seidel, with and without input "
+                        "extrapolation (log-log PNG)")
+    p.add_argument("--png", help="where the convergence plot goes (default: beside --out, "
+                                 "else out/convergence.png)")
+    p.add_argument("--quick", action="store_true", help="short runs (a smoke test of the bench)")
+    p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.set_defaults(func=_cmd_bench)
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pza-cosim",
@@ -336,6 +364,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     _add_scenario_commands(sub)
     _add_sweep_command(sub)
+    _add_bench_command(sub)
     p = sub.add_parser("export-ssp", help="a scenario run's block diagram as an SSP 1.0 archive "
                                           "(FMUs included)")
     p.add_argument("scenario", help="scenario id (pza-cosim list)")
