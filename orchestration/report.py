@@ -216,7 +216,7 @@ def analysis() -> Dict[str, Any]:
         s = dg.closed_loop("MIMC", controller={"design_delay": d, "Tf": TF_DELAY_DESIGN},
                            delay=d, plant=plant)
         out["delay_margins"][f"M-IMC, design_delay = {d:g} s"] = R.delay_margin(s)
-    for d in (2.0, 5.0):
+    for d in (1.5, 2.0, 5.0):
         s = dg.closed_loop("IMC", delay=d, plant=plant)
         out["delay_margins"][f"IMC (n = 2) at {d:g} s"] = R.delay_margin(s)
 
@@ -433,8 +433,12 @@ def _explain(sid: str, runs: Mapping[str, Dict[str, Any]], facts: Mapping[str, A
                  "and with the derivative filter Tf = 0.1 / 1 / 10 ms the reference gives "
                  + " / ".join(_f(alt.get(f"fig16 MIMC Tf = {tf:g} s", {}).get("settling_time"),
                                  "{:.2f}") for tf in (1e-4, 1e-3, 1e-2))
-                 + " s.  The paper's 8.5 s is within that spread; no single number should be "
-                 "read as a confirmation.")
+                 + " s.  "
+                 + (lambda v: "The paper's 8.5 s is within that spread" if v and min(v) <= 8.5 <= max(v)
+                    else "The paper's 8.5 s is outside that spread")(
+                     [x for x in (alt.get(f"fig16 MIMC Tf = {tf:g} s", {}).get("settling_time")
+                                  for tf in (1e-4, 1e-3, 1e-2)) if x is not None])
+                 + "; no single number should be read as a confirmation or a refutation.")
         L.append(f"- IMC settles at {st('IMC')} s with {_f(m['IMC'].get('overshoot'), '{:.0f}')} % "
                  "overshoot (an uneven, oscillatory return: phase margin "
                  f"{_f(dm.get('IMC (n = 2) at 2 s', {}).get('phase_margin_deg'), '{:.1f}')} deg); "
@@ -446,13 +450,18 @@ def _explain(sid: str, runs: Mapping[str, Dict[str, Any]], facts: Mapping[str, A
                  f"{st('MIMC')}, SP-M-IMC {st('SP-MIMC')} s (paper 84 / 75 / 71 / 69.5).")
         L.append("- SP-M-IMC: 60 + 1.5 + 2 ln 50 = 69.32 s expected from eq. 21 (paper 69.5 s).  "
                  f"IMC (n = 2 filter, delay-free model, phase margin "
-                 f"{_f(dm.get('IMC (n = 2) at 2 s', {}).get('phase_margin_deg'), '{:.0f}')} deg at "
-                 f"2 s): {st('IMC')} s with {_f(m['IMC'].get('overshoot'), '{:.0f}')} % overshoot "
+                 f"{_f(dm.get('IMC (n = 2) at 1.5 s', {}).get('phase_margin_deg'), '{:.0f}')} deg at "
+                 f"1.5 s): {st('IMC')} s with {_f(m['IMC'].get('overshoot'), '{:.0f}')} % overshoot "
                  "(paper 75 s).  M-IMC with the eq. 19 design: "
                  f"{st('MIMC')} s (paper 71 s); as in fig15 it is not slower than the Smith "
                  f"predictor here.  PID: {st('PID')} s (paper 84 s): its gains are ours (see the "
-                 "choices), so its number is a consequence of the rule; with this rule the "
-                 "paper's 'PID slowest' holds only if its settling time exceeds the others'.")
+                 "choices), so its number is a consequence of the rule.  "
+                 + ("The paper's 'PID slowest' is reproduced." if all(
+                     _ranked(m, [r, "PID"]) for r in ("IMC", "MIMC", "SP-MIMC"))
+                    else "The paper's 'PID slowest' is NOT reproduced with this rule: a PID "
+                         "tuned for lambda = 2 s and the 1.5 s delay rejects the disturbance "
+                         "about as fast as the IMC designs, as it must when all are designed "
+                         "for the same closed-loop time constant."))
     return L
 
 
@@ -556,6 +565,24 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, D
             if info.get("csv")) + " (FMU names, GUIDs, SHA-256, parameters, step, algorithm, "
             "seeds, package versions).")
         L.append("")
+    L.append("## Co-simulation notes (found while reproducing; see tests/test_scenarios.py)")
+    L.append("")
+    L.append("- Gauss-Seidel and the TransportDelay: the master hands the delay its input at "
+             "t + h (the plant has already stepped) before the delay steps from t, and the "
+             "delay stores it as its sample at t, so under Gauss-Seidel the delay is one "
+             "communication step short (exact under Jacobi).  An O(h) error: 1 ms on delays of "
+             "1.5-5 s, invisible in the settling times, visible as the largest pointwise "
+             "difference to the reference right after a delayed edge.")
+    L.append("- Zero-order hold of derivative kicks: at a set-point or disturbance edge a "
+             "controller with a derivative filter Tf outputs Kd/Tf times the jump; the "
+             "continuous kick lasts ~Tf, the plant holds it for a whole step h.  With h = 10 Tf "
+             "(M-IMC of eq. 8, Tf = 0.1 ms, h = 1 ms) this is a transient error of a few 1e-3 of "
+             "the step in the first milliseconds; for the eq. 19 M-IMC with its second-"
+             "derivative term it wrecks the run, hence Tf = 10 ms there (see the choices).")
+    L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
+             "the difference is 0.02 um on the 21 um of fig7 and below 1e-4 um in the "
+             "closed loops (checked on fig13/MIMC and fig17/IMC).")
+    L.append("")
     L.append("## Delay margins from the references (exact delay, frequency response)")
     L.append("")
     L.append("| loop | delay [s] | crossover [rad/s] | phase margin [deg] | largest stable delay [s] |")
