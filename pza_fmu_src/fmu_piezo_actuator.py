@@ -58,4 +58,7 @@ class PiezoActuator(PzaSlave):
         return self._core.F_h
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.u, h)
+        try:
+            self._core.step(self.u, h)
+        except ValueError as exc:  # a rule only the motion reveals (too stiff a Dahl law)
+            self.fail(str(exc))

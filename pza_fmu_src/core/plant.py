@@ -125,6 +125,8 @@ RTOL = 1e-8
 OMEGA_DELTA_MIN = 0.6
 #: Dahl increments with rho = |dx| (a1 + sqrt(a2)) above this are split into pieces.
 _RHO_MAX = 0.5
+#: at most this many exact pieces per Dahl increment (a bound on the work of one step)
+_PIECES_MAX = 100_000
 #: Relative truncation of the phi_1 series.
 _SERIES_TOL = 1e-17
 #: Step sizes kept in the cache before it is cleared (variable-step masters).
@@ -204,6 +206,11 @@ def _dahl(p1: float, p2: float, dx: float, a1: float, a2: float, up: float,
     rho = adx * rho_per_m
     pieces = 1
     if rho > _RHO_MAX:
+        if rho > _RHO_MAX * _PIECES_MAX:  # finite but unbounded work: a hang, not a result
+            raise ValueError(
+                f"the Dahl law is too stiff for this motion: (a1 + sqrt(a2)) |dx| = {rho!r} "
+                f"(a1 = {a1!r} 1/m, a2 = {a2!r} 1/m2, |dx| = {adx!r} m) would need more than "
+                f"{_PIECES_MAX} exact pieces per sub-step; parameter 'a1' or 'a2' is out of range")
         pieces = int(math.ceil(rho / _RHO_MAX))
         dx /= pieces
         adx /= pieces
@@ -291,6 +298,10 @@ class PiezoPlant:
         # largest pole modulus: it sets the finest sub-step
         disc = (D / M) ** 2 - 4.0 * K / M
         self.omega = math.sqrt(K / M) if disc <= 0 else 0.5 * (D / M + math.sqrt(disc))
+        if not (math.isfinite(self.omega) and self.omega > 0.0):
+            raise ValueError(f"parameters 'M' = {M!r} kg, 'D' = {D!r} N.s/m, 'K' = {K!r} N/m "
+                             f"are invalid: the largest pole modulus {self.omega!r} rad/s "
+                             "must be finite and > 0")
         self._coef = (p["T"], p["K"], p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"],
                       p["a1"] + math.sqrt(p["a2"]), self.omega, 1.0 / self.omega)
         self._cache: Dict[float, Any] = {}
