@@ -262,7 +262,16 @@ class PzaSlave(Fmi2Slave):
 
     def _configure(self) -> None:
         self.check_parameters()
-        self.setup()
+        try:
+            self.setup()
+        except (ValueError, ArithmeticError) as exc:
+            # a core's own rule (a derived gain or matrix that overflowed, ...) may name no
+            # variable the host can set: name the parameters the model was built from
+            if not isinstance(exc, FMUInputError) or \
+                    not any(f"'{name}'" in str(exc) for name in self._param_names):
+                self.fail(f"the parameters give no usable model ({exc}); "
+                          f"{self._values_text(('parameter',))}")
+            raise
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -307,8 +316,18 @@ class PzaSlave(Fmi2Slave):
             value = read()
             if not math.isfinite(value):
                 self.fail(f"output '{name}' became {value!r} at t = {self.time!r} s "
-                          "(the model diverged)")
+                          f"(the model diverged) with {self._values_text()}")
         return True
+
+    def _values_text(self, causalities=("input", "parameter")) -> str:
+        """The inputs and parameters with their values, so that a divergence names its cause."""
+        parts = []
+        for causality in causalities:
+            items = [f"'{v.name}' = {getattr(self, v.name)!r}" for v in self.variables
+                     if v.causality == causality]
+            if items:
+                parts.append(f"{causality}s " + ", ".join(items))
+        return "; ".join(parts) or "no inputs or parameters"
 
     # ------------------------------------------------------------------ the numerical core
     #: the parameters the core is built from; the core is rebuilt only when one of them changed,
