@@ -34,8 +34,9 @@ class IMCController(PzaSlave):
         Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
                       checks=(positive,)),
         Var.parameter("filter_order", 2, None, "order n of the IMC filter 1/(alpha s+1)^n; >= the "
-                      "model's relative degree (2), so that G_INV is proper", type="Integer",
-                      min=1),
+                      "model's relative degree (2), so that G_INV is proper; <= 10 (a higher order is "
+                      "ill-conditioned, and its realization's size would be unbounded)",
+                      type="Integer", min=1, max=10),
     )
 
     core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "filter_order")
