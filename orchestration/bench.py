@@ -405,8 +405,8 @@ def bench_fmus(steps: int = 5000, repeat: int = 3) -> Dict[str, Any]:
 # ====================================================================== convergence
 #: the closed loops of the paper scenarios used by the order study (each has a reference);
 #: hysteresis off, so that the reference is the very model the FMUs integrate
-CONVERGENCE_LOOPS = (("fig11", "MIMC"), ("fig11", "PID"), ("fig13", "MIMC"),
-                     ("fig15", "SP-MIMC"), ("fig17", "MIMC"), ("fig17", "IMC"))
+CONVERGENCE_LOOPS = (("fig11", "MIMC"), ("fig11", "PID"), ("fig13", "IMC"),
+                     ("fig15", "SP-MIMC"), ("fig16", "MIMC"), ("fig17", "MIMC"))
 CONVERGENCE_STEPS = (0.1, 0.03, 0.01, 0.003, 0.001)
 
 
@@ -438,7 +438,7 @@ def convergence(fmu_dir, loops=CONVERGENCE_LOOPS, steps=CONVERGENCE_STEPS,
     from orchestration import references as R
 
     modes = modes or [("gauss-seidel", None), ("jacobi", None), ("gauss-seidel", "linear"),
-                      ("gauss-seidel", "quadratic"), ("jacobi", "linear")]
+                      ("gauss-seidel", "quadratic")]
     out: Dict[str, Any] = {"steps": list(steps), "loops": {}}
     for sid, run in loops:
         scn = get(sid)

@@ -192,6 +192,10 @@ class _TransferPlan:
                 self.writes.append(_real_writer(_real_setter(slave, vrs), idx, gains, offsets))
             else:
                 self.writes.append(_typed_writer(slave.set_values, names, idx))
+        #: (connection index, buffer position, gain, offset): what each destination received
+        self.received = [(i, pos[c.src], float(c.gain), float(c.offset))
+                         for i, c in zip(self.indices, cons)]
+        self.last: List = []
 
     def __call__(self) -> None:
         buf: List = []
@@ -199,6 +203,7 @@ class _TransferPlan:
             buf.extend(read())
         for write in self.writes:
             write(buf)
+        self.last = buf
 
     def values(self) -> List:
         """Run the plan and return the values read (initialization uses it to see settling)."""
@@ -207,6 +212,7 @@ class _TransferPlan:
             buf.extend(read())
         for write in self.writes:
             write(buf)
+        self.last = buf
         return buf
 
 
@@ -308,6 +314,20 @@ class Execution:
         for plan in self.levels:
             plan()
 
+    # ------------------------------------------------------------------ FMU states (roll back)
+    def get_states(self) -> Dict[str, Any]:
+        """fmi2GetFMUstate of every instance (free them with :meth:`free_states`)."""
+        return {name: slave.get_state() for name, slave in self.slaves.items()}
+
+    def set_states(self, states: Mapping[str, Any]) -> None:
+        """fmi2SetFMUstate of every instance: back to the point :meth:`get_states` saw."""
+        for name, state in states.items():
+            self.slaves[name].set_state(state)
+
+    def free_states(self, states: Mapping[str, Any]) -> None:
+        for name, state in states.items():
+            self.slaves[name].free_state(state)
+
     # ------------------------------------------------------------------ stepping
     def step_instance(self, name: str, t: float, h: float) -> None:
         status = self.slaves[name].do_step(t, h)
@@ -371,10 +391,261 @@ class Algorithm(ABC):
         return {"name": self.name}
 
 
+#: the names :func:`simulate` accepts for ``extrapolation``, and the polynomial degree
+EXTRAPOLATIONS = {None: 0, "none": 0, "zoh": 0, "linear": 1, "quadratic": 2}
+
+
+def extrapolation_degree(extrapolation: Optional[str]) -> int:
+    key = extrapolation.lower() if isinstance(extrapolation, str) else extrapolation
+    try:
+        return EXTRAPOLATIONS[key]
+    except KeyError:
+        raise ValueError(f"unknown extrapolation {extrapolation!r}; known: None, 'linear', "
+                         "'quadratic'") from None
+
+
+def lagrange_weights(times: Sequence[float], t: float) -> List[float]:
+    """Weights ``w_j`` with ``p(t) = sum_j w_j y_j`` for the polynomial through
+    ``(times[j], y_j)`` (any spacing: a variable-step master uses the same code)."""
+    w = []
+    for j, tj in enumerate(times):
+        v = 1.0
+        for k, tk in enumerate(times):
+            if k != j:
+                v *= (t - tk) / (tj - tk)
+        w.append(v)
+    return w
+
+
+class InputExtrapolator:
+    """Predicts the inputs an FMU holds over a step from their past values.
+
+    An FMI 2.0 slave holds each input constant over ``[t, t + h]``.  An input fed from an
+    instance that has not stepped yet (every input with Jacobi; the backward connections of a
+    Gauss-Seidel sweep, e.g. controller -> plant) only has its value at ``t``: held, it lags by
+    a step, the first-order error of the zero-order hold.  Set instead to the polynomial
+    extrapolation (degree 1: linear, 2: quadratic, through the values at the last communication
+    points) of its value at the *end* of the step, it lags by ``O(h^(p+1))``.  The end, not
+    the midpoint, because the instances that receive these inputs here are the plant, whose
+    dynamics (ms) are much faster than any communication step: what it outputs at ``t + h`` is
+    its quasi-static response to the input held last.
+
+    After the step the algorithm transfers the true values again, so that the inputs and
+    outputs recorded at ``t + h`` stay consistent; the predicted values exist only during the
+    step.  Where there is no history to extrapolate (the first step, and after a jump, see
+    :meth:`ready`) the algorithm makes a predictor-corrector step instead: it steps with the
+    held values, takes the values the inputs then receive at ``t + h``, rolls every FMU back
+    (fmi2SetFMUstate) and steps again with those.
+    """
+
+    def __init__(self, execution: "Execution", plans: Sequence["_TransferPlan"],
+                 connections: Iterable[int], degree: int):
+        self.degree = int(degree)
+        wanted = set(connections)
+        ex = execution
+        #: (plan, buffer position, gain, offset) of each extrapolated connection
+        self.sources: List[Tuple[_TransferPlan, int, float, float]] = []
+        by_instance: Dict[str, List[Tuple[int, int]]] = {}
+        for plan in plans:
+            for i, k, g, o in plan.received:
+                con = ex.system.connections[i]
+                inst, var = split_name(con.dst)
+                if i in wanted and ex.graph.variables[inst][var].type == "Real":
+                    by_instance.setdefault(inst, []).append((len(self.sources), ex.vr(inst, var)))
+                    self.sources.append((plan, k, g, o))
+        self.writers = [(_real_setter(ex.slaves[inst], [vr for _, vr in items]),
+                         [j for j, _ in items]) for inst, items in by_instance.items()]
+        self.instances = list(by_instance)
+        self._by_instance = by_instance
+        self._ex = ex
+        #: connection index -> position in :attr:`sources`
+        self.connection_index: Dict[int, int] = {}
+        j = 0
+        for plan in plans:
+            for i, k, g, o in plan.received:
+                con = ex.system.connections[i]
+                inst, var = split_name(con.dst)
+                if i in wanted and ex.graph.variables[inst][var].type == "Real":
+                    self.connection_index[i] = j
+                    j += 1
+        self._subsets: Dict[Any, List] = {}
+        self.history: List[Tuple[float, List[float]]] = []
+        self.active = bool(self.sources) and self.degree > 0
+        self._restart = False
+
+    def writers_for(self, positions: Sequence[int]) -> List:
+        """Precompiled setters of the destinations of the given positions, per instance."""
+        keep = set(positions)
+        out = []
+        for inst, items in self._by_instance.items():
+            sel = [(j, vr) for j, vr in items if j in keep]
+            if sel:
+                out.append((_real_setter(self._ex.slaves[inst], [vr for _, vr in sel]),
+                            [j for j, _ in sel]))
+        return out
+
+    def _subset(self, only):
+        if only is None:
+            return None, self.writers
+        key = id(only)
+        if key not in self._subsets:
+            js = sorted(self.connection_index[i] for i in only if i in self.connection_index)
+            self._subsets[key] = (js, self.writers_for(js))
+        return self._subsets[key]
+
+    def observe(self, t: float) -> None:
+        """Remember what the destinations received at the communication point ``t``."""
+        if not self.active:
+            return
+        values = [g * plan.last[k] + o for plan, k, g, o in self.sources]
+        hist = self.history
+        if self._restart:
+            self._restart = False
+            hist.clear()
+        if hist and hist[-1][0] == t:  # a repeated point (a retried step): replace it
+            hist[-1] = (t, values)
+        else:
+            hist.append((t, values))
+            if len(hist) > self.degree + 2:  # one more than the polynomial: the jump test
+                del hist[0]
+
+    def rollback(self, t: float) -> None:
+        """Forget the points after ``t`` (a variable-step master went back)."""
+        while self.history and self.history[-1][0] > t:
+            self.history.pop()
+
+    def predict(self, t_end: float) -> List[float]:
+        hist = self.history[-(self.degree + 1):]
+        times = [p[0] for p in hist]
+        w = lagrange_weights(times, t_end)
+        n = len(self.sources)
+        return [sum(wj * hist[j][1][i] for j, wj in enumerate(w)) for i in range(n)]
+
+    def ready(self, only=None) -> bool:
+        """True when the history can be extrapolated: two points or more and no jump.
+
+        A jump (a source's step or pulse edge passed on by a controller's proportional part)
+        is a last difference more than :attr:`JUMP` times the one before (plus round-off):
+        extrapolating through it would add the jump once more.  The history then restarts at
+        the last point, and the algorithm does a corrector step instead (see
+        :meth:`GaussSeidel.step`)."""
+        hist = self.history
+        if len(hist) < 2:
+            return False
+        if len(hist) >= 3:
+            js, _ = self._subset(only)
+            (_, a), (_, b), (_, c) = hist[-3:]
+            for j in (range(len(a)) if js is None else js):
+                x0, x1, x2 = a[j], b[j], c[j]
+                d1, d2 = x1 - x0, x2 - x1
+                if abs(d2) > self.JUMP * abs(d1) + 1e-14 * (abs(x2) + abs(x1)):
+                    # the point after the jump may still hold a fast transient (a derivative
+                    # filter's kick): the history restarts after it
+                    del hist[:-1]
+                    self._restart = True
+                    return False
+        return True
+
+    #: last difference / previous difference above which the last point is a jump
+    JUMP = 4.0
+
+    def current(self) -> List[float]:
+        """The values the destinations received at the last transfer."""
+        return [g * plan.last[k] + o for plan, k, g, o in self.sources]
+
+    def write(self, values: Sequence[float], only=None) -> None:
+        for write, js in self._subset(only)[1]:
+            write([values[j] for j in js])
+
+    def apply(self, t_end: float, only=None) -> None:
+        """Set the extrapolated inputs (valid for the step that ends at ``t_end``)."""
+        if not self.active or len(self.history) < 2:
+            return
+        self.write(self.predict(t_end), only)
+
+    def describe(self) -> Dict[str, Any]:
+        return {"degree": self.degree, "target": "end of the step",
+                "inputs": len(self.sources), "instances": self.instances}
+
+
+def _extrapolated_step(execution: "Execution", ext: "InputExtrapolator", sweep, t: float,
+                       h: float, only=None) -> None:
+    """One step with extrapolated inputs (those of the connections in ``only``, default all),
+    or a predictor-corrector step where the history cannot be extrapolated
+    (:meth:`InputExtrapolator.ready`)."""
+    if ext.ready(only):
+        ext.apply(t + h, only)
+        sweep(t, h)
+    else:
+        states = execution.get_states()
+        try:
+            sweep(t, h)  # predictor: the inputs held
+            end = ext.current()
+            execution.set_states(states)
+        finally:
+            execution.free_states(states)
+        ext.write(end, only)  # corrector: the values they received at t + h
+        sweep(t, h)
+    ext.observe(t + h)
+
+
+class _ForwardHold:
+    """Gauss-Seidel with extrapolation: after a forward transfer, the receiving inputs are set
+    to the interpolation of their values at ``t`` and ``t + h`` at the middle of the step
+    (linear: the mean; quadratic: with the value at ``t - h`` too), the value a slowly varying
+    input has on average over the step -- but to the value at ``t`` when the new value is a
+    jump (a source's edge at ``t + h``: before it the input had its old value)."""
+
+    def __init__(self, ext: "InputExtrapolator", plan: "_TransferPlan"):
+        self.ext = ext
+        self.plan = plan
+        ex_index = {}
+        for j, (src_plan, k, g, o) in enumerate(ext.sources):
+            ex_index[(id(src_plan), k, g, o)] = j
+        # the extrapolator's index of each connection of this plan
+        self.items = []
+        cons = ext.connection_index
+        for i, k, g, o in plan.received:
+            if i in cons:
+                self.items.append((cons[i], k, g, o))
+        self.writers = ext.writers_for([j for j, _, _, _ in self.items])
+
+    def __call__(self) -> None:
+        hist = self.ext.history
+        if not hist:
+            return
+        last = hist[-1][1]
+        prev = hist[-2][1] if len(hist) >= 2 else None
+        quad = self.ext.degree >= 2 and prev is not None
+        buf = self.plan.last
+        held: Dict[int, float] = {}
+        for j, k, g, o in self.items:
+            new = g * buf[k] + o
+            old = last[j]
+            d_new = new - old
+            if prev is not None and abs(d_new) > InputExtrapolator.JUMP * abs(old - prev[j]) \
+                    + 1e-14 * (abs(new) + abs(old)):
+                held[j] = old
+            elif quad:
+                held[j] = (-prev[j] + 6.0 * old + 3.0 * new) / 8.0
+            else:
+                held[j] = 0.5 * (old + new)
+        for write, js in self.writers:
+            write([held[j] for j in js])
+
+
 class Jacobi(Algorithm):
-    """Every instance steps with its inputs from the previous communication point."""
+    """Every instance steps with its inputs from the previous communication point.
+
+    ``extrapolation`` (``None``, ``"linear"``, ``"quadratic"``): every input is set, for the
+    step, to the extrapolation of its past values to the end of the step
+    (:class:`InputExtrapolator`).
+    """
 
     name = "jacobi"
+
+    def __init__(self, extrapolation: Optional[str] = None):
+        self.extrapolation = extrapolation
 
     def prepare(self, execution: Execution) -> None:
         self.execution = execution
@@ -382,13 +653,31 @@ class Jacobi(Algorithm):
         self._steps = [(name, _stepper(execution.slaves[name])) for name in self.order]
         self._propagate = execution.propagate
         self._failed = execution.step_failed
+        degree = extrapolation_degree(self.extrapolation)
+        self.extrapolator = None
+        if degree:
+            self.extrapolator = InputExtrapolator(
+                execution, execution.levels, range(len(execution.system.connections)), degree)
+            self.extrapolator.observe(execution.start_time)
 
-    def step(self, t: float, h: float) -> None:
+    def _sweep(self, t: float, h: float) -> None:
         for name, do_step in self._steps:
             status = do_step(t, h)
             if status:
                 self._failed(name, status, t, h)
         self._propagate()
+
+    def step(self, t: float, h: float) -> None:
+        if self.extrapolator is None:
+            self._sweep(t, h)
+        else:
+            _extrapolated_step(self.execution, self.extrapolator, self._sweep, t, h)
+
+    def describe(self) -> Dict[str, Any]:
+        out: Dict[str, Any] = {"name": self.name}
+        if self.extrapolator is not None:
+            out["extrapolation"] = self.extrapolator.describe()
+        return out
 
 
 class GaussSeidel(Algorithm):
@@ -402,8 +691,10 @@ class GaussSeidel(Algorithm):
 
     name = "gauss-seidel"
 
-    def __init__(self, order: Optional[Sequence[str]] = None):
+    def __init__(self, order: Optional[Sequence[str]] = None,
+                 extrapolation: Optional[str] = None):
         self.requested_order = list(order) if order is not None else None
+        self.extrapolation = extrapolation
 
     def prepare(self, execution: Execution) -> None:
         self.execution = execution
@@ -434,8 +725,21 @@ class GaussSeidel(Algorithm):
                 plan()
         self._propagate = propagate
         self._failed = execution.step_failed
+        self._plans = plans
+        self.backward = sorted(set(range(len(execution.system.connections)))
+                               - {i for f in forward for i in f})
+        degree = extrapolation_degree(self.extrapolation)
+        self.extrapolator = None
+        if degree:
+            # every connection, as the full propagation at a communication point passes it
+            every = range(len(execution.system.connections))
+            self.extrapolator = InputExtrapolator(execution, execution.levels, every, degree)
+            self.extrapolator.observe(execution.start_time)
+            self._forward = [(k, _ForwardHold(self.extrapolator, plan)) if plan else (k, None)
+                             for k, (_, _, plan) in enumerate(self._steps)]
+            self._backward_set = set(self.backward)
 
-    def step(self, t: float, h: float) -> None:
+    def _sweep(self, t: float, h: float) -> None:
         for name, do_step, plan in self._steps:
             status = do_step(t, h)
             if status:
@@ -444,8 +748,37 @@ class GaussSeidel(Algorithm):
                 plan()
         self._propagate()
 
+    def _held_sweep(self, t: float, h: float) -> None:
+        """The sweep with the forward inputs held at their interpolation over the step, then
+        every connection transferred with its true value at ``t + h``."""
+        for (name, do_step, plan), (_, hold) in zip(self._steps, self._forward):
+            status = do_step(t, h)
+            if status:
+                self._failed(name, status, t, h)
+            if plan is not None:
+                plan()
+                hold()
+        self.execution.propagate()
+
+    def step(self, t: float, h: float) -> None:
+        ext = self.extrapolator
+        if ext is None:
+            for name, do_step, plan in self._steps:
+                status = do_step(t, h)
+                if status:
+                    self._failed(name, status, t, h)
+                if plan is not None:
+                    plan()
+            self._propagate()
+            return
+        _extrapolated_step(self.execution, ext, self._held_sweep, t, h,
+                           only=self._backward_set)
+
     def describe(self) -> Dict[str, Any]:
-        return {"name": self.name, "order": list(getattr(self, "order", []))}
+        out: Dict[str, Any] = {"name": self.name, "order": list(getattr(self, "order", []))}
+        if getattr(self, "extrapolator", None) is not None:
+            out["extrapolation"] = self.extrapolator.describe()
+        return out
 
 
 def _closing_connections(execution: Execution, forward: Sequence[Sequence[int]]) -> set:
@@ -808,7 +1141,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
              progress: Union[bool, Callable[[int, int], None]] = False,
              on_message: Optional[Callable[[LogMessage], None]] = _log_message,
              factory=None, observers: Sequence[Observer] = (), raise_on_error: bool = False,
-             csv_chunk_rows: int = 4096) -> Result:
+             csv_chunk_rows: int = 4096, extrapolation: Optional[str] = None) -> Result:
     """Co-simulate ``system`` from ``start_time`` to ``stop_time`` with the fixed step ``step``.
 
     Parameters
@@ -825,6 +1158,10 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
     factory : makes the slaves (default :class:`FMUFactory` on ``fmu_dir``); the hook for mocks.
     raise_on_error : raise the :class:`~orchestration.fmu.FMUError` instead of returning the
         partial result (the CSV and provenance are written first either way).
+    extrapolation : ``None`` (zero-order hold of the inputs, default), ``"linear"`` or
+        ``"quadratic"``: the inputs that only have their value at the start of a step (Jacobi:
+        all; Gauss-Seidel: the backward connections) are set to their polynomial extrapolation
+        to the end of the step (:class:`InputExtrapolator`).
     """
     start_time, stop_time, step = float(start_time), float(stop_time), float(step)
     if not (math.isfinite(step) and step > 0):
@@ -833,6 +1170,11 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         raise ValueError(f"stop time {stop_time!r} s must be finite and after the start "
                          f"time {start_time!r} s")
     algo = make_algorithm(algorithm)
+    if extrapolation is not None:
+        extrapolation_degree(extrapolation)  # a bad name is an error before any FMU is loaded
+        if not hasattr(algo, "extrapolation"):
+            raise ValueError(f"algorithm {algo.name!r} does not extrapolate its inputs")
+        algo.extrapolation = extrapolation
     n_total = _n_steps(start_time, stop_time, step)
     if isinstance(guard, Guard):
         guard_obs = guard
