@@ -107,6 +107,34 @@ def _parse_set(items) -> dict:
     return out
 
 
+def _load_plant_params(path) -> dict:
+    """PARAMS.json of ``identify`` -> ``{"plant.M": ..., ...}`` (its ``_meta`` entry is skipped)."""
+    import json
+    import math
+
+    if path is None:
+        return {}
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--params {path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"--params {path}: not a JSON file ({exc})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--params {path}: expected an object keyed by PiezoActuator parameter "
+                         f"names, got {type(data).__name__}")
+    out = {}
+    for name, value in data.items():
+        if name.startswith("_"):
+            continue  # _meta: how the parameters were identified
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            raise ValueError(f"--params {path}: parameter {name!r} = {value!r} is not a finite "
+                             "number")
+        out[f"plant.{name}"] = float(value)
+    return out
+
+
 def _cmd_list(args) -> int:
     from orchestration.scenarios import SCENARIOS
 
@@ -134,7 +162,8 @@ def _cmd_run(args) -> int:
 
     try:
         scn = get(args.scenario)
-        overrides = _parse_set(args.set)
+        overrides = _load_plant_params(args.params)
+        overrides.update(_parse_set(args.set))  # --set wins over --params
     except (KeyError, ValueError) as exc:
         print(f"pza-cosim run: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 2
@@ -191,6 +220,9 @@ def _add_scenario_commands(sub) -> None:
     p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
     p.add_argument("--set", action="append", metavar="INSTANCE.PARAM=VALUE",
                    help="set a parameter (repeatable), e.g. --set delay.delay=6")
+    p.add_argument("--params", metavar="PARAMS.json",
+                   help="plant parameters from `pza-cosim identify` (keyed by PiezoActuator "
+                        "parameter names; --set overrides them)")
     p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_run)
@@ -383,8 +415,15 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[List[str]] = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
+    from orchestration.fmu import FMUError
+    from orchestration.system import SystemDescriptionError
+
     try:
         return int(args.func(args) or 0)
+    except (SystemDescriptionError, FMUError, FileNotFoundError) as exc:
+        # bad input (a system, an FMU, a file): the message names it; no traceback
+        print(f"pza-cosim {args.command}: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("pza-cosim: interrupted", file=sys.stderr)
         return 130
