@@ -52,6 +52,37 @@ def _peaks(t: np.ndarray, y: np.ndarray) -> List[Tuple[float, float]]:
     return [(float(t[k]), float(y[k])) for k in i]
 
 
+def _loop_metrics(t: np.ndarray, x: np.ndarray) -> Dict[str, Any]:
+    """Peak-to-peak displacement over the last second (a whole number of periods of the 1 and
+    10 Hz sines): how far the actuator travels."""
+    last = t >= t[-1] - 1.0
+    return {"x_peak_to_peak": float(np.ptp(x[last])) if np.any(last) else None}
+
+
+def plot_loops(scn: Scenario, runs: Mapping[str, Dict[str, Any]], out_dir: Union[str, Path]) -> Path:
+    """The hysteresis loops: x against u for every run (the last second of each)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from orchestration.master import read_csv
+
+    fig, ax = plt.subplots(figsize=(6.5, 5), dpi=110)
+    for run, info in runs.items():
+        d = read_csv(info["csv"])
+        last = d["time"] >= d["time"][-1] - 1.0
+        ax.plot(d["reference.y"][last], d["plant.x"][last] / UNIT, lw=1.2, label=run)
+    ax.set_xlabel("voltage u [V]")
+    ax.set_ylabel("displacement x [um]")
+    ax.set_title(f"{scn.id}: {scn.title}", fontsize=10)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    path = Path(out_dir) / f"{scn.id}.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") -> Dict[str, Any]:
     """The metrics of one run: every window, the primary window's at the top level."""
     windows = {w.name: M.window_metrics(t, y, w) for w in scn.windows}
@@ -72,6 +103,8 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") ->
     }
     if prim.get("kind") == "noise":
         out["rms"] = prim.get("rms")
+    if scn.id == "sine":
+        out.update(_loop_metrics(t, y))
     if scn.id == "fig7":
         pk = _peaks(t, y)
         out["peaks"] = pk[:3]
@@ -158,6 +191,8 @@ def _task(args) -> Dict[str, Any]:
 def plot_scenario(scn: Scenario, runs: Mapping[str, Dict[str, Any]], out_dir: Union[str, Path],
                   data: Optional[Mapping[str, Tuple[np.ndarray, np.ndarray]]] = None) -> Path:
     """One PNG: every run's measured output on one axis (um), the disturbance marked."""
+    if scn.id == "sine" and data is None:
+        return plot_loops(scn, runs, out_dir)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -504,6 +539,10 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, D
                 paper = str(p.get("claim", "-"))
                 ours = f"RMS {_f((m.get('rms') or 0) / UNIT, '{:.3f}')} um, IAE {_f((m.get('iae') or 0) / UNIT, '{:.3f}')} um s"
                 refc = f"RMS {_f((ref.get('rms') or 0) / UNIT, '{:.3f}')} um"
+            elif sid == "sine":
+                paper = "(no loop shown)"
+                ours = f"x peak to peak {_f((m.get('x_peak_to_peak') or 0) / UNIT, '{:.3f}')} um"
+                refc = "linear model"
             elif sid == "fig13":
                 paper = f"final value {p.get('final_value_um')}"
                 fv = m["windows"]["step"]["final_value"] / UNIT

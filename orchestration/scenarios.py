@@ -407,8 +407,39 @@ def _fig17() -> Scenario:
         quiet_from=60.0, events=[0.0, 60.0])
 
 
+def _sine() -> Scenario:
+    """The sinusoidal identification tests of section 4 (1 and 10 Hz, 10 and 50 V peak to
+    peak), open loop: the plot is the hysteresis loop x against u."""
+    import math
+
+    stop = 2.0
+
+    def build(f: float, vpp: float) -> Callable[[], System]:
+        # u = Vpp/2 (1 - cos 2 pi f t): unipolar, from rest, as a piezo amplifier drives it
+        u = dg.signal(waveform=4, amplitude=vpp / 2, offset=vpp / 2, frequency=f,
+                      phase=-math.pi / 2, start_time=0.0)
+        return lambda: dg.open_loop(u, plant={"hysteresis": True},
+                                    description=f"open-loop plant, {f:g} Hz {vpp:g} V pp sine")
+
+    runs = [Run(f"{f:g}Hz-{vpp:g}Vpp", build(f, vpp), f"u = {vpp / 2:g} V (1 - cos 2 pi {f:g} t)")
+            for f, vpp in ((1.0, 10.0), (1.0, 50.0), (10.0, 10.0), (10.0, 50.0))]
+    return Scenario(
+        id="sine", title="Sinusoidal identification tests: the hysteresis loop x(u)",
+        paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=1e-4,
+        runs=runs, windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
+        primary="sine", paper_numbers={},
+        paper_claim="The paper identifies M, D, K, T of eq. 31 from 1 Hz and 10 Hz sines of "
+                    "10 V and 50 V peak to peak; it shows no loop, so there is no number to "
+                    "compare.",
+        choices=[HYSTERESIS_CHOICE,
+                 Choice("sine form", "u = Vpp/2 (1 - cos 2 pi f t) from t = 0, 2 s recorded "
+                        "at 0.1 ms", "A piezo is driven unipolar from rest; the paper gives "
+                        "only the frequencies and the peak-to-peak amplitudes.")],
+        guard_bound=1e-3, growth_test=False, events=[])
+
+
 SCENARIOS: Dict[str, Scenario] = {s.id: s for s in (
-    _fig7(), _fig11(), _fig12(), _fig13(), _fig14(), _fig15(), _fig16(), _fig17())}
+    _fig7(), _fig11(), _fig12(), _fig13(), _fig14(), _fig15(), _fig16(), _fig17(), _sine())}
 
 
 def get(scenario_id: str) -> Scenario:

@@ -33,7 +33,7 @@ def test_every_run_is_a_valid_diagram_of_catalogue_fmus(sid, fmu_package):
         assert {"plant", "output"} <= names
         assert all(c.model in CATALOGUE for c in system.components)
         assert all(con.is_identity for con in system.connections)  # no arithmetic in the master
-        if run != "open-loop":
+        if "controller" in names or sid.startswith("fig") and run != "open-loop":
             assert {"reference", "disturbance", "controller"} <= names
             pairs = {(c.src, c.dst) for c in system.connections}
             assert {("reference.y", "controller.r"), ("output.y", "controller.y"),
@@ -173,3 +173,17 @@ def test_cli_run_writes_csv_metrics_png_and_provenance(tmp_path, fmu_dir):
     prov = json.loads((out / "fig7_open-loop.json").read_text())
     assert prov["parameters"]["plant.hysteresis"] is False
     assert (out / "fig7.png").is_file()
+
+
+def test_sine_scenario_draws_the_loop_and_travels_the_dc_gain(tmp_path, fmu_dir):
+    """Section 4's sinusoidal tests: at 1 Hz the plant (resonance ~130 Hz) is quasi-static, so
+    the peak-to-peak travel is the DC gain T/K of eq. 31 times the peak-to-peak voltage."""
+    from orchestration import report
+    from orchestration.scenarios import get
+
+    scn = get("sine")
+    info = report.run_scenario(scn, "1Hz-50Vpp", tmp_path, fmu_dir=fmu_dir, with_reference=False)
+    dc_gain = 0.0336 / 119206.85  # eq. 31, m/V
+    assert info["metrics"]["x_peak_to_peak"] == pytest.approx(50.0 * dc_gain, rel=5e-3)
+    png = report.plot_scenario(scn, {"1Hz-50Vpp": info}, tmp_path)
+    assert png.name == "sine.png" and png.stat().st_size > 10_000
