@@ -44,7 +44,8 @@ from orchestration.fmu import FMUError, FMUPackage, LogMessage
 from orchestration.system import Component, System, SystemDescriptionError, SystemGraph, split_name
 
 __all__ = [
-    "simulate", "check_system", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi", "ALGORITHMS",
+    "simulate", "check_system", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi",
+    "VariableStep", "InputExtrapolator", "ALGORITHMS",
     "FMUFactory", "Observer", "ArrayRecorder", "CSVRecorder", "Guard", "Unstable",
     "DEFAULT_FMU_DIR", "package_versions", "read_csv",
 ]
@@ -781,6 +782,119 @@ class GaussSeidel(Algorithm):
         return out
 
 
+class VariableStep(Algorithm):
+    """Adaptive communication steps between the output points, with step-doubling error
+    control and roll-back through the FMU states (fmi2GetFMUstate/fmi2SetFMUstate).
+
+    :meth:`step` is asked to go from ``t`` to ``t + H`` (``H``: the output interval of
+    :func:`simulate`).  It does so in substeps ``dt <= H`` of the ``base`` algorithm (Gauss-Seidel
+    by default).  For each substep it saves every FMU state, makes one step of ``dt`` and,
+    from the saved state, two of ``dt/2``; the difference of the two results, each output
+    relative to the largest magnitude it has had so far, estimates the local error of the step.
+    When it is at most ``tolerance`` the two half steps are kept, otherwise every FMU is rolled
+    back and the substep retried smaller.  The next ``dt`` is ``dt * 0.9 sqrt(tolerance/err)``
+    (the local error of a zero-order-hold step is ``O(dt^2)``), between ``dt/5`` and ``2 dt``,
+    at least ``h_min`` and at most ``H``.  Substeps end exactly on the output points (the
+    TransportDelay, SignalSource and SmithPredictorMIMC FMUs accept any step).
+
+    ``stats`` counts the accepted and rejected substeps and the FMU sweeps (one sweep = every
+    instance stepped once) they cost.
+    """
+
+    name = "variable-step"
+
+    def __init__(self, tolerance: float = 1e-4, h_min: float = 1e-6,
+                 h_init: Optional[float] = None, base: Union[str, Algorithm] = "gauss-seidel"):
+        if not (tolerance > 0 and math.isfinite(tolerance)):
+            raise ValueError(f"tolerance = {tolerance!r} must be > 0 and finite")
+        self.tolerance = float(tolerance)
+        self.h_min = float(h_min)
+        self.h_init = h_init
+        self.base = make_algorithm(base)
+        if isinstance(self.base, VariableStep):
+            raise ValueError("the base of a variable-step algorithm must be a fixed-step one")
+
+    def prepare(self, execution: Execution) -> None:
+        self.execution = execution
+        self.base.prepare(execution)
+        sources: List[str] = []
+        for con in execution.system.connections:
+            if con.src not in sources and execution.graph.variable(con.src).type == "Real":
+                sources.append(con.src)
+        groups: Dict[str, List[int]] = {}
+        for name in sources:
+            inst, var = split_name(name)
+            groups.setdefault(inst, []).append(execution.vr(inst, var))
+        self._reads = [_real_reader(execution.slaves[inst], vrs) for inst, vrs in groups.items()]
+        self.peak = [0.0] * len(sources)
+        self.dt = self.h_init
+        self.stats = {"accepted": 0, "rejected": 0, "sweeps": 0, "min_step": math.inf,
+                      "max_step": 0.0}
+
+    def _read(self) -> List[float]:
+        out: List[float] = []
+        for read in self._reads:
+            out.extend(read())
+        return out
+
+    def _error(self, a: Sequence[float], b: Sequence[float]) -> float:
+        err = 0.0
+        peak = self.peak
+        for j, (x, y) in enumerate(zip(a, b)):
+            m = max(peak[j], abs(x), abs(y))
+            if m > 0.0:
+                err = max(err, abs(x - y) / m)
+        return err
+
+    def step(self, t: float, h: float) -> None:
+        ex, base, stats = self.execution, self.base, self.stats
+        t_end = t + h
+        dt = min(self.dt or h, h)
+        tcur = t
+        while True:
+            left = t_end - tcur
+            if left <= 1e-12 * max(1.0, abs(t_end)):
+                break
+            # substeps from the ladder h/2^k, so that the FMUs' cached discretizations of
+            # each step size are reused
+            dt = h / 2.0 ** max(0, math.ceil(math.log2(h / dt) - 1e-9))
+            last = dt >= left * (1 - 1e-9)
+            step = left if last else dt
+            states = ex.get_states()
+            try:
+                base.step(tcur, step)
+                whole = self._read()
+                ex.set_states(states)
+                half = 0.5 * step
+                base.step(tcur, half)
+                base.step(tcur + half, step - half if last else half)
+                halves = self._read()
+                stats["sweeps"] += 3
+                err = self._error(whole, halves)
+                accept = err <= self.tolerance or step <= self.h_min
+                if not accept:
+                    ex.set_states(states)
+            finally:
+                ex.free_states(states)
+            factor = 2.0 if err == 0.0 else min(2.0, max(0.2, 0.9 * math.sqrt(
+                self.tolerance / err)))
+            if accept:
+                stats["accepted"] += 1
+                stats["min_step"] = min(stats["min_step"], step)
+                stats["max_step"] = max(stats["max_step"], step)
+                self.peak = [max(p, abs(v)) for p, v in zip(self.peak, halves)]
+                tcur = t_end if last else tcur + step
+                dt = max(self.h_min, min(h, step * factor))
+            else:
+                stats["rejected"] += 1
+                dt = max(self.h_min, step * factor)
+        self.dt = dt
+
+    def describe(self) -> Dict[str, Any]:
+        return {"name": self.name, "tolerance": self.tolerance, "h_min": self.h_min,
+                "base": self.base.describe(), "stats": dict(getattr(self, "stats", {}))}
+
+
 def _closing_connections(execution: Execution, forward: Sequence[Sequence[int]]) -> set:
     """The connections a Gauss-Seidel sweep must transfer once more at its end.
 
@@ -813,6 +927,7 @@ def _closing_connections(execution: Execution, forward: Sequence[Sequence[int]])
 ALGORITHMS: Dict[str, Callable[[], Algorithm]] = {
     "gauss-seidel": GaussSeidel,
     "jacobi": Jacobi,
+    "variable-step": VariableStep,
 }
 
 
@@ -1317,6 +1432,8 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         execution.close()
 
     end_time = start_time + n_done * step
+    if "algorithm_details" in provenance:
+        provenance["algorithm_details"] = algo.describe()  # with what the run counted
     provenance.update({"verdict": verdict, "partial": partial_run, "error": error,
                        "reason": reason, "end_time": end_time, "steps_done": n_done,
                        "warnings": execution.warnings})

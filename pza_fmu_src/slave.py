@@ -156,6 +156,27 @@ def _fmt(value: float) -> str:
     return f"{value:.16g}"
 
 
+_ATOMIC = (float, int, bool, str, type(None))
+
+
+def _copy_state(obj):
+    """A deep copy of a core's JSON-like state (dicts, lists, tuples of numbers and strings),
+    several times faster than :func:`copy.deepcopy` (no memo: a state has no shared parts);
+    anything else goes to :func:`copy.deepcopy`."""
+    t = type(obj)
+    if t is list:
+        if obj and type(obj[0]) is float and all(type(v) is float for v in obj):
+            return obj[:]
+        return [v if type(v) in _ATOMIC else _copy_state(v) for v in obj]
+    if t is dict:
+        return {k: v if type(v) in _ATOMIC else _copy_state(v) for k, v in obj.items()}
+    if t is tuple:
+        return tuple(v if type(v) in _ATOMIC else _copy_state(v) for v in obj)
+    if t in _ATOMIC:
+        return obj
+    return copy.deepcopy(obj)
+
+
 class PzaSlave(Fmi2Slave):
     """Base of every pza-cosim FMU.
 
@@ -370,16 +391,22 @@ class PzaSlave(Fmi2Slave):
         values = {v.name: getattr(self, v.name) for v in self.variables
                   if v.causality in ("parameter", "input")}
         return {"values": values, "time": self.time, "ready": self._ready,
-                "core": copy.deepcopy(self.get_state()) if self._ready else None}
+                "core": _copy_state(self.get_state()) if self._ready else None}
 
     def _set_fmu_state(self, state: Dict[str, Any]):
+        was_ready = self._ready
+        before = {name: getattr(self, name) for name in self._param_names}
         for name, value in state["values"].items():
             setattr(self, name, value)
         self.time = state["time"]
         self._ready = state["ready"]
         if self._ready:
-            self._configure()
-            self.set_state(copy.deepcopy(state["core"]))
+            # a roll-back with the same parameters keeps the core (and its cached
+            # discretizations); only its state is restored
+            if not (was_ready and all(before[n] == state["values"].get(n, before[n])
+                                      for n in self._param_names)):
+                self._configure()
+            self.set_state(_copy_state(state["core"]))
 
     # ------------------------------------------------------------------ modelDescription
     def to_xml(self, model_options: Dict[str, str] = dict()) -> Element:
