@@ -205,6 +205,15 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _reproduce_step(text: str):
+    if text == "scenario":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither a step in s nor 'scenario'")
+
+
 def _add_scenario_commands(sub) -> None:
     """The subcommands of the paper's section 5: list, run, reproduce."""
     from orchestration.master import DEFAULT_FMU_DIR
@@ -230,7 +239,10 @@ def _add_scenario_commands(sub) -> None:
     p = sub.add_parser("reproduce", help="every paper scenario: report, plots, metrics, CSVs")
     p.add_argument("--out", default="results", help="output folder (default: results/)")
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--step", type=float, help="override every scenario's step [s]")
+    p.add_argument("--step", type=_reproduce_step,
+                   help="communication step [s] of every scenario, or 'scenario' for each "
+                        "scenario's own (1 ms for the closed loops); default 0.01 s for the "
+                        "closed loops, 10 us for fig7 (see docs/performance.md)")
     p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.add_argument("scenarios", nargs="*", help="only these scenarios (default: all)")

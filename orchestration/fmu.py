@@ -7,7 +7,9 @@ raises :class:`FMUError` carrying the instance name and the FMU's own logged mes
 """
 from __future__ import annotations
 
+import atexit
 import shutil
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -73,9 +75,24 @@ class FMUPackage:
         return self._unzip_dir
 
     def cleanup(self) -> None:
+        """Remove the extracted copy -- at exit, if Python modules were imported from it.
+
+        A pythonfmu FMU imports its Python sources from its resources folder, and they stay
+        in ``sys.modules`` for the life of the process: a package of them (``pza_fmu_src``)
+        imported by one FMU serves the next FMU's imports too, so its folder must outlive the
+        instance, or a later FMU of this process that needs a submodule not imported yet
+        fails with ModuleNotFoundError.
+        """
         if self._unzip_dir is not None:
-            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            d = self._unzip_dir
             self._unzip_dir = None
+            root = str(Path(d).resolve())
+            in_use = any(str(getattr(m, "__file__", None) or "").startswith(root)
+                         for m in list(sys.modules.values()))
+            if in_use:
+                atexit.register(shutil.rmtree, d, True)
+            else:
+                shutil.rmtree(d, ignore_errors=True)
 
     def variable(self, name: str):
         try:

@@ -116,8 +116,22 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") ->
 
 
 # ====================================================================== one run
-def _reference_for(system, scn: Scenario, stop: float):
+def _reference_step(system, scn: Scenario, h_run: Optional[float] = None) -> float:
+    """1 ms (or the scenario's step if finer); the run's own step for a diagram without a
+    delay, whose reference is then exact on the run's grid already (exact discretization,
+    sources' edges on the grid) and needs no finer one."""
     h = min(scn.step, 1e-3)
+    if h_run is not None and h_run > h:
+        try:
+            if not R.system_lti(system).delays:
+                return float(h_run)
+        except (ValueError, NotImplementedError):
+            pass
+    return h
+
+
+def _reference_for(system, scn: Scenario, stop: float, h_run: Optional[float] = None):
+    h = _reference_step(system, scn, h_run)
     try:
         return R.reference(system, stop, h)
     except (ValueError, NotImplementedError) as exc:  # a diagram the reference cannot do
@@ -156,7 +170,7 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
     ref_info: Dict[str, Any] = {}
     if with_reference:
         t1 = time.perf_counter()
-        ref = _reference_for(system, scn, stop)
+        ref = _reference_for(system, scn, stop, h)
         if isinstance(ref, Exception):
             ref_info = {"error": str(ref)}
         else:
@@ -169,7 +183,7 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
                         "settling_time": rm["settling_time"], "overshoot": rm["overshoot"],
                         "stable": rm["stable"], "iae": rm["iae"],
                         "final_value": rm["final_value"], "rms": rm.get("rms"),
-                        "windows": rm["windows"], "step": min(scn.step, 1e-3),
+                        "windows": rm["windows"], "step": _reference_step(system, scn, h),
                         "wall_time_s": time.perf_counter() - t1}
             if out_dir is not None:
                 np.savetxt(out_dir / f"{scn.id}_{run}_reference.csv",
@@ -287,23 +301,47 @@ def analysis() -> Dict[str, Any]:
 
 
 # ====================================================================== reproduce
-def _expected_cost(scn: Scenario) -> float:
-    return scn.stop_time / scn.step
+#: the communication step of ``reproduce`` for the closed loops (s of loop time constants):
+#: docs/performance.md gives its error against the monolithic references next to 1 ms
+#: (the scenarios' own step, kept by ``reproduce --step scenario``); fig7 (the plant alone, a
+#: 10 ms period) keeps its 10 us
+REPRODUCE_STEP = 0.01
+#: the closed-loop scenarios that ``reproduce`` runs at :data:`REPRODUCE_STEP`
+REPRODUCE_FAST = ("fig11", "fig12", "fig13", "fig14", "fig15", "fig16", "fig17")
+
+
+def reproduce_step(scn: Scenario, step: Union[None, float, str] = None) -> float:
+    """The step ``reproduce`` uses for ``scn``: ``step`` when a number, the scenario's own
+    with ``"scenario"``, else :data:`REPRODUCE_STEP` for the closed loops
+    (:data:`REPRODUCE_FAST`) and the scenario's own for the others."""
+    if isinstance(step, (int, float)):
+        return float(step)
+    if step == "scenario" or scn.id not in REPRODUCE_FAST:
+        return scn.step
+    return max(scn.step, REPRODUCE_STEP)
+
+
+def _expected_cost(scn: Scenario, step: Union[None, float, str] = None) -> float:
+    n_runs = len(scn.runs)
+    return scn.stop_time / reproduce_step(scn, step) * n_runs
 
 
 def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
-              scenarios: Optional[Sequence[str]] = None, step: Optional[float] = None,
+              scenarios: Optional[Sequence[str]] = None, step: Union[None, float, str] = None,
               algorithm: str = "gauss-seidel", progress: bool = True) -> Dict[str, Any]:
-    """Every run of every scenario; ``metrics.json``, ``report.md``, PNGs and CSVs in ``out_dir``."""
+    """Every run of every scenario; ``metrics.json``, ``report.md``, PNGs and CSVs in ``out_dir``.
+
+    ``step``: a number for every scenario, ``"scenario"`` for each scenario's own step, or
+    ``None`` for :func:`reproduce_step` (:data:`REPRODUCE_STEP` for the closed loops)."""
     from orchestration.master import DEFAULT_FMU_DIR
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmu_dir = str(fmu_dir or DEFAULT_FMU_DIR)
     ids = list(scenarios or SCENARIOS)
-    tasks = [(sid, r, str(out_dir), step, algorithm, fmu_dir)
+    tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir)
              for sid in ids for r in get(sid).run_names]
-    tasks.sort(key=lambda a: -_expected_cost(get(a[0])))
+    tasks.sort(key=lambda a: -get(a[0]).stop_time / a[3])
     t0 = time.perf_counter()
     results: Dict[str, Dict[str, Dict[str, Any]]] = {sid: {} for sid in ids}
     bar = None
@@ -313,6 +351,7 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             bar = tqdm(total=len(tasks), desc="reproduce", unit="run")
         except ImportError:  # pragma: no cover
             bar = None
+    facts = None
     if workers <= 1:
         for a in tasks:
             r = _task(a)
@@ -321,6 +360,8 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
                 bar.update(1)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
+            # the analysis (references only) runs beside the co-simulations, first
+            facts_future = pool.submit(analysis)
             futures = {pool.submit(_task, a): a for a in tasks}
             for fut in as_completed(futures):
                 r = fut.result()
@@ -328,6 +369,7 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
                 if bar:
                     bar.update(1)
                     bar.set_postfix_str(f"{r['scenario']}/{r['run']}")
+            facts = facts_future.result()
     if bar:
         bar.close()
     sim_wall = time.perf_counter() - t0
@@ -335,7 +377,8 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
     results = {sid: {rn: results[sid][rn] for rn in get(sid).run_names} for sid in ids}
     for sid in ids:
         plot_scenario(get(sid), results[sid], out_dir)
-    facts = analysis()
+    if facts is None:
+        facts = analysis()
     metrics = {sid: {rn: info["metrics"] for rn, info in runs.items()}
                for sid, runs in results.items()}
     for sid, runs in results.items():
