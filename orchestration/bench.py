@@ -376,12 +376,22 @@ def _fresh_process(fn, *args):
 
 def bench_fmus(steps: int = 5000, repeat: int = 3) -> Dict[str, Any]:
     """(d) one communication step per FMU: FMI overhead, own numerics, slave layer."""
+    def one(name):
+        try:
+            return _fresh_process(_bench_run, name, steps, repeat)
+        except FileNotFoundError:
+            raise
+        except Exception:  # noqa: BLE001 - once more (a temporary folder gone under us)
+            return _fresh_process(_bench_run, name, steps, repeat)
+
     try:
-        blocks = _fresh_process(_bench_run, "bench_fmu_blocks", steps, repeat)
-        ctrls = _fresh_process(_bench_run, "bench_fmu_controllers", steps, repeat)
-        plant = _fresh_process(_bench_run, "bench_fmu_plant", steps, repeat)
+        blocks = one("bench_fmu_blocks")
+        ctrls = one("bench_fmu_controllers")
+        plant = one("bench_fmu_plant")
     except FileNotFoundError as exc:
         return {"skipped": str(exc)}
+    except Exception as exc:  # noqa: BLE001
+        return {"skipped": f"failed twice: {type(exc).__name__}: {exc}"}
     rows: Dict[str, Dict[str, Any]] = {}
     for group in (plant, ctrls, blocks):
         rows.update(group["results"])

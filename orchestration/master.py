@@ -794,7 +794,9 @@ class VariableStep(Algorithm):
     When it is at most ``tolerance`` the two half steps are kept, otherwise every FMU is rolled
     back and the substep retried smaller.  The next ``dt`` is ``dt * 0.9 sqrt(tolerance/err)``
     (the local error of a zero-order-hold step is ``O(dt^2)``), between ``dt/5`` and ``2 dt``,
-    at least ``h_min`` and at most ``H``.  Substeps end exactly on the output points (the
+    at least ``h_min`` and at most ``H`` (and ``h_max``: a TransportDelay replays the past
+    steps, whose error the local estimate cannot see).  Substeps end exactly on the output
+    points (the
     TransportDelay, SignalSource and SmithPredictorMIMC FMUs accept any step).
 
     ``stats`` counts the accepted and rejected substeps and the FMU sweeps (one sweep = every
@@ -804,12 +806,14 @@ class VariableStep(Algorithm):
     name = "variable-step"
 
     def __init__(self, tolerance: float = 1e-4, h_min: float = 1e-6,
-                 h_init: Optional[float] = None, base: Union[str, Algorithm] = "gauss-seidel"):
+                 h_init: Optional[float] = None, base: Union[str, Algorithm] = "gauss-seidel",
+                 h_max: Optional[float] = None):
         if not (tolerance > 0 and math.isfinite(tolerance)):
             raise ValueError(f"tolerance = {tolerance!r} must be > 0 and finite")
         self.tolerance = float(tolerance)
         self.h_min = float(h_min)
         self.h_init = h_init
+        self.h_max = h_max
         self.base = make_algorithm(base)
         if isinstance(self.base, VariableStep):
             raise ValueError("the base of a variable-step algorithm must be a fixed-step one")
@@ -849,7 +853,8 @@ class VariableStep(Algorithm):
     def step(self, t: float, h: float) -> None:
         ex, base, stats = self.execution, self.base, self.stats
         t_end = t + h
-        dt = min(self.dt or h, h)
+        h_top = min(h, self.h_max) if self.h_max else h
+        dt = min(self.dt or h_top, h_top)
         tcur = t
         while True:
             left = t_end - tcur
@@ -884,7 +889,7 @@ class VariableStep(Algorithm):
                 stats["max_step"] = max(stats["max_step"], step)
                 self.peak = [max(p, abs(v)) for p, v in zip(self.peak, halves)]
                 tcur = t_end if last else tcur + step
-                dt = max(self.h_min, min(h, step * factor))
+                dt = max(self.h_min, min(h_top, step * factor))
             else:
                 stats["rejected"] += 1
                 dt = max(self.h_min, step * factor)
@@ -892,6 +897,7 @@ class VariableStep(Algorithm):
 
     def describe(self) -> Dict[str, Any]:
         return {"name": self.name, "tolerance": self.tolerance, "h_min": self.h_min,
+                "h_max": self.h_max,
                 "base": self.base.describe(), "stats": dict(getattr(self, "stats", {}))}
 
 
