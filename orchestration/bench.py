@@ -365,13 +365,28 @@ def _bench_run(name: str, steps: int, repeat: int) -> Dict[str, Any]:
 
 
 def _fresh_process(fn, *args):
-    """``fn(*args)`` in a new interpreter: the benchmark scripts build FMUs, and pythonfmu's
-    builder must not import the FMU sources already loaded (from an FMU's resources) here."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    """``fn(*args)`` (a function of this module, JSON in and out) in a new interpreter.
 
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return pool.submit(fn, *args).result()
+    The benchmark scripts build FMUs, and pythonfmu's builder must not come from the
+    resources of an FMU loaded here: loading a pythonfmu FMU puts its resources folder (with a
+    copy of pythonfmu's Python code, but no binaries) on ``sys.path``, and a multiprocessing
+    child inherits ``sys.path``.  A plain subprocess does not.
+    """
+    import subprocess
+
+    code = ("import json, sys; from orchestration import bench; "
+            f"print('\\n@@' + json.dumps(bench.{fn.__name__}(*json.loads(sys.argv[1]))))")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+    done = subprocess.run([sys.executable, "-c", code, json.dumps(list(args))], cwd=str(ROOT),
+                          env=env, capture_output=True, text=True)
+    marker = done.stdout.rfind("\n@@")
+    if done.returncode != 0 or marker < 0:
+        tail = (done.stderr or done.stdout).strip().splitlines()[-3:]
+        if any("FileNotFoundError" in line for line in tail):
+            raise FileNotFoundError(" ".join(tail))
+        raise RuntimeError(f"{fn.__name__}{args}: exit {done.returncode}: {' | '.join(tail)}")
+    return json.loads(done.stdout[marker + 3:])
 
 
 def bench_fmus(steps: int = 5000, repeat: int = 3) -> Dict[str, Any]:
