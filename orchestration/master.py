@@ -112,6 +112,32 @@ class FMUFactory:
         self._packages.clear()
 
 
+class SharedFMUFactory(FMUFactory):
+    """An :class:`FMUFactory` whose FMU files stay loaded after a run (``close`` keeps them;
+    they are removed at exit): a process that makes many runs of the same FMUs (a worker of
+    ``reproduce``) extracts and loads each FMU once, not once per run (0.2 s per run)."""
+
+    def close(self) -> None:
+        pass
+
+    def release(self) -> None:
+        super().close()
+
+
+_SHARED: Dict[str, SharedFMUFactory] = {}
+
+
+def shared_factory(fmu_dir: Union[str, Path] = DEFAULT_FMU_DIR) -> SharedFMUFactory:
+    """The process's :class:`SharedFMUFactory` of ``fmu_dir``."""
+    key = str(Path(fmu_dir).resolve())
+    if key not in _SHARED:
+        import atexit
+
+        _SHARED[key] = SharedFMUFactory(fmu_dir)
+        atexit.register(_SHARED[key].release)
+    return _SHARED[key]
+
+
 # ====================================================================== execution
 class Unstable(Exception):
     """Raised by a guard to stop the run; the verdict becomes ``"unstable"``."""

@@ -142,7 +142,7 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
                  *, step: Optional[float] = None, stop: Optional[float] = None,
                  overrides: Optional[Mapping[str, object]] = None,
                  algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
-                 with_reference: bool = True) -> Dict[str, Any]:
+                 with_reference: bool = True, factory=None) -> Dict[str, Any]:
     """Co-simulate one run; return its metrics, reference comparison and provenance."""
     from orchestration.master import DEFAULT_FMU_DIR, simulate
 
@@ -157,7 +157,8 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
         csv_path = out_dir / f"{scn.id}_{run}.csv"
     t0 = time.perf_counter()
     res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
-                   csv_path=csv_path, guard={OUTPUT: scn.guard_bound}, progress=progress)
+                   csv_path=csv_path, guard={OUTPUT: scn.guard_bound}, progress=progress,
+                   factory=factory)
     wall = time.perf_counter() - t0
     if res.verdict == "error":
         raise RuntimeError(f"{scn.id}/{run}: {res.error}")
@@ -197,8 +198,12 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
 
 
 def _task(args) -> Dict[str, Any]:
+    from orchestration.master import shared_factory
+
     sid, run, out_dir, step, algorithm, fmu_dir = args
-    return run_scenario(sid, run, out_dir, step=step, algorithm=algorithm, fmu_dir=fmu_dir)
+    # one extraction and load of each FMU per worker process, not per run
+    return run_scenario(sid, run, out_dir, step=step, algorithm=algorithm, fmu_dir=fmu_dir,
+                        factory=shared_factory(fmu_dir))
 
 
 # ====================================================================== plots
@@ -341,7 +346,13 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
     ids = list(scenarios or SCENARIOS)
     tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir)
              for sid in ids for r in get(sid).run_names]
-    tasks.sort(key=lambda a: -get(a[0]).stop_time / a[3])
+
+    def cost(a) -> float:  # rough seconds: co-simulation steps and reference steps
+        scn = get(a[0])
+        h_ref = _reference_step(scn.system(a[1]), scn, a[3])
+        return scn.stop_time * (90e-6 / a[3] + 12e-6 / h_ref)
+
+    tasks.sort(key=lambda a: -cost(a))  # longest first: the two workers end together
     t0 = time.perf_counter()
     results: Dict[str, Dict[str, Dict[str, Any]]] = {sid: {} for sid in ids}
     bar = None
