@@ -178,7 +178,8 @@ def _cmd_run(args) -> int:
             return 2
         info = _report.run_scenario(scn, name, out, step=args.step, stop=args.stop,
                                     overrides=overrides, algorithm=args.algorithm,
-                                    fmu_dir=args.fmu_dir, progress=True)
+                                    fmu_dir=args.fmu_dir, progress=True,
+                                    extrapolation=args.extrapolation)
         results[name] = info
         m = info["metrics"]
         st = m.get("settling_time")
@@ -233,6 +234,9 @@ def _add_scenario_commands(sub) -> None:
                    help="plant parameters from `pza-cosim identify` (keyed by PiezoActuator "
                         "parameter names; --set overrides them)")
     p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    p.add_argument("--extrapolation", choices=("linear", "quadratic"),
+                   help="extrapolate the inputs over each step instead of holding them "
+                        "(docs/performance.md)")
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_run)
 

@@ -804,7 +804,11 @@ class GaussSeidel(Algorithm):
     def describe(self) -> Dict[str, Any]:
         out: Dict[str, Any] = {"name": self.name, "order": list(getattr(self, "order", []))}
         if getattr(self, "extrapolator", None) is not None:
-            out["extrapolation"] = self.extrapolator.describe()
+            out["extrapolation"] = dict(self.extrapolator.describe(),
+                                        target="backward inputs: end of the step; forward "
+                                               "inputs: middle of the step",
+                                        backward=[str(self.execution.system.connections[i])
+                                                  for i in self.backward])
         return out
 
 

@@ -142,7 +142,8 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
                  *, step: Optional[float] = None, stop: Optional[float] = None,
                  overrides: Optional[Mapping[str, object]] = None,
                  algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
-                 with_reference: bool = True, factory=None) -> Dict[str, Any]:
+                 with_reference: bool = True, factory=None,
+                 extrapolation: Optional[str] = None) -> Dict[str, Any]:
     """Co-simulate one run; return its metrics, reference comparison and provenance."""
     from orchestration.master import DEFAULT_FMU_DIR, simulate
 
@@ -158,7 +159,7 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
     t0 = time.perf_counter()
     res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
                    csv_path=csv_path, guard={OUTPUT: scn.guard_bound}, progress=progress,
-                   factory=factory)
+                   factory=factory, extrapolation=extrapolation)
     wall = time.perf_counter() - t0
     if res.verdict == "error":
         raise RuntimeError(f"{scn.id}/{run}: {res.error}")
