@@ -457,6 +457,10 @@ class InputExtrapolator:
     dynamics (ms) are much faster than any communication step: what it outputs at ``t + h`` is
     its quasi-static response to the input held last.
 
+    Caution: the extrapolation amplifies what alternates from step to step (gain 3 for linear,
+    7 for quadratic at the Nyquist frequency): a loop whose high-frequency gain is above 1/3 or
+    1/7 becomes unstable (docs/performance.md: fig11/PID with quadratic extrapolation).
+
     After the step the algorithm transfers the true values again, so that the inputs and
     outputs recorded at ``t + h`` stay consistent; the predicted values exist only during the
     step.  Where there is no history to extrapolate (the first step, and after a jump, see
