@@ -81,14 +81,18 @@ class FMUPackage:
         in ``sys.modules`` for the life of the process: a package of them (``pza_fmu_src``)
         imported by one FMU serves the next FMU's imports too, so its folder must outlive the
         instance, or a later FMU of this process that needs a submodule not imported yet
-        fails with ModuleNotFoundError.
+        fails with ModuleNotFoundError.  Only the folders that hold such a package are kept
+        (one or two per process), the others go at once.
         """
         if self._unzip_dir is not None:
             d = self._unzip_dir
             self._unzip_dir = None
             root = str(Path(d).resolve())
-            in_use = any(str(getattr(m, "__file__", None) or "").startswith(root)
-                         for m in list(sys.modules.values()))
+            # only a package's folder is needed later (its submodules are imported lazily);
+            # a plain module imported from here is in sys.modules already
+            in_use = any(str(entry).startswith(root)
+                         for m in list(sys.modules.values())
+                         for entry in (getattr(m, "__path__", None) or ()))
             if in_use:
                 atexit.register(shutil.rmtree, d, True)
             else:
