@@ -81,6 +81,16 @@ _KINDS = {"input": "input", "output": "output", "parameter": "parameter",
 _SSC_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 
 
+def _parse_xml(path: Path):
+    """Parse an SSP XML file; a file that is not well-formed XML is an :class:`SSPError`."""
+    from lxml import etree
+
+    try:
+        return etree.parse(str(path), _parser())
+    except etree.XMLSyntaxError as exc:
+        raise SSPError(f"{Path(path).name}: not well-formed XML ({exc})") from None
+
+
 class SSPError(SystemDescriptionError):
     """An SSP file that cannot be read or written; the message names the file and element."""
 
@@ -514,7 +524,7 @@ class _Reader:
                 raise self.unsupported(binding, "sourceBase='component' (a parameter file "
                                                 "inside the FMU)")
             path = self.resolve(binding, source, self.base)
-            tree = etree.parse(str(path), _parser())
+            tree = _parse_xml(path)
             root = tree.getroot()
             if _local(root) != (SSV_NS, "ParameterSet"):
                 raise SSPError(f"{path.name}: root element is not ssv:ParameterSet")
@@ -572,7 +582,7 @@ class _Reader:
         from fmpy import read_model_description
         from lxml import etree
 
-        tree = etree.parse(str(self.path), _parser())
+        tree = _parse_xml(self.path)
         root = tree.getroot()
         if _local(root) != (SSD_NS, "SystemStructureDescription"):
             ns, name = _local(root)

@@ -362,9 +362,7 @@ def _not_a_zip(entries):
     return None
 
 
-SSP_CASES = [pytest.param(_broken_xml, "SSPError", None, id="broken_xml", marks=pytest.mark.xfail(
-    strict=True, reason="orchestration/ssp.py lets lxml's XMLSyntaxError escape load_ssp "
-    "(not an SSPError naming the archive); left to the SSP engineer, who is editing ssp.py")),
+SSP_CASES = [pytest.param(_broken_xml, "SSPError", "not well-formed XML", id="broken_xml"),
              pytest.param(_dotdot, "UnsafeArchive", "'..'", id="dotdot_entry"),
              pytest.param(_missing_fmu, "SSPError", "does not exist", id="missing_fmu_resource")]
 
