@@ -711,6 +711,34 @@ class Jacobi(Algorithm):
         return out
 
 
+class JacobiSingleTransfer(Algorithm):
+    """Jacobi with libcosim's transfer convention (its fixed-step algorithm): before each step
+    the inputs are set once from the outputs read right after the previous step, with no
+    propagation through direct feedthrough at the communication points, so a feedthrough
+    output is recorded as read right after the step and each feedthrough link in a loop adds
+    one step of lag.  :class:`Jacobi` instead propagates along the feedthrough graph, so that
+    the values recorded at ``t_n`` are consistent; this class exists to compare with libcosim
+    exactly (``tests/test_libcosim.py``)."""
+
+    name = "jacobi-single-transfer"
+
+    def prepare(self, execution: Execution) -> None:
+        self.execution = execution
+        self.transfer = execution.plan(range(len(execution.system.connections)))
+        self.first = True  # the values at the start were propagated by the initialization
+        self.steps = [(c.name, execution.slaves[c.name].do_step)
+                      for c in execution.system.components]
+
+    def step(self, t: float, h: float) -> None:
+        if not self.first:
+            self.transfer()
+        self.first = False
+        for name, do_step in self.steps:
+            status = do_step(t, h)
+            if status:
+                self.execution.step_failed(name, status, t, h)
+
+
 class GaussSeidel(Algorithm):
     """Instances step one after the other in the feedthrough order; each one's new outputs are
     passed on to the instances after it before they step.
@@ -967,6 +995,7 @@ def _closing_connections(execution: Execution, forward: Sequence[Sequence[int]])
 ALGORITHMS: Dict[str, Callable[[], Algorithm]] = {
     "gauss-seidel": GaussSeidel,
     "jacobi": Jacobi,
+    "jacobi-single-transfer": JacobiSingleTransfer,
     "variable-step": VariableStep,
 }
 

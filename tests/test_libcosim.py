@@ -26,7 +26,7 @@ and outputs are consistent at ``t_n``.  Consequences:
   ``start + n*h``; samples are compared by step index, and the time points agree.
 
 Aligned, i.e. our master (same FMUs, same :class:`~orchestration.master.Execution`) stepping
-with libcosim's transfer convention (:class:`LibcosimConvention`, a Jacobi algorithm that sets
+with libcosim's transfer convention (the master's ``jacobi-single-transfer`` algorithm, a Jacobi that sets
 the inputs once from the outputs read right after the previous step), libcosim reproduces our
 run to 1e-9 of every signal's range (measured: <= 3e-15).  Against our standard Jacobi and
 Gauss-Seidel runs the difference is the coupling error of the two conventions (libcosim equals
@@ -70,7 +70,7 @@ from fmpy import read_model_description  # noqa: E402
 
 from orchestration import scenarios as sc  # noqa: E402
 from orchestration.build import available_models  # noqa: E402
-from orchestration.master import Algorithm, simulate  # noqa: E402
+from orchestration.master import simulate  # noqa: E402
 from orchestration.ssp import export_ssp  # noqa: E402
 from orchestration.system import output_dependencies  # noqa: E402
 
@@ -82,31 +82,6 @@ STEP_NS = 10_000_000
 #: pulse from 60 s
 STOP = {"fig11": 42.0, "fig17": 62.0}
 RUNS = [(s, r) for s in ("fig11", "fig17") for r in sc.get(s).run_names]
-
-
-class LibcosimConvention(Algorithm):
-    """Jacobi with libcosim's transfer convention: before each step the inputs are set once
-    from the outputs read right after the previous step; no propagation through direct
-    feedthrough at the communication points (the recorded outputs are those read right after
-    the step, as libcosim's observers see them)."""
-
-    name = "jacobi-libcosim-convention"
-
-    def prepare(self, execution) -> None:
-        self.execution = execution
-        self.transfer = execution.plan(range(len(execution.system.connections)))
-        self.first = True
-        self.steps = [(c.name, execution.slaves[c.name].do_step)
-                      for c in execution.system.components]
-
-    def step(self, t: float, h: float) -> None:
-        if not self.first:  # the values at the start were propagated by the initialization
-            self.transfer()
-        self.first = False
-        for name, do_step in self.steps:
-            status = do_step(t, h)
-            if status:
-                self.execution.step_failed(name, status, t, h)
 
 
 def _indices(execution):
@@ -174,7 +149,7 @@ def _runs(scenario, run, fmu_dir, tmp_dir: Path, step=STEP, step_ns=STEP_NS):
         lib = run_libcosim(CosimExecution.from_ssp_file(str(path), step_size=step_ns),
                            system.record, n_steps, step_ns)
         ours = {name: simulate(system, stop, step, algorithm=algo, fmu_dir=fmu_dir)
-                for name, algo in (("convention", LibcosimConvention()), ("jacobi", "jacobi"),
+                for name, algo in (("convention", "jacobi-single-transfer"), ("jacobi", "jacobi"),
                                    ("gauss-seidel", "gauss-seidel"))}
         _CACHE[key] = (system, lib, ours, _feedthrough_depths(system, fmu_dir))
     return _CACHE[key]
