@@ -628,7 +628,11 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, D
         L.append("")
         L.append(f"![{sid}]({sid}.png)")
         L.append("")
-        L.append(f"Stop time {scn.stop_time:g} s, communication step {scn.step:g} s, metric "
+        used = sorted({info["metrics"].get("step") for info in runs.values()} - {None})
+        step_text = ", ".join(f"{h:g} s" for h in used) or f"{scn.step:g} s"
+        if used and used != [scn.step]:
+            step_text += f" (the scenario's own step is {scn.step:g} s)"
+        L.append(f"Stop time {scn.stop_time:g} s, communication step {step_text}, metric "
                  f"window of the summary: '{scn.primary}'.")
         L.append("")
         L.append("| run | window | settling [s] | overshoot [%] | IAE [um s] | final [um] | "
@@ -664,15 +668,16 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, D
     L.append("- Gauss-Seidel and the TransportDelay: the master hands the delay its input at "
              "t + h (the plant has already stepped) before the delay steps from t, and the "
              "delay stores it as its sample at t, so under Gauss-Seidel the delay is one "
-             "communication step short (exact under Jacobi).  An O(h) error: 1 ms on delays of "
-             "1.5-5 s, invisible in the settling times, visible as the largest pointwise "
+             "communication step short (exact under Jacobi).  An O(h) error: one step h on delays "
+             "of 1.5-5 s, invisible in the settling times, visible as the largest pointwise "
              "difference to the reference right after a delayed edge.")
     L.append("- Zero-order hold of derivative kicks: at a set-point or disturbance edge a "
              "controller with a derivative filter Tf outputs Kd/Tf times the jump; the "
-             "continuous kick lasts ~Tf, the plant holds it for a whole step h.  With h = 10 Tf "
-             "(M-IMC of eq. 8, Tf = 0.1 ms, h = 1 ms) this is a transient error of a few 1e-3 of "
-             "the step in the first milliseconds; for the eq. 19 M-IMC with its second-"
-             "derivative term it wrecks the run, hence Tf = 10 ms there (see the choices).")
+             "continuous kick lasts ~Tf, the plant holds it for a whole step h.  For the M-IMC "
+             "of eq. 8 (Tf = 0.1 ms) at h = 1 ms this is a transient error of a few 1e-3 of "
+             "the step in the first milliseconds, growing with h; for the eq. 19 M-IMC with its "
+             "second-derivative term it wrecks the run, hence Tf = 10 ms there (see the "
+             "choices).")
     L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
              "the difference is 0.02 um on the 21 um of fig7 and below 1e-4 um in the "
              "closed loops (checked on fig13/MIMC and fig17/IMC).")
