@@ -226,6 +226,16 @@ class TestLinearRoundTrip:
         assert rel(r.tau_prod, ref["tau_prod"]) < 3 * r.rel_std["tau_prod"]
         assert r.residual_rel == pytest.approx([NOISE] * 4, rel=0.1)
 
+    def test_paper_sines_with_a_quieter_sensor(self, paper_sines):
+        """At 0.05 % noise (7 nm on the 50 V records, a good capacitive or strain-gauge sensor)
+        the paper's four sines give back all of M, D, K, T within 2 %."""
+        quiet = 0.0005
+        noisy = [ex.add_measurement_noise(rec, quiet, seed=20 + i)
+                 for i, rec in enumerate(paper_sines)]
+        r = identify_linear(noisy)
+        for name, value in EQ31.items():
+            assert rel(getattr(r, name), value) < 0.02, name
+
     @pytest.fixture(scope="class")
     def chirp(self, plant):
         return ex.chirp_experiment(1.0, 500.0, duration=0.5, vpp=50.0, step=1e-4,
