@@ -517,7 +517,7 @@ def plot_stability_map(rows, x: str, y, out_dir: Union[str, Path], *, title: str
 def delay_mismatch_map(out_dir: Union[str, Path], plant_delays: Sequence[float],
                        mismatches: Sequence[float], *, scenario: str = "fig17",
                        runs: Sequence[str] = ("IMC", "MIMC", "SP-MIMC"),
-                       stop: float = 40.0, window: str = "step", quiet_from: float = 10.0,
+                       stop: float = 200.0, window: str = "step", quiet_from: float = 50.0,
                        step: Optional[float] = None, fixed: Optional[Mapping[str, Any]] = None,
                        workers: int = 2, scheduler: Optional[str] = None,
                        fmu_dir: Optional[str] = None, progress: bool = True) -> Dict[str, Any]:
@@ -528,8 +528,11 @@ def delay_mismatch_map(out_dir: Union[str, Path], plant_delays: Sequence[float],
     (SP-MIMC).  Points with a negative model delay are left out.  The IMC controller has no
     delay in its model, so its mismatch is always the whole plant delay: its map is one row
     over ``theta``.  Each run sweeps into ``out_dir/<run>/``; one PNG with a panel per run in
-    ``out_dir``.  Short runs by default: ``stop`` 40 s of the scenario's unit step with the
-    growth test on [``quiet_from``, ``stop``] and the master's guard.
+    ``out_dir``.  ``stop`` 200 s of the scenario's unit step with the growth test on
+    [``quiet_from``, ``stop``] and the master's guard: near a stability boundary the loops
+    oscillate with periods of ~25 s (IMC: crossover 0.24 rad/s) and grow slowly, so the tail
+    must hold several periods; with 40 s the IMC at a 6 s delay (beyond its 5.48 s delay
+    margin) was called stable.
     """
     import matplotlib
     matplotlib.use("Agg")
