@@ -224,14 +224,6 @@ class _TransferPlan:
                          for i, c in zip(self.indices, cons)]
         self.last: List = []
 
-    def __call__(self) -> None:
-        buf: List = []
-        for read in self.reads:
-            buf.extend(read())
-        for write in self.writes:
-            write(buf)
-        self.last = buf
-
     def values(self) -> List:
         """Run the plan and return the values read (initialization uses it to see settling)."""
         buf: List = []
@@ -241,6 +233,8 @@ class _TransferPlan:
             write(buf)
         self.last = buf
         return buf
+
+    __call__ = values  # running the plan is the same work; callers that don't need the values ignore them
 
 
 def _real_writer(set_values, idx, gains, offsets):
