@@ -109,6 +109,20 @@ class FMUPackage:
         return FMUInstance(self, instance_name, **kwargs)
 
 
+def _added_resources_entry(n_before: int, unzip_dir: str) -> Optional[str]:
+    """The entry an instantiation inserted at ``sys.path[0]`` (pythonfmu: the FMU's resources
+    folder), or None when it inserted none."""
+    if len(sys.path) != n_before + 1:
+        return None
+    entry = sys.path[0]
+    try:
+        if Path(entry).resolve() == (Path(unzip_dir) / "resources").resolve():
+            return entry
+    except (OSError, TypeError, ValueError):
+        pass
+    return None
+
+
 class FMUInstance:
     """One instantiated co-simulation slave, addressed by variable names."""
 
@@ -123,6 +137,7 @@ class FMUInstance:
                                 instanceName=instance_name)
         self._alive = False
         self._initialized = False
+        self._sys_path_entry: Optional[str] = None
         self._vr_cache: Dict[str, Tuple[str, int]] = {}
         self._instantiate()
 
@@ -146,11 +161,37 @@ class FMUInstance:
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._callbacks = callbacks  # keep the ctypes callbacks alive as long as the instance
+        n_path = len(sys.path)
         try:
             self._slave.instantiate(loggingOn=True, callbacks=callbacks)
         except Exception as exc:
+            self._sys_path_entry = _added_resources_entry(n_path, self.package.unzip_dir)
+            self._release_sys_path_entry()
             raise FMUError(self.name, "fmi2Instantiate", str(exc), self._log_tail()) from exc
+        self._sys_path_entry = _added_resources_entry(n_path, self.package.unzip_dir)
         self._alive = True
+
+    def _release_sys_path_entry(self) -> None:
+        """Take back the ``sys.path`` entry pythonfmu inserted for this instance.
+
+        pythonfmu 0.7.0's ``fmi2Instantiate`` inserts the FMU's resources folder at the front of
+        ``sys.path`` for every instance and never removes it.  A process that runs many
+        simulations (each extracting its FMUs to a new folder) would collect thousands of
+        entries, most of them deleted folders, and every later import and ``importlib.metadata``
+        lookup scans them all and caches a finder for each: the memory that grew with every run
+        (docs/reliability.md).  Each instance removes its own entry (one occurrence: other live
+        instances of the same extraction keep theirs) when it is freed; modules already imported
+        from the folder stay in ``sys.modules``.
+        """
+        entry, self._sys_path_entry = self._sys_path_entry, None
+        if entry is None:
+            return
+        try:
+            sys.path.remove(entry)
+        except ValueError:
+            return  # someone else removed it
+        if entry not in sys.path:
+            sys.path_importer_cache.pop(entry, None)
 
     def _log_tail(self, n: int = 10) -> List[str]:
         return [f"[{m.status}] {m.message}" for m in self.messages[-n:]]
@@ -323,7 +364,10 @@ class FMUInstance:
                 except FMICallException:
                     pass  # an instance in error cannot terminate; it is still freed
         finally:
-            self._slave.freeInstance()
+            try:
+                self._slave.freeInstance()
+            finally:
+                self._release_sys_path_entry()
 
     def __enter__(self) -> "FMUInstance":
         return self

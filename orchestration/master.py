@@ -33,6 +33,7 @@ import platform
 import sys
 import time as _time
 from abc import ABC, abstractmethod
+import functools
 from functools import partial
 from operator import itemgetter
 from pathlib import Path
@@ -1279,6 +1280,13 @@ class Result:
 
 
 def package_versions() -> Dict[str, Optional[str]]:
+    """The versions of the packages a result depends on, for its provenance (read once per
+    process: ``importlib.metadata`` scans every ``sys.path`` entry on each lookup)."""
+    return dict(_package_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _package_versions() -> Dict[str, Optional[str]]:
     from importlib import metadata
 
     out: Dict[str, Optional[str]] = {"python": sys.version.split()[0]}

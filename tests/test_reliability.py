@@ -13,6 +13,7 @@ import gc
 import math
 import os
 import shutil
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -479,20 +480,50 @@ def _live_slaves():
     from pythonfmu import Fmi2Slave
 
     gc.collect()
-    return sum(1 for o in gc.get_objects() if isinstance(o, Fmi2Slave))
+    # by the type's MRO, not isinstance: Fmi2Slave is an ABC, and isinstance of every object in
+    # the process against it fills the negative caches of all its subclasses -- pythonfmu
+    # leaves one copy of the FMU class per instantiation (docs/reliability.md), so that scan
+    # itself grew the RSS by ~155 MB after the bad-value matrix (types x class copies) and was
+    # the growth this test used to report
+    return sum(1 for o in gc.get_objects() if Fmi2Slave in type(o).__mro__)
 
 
 def _live_instances():
     gc.collect()
-    return sum(1 for o in gc.get_objects() if isinstance(o, FMUInstance) and o._alive)
+    return sum(1 for o in gc.get_objects() if type(o) is FMUInstance and o._alive)
+
+
+def test_instances_give_back_the_sys_path_entry_pythonfmu_inserts(fmu_dir):
+    """pythonfmu 0.7.0 inserts the FMU's resources folder into sys.path at every
+    instantiation and never removes it; FMUInstance takes its entry back when freed (else a
+    process running many simulations collects thousands of entries, mostly deleted folders)."""
+    before = list(sys.path)
+    pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")
+    try:
+        resources = str(Path(pkg.unzip_dir) / "resources")
+        a, b = pkg.instantiate("a"), pkg.instantiate("b")
+        # while instances live, their entries are there (the FMU may import lazily from it)
+        assert sum(Path(e) == Path(resources) for e in sys.path) == 2
+        a.close()
+        assert sum(Path(e) == Path(resources) for e in sys.path) == 1
+        b.close()
+        b.close()  # closing twice takes nothing more
+        assert sys.path == before
+        for k in range(5):  # fresh extraction each time, as per-run factories do
+            other = FMUPackage(Path(fmu_dir) / "Sum.fmu")
+            other.instantiate(f"s{k}").close()
+            other.cleanup()
+        assert sys.path == before
+    finally:
+        pkg.cleanup()
 
 
 LEAK_RUNS = 100
-#: 50 MB for 100 runs (500 kB a run).  Measured: +31 MB inside pytest, +5 MB per 100 runs in a
-#: plain script after the first 50 runs (ok runs grow the same): not yet root-caused, see
-#: docs/reliability.md.  The exact leak indicators below (slaves, instances, fds, extractions)
+#: 10 MB for 100 runs (100 kB a run).  Measured: +3.3 MB after the bad-value matrix, +4.4 MB with
+#: the test alone (pythonfmu's class copy, ~8.4 kB per instantiation and 3 per run, and the
+#: allocator).  The exact leak indicators below (slaves, instances, fds, extractions, sys.path)
 #: must not grow at all.
-RSS_BOUND = 50 * 2**20
+RSS_BOUND = 10 * 2**20
 FD_BOUND = 0
 
 
@@ -514,11 +545,14 @@ def test_100_failing_runs_leak_nothing(fmu_dir, faulty_fmu, tmp_path, record_pro
             assert res.partial
 
     runs(40)  # warm-up: first imports, allocator pools (the first ~50 runs of any kind,
-    # failing or not, grow the RSS by ~20 MB; after that ~3 MB per 50 runs, as for ok runs)
-    rss0, fd0, slaves0, inst0 = _statm_rss(), _n_fds(), _live_slaves(), _live_instances()
+    # failing or not, grow the RSS by ~20 MB)
+    path0 = list(sys.path)
+    fd0, slaves0, inst0 = _n_fds(), _live_slaves(), _live_instances()
     tmp0 = len(os.listdir(private))
+    rss0 = _statm_rss()  # after the object scans (they allocate), before the runs
     runs(LEAK_RUNS)
-    rss1, fd1, slaves1, inst1 = _statm_rss(), _n_fds(), _live_slaves(), _live_instances()
+    rss1 = _statm_rss()
+    fd1, slaves1, inst1 = _n_fds(), _live_slaves(), _live_instances()
     tmp1 = len(os.listdir(private))
     growth = rss1 - rss0
     record_property("rss_growth_bytes", growth)
@@ -528,10 +562,9 @@ def test_100_failing_runs_leak_nothing(fmu_dir, faulty_fmu, tmp_path, record_pro
     assert slaves1 == slaves0 and inst1 == inst0 == 0
     assert fd1 - fd0 <= FD_BOUND
     assert tmp1 == tmp0 == 0  # every extracted FMU folder was removed
-    if growth >= RSS_BOUND:  # an open finding, not hidden: reported as xfail with the figure
-        pytest.xfail(f"RSS grew by {growth / 2**20:.1f} MB over {LEAK_RUNS} failing runs "
-                     f"(bound {RSS_BOUND / 2**20:.0f} MB); native memory, not Python objects: "
-                     "root cause open, see docs/reliability.md")
+    assert sys.path == path0  # pythonfmu's sys.path entries were taken back
+    assert growth < RSS_BOUND, (f"RSS grew by {growth / 2**20:.1f} MB over {LEAK_RUNS} failing "
+                                f"runs (bound {RSS_BOUND / 2**20:.0f} MB)")
 
 
 # ====================================================================== determinism
