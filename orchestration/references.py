@@ -46,7 +46,8 @@ import numpy as np
 from scipy.linalg import expm
 
 __all__ = [
-    "DEFAULTS", "Lti", "ReferenceResult", "reference", "signal_value", "mimc_gains_paper",
+    "DEFAULTS", "Lti", "ReferenceResult", "reference", "signal_value", "signal_values",
+    "mimc_gains_paper",
     "plant_tf", "loop_at_delay", "delay_margin", "mimc_unit_step", "pade_delay_tf",
 ]
 
@@ -375,6 +376,43 @@ def signal_value(p: Mapping[str, float], t: float, side: str = "right") -> float
     raise ValueError(f"unknown waveform {w}")
 
 
+def signal_values(p: Mapping[str, float], times, side: str = "right") -> np.ndarray:
+    """:func:`signal_value` on an array of times (the same rules, evaluated with numpy: the
+    reference needs every source on its whole grid, 10^5 points and more)."""
+    t = np.asarray(times, dtype=float)
+    w = int(p["waveform"])
+    off, amp, t0 = p["offset"], p["amplitude"], p["start_time"]
+
+    def after(edge: float) -> np.ndarray:
+        tol = 1e-9 * max(1.0, abs(edge))
+        return t >= edge - tol if side == "right" else t > edge + tol
+
+    if w == 0:
+        return np.full(t.shape, off + amp)
+    if w == 1:
+        return np.where(after(t0), off + amp, off)
+    if w == 2:
+        return np.where(after(t0) & ~after(t0 + p["width"]), off + amp, off)
+    if w == 3:
+        on = after(t0)
+        out = np.full(t.shape, float(off))
+        if not on.any():
+            return out
+        ts = p["sample_time"]
+        k = (t[on] - t0) / ts
+        kk = np.floor(k + 1e-9) if side == "right" else np.ceil(k - 1e-9) - 1
+        kk = np.maximum(kk, 0).astype(np.int64)
+        samples, index = np.unique(kk, return_inverse=True)
+        draws = np.array([np.random.default_rng([int(p["seed"]), int(q)]).standard_normal()
+                          for q in samples])
+        out[on] = off + math.sqrt(p["noise_power"] / ts) * draws[index]
+        return out
+    if w == 4:
+        wave = off + amp * np.sin(2 * math.pi * p["frequency"] * (t - t0) + p["phase"])
+        return np.where(after(t0), wave, off)
+    raise ValueError(f"unknown waveform {w}")
+
+
 # ====================================================================== the diagram
 def system_lti(system, record: Optional[Sequence[str]] = None) -> Lti:
     """The whole diagram of ``system`` as one :class:`Lti` (exogenous inputs: the sources'
@@ -449,76 +487,97 @@ def reference(system, stop_time: float, h: float = 1e-3, record: Optional[Sequen
     n_steps = int(round((stop_time - start_time) / h))
     times = start_time + h * np.arange(n_steps + 1)
     ext = lti.inputs  # sources' src, delays' w, __zero__.u, "1"
-    src_fns: List[Callable[[float, str], float]] = []
+    nv = len(ext)
+    # VR[n]: the inputs' right limits at t_n; VL[n]: their left limits at t_n (n >= 1)
+    VR = np.zeros((n_steps + 1, nv))
+    VL = np.zeros((n_steps + 1, nv))
     delay_of: Dict[int, Tuple[int, float, float]] = {}
     z_rows = {name: lti.outputs.index(name) for name, _, _, _ in lti.delays}
     for j, name in enumerate(ext):
         if name == "1":
-            src_fns.append(lambda t, s: 1.0)
+            VR[:, j] = VL[:, j] = 1.0
         elif name == "__zero__.u":
-            src_fns.append(lambda t, s: 0.0)
+            pass
         elif name in lti.sources:
             inst = name.rsplit(".", 1)[0]
             override = (exogenous or {}).get(f"{inst}.y")
             if override is not None:
-                src_fns.append(override)
+                VR[:, j] = [override(t, "right") for t in times]
+                VL[1:, j] = [override(t, "left") for t in times[1:]]
             else:
                 p = dict(DEFAULTS["SignalSource"])
                 p.update(lti.sources[name])
-                src_fns.append(lambda t, s, p=p: signal_value(p, t, s))
+                VR[:, j] = signal_values(p, times, "right")
+                VL[1:, j] = signal_values(p, times[1:], "left")
         else:
             z, _, theta, y_start = next(d for d in lti.delays if d[1] == name)
             if theta < h * (1 - 1e-9):
                 raise ValueError(f"delay {theta} s shorter than the reference step {h} s")
             delay_of[j] = (z_rows[z], theta, y_start)
-            src_fns.append(None)  # type: ignore[arg-type]
     for name, _, _, _ in lti.delays:
         if np.any(lti.D[z_rows[name]] != 0.0):
             raise ValueError(f"delay input {name} has a direct feedthrough: not supported")
     Phi, G0, G1 = _foh_matrices(lti.A, lti.B, h)
-    nx, nv = lti.nx, len(ext)
+    nx = lti.nx
     X = np.zeros((n_steps + 1, nx))
     X[0] = lti.initial_state()
-    V = np.zeros((n_steps + 1, nv))
-    Zc = {j: lti.C[row] for j, (row, _, _) in delay_of.items()}
-    zhist = {j: np.zeros(n_steps + 1) for j in delay_of}
+    # the input term of every step, x[n+1] = Phi x[n] + W[n]
+    W = VR[:-1] @ G0.T + (VL[1:] - VR[:-1]) @ G1.T
 
-    def delayed(j: int, t: float, side: str, n_known: int) -> float:
-        row, theta, y_start = delay_of[j]
-        tau = t - theta - start_time
-        tol = 1e-9 * max(1.0, abs(theta))
-        if tau < -tol or (side == "left" and tau <= tol):
-            return y_start
-        k = max(tau, 0.0) / h
-        i = int(math.floor(k + 1e-9))
-        frac = k - i
-        zh = zhist[j]
-        if frac <= 1e-9:
-            return zh[i]
-        if i + 1 > n_known:
-            raise RuntimeError("delay shorter than the step")
-        return zh[i] + frac * (zh[i + 1] - zh[i])
+    def recur(n0: int, n1: int) -> None:
+        # Hand-written because scipy.signal.dlsim makes the same Python loop with an extra
+        # input product per step; the input terms W were formed for the whole block at once.
+        x = X[n0]
+        for n in range(n0, n1):
+            x = Phi @ x + W[n]
+            X[n + 1] = x
 
-    static_js = [j for j in range(nv) if j not in delay_of]
-    for n in range(n_steps + 1):
-        t = times[n]
-        for j in delay_of:
-            zhist[j][n] = Zc[j] @ X[n]
-        vr = np.empty(nv)
-        for j in static_js:
-            vr[j] = src_fns[j](t, "right")
-        for j in delay_of:
-            vr[j] = delayed(j, t, "right", n)
-        V[n] = vr
-        if n == n_steps:
-            break
-        t1 = times[n + 1]
-        vl = np.empty(nv)
-        for j in static_js:
-            vl[j] = src_fns[j](t1, "left")
-        for j in delay_of:
-            vl[j] = delayed(j, t1, "left", n)
-        X[n + 1] = Phi @ X[n] + G0 @ vr + G1 @ (vl - vr)
+    if not delay_of:
+        recur(0, n_steps)
+        V = VR
+    else:
+        # w(t) = z(t - theta) with theta >= h: in a block of m <= theta/h steps every delayed
+        # value the block needs lies in the history already known at the block's start, so a
+        # block's delayed inputs are read (vectorized) before the block is stepped
+        m = max(1, int(math.floor(min(d[1] for d in delay_of.values()) / h + 1e-9)))
+        js = list(delay_of)
+        Zc = np.array([lti.C[delay_of[j][0]] for j in js])
+        zhist = np.zeros((len(js), n_steps + 1))
+
+        def delayed(k: int, ts: np.ndarray, side: str, n_known: int) -> np.ndarray:
+            _, theta, y_start = delay_of[js[k]]
+            tau = ts - theta - start_time
+            tol = 1e-9 * max(1.0, abs(theta))
+            before = (tau < -tol) | ((tau <= tol) if side == "left" else False)
+            q = np.maximum(tau, 0.0) / h
+            i = np.floor(q + 1e-9).astype(np.int64)
+            frac = q - i
+            interp = frac > 1e-9
+            if np.any(interp[~before] & (i[~before] + 1 > n_known)):
+                raise RuntimeError("delay shorter than the step")
+            zh = zhist[k]
+            i1 = np.minimum(i + 1, n_known)
+            val = np.where(interp, zh[i] + frac * (zh[i1] - zh[i]), zh[i])
+            return np.where(before, y_start, val)
+
+        known = -1  # zhist is filled up to this index
+        n0 = 0
+        while True:
+            zhist[:, known + 1:n0 + 1] = (X[known + 1:n0 + 1] @ Zc.T).T
+            known = n0
+            if n0 == n_steps:
+                break
+            n1 = min(n0 + m, n_steps)
+            for k, j in enumerate(js):
+                VR[n0:n1, j] = delayed(k, times[n0:n1], "right", known)
+                VL[n0 + 1:n1 + 1, j] = delayed(k, times[n0 + 1:n1 + 1], "left", known)
+            dv = VR[n0:n1, js]
+            W[n0:n1] += dv @ G0[:, js].T + (VL[n0 + 1:n1 + 1, js] - dv) @ G1[:, js].T
+            recur(n0, n1)
+            n0 = n1
+        for k, j in enumerate(js):
+            VR[n_steps:, j] = delayed(k, times[n_steps:], "right", known)
+        V = VR
     Y = X @ lti.C.T + V @ lti.D.T
     names = list(record) if record else [o for o in lti.outputs]
     values = {name: Y[:, lti.outputs.index(name)] for name in names}

@@ -128,3 +128,22 @@ def test_noise_variance_is_power_over_sample_time():
     v = np.array([R.signal_value(p, 0.1 * k + 0.05) for k in range(4000)])
     assert np.std(v) == pytest.approx(1.0, rel=0.05)
     assert R.signal_value(p, 0.1, "left") == R.signal_value(p, 0.05, "right")
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+@pytest.mark.parametrize("waveform", [dg.constant(0.7), dg.step(2.0, 1.5), dg.pulse(1.0, 2.0, 3.0),
+                                      dg.noise(0.1, 0.1, 11, 0.5),
+                                      dg.signal(waveform=4, amplitude=0.3, frequency=1.7,
+                                                start_time=0.25, phase=0.4, offset=0.1)],
+                         ids=["constant", "step", "pulse", "noise", "sine"])
+def test_vectorized_signal_values_follow_the_scalar_rules(waveform, side):
+    """The reference evaluates its sources on the whole grid at once: the same value at every
+    time as the scalar rules, edges and noise sample boundaries (both limits) included."""
+    p = dict(R.DEFAULTS["SignalSource"], **waveform)
+    edges = [p["start_time"], p["start_time"] + p["width"]] + [0.5 + 0.1 * k for k in range(40)]
+    t = np.sort(np.concatenate([np.linspace(0.0, 6.0, 3001), edges,
+                                np.random.default_rng(3).uniform(0.0, 6.0, 500)]))
+    vec = R.signal_values(p, t, side)
+    scalar = np.array([R.signal_value(p, tk, side) for tk in t])
+    np.testing.assert_allclose(vec, scalar, rtol=1e-14, atol=1e-15)
+    assert not np.all(scalar == scalar[0]) or p["waveform"] == 0  # the signal does change
