@@ -207,6 +207,14 @@ def _task(args) -> Dict[str, Any]:
                         factory=shared_factory(fmu_dir))
 
 
+def _in_run_order(sid: str, runs: Mapping[str, Dict[str, Any]]) -> Dict[str, Dict[str, Any]]:
+    return {rn: runs[rn] for rn in get(sid).run_names}
+
+
+def _plot_task(sid: str, runs: Mapping[str, Dict[str, Any]], out_dir: str) -> str:
+    return str(plot_scenario(get(sid), runs, out_dir))
+
+
 # ====================================================================== plots
 def plot_scenario(scn: Scenario, runs: Mapping[str, Dict[str, Any]], out_dir: Union[str, Path],
                   data: Optional[Mapping[str, Tuple[np.ndarray, np.ndarray]]] = None) -> Path:
@@ -375,20 +383,29 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             # the analysis (references only) runs beside the co-simulations, first
             facts_future = pool.submit(analysis)
             futures = {pool.submit(_task, a): a for a in tasks}
+            plots = []
             for fut in as_completed(futures):
                 r = fut.result()
-                results[r["scenario"]][r["run"]] = r
+                sid = r["scenario"]
+                results[sid][r["run"]] = r
+                if len(results[sid]) == len(get(sid).run_names):
+                    # a scenario complete: its plot is drawn by a worker while the others run
+                    plots.append(pool.submit(_plot_task, sid, _in_run_order(sid, results[sid]),
+                                             str(out_dir)))
                 if bar:
                     bar.update(1)
                     bar.set_postfix_str(f"{r['scenario']}/{r['run']}")
             facts = facts_future.result()
+            for fut in plots:
+                fut.result()
     if bar:
         bar.close()
     sim_wall = time.perf_counter() - t0
     # keep the declared run order
-    results = {sid: {rn: results[sid][rn] for rn in get(sid).run_names} for sid in ids}
-    for sid in ids:
-        plot_scenario(get(sid), results[sid], out_dir)
+    results = {sid: _in_run_order(sid, results[sid]) for sid in ids}
+    if workers <= 1:
+        for sid in ids:
+            plot_scenario(get(sid), results[sid], out_dir)
     if facts is None:
         facts = analysis()
     metrics = {sid: {rn: info["metrics"] for rn, info in runs.items()}

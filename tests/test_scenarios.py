@@ -187,3 +187,23 @@ def test_sine_scenario_draws_the_loop_and_travels_the_dc_gain(tmp_path, fmu_dir)
     assert info["metrics"]["x_peak_to_peak"] == pytest.approx(50.0 * dc_gain, rel=5e-3)
     png = report.plot_scenario(scn, {"1Hz-50Vpp": info}, tmp_path)
     assert png.name == "sine.png" and png.stat().st_size > 10_000
+
+
+def test_reproduce_on_two_workers_writes_everything_and_equals_a_single_run(tmp_path, fmu_dir):
+    """The main job's path: runs and their plots on a process pool, then metrics and report;
+    a run's metrics equal the same run made alone in this process."""
+    import json
+
+    out = tmp_path / "out"
+    report.reproduce(out, scenarios=["fig13"], workers=2, fmu_dir=fmu_dir, progress=False)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"fig13"} and set(metrics["fig13"]) == set(get("fig13").run_names)
+    png = out / "fig13.png"
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "fig13" in (out / "report.md").read_text()
+    alone = report.run_scenario("fig13", "MIMC", step=report.reproduce_step(get("fig13")),
+                                fmu_dir=fmu_dir)
+    for key in ("settling_time", "overshoot", "iae", "final_value"):
+        assert metrics["fig13"]["MIMC"][key] == alone["metrics"][key], key
+    assert metrics["fig13"]["MIMC"]["reference"]["max_abs_diff"] == \
+        alone["reference"]["max_abs_diff"]
