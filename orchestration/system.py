@@ -353,6 +353,10 @@ class System:
             for var in descriptions[comp.name].modelVariables:
                 if var.causality == "input" and (comp.name, var.name) not in connected:
                     unconnected.append((comp.name, var.name))
+                    if _is_rate_input(var.name, descriptions[comp.name]):
+                        # X_rate at its start value 0 is the FMI 2.0 hold: no warning (the
+                        # rate inputs are listed in docs/fmus.md and docs/fmu-variables.md)
+                        continue
                     unit = variable_unit(var)
                     if var.name in comp.parameters:
                         how, start = "value set by the system", repr(comp.parameters[var.name])
@@ -421,6 +425,14 @@ def _find_cycle(succ: Mapping[str, Sequence[str]]) -> Optional[List[str]]:
                 stack.pop()
                 path.pop()
     return None
+
+
+def _is_rate_input(name: str, description) -> bool:
+    """``X_rate`` beside a Real input ``X``: the first-order-hold slope of the pza-cosim FMUs."""
+    if not name.endswith("_rate"):
+        return False
+    base = name[:-len("_rate")]
+    return any(v.name == base and v.causality == "input" for v in description.modelVariables)
 
 
 def _gauss_seidel_order(system: System, dependencies: Mapping[str, Mapping[str, List[str]]]

@@ -10,7 +10,7 @@ and the smallest order that makes G_INV proper; a smaller order is rejected (no 
 added behind the user's back).  With a matched plant the loop is y/r = G_f.
 """
 from pza_fmu_src.core.controllers import IMCCore
-from pza_fmu_src.slave import PzaSlave, Var, positive
+from pza_fmu_src.slave import PzaSlave, Var, positive, with_rates
 
 _nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
 
@@ -19,7 +19,7 @@ class IMCController(PzaSlave):
     description = ("Classical IMC (Fig. 1): G_INV = model^-1/(alpha s+1)^n with the internal "
                    "model in parallel, one exact state space; filter_order n = 2 by default "
                    "(the smallest that makes G_INV proper)")
-    variables = (
+    variables = with_rates((
         Var.input("r", 0.0, "m", "set point r"),
         Var.input("y", 0.0, "m", "measured output y"),
         Var.output("u", "V", "control voltage u = G_INV (r - y + y_model)", depends=("r", "y"),
@@ -37,7 +37,7 @@ class IMCController(PzaSlave):
                       "model's relative degree (2), so that G_INV is proper; <= 10 (a higher order is "
                       "ill-conditioned, and its realization's size would be unbounded)",
                       type="Integer", min=1, max=10),
-    )
+    ), "r", "y")
 
     core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "filter_order")
 
@@ -45,10 +45,10 @@ class IMCController(PzaSlave):
         return IMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order)
 
     def output_u(self) -> float:
-        return self._core.output(self.r, self.y)[0]
+        return self._core.output(self.now("r"), self.now("y"))[0]
 
     def output_y_model(self) -> float:
-        return self._core.output(self.r, self.y)[1]
+        return self._core.output(self.now("r"), self.now("y"))[1]
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.r, self.y, h)
+        self._core.step(self.now("r"), self.now("y"), h, self.r_rate, self.y_rate)

@@ -8,7 +8,7 @@ realized proper as ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2`` acting on 
 communication step; ``u`` depends directly on ``r`` and ``y``.
 """
 from pza_fmu_src.core.controllers import MIMCCore
-from pza_fmu_src.slave import PzaSlave, Var, positive
+from pza_fmu_src.slave import PzaSlave, Var, positive, with_rates
 
 _nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
 
@@ -18,7 +18,7 @@ class MIMCController(PzaSlave):
                    "eq. 19 with first-order Pade (design_delay > 0); derivative filter Tf "
                    "(default 1e-4 s << alpha, so the matched loop stays ~ 1/(alpha s)); exact "
                    "for any step")
-    variables = (
+    variables = with_rates((
         Var.input("r", 0.0, "m", "set point r"),
         Var.input("y", 0.0, "m", "measured output y"),
         Var.output("u", "V", "control voltage u = C(s) (r - y)", depends=("r", "y"),
@@ -44,7 +44,7 @@ class MIMCController(PzaSlave):
                        "(k (alpha + dT/2))", getter="calc_Kd"),
         Var.calculated("Kdd", "V.s2/m", "second-derivative gain tau_prod dT/2/(k (alpha + dT/2))"
                        " (0 when design_delay = 0)", getter="calc_Kdd"),
-    )
+    ), "r", "y")
 
     core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "design_delay", "Tf")
 
@@ -53,7 +53,7 @@ class MIMCController(PzaSlave):
                         self.Tf)
 
     def output_u(self) -> float:
-        return self._core.output(self.r, self.y)
+        return self._core.output(self.now("r"), self.now("y"))
 
     def calc_Kp(self) -> float:
         return self._core.gains["Kp"]
@@ -68,4 +68,4 @@ class MIMCController(PzaSlave):
         return self._core.gains["Kdd"]
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.r, self.y, h)
+        self._core.step(self.now("r"), self.now("y"), h, self.r_rate, self.y_rate)

@@ -9,13 +9,13 @@ not give the conventional PID's tuning: the gains default to 0 (no control actio
 scenarios set them.
 """
 from pza_fmu_src.core.controllers import NO_LIMIT, PIDCore
-from pza_fmu_src.slave import PzaSlave, Var
+from pza_fmu_src.slave import PzaSlave, Var, with_rates
 
 
 class PIDController(PzaSlave):
     description = ("PID controller u = Kp e + Ki/s e + Kd s/(Tf s+1) e, e = r - y, output limits "
                    "u_min/u_max with conditional-integration anti-windup; exact for any step")
-    variables = (
+    variables = with_rates((
         Var.input("r", 0.0, "m", "set point r"),
         Var.input("y", 0.0, "m", "measured output y"),
         Var.output("u", "V", "control voltage u (limited to [u_min, u_max])",
@@ -28,7 +28,7 @@ class PIDController(PzaSlave):
                       "must be > 0 when Kd != 0", min=0.0),
         Var.parameter("u_min", -NO_LIMIT, "V", "lower output limit (-1e30: none)"),
         Var.parameter("u_max", NO_LIMIT, "V", "upper output limit (+1e30: none)"),
-    )
+    ), "r", "y")
 
     core_parameters = ("Kp", "Ki", "Kd", "Tf", "u_min", "u_max")
 
@@ -36,7 +36,7 @@ class PIDController(PzaSlave):
         return PIDCore(self.Kp, self.Ki, self.Kd, self.Tf, self.u_min, self.u_max)
 
     def output_u(self) -> float:
-        return self._core.output(self.r, self.y)
+        return self._core.output(self.now("r"), self.now("y"))
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.r, self.y, h)
+        self._core.step(self.now("r"), self.now("y"), h, self.r_rate, self.y_rate)

@@ -1,21 +1,24 @@
 """FMU ``PiezoActuator``: the piezo actuator of eq. 22-25 (mass-spring-damper + Dahl hysteresis).
 
 ``M x'' + D x' + K x = T u - F_h``, Dahl state ``dp1/dx = p2``, ``dp2/dx = -a2 p1 - a1 sgn(dx) p2
-+ u_p``, ``F_h = b1 p1 + b0 p2 sgn(dx)``; the voltage ``u`` is held over each communication step.
++ u_p``, ``F_h = b1 p1 + b0 p2 sgn(dx)``; the voltage ``u`` is held over each communication step,
+or ramps as ``u + u_rate (t - t_n)`` when the host sets ``u_rate`` (first-order hold, standing in
+for fmi2SetRealInputDerivatives, which pythonfmu 0.7.0 does not implement).
 The numerics (exact linear part, x-domain Dahl, adaptive internal sub-steps; correct at any
 communication step) are in :mod:`pza_fmu_src.core.plant`.  No output depends directly on ``u``.
 """
 from pza_fmu_src.core.plant import PAPER_PARAMETERS as P, PiezoPlant
-from pza_fmu_src.slave import PzaSlave, Var, finite, nonnegative, positive
+from pza_fmu_src.slave import PzaSlave, Var, finite, nonnegative, positive, with_rates
 
 _PLANT_PARAMETERS = ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")
 
 
 class PiezoActuator(PzaSlave):
     description = ("Piezo actuator M x'' + D x' + K x = T u - F_h with Dahl hysteresis F_h "
-                   "(paper eq. 22-31); input held over each communication step")
-    variables = (
-        Var.input("u", 0.0, "V", "input voltage (held constant over each communication step)"),
+                   "(paper eq. 22-31); input held over each communication step, or ramping at u_rate")
+    variables = with_rates((
+        Var.input("u", 0.0, "V", "input voltage (held over each communication step, or ramping "
+                  "at u_rate)"),
         Var.output("x", "m", "displacement", getter="output_x"),
         Var.output("v", "m/s", "velocity dx/dt", getter="output_v"),
         Var.output("F_h", "N", "Dahl hysteresis force b1 p1 + b0 p2 sgn(dx) (0 with hysteresis "
@@ -39,7 +42,7 @@ class PiezoActuator(PzaSlave):
                       "linear plant T/(M s^2 + D s + K) of eq. 31)", type="Boolean"),
         Var.parameter("x0", 0.0, "m", "initial displacement", checks=(finite,)),
         Var.parameter("v0", 0.0, "m/s", "initial velocity", checks=(finite,)),
-    )
+    ), "u")
 
     core_parameters = _PLANT_PARAMETERS + ("hysteresis", "x0", "v0")
 
@@ -59,6 +62,6 @@ class PiezoActuator(PzaSlave):
 
     def step(self, t: float, h: float) -> None:
         try:
-            self._core.step(self.u, h)
+            self._core.step(self.now("u"), h, self.u_rate)
         except ValueError as exc:  # a rule only the motion reveals (too stiff a Dahl law)
             self.fail(str(exc))

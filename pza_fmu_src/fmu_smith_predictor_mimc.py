@@ -9,7 +9,7 @@ the model delay is exact for any step, fixed or variable.  ``u`` depends directl
 ``y``, ``y_pred`` on ``y``.  model_delay = 0 is the plain M-IMC.
 """
 from pza_fmu_src.core.controllers import SmithPredictorCore
-from pza_fmu_src.slave import PzaSlave, Var, positive
+from pza_fmu_src.slave import PzaSlave, Var, positive, with_rates
 
 _nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
 
@@ -17,7 +17,7 @@ _nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
 class SmithPredictorMIMC(PzaSlave):
     description = ("Smith predictor with delay-free M-IMC primary controller (Fig. 6c, eq. 20-21);"
                    " exact model delay for any step; derivative filter Tf (default 1e-4 s)")
-    variables = (
+    variables = with_rates((
         Var.input("r", 0.0, "m", "set point r"),
         Var.input("y", 0.0, "m", "measured (delayed) plant output y"),
         Var.output("u", "V", "control voltage u = C_M-IMC (r - y_pred)", depends=("r", "y"),
@@ -41,7 +41,7 @@ class SmithPredictorMIMC(PzaSlave):
                        getter="calc_Ki"),
         Var.calculated("Kd", "V.s/m", "derivative gain of the M-IMC, tau_prod/(k alpha)",
                        getter="calc_Kd"),
-    )
+    ), "r", "y")
 
     core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "model_delay", "Tf")
 
@@ -50,10 +50,10 @@ class SmithPredictorMIMC(PzaSlave):
                                   self.model_delay, self.Tf)
 
     def output_u(self) -> float:
-        return self._core.output(self.r, self.y)[0]
+        return self._core.output(self.now("r"), self.now("y"))[0]
 
     def output_y_pred(self) -> float:
-        return self._core.output(self.r, self.y)[1]
+        return self._core.output(self.now("r"), self.now("y"))[1]
 
     def calc_Kp(self) -> float:
         return self._core.gains["Kp"]
@@ -65,4 +65,4 @@ class SmithPredictorMIMC(PzaSlave):
         return self._core.gains["Kd"]
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.r, self.y, h, t)
+        self._core.step(self.now("r"), self.now("y"), h, t, self.r_rate, self.y_rate)

@@ -32,7 +32,8 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.enums import Fmi2Status
 from pythonfmu.enums import Fmi2Initial
 
-__all__ = ["Var", "PzaSlave", "FMUInputError", "UNITS", "positive", "nonnegative", "finite"]
+__all__ = ["Var", "PzaSlave", "FMUInputError", "UNITS", "positive", "nonnegative", "finite",
+           "with_rates", "RATE_SUFFIX"]
 
 
 class FMUInputError(ValueError):
@@ -55,6 +56,7 @@ UNITS: Dict[str, Dict[str, int]] = {
     "N/m2": {"kg": 1, "m": -1, "s": -2},
     "N/V": {"s": 1, "A": 1, "m": -1},
     "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
     "m/V": {"kg": -1, "m": -1, "s": 3, "A": 1},
     "V/m": {"kg": 1, "m": 1, "s": -3, "A": -1},
     "V/(m.s)": {"kg": 1, "m": 1, "s": -4, "A": -1},
@@ -151,6 +153,35 @@ class Var:
 
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
+#: ``X_rate`` is the slope of the input ``X`` over the coming communication step
+RATE_SUFFIX = "_rate"
+_RATE_DESCRIPTION = ("slope of {x} over the coming communication step (first-order hold: "
+                     "{x}(t) = {x} + {x}_rate (t - t_n)); 0 holds {x} (the FMI 2.0 default). "
+                     "Stands in for fmi2SetRealInputDerivatives, which pythonfmu 0.7.0 does not "
+                     "implement")
+
+
+def with_rates(variables: Sequence[Var], *inputs: str) -> Tuple[Var, ...]:
+    """``variables`` followed by an input ``X_rate`` for each named input ``X``.
+
+    Over a doStep from ``t_n`` to ``t_n + h`` the FMU integrates with ``X(t) = X + X_rate
+    (t - t_n)``; the outputs at the end of the step (direct feedthrough) see ``X + X_rate h``
+    until the host sets ``X`` again (a next step without a new ``X`` continues from there).
+    Every rate at 0 (the start value) is the zero-order hold of FMI 2.0 without input
+    derivatives, bit for bit.  The rate inputs come after every other variable, so the value
+    references of the others do not move.
+    """
+    by_name = {v.name: v for v in variables}
+    rates = []
+    for name in inputs:
+        var = by_name[name]
+        if var.causality != "input" or var.type != "Real":
+            raise ValueError(f"'{name}' is not a Real input: it can have no rate")
+        unit = f"{var.unit}/s" if var.unit else None
+        rates.append(Var.input(name + RATE_SUFFIX, 0.0, unit,
+                               _RATE_DESCRIPTION.format(x=name)))
+    return tuple(variables) + tuple(rates)
+
 
 def _fmt(value: float) -> str:
     return f"{value:.16g}"
@@ -205,6 +236,11 @@ class PzaSlave(Fmi2Slave):
         self._ready = False  # set when initialization mode has been left
         self._stale = True  # the core does not reflect the parameters yet (before _ready)
         self.time = 0.0
+        names = {v.name for v in self.variables}
+        # inputs with a rate companion, and how far each has ramped since the host set it
+        self._rated = [v.name for v in self.variables if v.causality == "input"
+                       and v.name + RATE_SUFFIX in names]
+        self._ramp: Dict[str, float] = {name: 0.0 for name in self._rated}
         for var in self.variables:
             self._specs[var.name] = var
             if var.start is not None:
@@ -265,8 +301,12 @@ class PzaSlave(Fmi2Slave):
         return value
 
     def _make_setter(self, var: Var):
+        ramp = self._ramp if var.name in self._ramp else None
+
         def setter(value, var=var):
             value = self.check_value(var, value)
+            if ramp is not None:  # a new value of a rated input: its ramp starts again
+                ramp[var.name] = 0.0
             if var.causality == "parameter" and self._ready:
                 if var.fmi_variability != Fmi2Variability.tunable:
                     self.fail(f"parameter '{var.name}' is fixed and cannot change after initialization")
@@ -333,12 +373,27 @@ class PzaSlave(Fmi2Slave):
             self.fail(f"communication step size = {step_size!r} s is invalid: must be > 0 and finite")
         self.step(current_time, step_size)
         self.time = current_time + step_size
+        for name in self._rated:
+            rate = getattr(self, name + RATE_SUFFIX)
+            if rate != 0.0:
+                self._ramp[name] += rate * step_size
         for name, read in self._real_outputs:
             value = read()
             if not math.isfinite(value):
                 self.fail(f"output '{name}' became {value!r} at t = {self.time!r} s "
                           f"(the model diverged) with {self._values_text()}")
         return True
+
+    def now(self, name: str) -> float:
+        """The rated input ``name`` at the current time: the value the host set plus its ramp
+        since (``X + X_rate h`` after a step, until the host sets ``X`` again)."""
+        ramp = self._ramp[name]
+        value = getattr(self, name)
+        return value + ramp if ramp else value
+
+    def rate(self, name: str) -> float:
+        """The slope ``X_rate`` of the input ``name`` over the coming step."""
+        return getattr(self, name + RATE_SUFFIX)
 
     def _values_text(self, causalities=("input", "parameter")) -> str:
         """The inputs and parameters with their values, so that a divergence names its cause."""
@@ -391,6 +446,7 @@ class PzaSlave(Fmi2Slave):
         values = {v.name: getattr(self, v.name) for v in self.variables
                   if v.causality in ("parameter", "input")}
         return {"values": values, "time": self.time, "ready": self._ready,
+                "ramp": dict(self._ramp),
                 "core": _copy_state(self.get_state()) if self._ready else None}
 
     def _set_fmu_state(self, state: Dict[str, Any]):
@@ -400,6 +456,7 @@ class PzaSlave(Fmi2Slave):
             setattr(self, name, value)
         self.time = state["time"]
         self._ready = state["ready"]
+        self._ramp.update(state.get("ramp", {}))
         if self._ready:
             # a roll-back with the same parameters keeps the core (and its cached
             # discretizations); only its state is restored

@@ -21,8 +21,9 @@ Cores (no FMI; every one is exact for any communication step, its inputs held ov
   delay-free internal model and its exactly delayed copy.
 
 Every core has ``output(r, y)`` (outputs from the current inputs, no change of state),
-``step(r, y, h)`` (advance by ``h`` with the inputs held) and ``get_state``/``set_state``
-(JSON-able).  A parameter that cannot be used raises :class:`ValueError` whose message names
+``step(r, y, h, r_rate=0, y_rate=0)`` (advance by ``h`` with the inputs held, or, with rates,
+ramping as ``r + r_rate (t - t_n)``: first-order hold, exact too) and
+``get_state``/``set_state`` (JSON-able).  A parameter that cannot be used raises :class:`ValueError` whose message names
 the parameter and its value (the FMUs pass it on to their host).
 """
 from __future__ import annotations
@@ -258,17 +259,25 @@ class PIDCore:
     def output(self, r: float, y: float) -> float:
         return self.output_e(r - y)
 
-    def step_e(self, e: float, h: float) -> None:
+    def step_e(self, e: float, h: float, e_rate: float = 0.0) -> None:
+        """Advance by ``h`` with ``e + e_rate (t - t_n)`` (``e_rate`` = 0: ``e`` held)."""
         w = e
+        w_rate = e_rate
         if self.limited and self.anti_windup and self._Ki != 0.0:
             v = self._v(e)
             ki_e = self._Ki * e
             if (v > self.u_max and ki_e > 0.0) or (v < self.u_min and ki_e < 0.0):
                 w = 0.0
-        self.lti.advance((w, e), h)
+                w_rate = 0.0
+        if e_rate == 0.0:
+            self.lti.advance((w, e), h)
+        else:
+            self.lti.advance_foh((w, e), (w_rate, e_rate), h)
 
-    def step(self, r: float, y: float, h: float) -> None:
-        self.step_e(r - y, h)
+    def step(self, r: float, y: float, h: float, r_rate: float = 0.0,
+             y_rate: float = 0.0) -> None:
+        """Advance by ``h`` with ``r`` and ``y`` held, or ramping at ``r_rate``, ``y_rate``."""
+        self.step_e(r - y, h, r_rate - y_rate)
 
     def get_state(self) -> Dict[str, List[float]]:
         return {"x": self.lti.get_state()}
@@ -311,8 +320,13 @@ class IMCCore:
         u, ym = self.lti.output((r, y))
         return u, ym
 
-    def step(self, r: float, y: float, h: float) -> None:
-        self.lti.advance((r, y), h)
+    def step(self, r: float, y: float, h: float, r_rate: float = 0.0,
+             y_rate: float = 0.0) -> None:
+        """Advance by ``h`` with ``r`` and ``y`` held, or ramping at ``r_rate``, ``y_rate``."""
+        if r_rate == 0.0 and y_rate == 0.0:
+            self.lti.advance((r, y), h)
+        else:
+            self.lti.advance_foh((r, y), (r_rate, y_rate), h)
 
     def get_state(self) -> Dict[str, List[float]]:
         return {"x": self.lti.get_state()}
@@ -356,8 +370,9 @@ class SmithPredictorCore:
         self.delayed = LTI(model)   # shares the realization and its discretization cache
         self.model_delay = float(model_delay)
         self.t = float(start_time)
-        self.buffer: deque = deque()  # (t_j, u_j): u_j applied from t_j on
+        self.buffer: deque = deque()  # (t_j, u_j, du_j): u_j + du_j (t - t_j) from t_j on
         self._c_model = [float(v) for v in model.C[0]]
+        self._joint = self._joint_lti(self.controller, model)
         if model.D[0, 0] != 0.0:  # pragma: no cover - excluded by tau_sum > 0
             raise ValueError("the internal model must be strictly proper")
         self._memo = None
@@ -375,18 +390,67 @@ class SmithPredictorCore:
         self._memo = (r, y, u, y_pred)
         return u, y_pred
 
-    def step(self, r: float, y: float, h: float, t: Optional[float] = None) -> None:
+    def step(self, r: float, y: float, h: float, t: Optional[float] = None,
+             r_rate: float = 0.0, y_rate: float = 0.0) -> None:
+        """Advance by ``h`` from the communication time ``t``.
+
+        With ``r_rate`` = ``y_rate`` = 0 the inputs are held, and so is ``u`` for the model (as
+        the plant of a zero-order-hold master receives it).  With a rate the inputs ramp (first
+        -order hold): the primary controller and the undelayed model are then integrated as one
+        exact linear system driven by ``r - y + yhat(t - model_delay)``, the delayed model
+        output entering as the ramp between its values at the step's ends, and ``u`` is
+        buffered as the ramp between its values at the step's ends, which the delayed model
+        replays (second order in ``h``).  A ``model_delay`` shorter than the step replays the
+        current step's part of ``u`` held.
+        """
         t = self.t if t is None else float(t)
         u, y_pred = self.output(r, y)
         self._memo = None
-        self.controller.step_e(r - y_pred, h)
-        self.model.advance((u,), h)
+        if r_rate == 0.0 and y_rate == 0.0:
+            self.controller.step_e(r - y_pred, h)
+            self.model.advance((u,), h)
+            if self.model_delay == 0.0:
+                self.delayed.x = list(self.model.x)
+            else:
+                self.buffer.append((t, u, 0.0))
+                self._advance_delayed(t - self.model_delay, t + h - self.model_delay, h)
+            self.t = t + h
+            return
+        r1, y1 = r + r_rate * h, y + y_rate * h
         if self.model_delay == 0.0:
+            self.controller.step_e(r - y, h, r_rate - y_rate)
+            u1 = self.controller.output_e(r1 - y1)
+            self.model.advance_foh((u,), ((u1 - u) / h,), h)
             self.delayed.x = list(self.model.x)
-        else:
-            self.buffer.append((t, u))
-            self._advance_delayed(t - self.model_delay, t + h - self.model_delay, h)
+            self.t = t + h
+            return
+        self.buffer.append((t, u, 0.0))  # its slope is known after the step
+        yd0 = self._yhat(self.delayed.x)
+        self._advance_delayed(t - self.model_delay, t + h - self.model_delay, h)
+        yd1 = self._yhat(self.delayed.x)
+        joint = self._joint
+        nc = len(self.controller.lti.x)
+        joint.x = self.controller.lti.x + self.model.x
+        s0 = r - y + yd0
+        joint.advance_foh((s0,), (r_rate - y_rate + (yd1 - yd0) / h,), h)
+        self.controller.lti.x = joint.x[:nc]
+        self.model.x = joint.x[nc:]
+        u1 = self.controller.output_e(r1 - (y1 + self._yhat(self.model.x) - yd1))
+        self.buffer[-1] = (t, u, (u1 - u) / h)
         self.t = t + h
+
+    @staticmethod
+    def _joint_lti(controller: "PIDCore", model: Realization) -> LTI:
+        """Primary controller and undelayed model as one system with the single input
+        ``s = r - y + yhat_delayed`` (``e = s - C_m x_m``, ``u`` drives the model)."""
+        c = controller.lti.sys
+        Be = c.B[:, :1] + c.B[:, 1:]
+        De = float(c.D[0, 0] + c.D[0, 1])
+        Am, Bm, Cm = model.A, model.B, model.C
+        A = np.block([[c.A, -Be @ Cm], [Bm @ c.C, Am - De * (Bm @ Cm)]])
+        B = np.vstack([Be, De * Bm])
+        C = np.hstack([c.C, -De * Cm])
+        return LTI(Realization(A, B, C, [[De]]))
 
     def _advance_delayed(self, a: float, end: float, h: float) -> None:
         """Integrate the delayed model from ``a`` to ``end`` (delayed time) over the pieces.
@@ -394,7 +458,8 @@ class SmithPredictorCore:
         Piece lengths are snapped to the grid ``h / 2**32``: breakpoints closer than that
         merge, a whole step is exactly ``h``, and the lengths of a fixed-step run repeat
         exactly, so their discretizations are found in the cache (the time error is below
-        1.2e-10 h per piece).
+        1.2e-10 h per piece).  Entry ``(t_j, u_j, du_j)`` is ``u_j + du_j (t - t_j)`` from
+        ``t_j`` on (``du_j`` = 0: held).
         """
         buf = self.buffer
         scale = _GRID / h
@@ -405,17 +470,22 @@ class SmithPredictorCore:
         while j + 1 < nb and buf[j + 1][0] <= a + half:
             j += 1
         advance = self.delayed.advance
+        advance_foh = self.delayed.advance_foh
         while True:
-            u = buf[j][1] if j >= 0 else 0.0
+            if j >= 0:
+                tj, u, du = buf[j]
+            else:
+                tj, u, du = a, 0.0, 0.0
             nxt = buf[j + 1][0] if j + 1 < nb else math.inf
-            if nxt >= end - half:
-                n = round((end - a) * scale)
-                if n > 0:
-                    advance((u,), n * g)
-                break
-            n = round((nxt - a) * scale)
+            last = nxt >= end - half
+            n = round(((end if last else nxt) - a) * scale)
             if n > 0:
-                advance((u,), n * g)
+                if du == 0.0:
+                    advance((u,), n * g)
+                else:
+                    advance_foh((u + du * (a - tj),), (du,), n * g)
+            if last:
+                break
             a = nxt
             j += 1
         for _ in range(j):  # entries before the one active at ``end`` are no longer needed
@@ -430,6 +500,7 @@ class SmithPredictorCore:
         self.controller.set_state(state["controller"])
         self.model.set_state(state["model"])
         self.delayed.set_state(state["delayed"])
-        self.buffer = deque((float(t), float(u)) for t, u in state["buffer"])
+        self.buffer = deque((float(b[0]), float(b[1]), float(b[2]) if len(b) > 2 else 0.0)
+                            for b in state["buffer"])
         self.t = float(state["t"])
         self._memo = None

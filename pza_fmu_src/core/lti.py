@@ -18,6 +18,19 @@ with ``u`` constant over ``[t, t + h]`` the exact solution is
 so a step of any size is exact (no integration error), and the output at a communication point
 ``y = C x + D u`` is evaluated from the *current* input (direct feedthrough).
 
+With a first-order hold, ``u(t) = u + \\dot u\\,(t - t_n)`` over the step (the FMUs' ``*_rate``
+inputs), the exact solution is
+
+.. math::
+
+    x(t + h) = A_d x(t) + B_d u + B_r \\dot u, \\qquad
+    \\begin{bmatrix} A_d & B_d & B_r \\\\ 0 & I & h I \\\\ 0 & 0 & I \\end{bmatrix}
+    = \\exp\\left(h \\begin{bmatrix} A & B & 0 \\\\ 0 & 0 & I \\\\ 0 & 0 & 0
+    \\end{bmatrix}\\right),
+
+``B_r = \\int_0^h e^{A(h-s)} B\\, s\\, ds`` (the same map as
+``scipy.signal.cont2discrete(method='foh')``, written for a slope instead of the end value).
+
 :class:`Realization` holds ``A, B, C, D`` and a bounded cache of ``(A_d, B_d)`` per step size;
 :class:`LTI` is a realization plus a state vector.  The hot path (:meth:`LTI.output`,
 :meth:`LTI.advance`) is plain Python floats and lists: for the 2-4 states of a controller that is
@@ -79,6 +92,8 @@ class Realization:
         self._cache: Dict[float, _Rows] = {}
         self._exact: Dict[float, _Rows] = {}
         self._cache_size = int(cache_size)
+        self._foh_cache: Dict[float, _Rows] = {}
+        self._foh_exact: Dict[float, _Rows] = {}
 
     @classmethod
     def from_tf(cls, num: Sequence[float], den: Sequence[float], **kw) -> "Realization":
@@ -113,6 +128,34 @@ class Realization:
         E = expm(M)
         return E[:n, :n], E[:n, n:]
 
+    def discretize_foh(self, h: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact first-order-hold discretization ``(A_d, B_d, B_r)`` for step ``h`` (not
+        cached): ``x(t+h) = A_d x + B_d u + B_r du`` for ``u(s) = u + du (s - t)``."""
+        n, m = self.n, self.m
+        M = np.zeros((n + 2 * m, n + 2 * m))
+        M[:n, :n] = self.A * h
+        M[:n, n:n + m] = self.B * h
+        M[n:n + m, n + m:] = np.eye(m) * h
+        E = expm(M)
+        return E[:n, :n], E[:n, n:n + m], E[:n, n + m:]
+
+    def rows_foh(self, h: float) -> _Rows:
+        """Rows ``[A_d,i | B_d,i | B_r,i]`` for step ``h``, cached like :meth:`rows`."""
+        rows = self._foh_exact.get(h)
+        if rows is None:
+            q = quantize_step(h)
+            rows = self._foh_cache.get(q)
+            if rows is None:
+                Ad, Bd, Br = self.discretize_foh(q)
+                rows = [[float(v) for v in row] for row in np.hstack([Ad, Bd, Br])]
+                if len(self._foh_cache) >= self._cache_size:
+                    del self._foh_cache[next(iter(self._foh_cache))]
+                self._foh_cache[q] = rows
+            if len(self._foh_exact) >= 4 * self._cache_size:
+                self._foh_exact.clear()
+            self._foh_exact[h] = rows
+        return rows
+
     def rows(self, h: float) -> _Rows:
         """Rows ``[A_d,i | B_d,i]`` for step ``h``, from the cache when possible.
 
@@ -141,7 +184,8 @@ class LTI:
     """A :class:`Realization` and its state: the hot path of every linear controller.
 
     ``output(u)`` is ``C x + D u`` for the current state and input; ``advance(u, h)`` moves the
-    state exactly over a step of length ``h`` with ``u`` held.  Inputs and outputs are lists (or
+    state exactly over a step of length ``h`` with ``u`` held, ``advance_foh(u, du, h)`` with
+    ``u`` ramping at the slope ``du``.  Inputs and outputs are lists (or
     tuples) of floats.
     """
 
@@ -169,6 +213,13 @@ class LTI:
         if self.sys.n:
             xu = self.x + list(u)
             self.x = [sum(map(mul, row, xu)) for row in self.sys.rows(h)]
+
+    def advance_foh(self, u: Sequence[float], du: Sequence[float], h: float) -> None:
+        """Move the state exactly over ``h`` with the input ``u + du (s - t)`` (first-order
+        hold: ``du`` is the slope over the step)."""
+        if self.sys.n:
+            xu = self.x + list(u) + list(du)
+            self.x = [sum(map(mul, row, xu)) for row in self.sys.rows_foh(h)]
 
     def reset(self) -> None:
         self.x = [0.0] * self.sys.n

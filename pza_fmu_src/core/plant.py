@@ -397,19 +397,22 @@ class PiezoPlant:
                 levels = [self._level(h / (1 << j)) for j in range(J + 1)]
             else:
                 e = self._maps(h)
-                levels = [e[:4]]
+                levels = [e[:4], e[4:6]]
             plan = [h, J, levels]
             self._cache[h] = plan
         return plan
 
     # ------------------------------------------------------------------ stepping
-    def step(self, u: float, h: float) -> None:
-        """Advance by ``h`` [s] with the voltage ``u`` [V] held constant."""
+    def step(self, u: float, h: float, u_rate: float = 0.0) -> None:
+        """Advance by ``h`` [s] with the voltage ``u`` [V] held constant, or, with ``u_rate``
+        [V/s], ramping as ``u + u_rate (t - t_n)`` (first-order hold); ``u`` becomes the
+        value at the end, ``u + u_rate h``."""
         if not (h > 0.0 and h < math.inf):
             raise ValueError(f"step size h = {h!r} s is invalid: must be > 0 and finite")
         if not (-math.inf < u < math.inf):
             raise ValueError(f"input u = {u!r} V is invalid: must be finite")
-        self.u = u
+        if not (-math.inf < u_rate < math.inf):
+            raise ValueError(f"input u_rate = {u_rate!r} V/s is invalid: must be finite")
         plan = self._cache.get(h) or self._plan(h)
         T, K = self._coef[0], self._coef[1]
         if not self.hysteresis:
@@ -417,26 +420,41 @@ class PiezoPlant:
             xe = T * u / K
             dx = self._x - xe
             v = self._v
-            self._x = xe + P11 * dx + P12 * v
-            self._v = P21 * dx + P22 * v
+            if u_rate == 0.0:
+                self._x = xe + P11 * dx + P12 * v
+                self._v = P21 * dx + P22 * v
+            else:  # forcing T u + (T u_rate h) t/h: the G_1 columns of the map
+                G1x, G1v = plan[2][1]
+                c = T * u_rate * h
+                self._x = xe + P11 * dx + P12 * v + G1x * c
+                self._v = P21 * dx + P22 * v + G1v * c
+                u = u + u_rate * h
+            self.u = u
             self.substeps += 1
             return
-        self._step_hysteresis(u, plan)
+        self._step_hysteresis(u, plan, u_rate)
+        self.u = u + u_rate * h if u_rate != 0.0 else u
 
-    def _step_hysteresis(self, u: float, plan) -> None:
+    def _step_hysteresis(self, u: float, plan, u_rate: float = 0.0) -> None:
         T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
         h, J, levels = plan
         x, v, p1, p2, s = self._x, self._v, self._p1, self._p2, self._s
         Tu = T * u
+        Tr = T * u_rate  # slope of the force T u(t) [N/s]
         if self._stuck:
-            # at rest, held by the b0 term: does the new input break it loose?
+            # at rest, held by the b0 term: does the input break it loose?  R is linear in
+            # the ramp, so inside the band at both ends means inside all the step
             R = Tu - K * x - b1 * p1
+            R1 = R + Tr * h
             fc = b0 * p2
-            if -fc <= R <= fc:
+            if -fc <= R <= fc and -fc <= R1 <= fc:
                 self.substeps += 1
                 return
             self._stuck = 0.0
-            s = 1.0 if R > 0 else -1.0
+            if not -fc <= R <= fc:
+                s = 1.0 if R > 0 else -1.0
+            else:  # breaks loose during the step: released at its start (first order)
+                s = 1.0 if R1 > 0 else -1.0
         invK = 1.0 / K
         ab0 = b0 if b0 >= 0 else -b0
         ab1 = b1 if b1 >= 0 else -b1
@@ -447,7 +465,10 @@ class PiezoPlant:
         n = 0
         tol = RTOL
         stuck = False
+        finest = h / total
         while pos < total:
+            if Tr != 0.0:
+                Tu = T * u + Tr * (pos * finest)  # T u(t) at the sub-step's start
             F0 = b1 * p1 + b0 * p2 * s
             w0 = Tu - F0
             xe = w0 * invK
@@ -480,6 +501,10 @@ class PiezoPlant:
             # predictor: F_h frozen, node positions, F_h by its Taylor expansion in x
             xm = xe + Q11 * dx0 + Q12 * v
             xn = xe + P11 * dx0 + P12 * v
+            if Tr != 0.0:  # the ramp of T u(t) is the forcing -c1 tau, c1 = -Tr delta
+                cr = Tr * delta
+                xm += H1x * cr
+                xn += G1x * cr
             sp = 1.0 if xn >= x else -1.0
             f2 = up - a2 * p1 - sp * a1 * p2
             k1 = b1 * p2 + b0 * sp * f2
@@ -491,6 +516,8 @@ class PiezoPlant:
             # corrector: quadratic F_h through the nodes, exact linear map
             c1 = 4.0 * Fm - 3.0 * F0 - Fn
             c2 = 2.0 * (F0 + Fn) - 4.0 * Fm
+            if Tr != 0.0:
+                c1 -= Tr * delta
             xm = xe + Q11 * dx0 + Q12 * v - H1x * c1 - H2x * c2
             vm = Q21 * dx0 + Q22 * v - H1v * c1 - H2v * c2
             xn = xe + P11 * dx0 + P12 * v - G1x * c1 - G2x * c2
