@@ -433,6 +433,11 @@ def bench_fmus(steps: int = 5000, repeat: int = 3) -> Dict[str, Any]:
 CONVERGENCE_LOOPS = (("fig11", "MIMC"), ("fig11", "PID"), ("fig13", "IMC"),
                      ("fig15", "SP-MIMC"), ("fig16", "MIMC"), ("fig17", "MIMC"))
 CONVERGENCE_STEPS = (0.1, 0.03, 0.01, 0.003, 0.001)
+#: (algorithm, extrapolation) of the order study; "+rates": through the FMUs' rate inputs
+CONVERGENCE_MODES = (("gauss-seidel", None), ("jacobi", None), ("gauss-seidel", "linear"),
+                     ("gauss-seidel", "quadratic"), ("gauss-seidel", "linear+rates"),
+                     ("jacobi", "linear+rates"), ("gauss-seidel", "quadratic+rates"),
+                     ("jacobi", "quadratic+rates"))
 
 
 def observed_order(steps: Sequence[float], errors: Sequence[float]) -> float:
@@ -449,7 +454,11 @@ def max_error(system, stop: float, h: float, fmu_dir, *, algorithm: str = "gauss
 
     if ref is None:
         ref = R.reference(system, stop, min(h, 1e-3) / 2 if h < 2e-3 else 1e-3, record=[OUTPUT])
-    kw = {"extrapolation": extrapolation} if extrapolation else {}
+    kw: Dict[str, Any] = {}
+    if extrapolation and extrapolation.endswith("+rates"):
+        kw = {"extrapolation": extrapolation[:-len("+rates")], "input_rates": True}
+    elif extrapolation:
+        kw = {"extrapolation": extrapolation}
     t0 = time.perf_counter()
     res = simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algorithm, on_message=None, **kw)
     wall = time.perf_counter() - t0
@@ -459,11 +468,14 @@ def max_error(system, stop: float, h: float, fmu_dir, *, algorithm: str = "gauss
 
 def convergence(fmu_dir, loops=CONVERGENCE_LOOPS, steps=CONVERGENCE_STEPS,
                 stop: Optional[float] = None, modes=None) -> Dict[str, Any]:
-    """Max error against the monolithic reference for each loop, step and master mode."""
+    """Max error against the monolithic reference for each loop, step and master mode.
+
+    A mode is ``(algorithm, extrapolation)``; ``extrapolation`` ``"linear+rates"`` or
+    ``"quadratic+rates"`` is the first-order hold through the FMUs' rate inputs
+    (``simulate(..., input_rates=True)``)."""
     from orchestration import references as R
 
-    modes = modes or [("gauss-seidel", None), ("jacobi", None), ("gauss-seidel", "linear"),
-                      ("gauss-seidel", "quadratic")]
+    modes = modes or CONVERGENCE_MODES
     out: Dict[str, Any] = {"steps": list(steps), "loops": {}}
     for sid, run in loops:
         scn = get(sid)

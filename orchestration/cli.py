@@ -160,6 +160,10 @@ def _cmd_run(args) -> int:
     from orchestration import report as _report
     from orchestration.scenarios import get
 
+    if getattr(args, "input_rates", False) and not args.extrapolation:
+        print("pza-cosim run: --input-rates needs --extrapolation linear or quadratic",
+              file=sys.stderr)
+        return 2
     try:
         scn = get(args.scenario)
         overrides = _load_plant_params(args.params)
@@ -179,7 +183,8 @@ def _cmd_run(args) -> int:
         info = _report.run_scenario(scn, name, out, step=args.step, stop=args.stop,
                                     overrides=overrides, algorithm=args.algorithm,
                                     fmu_dir=args.fmu_dir, progress=True,
-                                    extrapolation=args.extrapolation)
+                                    extrapolation=args.extrapolation,
+                                    input_rates=args.input_rates)
         results[name] = info
         m = info["metrics"]
         st = m.get("settling_time")
@@ -237,6 +242,10 @@ def _add_scenario_commands(sub) -> None:
     p.add_argument("--extrapolation", choices=("linear", "quadratic"),
                    help="extrapolate the inputs over each step instead of holding them "
                         "(docs/performance.md)")
+    p.add_argument("--input-rates", action="store_true",
+                   help="with --extrapolation: a first-order hold through the FMUs' X_rate "
+                        "inputs instead of constant extrapolated inputs (second order; "
+                        "docs/performance.md, section 3a)")
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_run)
 

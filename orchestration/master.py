@@ -45,7 +45,7 @@ from orchestration.system import Component, System, SystemDescriptionError, Syst
 
 __all__ = [
     "simulate", "check_system", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi",
-    "VariableStep", "InputExtrapolator", "ALGORITHMS",
+    "VariableStep", "InputExtrapolator", "InputRates", "ALGORITHMS",
     "FMUFactory", "Observer", "ArrayRecorder", "CSVRecorder", "Guard", "Unstable",
     "DEFAULT_FMU_DIR", "package_versions", "read_csv",
 ]
@@ -223,6 +223,13 @@ class _TransferPlan:
         self.received = [(i, pos[c.src], float(c.gain), float(c.offset))
                          for i, c in zip(self.indices, cons)]
         self.last: List = []
+
+    def read(self) -> List:
+        """Read the sources only (nothing is set); ``last`` is not changed."""
+        buf: List = []
+        for read in self.reads:
+            buf.extend(read())
+        return buf
 
     def values(self) -> List:
         """Run the plan and return the values read (initialization uses it to see settling)."""
@@ -659,18 +666,171 @@ class _ForwardHold:
             write([held[j] for j in js])
 
 
+class InputRates:
+    """First-order hold through the FMUs' rate inputs (``X_rate`` beside an input ``X``).
+
+    FMI 2.0's way to give a slave more than a held input is ``fmi2SetRealInputDerivatives``,
+    which pythonfmu 0.7.0 does not implement; our FMUs with dynamics have a Real input
+    ``X_rate`` [unit of X per s] beside each input ``X`` instead: over a doStep from ``t_n`` they
+    integrate with ``X(t) = X + X_rate (t - t_n)``.  For a step this class leaves every input at
+    its true value at ``t_n`` (as the propagation at ``t_n`` set it) and sets the rate of each
+    connection whose target has one to ``(Y_end - y(t_n))/h``: ``Y_end`` is the source's actual
+    value at ``t + h`` where the source has stepped already (Gauss-Seidel, forward connections),
+    else its polynomial extrapolation (:meth:`InputExtrapolator.predict`: Jacobi, Gauss-Seidel's
+    backward connections).  Where the history shows a jump (:meth:`InputExtrapolator.ready`;
+    for an actual end value, a last difference more than ``JUMP`` times the one before) the
+    rate is 0: the input is held over the step, which is exact for an edge at ``t + h``.
+
+    Connections whose target has no rate input (a Sum, a TransportDelay, which interpolates its
+    input linearly anyway) are transferred as without extrapolation.  Nothing is rolled back
+    and the values recorded at the communication points are the true ones (the propagation at
+    ``t + h`` sets every input again, which restarts its ramp).
+    """
+
+    def __init__(self, execution: "Execution", ext: "InputExtrapolator"):
+        self.ext = ext
+        ex = execution
+        cons = ex.system.connections
+        #: extrapolator position -> (instance, value reference of the rate input)
+        self.rated: Dict[int, Tuple[str, int]] = {}
+        self.rated_connections: List[int] = []
+        for i, j in sorted(ext.connection_index.items()):
+            inst, var = split_name(cons[i].dst)
+            rate = ex.graph.variables[inst].get(var + "_rate")
+            if rate is not None and rate.causality == "input" and rate.type == "Real":
+                self.rated[j] = (inst, ex.vr(inst, var + "_rate"))
+                self.rated_connections.append(i)
+        self._ex = ex
+        self._writers: Dict[Any, List] = {}
+
+    def writers(self, positions: Iterable[int]) -> List[Tuple[Callable, List[int]]]:
+        """Precompiled setters of the rate inputs of the given positions, per instance."""
+        keep = sorted(j for j in set(positions) if j in self.rated)
+        key = tuple(keep)
+        if key not in self._writers:
+            groups: Dict[str, List[Tuple[int, int]]] = {}
+            for j in keep:
+                inst, vr = self.rated[j]
+                groups.setdefault(inst, []).append((j, vr))
+            self._writers[key] = [(_real_setter(self._ex.slaves[inst], [vr for _, vr in items]),
+                                   [j for j, _ in items]) for inst, items in groups.items()]
+        return self._writers[key]
+
+    def set(self, h: float, positions: Iterable[int], end: Optional[Sequence[float]]) -> None:
+        """Set the rates of ``positions`` towards ``end`` (``None``: rate 0, held)."""
+        writers = self.writers(positions)
+        if end is None:
+            for write, js in writers:
+                write([0.0] * len(js))
+            return
+        start = self.ext.history[-1][1]
+        inv = 1.0 / h
+        for write, js in writers:
+            write([(end[j] - start[j]) * inv for j in js])
+
+    def step(self, execution: "Execution", sweep, held_sweep, t: float, h: float,
+             positions: Sequence[int], only=None) -> None:
+        """One step with the rates of ``positions`` towards their extrapolated end values, or,
+        where the history cannot be extrapolated (the first step, after a jump), a
+        predictor-corrector step.
+
+        Predictor: every rate 0 and two half steps of ``held_sweep`` (a zero-order-hold sweep
+        ending with the full propagation), which give the values the inputs receive at
+        ``t + h/2`` and ``t + h``; every FMU is rolled back.  Corrector: the inputs of
+        ``positions`` are set to the line through those two values (value at ``t``, slope).
+        The line through the step's second half and not the chord from ``t``: the value at a
+        jump may hold a fast transient (a derivative filter's kick, decaying in ``Tf`` = 0.1 ms)
+        that a ramp from it would spread over the whole step (an error growing as ``1/h``)."""
+        ext = self.ext
+        if ext.ready(only):
+            self.set(h, positions, ext.predict(t + h))
+            sweep(t, h)
+        else:
+            self.set(h, self.rated, None)
+            states = execution.get_states()
+            half = 0.5 * h
+            try:
+                held_sweep(t, half)
+                mid = ext.current()
+                held_sweep(t + half, h - half)
+                end = ext.current()
+                execution.set_states(states)
+            finally:
+                execution.free_states(states)
+            key = ("values",) + tuple(positions)
+            if key not in self._writers:
+                self._writers[key] = ext.writers_for([j for j in positions if j in self.rated])
+            inv = 2.0 / h
+            for write, js in self._writers[key]:
+                write([2.0 * mid[j] - end[j] for j in js])
+            for write, js in self.writers(positions):
+                write([(end[j] - mid[j]) * inv for j in js])
+            sweep(t, h)
+        ext.observe(t + h)
+
+    def describe(self) -> Dict[str, Any]:
+        cons = self._ex.system.connections
+        return {"rated": [str(cons[i]) for i in self.rated_connections]}
+
+
+class _ForwardRates:
+    """Gauss-Seidel with input rates: after an instance stepped, its forward connections with a
+    rate input at the target get the rate ``(y(t + h) - y(t))/h`` (0 across a jump) and keep
+    their value at ``t``; the others are transferred as usual."""
+
+    def __init__(self, execution: "Execution", rates: InputRates, indices: Sequence[int]):
+        ext = rates.ext
+        rated = {i for i in indices if ext.connection_index.get(i) in rates.rated}
+        plain = [i for i in indices if i not in rated]
+        self.plain = execution.plan(plain) if plain else None
+        self.plan = execution.plan(sorted(rated)) if rated else None
+        self.items: List[Tuple[int, int, float, float]] = []
+        if self.plan is not None:
+            for i, k, g, o in self.plan.received:
+                self.items.append((ext.connection_index[i], k, g, o))
+        self.writers = rates.writers([j for j, _, _, _ in self.items])
+        self.ext = ext
+
+    def __call__(self, h: float) -> None:
+        if self.plain is not None:
+            self.plain()
+        if self.plan is None:
+            return
+        buf = self.plan.read()
+        hist = self.ext.history
+        last = hist[-1][1]
+        prev = hist[-2][1] if len(hist) >= 2 else None
+        inv = 1.0 / h
+        jump = InputExtrapolator.JUMP
+        rate: Dict[int, float] = {}
+        for j, k, g, o in self.items:
+            new = g * buf[k] + o
+            old = last[j]
+            d_new = new - old
+            if prev is not None and abs(d_new) > jump * abs(old - prev[j]) \
+                    + 1e-14 * (abs(new) + abs(old)):
+                rate[j] = 0.0
+            else:
+                rate[j] = d_new * inv
+        for write, js in self.writers:
+            write([rate[j] for j in js])
+
+
 class Jacobi(Algorithm):
     """Every instance steps with its inputs from the previous communication point.
 
     ``extrapolation`` (``None``, ``"linear"``, ``"quadratic"``): every input is set, for the
     step, to the extrapolation of its past values to the end of the step
-    (:class:`InputExtrapolator`).
+    (:class:`InputExtrapolator`); with ``input_rates=True`` the inputs keep their values at the
+    start of the step and their rate inputs get the slope towards the extrapolated end value
+    instead (:class:`InputRates`, a first-order hold).
     """
 
     name = "jacobi"
 
-    def __init__(self, extrapolation: Optional[str] = None):
+    def __init__(self, extrapolation: Optional[str] = None, input_rates: bool = False):
         self.extrapolation = extrapolation
+        self.input_rates = bool(input_rates)
 
     def prepare(self, execution: Execution) -> None:
         self.execution = execution
@@ -680,10 +840,15 @@ class Jacobi(Algorithm):
         self._failed = execution.step_failed
         degree = extrapolation_degree(self.extrapolation)
         self.extrapolator = None
+        self.rates = None
+        _check_rates(self)
         if degree:
             self.extrapolator = InputExtrapolator(
                 execution, execution.levels, range(len(execution.system.connections)), degree)
             self.extrapolator.observe(execution.start_time)
+            if self.input_rates:
+                self.rates = InputRates(execution, self.extrapolator)
+                self._rated = list(self.rates.rated)
 
     def _sweep(self, t: float, h: float) -> None:
         for name, do_step in self._steps:
@@ -695,6 +860,8 @@ class Jacobi(Algorithm):
     def step(self, t: float, h: float) -> None:
         if self.extrapolator is None:
             self._sweep(t, h)
+        elif self.rates is not None:
+            self.rates.step(self.execution, self._sweep, self._sweep, t, h, self._rated)
         else:
             _extrapolated_step(self.execution, self.extrapolator, self._sweep, t, h)
 
@@ -702,6 +869,9 @@ class Jacobi(Algorithm):
         out: Dict[str, Any] = {"name": self.name}
         if self.extrapolator is not None:
             out["extrapolation"] = self.extrapolator.describe()
+            if self.rates is not None:
+                out["extrapolation"].update(self.rates.describe(), target="rate inputs: slope "
+                                            "from the value at t to the extrapolated end value")
         return out
 
 
@@ -740,14 +910,20 @@ class GaussSeidel(Algorithm):
     The order comes from the FMUs' output dependencies (see
     :meth:`orchestration.system.System.analyse`): an instance whose outputs feeding others do
     not depend directly on its inputs (a plant) steps first.  ``order`` overrides it.
+
+    ``extrapolation`` (``"linear"``, ``"quadratic"``): see :class:`InputExtrapolator` and
+    :class:`_ForwardHold`; with ``input_rates=True`` a first-order hold through the FMUs' rate
+    inputs instead (:class:`InputRates`): the forward connections get the slope to the
+    source's actual new value, the backward ones the slope to their extrapolated end value.
     """
 
     name = "gauss-seidel"
 
     def __init__(self, order: Optional[Sequence[str]] = None,
-                 extrapolation: Optional[str] = None):
+                 extrapolation: Optional[str] = None, input_rates: bool = False):
         self.requested_order = list(order) if order is not None else None
         self.extrapolation = extrapolation
+        self.input_rates = bool(input_rates)
 
     def prepare(self, execution: Execution) -> None:
         self.execution = execution
@@ -783,6 +959,8 @@ class GaussSeidel(Algorithm):
                                - {i for f in forward for i in f})
         degree = extrapolation_degree(self.extrapolation)
         self.extrapolator = None
+        self.rates = None
+        _check_rates(self)
         if degree:
             # every connection, as the full propagation at a communication point passes it
             every = range(len(execution.system.connections))
@@ -791,6 +969,14 @@ class GaussSeidel(Algorithm):
             self._forward = [(k, _ForwardHold(self.extrapolator, plan)) if plan else (k, None)
                              for k, (_, _, plan) in enumerate(self._steps)]
             self._backward_set = set(self.backward)
+            if self.input_rates:
+                self.rates = rates = InputRates(execution, self.extrapolator)
+                cindex = self.extrapolator.connection_index
+                self._backward_rated = [cindex[i] for i in self.backward if i in cindex]
+                self._rate_steps = [
+                    (name, do_step, _ForwardRates(execution, rates, forward[k])
+                     if forward[k] else None)
+                    for k, (name, do_step, _) in enumerate(self._steps)]
 
     def _sweep(self, t: float, h: float) -> None:
         for name, do_step, plan in self._steps:
@@ -824,8 +1010,36 @@ class GaussSeidel(Algorithm):
                     plan()
             self._propagate()
             return
+        if self.rates is not None:
+            self._rate_sweep(t, h)
+            return
         _extrapolated_step(self.execution, ext, self._held_sweep, t, h,
                            only=self._backward_set)
+
+    def _rate_sweep(self, t: float, h: float) -> None:
+        """The sweep with a first-order hold through the rate inputs (:class:`InputRates`),
+        then every connection transferred with its true value at ``t + h``."""
+        self.rates.step(self.execution, self._rate_pass, self._plain_sweep, t, h,
+                        self._backward_rated, self._backward_set)
+
+    def _plain_sweep(self, t: float, h: float) -> None:
+        """The zero-order-hold sweep, ending with the full propagation."""
+        for name, do_step, plan in self._steps:
+            status = do_step(t, h)
+            if status:
+                self._failed(name, status, t, h)
+            if plan is not None:
+                plan()
+        self.execution.propagate()
+
+    def _rate_pass(self, t: float, h: float) -> None:
+        for name, do_step, forward in self._rate_steps:
+            status = do_step(t, h)
+            if status:
+                self._failed(name, status, t, h)
+            if forward is not None:
+                forward(h)
+        self.execution.propagate()
 
     def describe(self) -> Dict[str, Any]:
         out: Dict[str, Any] = {"name": self.name, "order": list(getattr(self, "order", []))}
@@ -835,7 +1049,18 @@ class GaussSeidel(Algorithm):
                                                "inputs: middle of the step",
                                         backward=[str(self.execution.system.connections[i])
                                                   for i in self.backward])
+            if self.rates is not None:
+                out["extrapolation"].update(
+                    self.rates.describe(), target="rate inputs: slope from the value at t to "
+                    "the actual (forward) or extrapolated (backward) value at t + h")
         return out
+
+
+def _check_rates(algorithm) -> None:
+    if algorithm.input_rates and not extrapolation_degree(algorithm.extrapolation):
+        raise ValueError(f"{algorithm.name}: input_rates=True needs extrapolation 'linear' or "
+                         "'quadratic' (the slope of a backward or Jacobi input is taken towards "
+                         "its extrapolated end value)")
 
 
 class VariableStep(Algorithm):
@@ -1319,7 +1544,8 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
              progress: Union[bool, Callable[[int, int], None]] = False,
              on_message: Optional[Callable[[LogMessage], None]] = _log_message,
              factory=None, observers: Sequence[Observer] = (), raise_on_error: bool = False,
-             csv_chunk_rows: int = 4096, extrapolation: Optional[str] = None) -> Result:
+             csv_chunk_rows: int = 4096, extrapolation: Optional[str] = None,
+             input_rates: bool = False) -> Result:
     """Co-simulate ``system`` from ``start_time`` to ``stop_time`` with the fixed step ``step``.
 
     Parameters
@@ -1340,6 +1566,11 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         ``"quadratic"``: the inputs that only have their value at the start of a step (Jacobi:
         all; Gauss-Seidel: the backward connections) are set to their polynomial extrapolation
         to the end of the step (:class:`InputExtrapolator`).
+    input_rates : with ``extrapolation``, a first-order hold instead of constant extrapolated
+        inputs, through the ``X_rate`` inputs of the FMUs that have them (:class:`InputRates`):
+        each input keeps its value at ``t`` and ramps towards the source's value at ``t + h``
+        (actual where the source has stepped, else extrapolated).  Second order where the
+        constant extrapolation is first order (docs/performance.md, section 3a).
     """
     start_time, stop_time, step = float(start_time), float(stop_time), float(step)
     if not (math.isfinite(step) and step > 0):
@@ -1353,6 +1584,13 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         if not hasattr(algo, "extrapolation"):
             raise ValueError(f"algorithm {algo.name!r} does not extrapolate its inputs")
         algo.extrapolation = extrapolation
+    if input_rates:
+        if extrapolation is None and not extrapolation_degree(getattr(algo, "extrapolation",
+                                                                      None)):
+            raise ValueError("input_rates=True needs extrapolation='linear' or 'quadratic'")
+        if not hasattr(algo, "input_rates"):
+            raise ValueError(f"algorithm {algo.name!r} has no input rates")
+        algo.input_rates = True
     n_total = _n_steps(start_time, stop_time, step)
     if isinstance(guard, Guard):
         guard_obs = guard

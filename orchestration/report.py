@@ -143,7 +143,8 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
                  overrides: Optional[Mapping[str, object]] = None,
                  algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
                  with_reference: bool = True, factory=None,
-                 extrapolation: Optional[str] = None) -> Dict[str, Any]:
+                 extrapolation: Optional[str] = None,
+                 input_rates: bool = False) -> Dict[str, Any]:
     """Co-simulate one run; return its metrics, reference comparison and provenance."""
     from orchestration.master import DEFAULT_FMU_DIR, simulate
 
@@ -159,7 +160,7 @@ def run_scenario(scenario: Union[str, Scenario], run: str, out_dir: Union[str, P
     t0 = time.perf_counter()
     res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
                    csv_path=csv_path, guard={OUTPUT: scn.guard_bound}, progress=progress,
-                   factory=factory, extrapolation=extrapolation)
+                   factory=factory, extrapolation=extrapolation, input_rates=input_rates)
     wall = time.perf_counter() - t0
     if res.verdict == "error":
         raise RuntimeError(f"{scn.id}/{run}: {res.error}")

@@ -53,6 +53,38 @@ def test_extrapolation_reduces_the_error_at_large_steps(fmu_dir, loop, extrapola
     assert ext < 0.7 * zoh, (ext, zoh)
 
 
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_input_rates_make_the_mimc_loop_second_order(fmu_dir, loop, algorithm):
+    """First-order hold through the FMUs' rate inputs (linear extrapolation where a source has
+    not stepped yet).  Over 0.04-0.01 s the observed order is about 2.1 (Gauss-Seidel) and 2.0
+    (Jacobi); at 0.005 s the error of the point right after each pulse edge stops at about
+    2e-5 um: the plant's response to the 0.1-ms derivative kick of the controller, which it has
+    not forgotten one step later and which no polynomial input over the step can carry
+    (docs/performance.md, section 3a)."""
+    system, ref = loop
+    errors = [_error(simulate(system, STOP, h, fmu_dir=fmu_dir, algorithm=algorithm,
+                              on_message=None, extrapolation="linear", input_rates=True), ref)
+              for h in STEPS]
+    assert observed_order(STEPS, errors) >= 1.8, errors
+    assert errors[-1] < 1e-4 * UNIT
+
+
+def test_input_rates_keep_the_recorded_values_consistent(fmu_dir, loop):
+    system, _ = loop
+    system = system.__class__.from_dict({**system.to_dict(), "record": [
+        "controller.u", "plant.u", "output.y", "controller.y", "plant.u_rate"]})
+    res = simulate(system, 21.0, 0.02, fmu_dir=fmu_dir, on_message=None, extrapolation="linear",
+                   input_rates=True)
+    assert np.array_equal(res["controller.u"], res["plant.u"])
+    assert np.array_equal(res["output.y"], res["controller.y"])
+    assert np.any(res["plant.u_rate"] != 0.0)
+
+
+def test_input_rates_need_an_extrapolation(fmu_dir, loop):
+    with pytest.raises(ValueError, match="input_rates"):
+        simulate(loop[0], 1.0, 0.1, fmu_dir=fmu_dir, input_rates=True)
+
+
 def test_extrapolation_keeps_the_recorded_values_consistent(fmu_dir, loop):
     """At every communication point the inputs hold the outputs they are connected to."""
     system, _ = loop
