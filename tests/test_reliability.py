@@ -37,9 +37,9 @@ REAL_BAD = [("neg", -1.0), ("zero", 0.0), ("-huge", -1e308), ("huge", 1e308),
 INT_BAD = [("neg", -1), ("zero", 0), ("int32max", 2**31 - 1), ("int32min", -2**31)]
 
 #: a typical value of each input while the bad case runs (so that gains multiply something)
-TYPICAL_INPUT = {"PiezoActuator": {"u": 10.0}, "Sum": {"u1": 1.0, "u2": -2.0, "u3": 0.5},
-                 "TransportDelay": {"u": 1e-6}}
-_CONTROLLER_INPUTS = {"r": 1e-6, "y": 2e-7}
+TYPICAL_INPUT = {"PiezoActuator": {"u": 10.0, "u_rate": 100.0},
+                 "Sum": {"u1": 1.0, "u2": -2.0, "u3": 0.5}, "TransportDelay": {"u": 1e-6}}
+_CONTROLLER_INPUTS = {"r": 1e-6, "y": 2e-7, "r_rate": 1e-6, "y_rate": -2e-6}
 
 #: rules that involve several parameters (the models' own documentation)
 RULE_CASES = [
