@@ -424,19 +424,25 @@ class SmithPredictorCore:
             self.delayed.x = list(self.model.x)
             self.t = t + h
             return
-        self.buffer.append((t, u, 0.0))  # its slope is known after the step
+        short = self.model_delay < h
+        if short:  # the delayed model needs this step's u before it is known: held
+            self.buffer.append((t, u, 0.0))
         yd0 = self._yhat(self.delayed.x)
         self._advance_delayed(t - self.model_delay, t + h - self.model_delay, h)
         yd1 = self._yhat(self.delayed.x)
         joint = self._joint
         nc = len(self.controller.lti.x)
-        joint.x = self.controller.lti.x + self.model.x
+        x0 = self.controller.lti.x + self.model.x
+        joint.x = x0
         s0 = r - y + yd0
-        joint.advance_foh((s0,), (r_rate - y_rate + (yd1 - yd0) / h,), h)
+        s_rate = r_rate - y_rate + (yd1 - yd0) / h
+        joint.advance_foh((s0,), (s_rate,), h)
         self.controller.lti.x = joint.x[:nc]
         self.model.x = joint.x[nc:]
-        u1 = self.controller.output_e(r1 - (y1 + self._yhat(self.model.x) - yd1))
-        self.buffer[-1] = (t, u, (u1 - u) / h)
+        if not short:
+            # the delayed model replays this piece of the undelayed one exactly: from its
+            # state at t with the same ramp of s (not u, whose kicks a line would smear)
+            self.buffer.append((t, u, 0.0, x0, s0, s_rate))
         self.t = t + h
 
     @staticmethod
@@ -459,7 +465,10 @@ class SmithPredictorCore:
         merge, a whole step is exactly ``h``, and the lengths of a fixed-step run repeat
         exactly, so their discretizations are found in the cache (the time error is below
         1.2e-10 h per piece).  Entry ``(t_j, u_j, du_j)`` is ``u_j + du_j (t - t_j)`` from
-        ``t_j`` on (``du_j`` = 0: held).
+        ``t_j`` on (``du_j`` = 0: held); an entry ``(t_j, u_j, 0, x_j, s_j, ds_j)`` is a
+        first-order-hold step of the controller and the undelayed model together, from their
+        state ``x_j`` with the input ``s_j + ds_j (t - t_j)``: the delayed model's state at a time
+        in that piece is the model part of that trajectory, computed from ``x_j`` (exact).
         """
         buf = self.buffer
         scale = _GRID / h
@@ -472,15 +481,22 @@ class SmithPredictorCore:
         advance = self.delayed.advance
         advance_foh = self.delayed.advance_foh
         while True:
-            if j >= 0:
-                tj, u, du = buf[j]
+            entry = buf[j] if j >= 0 else None
+            if entry is not None:
+                tj, u, du = entry[0], entry[1], entry[2]
             else:
                 tj, u, du = a, 0.0, 0.0
             nxt = buf[j + 1][0] if j + 1 < nb else math.inf
             last = nxt >= end - half
             n = round(((end if last else nxt) - a) * scale)
             if n > 0:
-                if du == 0.0:
+                if entry is not None and len(entry) > 3:
+                    m = round(((end if last else nxt) - tj) * scale)
+                    joint = self._joint
+                    joint.x = list(entry[3])
+                    joint.advance_foh((entry[4],), (entry[5],), m * g)
+                    self.delayed.x = joint.x[len(self.controller.lti.x):]
+                elif du == 0.0:
                     advance((u,), n * g)
                 else:
                     advance_foh((u + du * (a - tj),), (du,), n * g)
@@ -500,7 +516,9 @@ class SmithPredictorCore:
         self.controller.set_state(state["controller"])
         self.model.set_state(state["model"])
         self.delayed.set_state(state["delayed"])
-        self.buffer = deque((float(b[0]), float(b[1]), float(b[2]) if len(b) > 2 else 0.0)
-                            for b in state["buffer"])
+        self.buffer = deque(
+            (float(b[0]), float(b[1]), float(b[2]) if len(b) > 2 else 0.0) if len(b) <= 3 else
+            (float(b[0]), float(b[1]), float(b[2]), [float(v) for v in b[3]], float(b[4]),
+             float(b[5])) for b in state["buffer"])
         self.t = float(state["t"])
         self._memo = None
