@@ -973,10 +973,24 @@ class GaussSeidel(Algorithm):
                 self.rates = rates = InputRates(execution, self.extrapolator)
                 cindex = self.extrapolator.connection_index
                 self._backward_rated = [cindex[i] for i in self.backward if i in cindex]
-                self._rate_steps = [
-                    (name, do_step, _ForwardRates(execution, rates, forward[k])
-                     if forward[k] else None)
-                    for k, (name, do_step, _) in enumerate(self._steps)]
+                # a forward connection to an input without a rate is transferred right after
+                # its target has stepped, not before: the target steps with the value at t
+                # (a TransportDelay stores its input at doStep as the sample at t) and its
+                # outputs read after it see the value at t + h
+                rated = {i for i in range(len(execution.system.connections))
+                         if cindex.get(i) in rates.rated}
+                into: Dict[int, List[int]] = {}
+                for f in forward:
+                    for i in f:
+                        if i not in rated:
+                            d, _ = split_name(execution.system.connections[i].dst)
+                            into.setdefault(position[d], []).append(i)
+                self._rate_steps = []
+                for k, (name, do_step, _) in enumerate(self._steps):
+                    fwd = [i for i in forward[k] if i in rated]
+                    self._rate_steps.append(
+                        (name, do_step, execution.plan(into[k]) if k in into else None,
+                         _ForwardRates(execution, rates, fwd) if fwd else None))
 
     def _sweep(self, t: float, h: float) -> None:
         for name, do_step, plan in self._steps:
@@ -1033,10 +1047,12 @@ class GaussSeidel(Algorithm):
         self.execution.propagate()
 
     def _rate_pass(self, t: float, h: float) -> None:
-        for name, do_step, forward in self._rate_steps:
+        for name, do_step, after, forward in self._rate_steps:
             status = do_step(t, h)
             if status:
                 self._failed(name, status, t, h)
+            if after is not None:
+                after()
             if forward is not None:
                 forward(h)
         self.execution.propagate()
