@@ -8,7 +8,9 @@ Roles, as in libcosim:
   along the connections, transfers values between them, and terminates and frees every instance
   on every path.
 * An :class:`Algorithm` advances the execution by one communication step: :class:`GaussSeidel`
-  (default) and :class:`Jacobi`.  A new algorithm is one new subclass registered in
+  (default) and :class:`Jacobi`, optionally with input extrapolation
+  (:class:`InputExtrapolator`: constant extrapolated inputs; :class:`InputRates`: a first-order
+  hold through the FMUs' ``X_rate`` inputs).  A new algorithm is one new subclass registered in
   :data:`ALGORITHMS`.
 * Observers receive the values sampled at every communication point: :class:`ArrayRecorder`
   (NumPy structured array, first field ``time``), :class:`CSVRecorder` (streams to disk in
