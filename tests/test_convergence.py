@@ -78,6 +78,9 @@ def test_input_rates_keep_the_recorded_values_consistent(fmu_dir, loop):
     assert np.array_equal(res["controller.u"], res["plant.u"])
     assert np.array_equal(res["output.y"], res["controller.y"])
     assert np.any(res["plant.u_rate"] != 0.0)
+    details = res.provenance["algorithm_details"]["extrapolation"]
+    assert "controller.u -> plant.u" in details["rated"]
+    assert "plant.x -> output.u1" not in details["rated"]  # a Sum has no rate inputs
 
 
 def test_input_rates_need_an_extrapolation(fmu_dir, loop):
