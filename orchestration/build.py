@@ -3,8 +3,10 @@
 The FMUs are exported with pythonfmu's ``FmuBuilder``; this module adds what a reproducible,
 self-contained build needs:
 
-* the FMU script is packed together with the shared plumbing (``pza_fmu_src/slave.py``) and the
-  numerical cores (``pza_fmu_src/core``), so an FMU needs only numpy and scipy from its host;
+* the model's module is packed together with the shared plumbing (``pza_fmu_src/slave.py``) and
+  the numerical cores (``pza_fmu_src/core``), so an FMU needs only numpy and scipy from its host;
+  the script pythonfmu runs is a generated two-line entry that imports the model class
+  (``pza_fmu_src/entry.py`` gives the pythonfmu 0.7.0 reasons and the source check);
 * the archive is re-written deterministically: entries sorted, a fixed timestamp and fixed
   permissions, and a GUID derived from the content (a UUID made from the SHA-256 of every entry
   but the GUID itself).  Two builds of the same sources give byte-identical files.
@@ -50,14 +52,38 @@ def available_models() -> List[str]:
     return [name for name, script in CATALOGUE.items() if (SRC / script).is_file()]
 
 
-def _stage_package(dest: Path) -> Path:
-    """Copy the plumbing and the cores (not the other FMU scripts) into ``dest/pza_fmu_src``."""
+def _stage_package(dest: Path, scripts: Sequence[str] = ()) -> Path:
+    """Copy the plumbing, the cores and the model modules ``scripts`` (not the other FMUs')
+    into ``dest/pza_fmu_src``."""
     pkg = dest / "pza_fmu_src"
     pkg.mkdir(parents=True)
-    shutil.copy2(SRC / "__init__.py", pkg / "__init__.py")
-    shutil.copy2(SRC / "slave.py", pkg / "slave.py")
+    for name in ("__init__.py", "slave.py", "entry.py", *scripts):
+        shutil.copy2(SRC / name, pkg / name)
     shutil.copytree(SRC / "core", pkg / "core", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     return pkg
+
+
+#: the script pythonfmu evaluates at every instantiation: it imports the model class instead of
+#: defining it (pza_fmu_src/entry.py says why)
+_ENTRY_SCRIPT = '''"""FMU {model}: pythonfmu's entry script.  The model is {module}.{model}, packed in
+resources/pza_fmu_src; this script only imports it (see pza_fmu_src/entry.py: pythonfmu 0.7.0
+evaluates the script at every instantiation and would keep a copy of any class defined here).
+"""
+from pza_fmu_src.entry import bind
+
+{model} = bind(globals(), "{module}", "{model}", "{digest}")
+'''
+
+
+def _write_entry_script(model: str, dest_dir: Path) -> Path:
+    from pza_fmu_src.entry import source_digest
+
+    script = CATALOGUE[model]
+    path = Path(dest_dir) / script
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(_ENTRY_SCRIPT.format(model=model, module=f"pza_fmu_src.{Path(script).stem}",
+                                         digest=source_digest(SRC, script)), encoding="utf-8")
+    return path
 
 
 def _deterministic_repack(raw: Path, dest: Path) -> str:
@@ -98,8 +124,9 @@ def build_fmu(model: str, out_dir: Path = DEFAULT_OUT) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="pza_build_") as tmp:
         tmp = Path(tmp)
-        pkg = _stage_package(tmp / "stage")
-        raw = FmuBuilder.build_FMU(script, dest=tmp / "raw", project_files=[pkg],
+        pkg = _stage_package(tmp / "stage", [CATALOGUE[model]])
+        entry = _write_entry_script(model, tmp / "entry")
+        raw = FmuBuilder.build_FMU(entry, dest=tmp / "raw", project_files=[pkg],
                                    canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         dest = out_dir / f"{model}.fmu"
         _deterministic_repack(Path(raw), dest)

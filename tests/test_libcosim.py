@@ -228,6 +228,10 @@ START = {"PiezoActuator": {"u": 75.0}, "TransportDelay": {"u": 1.0, "delay": 0.2
          "SignalSource": {"amplitude": 2.0, "start_time": 0.25},
          "Sum": {"u1": 1.0, "u2": 2.0}}
 SINGLE_STOP = 0.5
+#: what glibc prints when it aborts a process over a damaged heap
+_GLIBC_HEAP_ABORTS = {"corrupted double-linked list", "free(): invalid pointer",
+                      "double free or corruption (out)", "double free or corruption (!prev)",
+                      "malloc(): unaligned tcache chunk detected", "free(): invalid size"}
 
 
 @pytest.mark.parametrize("model", available_models())
@@ -243,7 +247,12 @@ def test_each_fmu_runs_alone_in_fmpy_cli_and_libcosim_alike(fmu_dir, tmp_path, m
     if start:
         cmd += ["--start-values"] + [str(x) for kv in start.items() for x in kv]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr[-2000:]
+    if done.returncode != 0:
+        # pythonfmu 0.7.0's binary reads freed memory in its exit-time destructor (docs/fmus.md,
+        # "Known problems"); glibc now and then aborts the process for it *after* fmpy wrote
+        # the result.  Only that abort is let through, and the result is checked in full below.
+        assert done.returncode in (-6, 134) and done.stderr.strip() in _GLIBC_HEAP_ABORTS, \
+            done.stderr[-2000:]
     ref = np.genfromtxt(csv, delimiter=",", names=True, deletechars="")
     n_steps = int(round(SINGLE_STOP / STEP))
     assert len(ref) == n_steps + 1

@@ -12,6 +12,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -514,6 +515,58 @@ def test_instances_give_back_the_sys_path_entry_pythonfmu_inserts(fmu_dir):
             other.instantiate(f"s{k}").close()
             other.cleanup()
         assert sys.path == before
+    finally:
+        pkg.cleanup()
+
+
+def _live_classes(name):
+    from pythonfmu import Fmi2Slave
+
+    gc.collect()
+    return sum(1 for o in gc.get_objects()
+               if isinstance(o, type) and o.__name__ == name and Fmi2Slave in o.__mro__)
+
+
+def test_instantiations_keep_no_copy_of_the_fmu_class(fmu_dir):
+    """pythonfmu 0.7.0 evaluates the FMU script at every instantiation and keeps every class the
+    script defines alive (~8 kB each): the entry scripts the build writes define none (they
+    import the model class), so 20 instances leave no class behind; and the script module's
+    namespace, which pythonfmu releases once too often per instantiation, keeps its count
+    (a falling count ends in a crash of the host)."""
+    pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")
+    try:
+        pkg.instantiate("first").close()
+        classes, refs = _live_classes("Sum"), sys.getrefcount(sys.modules["fmu_sum"].__dict__)
+        for k in range(20):
+            pkg.instantiate(f"s{k}").close()
+        after = sys.getrefcount(sys.modules["fmu_sum"].__dict__)  # (not inside the assert:
+        # pytest's rewritten assert holds the intermediate dict, one reference more)
+        assert _live_classes("Sum") == classes == 1
+        assert after == refs
+    finally:
+        pkg.cleanup()
+
+
+def test_fmu_built_from_other_sources_than_the_imported_ones_is_refused(fmu_dir, tmp_path):
+    """A module imported once serves the whole process: an FMU whose sources differ from the
+    pza_fmu_src this process imported would run that code under its own model description.
+    It is refused at instantiation with a message that says so; the host lives on."""
+    src = Path(fmu_dir) / "Sum.fmu"
+    bad = tmp_path / "Sum.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "resources/fmu_sum.py":
+                data, n = re.subn(rb'"([0-9a-f]{64})"', b'"' + b"0" * 64 + b'"', data)
+                assert n == 1
+            zout.writestr(info, data)
+    pkg = FMUPackage(bad)
+    try:
+        with pytest.raises(FMUError, match=r"(?s)FMU model Sum: .*sources differ"):
+            pkg.instantiate("other")
+        pkg2 = FMUPackage(src)  # the good one still loads in this process
+        pkg2.instantiate("good").close()
+        pkg2.cleanup()
     finally:
         pkg.cleanup()
 
