@@ -57,7 +57,7 @@ def _stage_package(dest: Path, scripts: Sequence[str] = ()) -> Path:
     into ``dest/pza_fmu_src``."""
     pkg = dest / "pza_fmu_src"
     pkg.mkdir(parents=True)
-    for name in ("__init__.py", "slave.py", "entry.py", *scripts):
+    for name in ("__init__.py", "slave.py", "entry.py", "plant_model.py", *scripts):
         shutil.copy2(SRC / name, pkg / name)
     shutil.copytree(SRC / "core", pkg / "core", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     return pkg

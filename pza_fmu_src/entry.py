@@ -38,9 +38,10 @@ _DIGESTS: Dict[Tuple[str, str], str] = {}
 
 
 def source_digest(package_dir: Path, module_file: str) -> str:
-    """SHA-256 of the sources a model runs: its module, the plumbing and the cores."""
+    """SHA-256 of the sources a model runs: its module, the plumbing, the shared controller
+    declarations and the cores."""
     package_dir = Path(package_dir)
-    files = [package_dir / module_file, package_dir / "slave.py"]
+    files = [package_dir / module_file, package_dir / "slave.py", package_dir / "plant_model.py"]
     files += sorted((package_dir / "core").glob("*.py"))
     digest = hashlib.sha256()
     for path in files:

@@ -10,9 +10,8 @@ and the smallest order that makes G_INV proper; a smaller order is rejected (no 
 added behind the user's back).  With a matched plant the loop is y/r = G_f.
 """
 from pza_fmu_src.core.controllers import IMCCore
-from pza_fmu_src.slave import PzaSlave, Var, positive, with_rates
-
-_nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
+from pza_fmu_src.plant_model import model_parameters
+from pza_fmu_src.slave import PzaSlave, Var, with_rates
 
 
 class IMCController(PzaSlave):
@@ -26,13 +25,7 @@ class IMCController(PzaSlave):
                    getter="output_u"),
         Var.output("y_model", "m", "output of the internal model driven by u",
                    getter="output_y_model"),
-        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(_nonzero,)),
-        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
-                      min=0.0),
-        Var.parameter("tau_sum", 1.5951e-3, "s", "tau1+tau2 of the plant model (eq. 9/10); > 0 "
-                      "(the internal model must be stable)", min=0.0, checks=(positive,)),
-        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
-                      checks=(positive,)),
+        *model_parameters(internal_model=True),
         Var.parameter("filter_order", 2, None, "order n of the IMC filter 1/(alpha s+1)^n; >= the "
                       "model's relative degree (2), so that G_INV is proper; <= 10 (a higher order is "
                       "ill-conditioned, and its realization's size would be unbounded)",

@@ -8,12 +8,11 @@ realized proper as ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2`` acting on 
 communication step; ``u`` depends directly on ``r`` and ``y``.
 """
 from pza_fmu_src.core.controllers import MIMCCore
-from pza_fmu_src.slave import PzaSlave, Var, positive, with_rates
+from pza_fmu_src.plant_model import CoreGains, model_parameters
+from pza_fmu_src.slave import PzaSlave, Var, with_rates
 
-_nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
 
-
-class MIMCController(PzaSlave):
+class MIMCController(CoreGains, PzaSlave):
     description = ("Modified IMC (M-IMC) controller in PID form, eq. 6/8 (design_delay = 0) or "
                    "eq. 19 with first-order Pade (design_delay > 0); derivative filter Tf "
                    "(default 1e-4 s << alpha, so the matched loop stays ~ 1/(alpha s)); exact "
@@ -23,13 +22,7 @@ class MIMCController(PzaSlave):
         Var.input("y", 0.0, "m", "measured output y"),
         Var.output("u", "V", "control voltage u = C(s) (r - y)", depends=("r", "y"),
                    getter="output_u"),
-        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(_nonzero,)),
-        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
-                      min=0.0),
-        Var.parameter("tau_sum", 1.5951e-3, "s", "tau1+tau2 of the plant model (eq. 9/10)",
-                      min=0.0),
-        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
-                      checks=(positive,)),
+        *model_parameters(internal_model=False),
         Var.parameter("design_delay", 0.0, "s", "delay dT the design assumes (eq. 12-19); 0: "
                       "delay-free design eq. 8", min=0.0),
         Var.parameter("Tf", 1e-4, "s", "derivative filter time constant: Kd s/(Tf s+1), "
@@ -54,18 +47,6 @@ class MIMCController(PzaSlave):
 
     def output_u(self) -> float:
         return self._core.output(self.now("r"), self.now("y"))
-
-    def calc_Kp(self) -> float:
-        return self._core.gains["Kp"]
-
-    def calc_Ki(self) -> float:
-        return self._core.gains["Ki"]
-
-    def calc_Kd(self) -> float:
-        return self._core.gains["Kd"]
-
-    def calc_Kdd(self) -> float:
-        return self._core.gains["Kdd"]
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.now("r"), self.now("y"), h, self.r_rate, self.y_rate)

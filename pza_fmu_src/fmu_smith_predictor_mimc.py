@@ -9,12 +9,11 @@ the model delay is exact for any step, fixed or variable.  ``u`` depends directl
 ``y``, ``y_pred`` on ``y``.  model_delay = 0 is the plain M-IMC.
 """
 from pza_fmu_src.core.controllers import SmithPredictorCore
-from pza_fmu_src.slave import PzaSlave, Var, positive, with_rates
+from pza_fmu_src.plant_model import CoreGains, model_parameters
+from pza_fmu_src.slave import PzaSlave, Var, with_rates
 
-_nonzero = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
 
-
-class SmithPredictorMIMC(PzaSlave):
+class SmithPredictorMIMC(CoreGains, PzaSlave):
     description = ("Smith predictor with delay-free M-IMC primary controller (Fig. 6c, eq. 20-21);"
                    " exact model delay for any step; derivative filter Tf (default 1e-4 s)")
     variables = with_rates((
@@ -24,13 +23,7 @@ class SmithPredictorMIMC(PzaSlave):
                    getter="output_u"),
         Var.output("y_pred", "m", "predictor feedback y + yhat(t) - yhat(t - model_delay)",
                    depends=("y",), getter="output_y_pred"),
-        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(_nonzero,)),
-        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
-                      min=0.0),
-        Var.parameter("tau_sum", 1.5951e-3, "s", "tau1+tau2 of the plant model (eq. 9/10); > 0 "
-                      "(the internal model must be stable)", min=0.0, checks=(positive,)),
-        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
-                      checks=(positive,)),
+        *model_parameters(internal_model=True),
         Var.parameter("model_delay", 0.0, "s", "delay the predictor assumes (a mismatch with the "
                       "plant's delay is a scenario)", min=0.0),
         Var.parameter("Tf", 1e-4, "s", "derivative filter time constant of the M-IMC: "
@@ -54,15 +47,6 @@ class SmithPredictorMIMC(PzaSlave):
 
     def output_y_pred(self) -> float:
         return self._core.output(self.now("r"), self.now("y"))[1]
-
-    def calc_Kp(self) -> float:
-        return self._core.gains["Kp"]
-
-    def calc_Ki(self) -> float:
-        return self._core.gains["Ki"]
-
-    def calc_Kd(self) -> float:
-        return self._core.gains["Kd"]
 
     def step(self, t: float, h: float) -> None:
         self._core.step(self.now("r"), self.now("y"), h, t, self.r_rate, self.y_rate)

@@ -1,0 +1,55 @@
+"""Declarations shared by the model-based controllers (IMC, M-IMC, Smith predictor M-IMC).
+
+Each of them carries the same second-order plant model (paper eq. 9/10: gain ``k``, product and
+sum of the time constants) and the IMC filter time constant ``alpha``; the M-IMC forms expose
+the PID-form gains their core computed as calculatedParameters.  Declared once here; packed
+into each FMU by the build with the plumbing.
+"""
+from __future__ import annotations
+
+from typing import Tuple
+
+from pza_fmu_src.slave import Var, positive
+
+__all__ = ["NONZERO", "model_parameters", "CoreGains"]
+
+#: the model is inverted: its gain may not be 0
+NONZERO = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
+
+
+def model_parameters(internal_model: bool) -> Tuple[Var, ...]:
+    """``k``, ``tau_prod``, ``tau_sum``, ``alpha`` with the paper's values; with
+    ``internal_model`` the model is also simulated (IMC, Smith predictor), so it must be stable:
+    ``tau_sum`` > 0."""
+    text = "tau1+tau2 of the plant model (eq. 9/10)"
+    if internal_model:
+        tau_sum = Var.parameter("tau_sum", 1.5951e-3, "s",
+                                text + "; > 0 (the internal model must be stable)", min=0.0,
+                                checks=(positive,))
+    else:
+        tau_sum = Var.parameter("tau_sum", 1.5951e-3, "s", text, min=0.0)
+    return (
+        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(NONZERO,)),
+        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
+                      min=0.0),
+        tau_sum,
+        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
+                      checks=(positive,)),
+    )
+
+
+class CoreGains:
+    """Getters of the calculatedParameters ``Kp``, ``Ki``, ``Kd``, ``Kdd``: the gains the
+    slave's core computed (``self._core.gains``)."""
+
+    def calc_Kp(self) -> float:
+        return self._core.gains["Kp"]
+
+    def calc_Ki(self) -> float:
+        return self._core.gains["Ki"]
+
+    def calc_Kd(self) -> float:
+        return self._core.gains["Kd"]
+
+    def calc_Kdd(self) -> float:
+        return self._core.gains["Kdd"]
