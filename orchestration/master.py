@@ -995,13 +995,17 @@ class GaussSeidel(Algorithm):
                         (name, do_step, execution.plan(into[k]) if k in into else None,
                          _ForwardRates(execution, rates, fwd) if fwd else None))
 
-    def _sweep(self, t: float, h: float) -> None:
+    def _step_in_order(self, t: float, h: float) -> None:
+        """Each FMU in the sweep order, each forward connection after its source has stepped."""
         for name, do_step, plan in self._steps:
             status = do_step(t, h)
             if status:
                 self._failed(name, status, t, h)
             if plan is not None:
                 plan()
+
+    def _sweep(self, t: float, h: float) -> None:
+        self._step_in_order(t, h)
         self._propagate()
 
     def _held_sweep(self, t: float, h: float) -> None:
@@ -1019,13 +1023,7 @@ class GaussSeidel(Algorithm):
     def step(self, t: float, h: float) -> None:
         ext = self.extrapolator
         if ext is None:
-            for name, do_step, plan in self._steps:
-                status = do_step(t, h)
-                if status:
-                    self._failed(name, status, t, h)
-                if plan is not None:
-                    plan()
-            self._propagate()
+            self._sweep(t, h)
             return
         if self.rates is not None:
             self._rate_sweep(t, h)
@@ -1041,12 +1039,7 @@ class GaussSeidel(Algorithm):
 
     def _plain_sweep(self, t: float, h: float) -> None:
         """The zero-order-hold sweep, ending with the full propagation."""
-        for name, do_step, plan in self._steps:
-            status = do_step(t, h)
-            if status:
-                self._failed(name, status, t, h)
-            if plan is not None:
-                plan()
+        self._step_in_order(t, h)
         self.execution.propagate()
 
     def _rate_pass(self, t: float, h: float) -> None:
