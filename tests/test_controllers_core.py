@@ -382,6 +382,19 @@ def test_core_state_round_trip_through_json_is_exact(make):
     assert np.array_equal(first, again)
 
 
+
+def test_smith_predictor_state_reads_the_older_buffer_pairs():
+    core = SmithPredictorCore(model_delay=0.0371)
+    r, y = inputs(40, seed=3)
+    run_core(core, r, y, 0.01)
+    state = core.get_state()
+    assert all(type(v) is float for v in state["buffer_t"] + state["buffer_u"])
+    older = {k: v for k, v in state.items() if k not in ("buffer_t", "buffer_u")}
+    older["buffer"] = [[t, u] for t, u in zip(state["buffer_t"], state["buffer_u"])]
+    other = SmithPredictorCore(model_delay=0.0371)
+    other.set_state(json.loads(json.dumps(older)))
+    assert other.get_state() == state
+
 @pytest.mark.parametrize("make,name,value", [
     (lambda: PIDCore(1.0, 0.0, 1.0, 0.0), "Tf", "0.0"),
     (lambda: PIDCore(1.0, 0.0, 1.0, -1.0), "Tf", "-1.0"),

@@ -155,6 +155,24 @@ def test_delay_state_round_trip_through_json():
     assert ya.tolist() == yb.tolist()
 
 
+
+def test_delay_state_is_flat_float_lists_and_reads_the_older_pairs():
+    """The buffer is saved as two flat float lists (the FMU copies them in one slice each, a
+    master that rolls back saves the state at every step); a state saved as the older list of
+    ``[t, u]`` pairs still restores the same delay."""
+    a = TransportDelayCore(0.05, 0.0)
+    times = [0.01 * k for k in range(20)]
+    for t in times:
+        a.step(t, 0.01, math.sin(t))
+    state = a.get_state()
+    assert all(type(v) is float for v in state["times"] + state["values"])
+    pairs = {"t_start": state["t_start"],
+             "samples": [[t, u] for t, u in zip(state["times"], state["values"])]}
+    b = TransportDelayCore(0.05, 0.0)
+    b.set_state(pairs)
+    assert b.get_state() == state
+    assert b.output(0.2, 1.0) == a.output(0.2, 1.0)
+
 @settings(max_examples=40, deadline=None)
 @given(delay=st.floats(0.0, 1.0),
        steps=st.lists(st.floats(1e-3, 0.3), min_size=5, max_size=80),

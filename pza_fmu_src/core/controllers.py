@@ -384,7 +384,7 @@ class SmithPredictorCore:
         if self.model_delay == 0.0:
             self.delayed.x = list(self.model.x)
         else:
-            self.buffer.append((t, u))
+            self.buffer.append((t, float(u)))
             self._advance_delayed(t - self.model_delay, t + h - self.model_delay, h)
         self.t = t + h
 
@@ -422,14 +422,20 @@ class SmithPredictorCore:
             buf.popleft()
 
     def get_state(self) -> Dict:
+        # the buffer as two flat float lists: the FMU copies those in one slice each (a master
+        # that rolls back saves the state at every step; a list of pairs costs 6x more)
+        buf = self.buffer
         return {"controller": self.controller.get_state(), "model": self.model.get_state(),
-                "delayed": self.delayed.get_state(), "buffer": [list(b) for b in self.buffer],
-                "t": self.t}
+                "delayed": self.delayed.get_state(), "buffer_t": [b[0] for b in buf],
+                "buffer_u": [b[1] for b in buf], "t": self.t}
 
     def set_state(self, state) -> None:
         self.controller.set_state(state["controller"])
         self.model.set_state(state["model"])
         self.delayed.set_state(state["delayed"])
-        self.buffer = deque((float(t), float(u)) for t, u in state["buffer"])
+        if "buffer" in state:  # the older list of (t_j, u_j) pairs
+            self.buffer = deque((float(t), float(u)) for t, u in state["buffer"])
+        else:
+            self.buffer = deque(zip(map(float, state["buffer_t"]), map(float, state["buffer_u"])))
         self.t = float(state["t"])
         self._memo = None

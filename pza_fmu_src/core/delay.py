@@ -143,11 +143,18 @@ class TransportDelayCore:
         return self._t_start
 
     def get_state(self) -> Dict[str, Any]:
-        """The buffer as JSON-able data."""
-        return {"t_start": self._t_start, "samples": [[ts, us] for ts, us in self._samples]}
+        """The buffer as JSON-able data: the sample times and values as two flat lists of
+        floats (a master that rolls back saves the state at every step, and the FMU copies
+        flat float lists in one slice, a list of pairs element by element)."""
+        samples = self._samples
+        return {"t_start": self._t_start, "times": [s[0] for s in samples],
+                "values": [s[1] for s in samples]}
 
     def set_state(self, state: Dict[str, Any]) -> None:
-        """Restore what :meth:`get_state` returned."""
+        """Restore what :meth:`get_state` returned (also the older ``samples`` pairs)."""
         t_start = state["t_start"]
         self._t_start = None if t_start is None else float(t_start)
-        self._samples = deque((float(ts), float(us)) for ts, us in state["samples"])
+        if "samples" in state:
+            self._samples = deque((float(ts), float(us)) for ts, us in state["samples"])
+        else:
+            self._samples = deque(zip(map(float, state["times"]), map(float, state["values"])))
