@@ -838,22 +838,151 @@ class GaussSeidel(Algorithm):
         return out
 
 
+#: the catalogue's event sources and delays, as the master sees them in a system description:
+#: a SignalSource's edges (by waveform), and the parameter of each block that replays its
+#: input (or its own output) later by that parameter's value
+_EVENT_DELAYS = {"TransportDelay": "delay", "SmithPredictorMIMC": "model_delay"}
+_MAX_BREAKPOINTS = 100_000
+
+
+def _parameter(execution: "Execution", comp: Component, name: str) -> float:
+    if name in comp.parameters:
+        return float(comp.parameters[name])
+    var = execution.graph.variables[comp.name].get(name)
+    if var is None or var.start is None:
+        raise SystemDescriptionError(f"{comp.name}: no value for parameter {name!r}")
+    return float(var.start)
+
+
+def source_edges(execution: "Execution", stop: float) -> List[float]:
+    """The times at which the SignalSources of the system jump or kink (in ``[start, stop]``):
+    step and sine start, pulse start and end, every sample time of a noise source."""
+    start = execution.start_time
+    edges: List[float] = []
+    for comp in execution.system.components:
+        if comp.model != "SignalSource":
+            continue
+        wave = int(_parameter(execution, comp, "waveform"))
+        t0 = _parameter(execution, comp, "start_time")
+        if wave in (1, 4):
+            edges.append(t0)
+        elif wave == 2:
+            edges += [t0, t0 + _parameter(execution, comp, "width")]
+        elif wave == 3:
+            ts = _parameter(execution, comp, "sample_time")
+            k0 = max(0, math.ceil((start - t0) / ts - 1e-9))
+            n = int(math.floor((stop - t0) / ts + 1e-9)) - k0 + 1
+            edges += [t0 + k * ts for k in range(k0, k0 + min(max(n, 0), _MAX_BREAKPOINTS))]
+    return sorted(e for e in edges if start - 1e-12 <= e <= stop)
+
+
+def event_delays(execution: "Execution") -> List[float]:
+    """The delays of the blocks that replay a signal later (TransportDelay ``delay``,
+    SmithPredictorMIMC ``model_delay``), > 0, without repeats."""
+    out: List[float] = []
+    for comp in execution.system.components:
+        name = _EVENT_DELAYS.get(comp.model)
+        if name is not None:
+            d = _parameter(execution, comp, name)
+            if d > 0.0 and all(abs(d - e) > 1e-12 * max(1.0, d) for e in out):
+                out.append(d)
+    return sorted(out)
+
+
+def breakpoints(execution: "Execution", stop: float) -> List[float]:
+    """Where the signals of the loop have kinks the master can know of: the sources' edges and
+    these edges shifted by every sum of the delays (a delay replays the edge, and in a loop
+    its echo is replayed again), up to ``stop``.  At most 100 000 (the earliest)."""
+    edges = source_edges(execution, stop)
+    delays = event_delays(execution)
+    key = lambda t: round(t * 1e9)  # noqa: E731 - times closer than 1 ns are one
+    found = {key(t): t for t in edges}
+    frontier = list(found.values())
+    while frontier and len(found) < _MAX_BREAKPOINTS:
+        nxt = []
+        for t in frontier:
+            for d in delays:
+                s = t + d
+                if s <= stop and key(s) not in found:
+                    found[key(s)] = s
+                    nxt.append(s)
+        frontier = nxt
+    return sorted(found.values())[:_MAX_BREAKPOINTS]
+
+
+def exact_delay_order(execution: "Execution") -> List[str]:
+    """The Gauss-Seidel order of :class:`VariableStep`'s substeps: the default order with
+
+    * every TransportDelay moved to just before the instance that feeds it, so that it steps
+      with (and commits) its input at the *start* of the step.  In the default order the delay
+      steps after its source and commits the source's value at the end of the step as the
+      sample at its start: the delay is one step short, an O(h) error that no step-size
+      control sees (it shows up one delay later).  Moved before its source, the delay is exact
+      (as under Jacobi);
+    * every instance without a connected input (the signal sources) moved to the end, so that
+      the others hold the sources' values at the start of the step.  Ahead of the others, a
+      source passes its value at the *end* of the step on, and a step that ends on an edge
+      holds the value after the edge over the whole step: the edge comes a step early, an
+      error of the step's length times the size of the edge that shows in no local estimate
+      (a shifted response).  Held from the start, a piecewise-constant source is exact when
+      the steps end on its edges (the breakpoints).
+
+    The rest of the sweep keeps Gauss-Seidel's order (the controller sees the plant's new
+    output).
+    """
+    cons = execution.system.connections
+    order = list(execution.graph.order)
+    fed = {split_name(c.dst)[0] for c in cons}
+    sources = [name for name in order if name not in fed]
+    order = [name for name in order if name in fed] + sources
+    for comp in execution.system.components:
+        if comp.model != "TransportDelay":
+            continue
+        feeders = [split_name(c.src)[0] for c in cons if split_name(c.dst)[0] == comp.name]
+        feeders = [f for f in feeders if f in order and f != comp.name]
+        if not feeders:
+            continue
+        first = min(order.index(f) for f in feeders)
+        if order.index(comp.name) > first:
+            order.remove(comp.name)
+            order.insert(first, comp.name)
+    return order
+
+
 class VariableStep(Algorithm):
     """Adaptive communication steps between the output points, with step-doubling error
     control and roll-back through the FMU states (fmi2GetFMUstate/fmi2SetFMUstate).
 
     :meth:`step` is asked to go from ``t`` to ``t + H`` (``H``: the output interval of
-    :func:`simulate`).  It does so in substeps ``dt <= H`` of the ``base`` algorithm (Gauss-Seidel
-    by default).  For each substep it saves every FMU state, makes one step of ``dt`` and,
-    from the saved state, two of ``dt/2``; the difference of the two results, each output
-    relative to the largest magnitude it has had so far, estimates the local error of the step.
-    When it is at most ``tolerance`` the two half steps are kept, otherwise every FMU is rolled
-    back and the substep retried smaller.  The next ``dt`` is ``dt * 0.9 sqrt(tolerance/err)``
-    (the local error of a zero-order-hold step is ``O(dt^2)``), between ``dt/5`` and ``2 dt``,
-    at least ``h_min`` and at most ``H`` (and ``h_max``: a TransportDelay replays the past
-    steps, whose error the local estimate cannot see).  Substeps end exactly on the output
-    points (the
-    TransportDelay, SignalSource and SmithPredictorMIMC FMUs accept any step).
+    :func:`simulate`).  It does so in substeps ``dt <= H`` of the ``base`` algorithm.  For each
+    substep it saves every FMU state, makes one step of ``dt`` and, from the saved state, two of
+    ``dt/2``; the error of the step is the larger of
+
+    * the difference of the two results (step doubling), each output relative to the largest
+      magnitude it has had so far (at least its ``scales`` entry: ``{"plant.x": 1e-6}``, the
+      size the error is measured against while the output is still near zero; with the
+      response's size for every output the tolerance is an error per unit of response), and
+    * for the outputs that feed a TransportDelay (``dense``), a quarter of the distance of the
+      value at the middle of the step from the mean of its ends: the delay replays its input
+      as the straight line through the samples it received, and this is the error of that
+      line over the half steps kept (it shows up one delay later, where no local estimate of
+      that later step can see it).
+
+    When the error is at most ``tolerance`` the two half steps are kept (the more accurate
+    solution, and the finer history for the delays), otherwise every FMU is rolled back and
+    the substep retried smaller.  The next ``dt`` is ``dt * 0.9 sqrt(tolerance/err)`` (the
+    local error of a zero-order-hold step is ``O(dt^2)``), between ``dt/5`` and ``2 dt``, at
+    least ``h_min`` and at most ``H`` (and ``h_max``), on the ladder ``H/2^k`` (so the FMUs'
+    cached discretizations are reused).
+
+    Substeps end exactly on the output points and on the *breakpoints* (``breakpoints=True``:
+    the sources' edges, and these edges shifted by every sum of the system's delays, up to the
+    stop time: see :func:`breakpoints`; or a list of times), and restart there with ``h_restart``
+    (a delay replays an edge, and the controllers' kicks at it, at a time the master knows).
+
+    ``base``: the fixed-step algorithm of the substeps; by default Gauss-Seidel in the order of
+    :func:`exact_delay_order` (every TransportDelay steps before the instance that feeds it,
+    so that it is exact).
 
     ``stats`` counts the accepted and rejected substeps and the FMU sweeps (one sweep = every
     instance stepped once) they cost.
@@ -862,34 +991,87 @@ class VariableStep(Algorithm):
     name = "variable-step"
 
     def __init__(self, tolerance: float = 1e-4, h_min: float = 1e-6,
-                 h_init: Optional[float] = None, base: Union[str, Algorithm] = "gauss-seidel",
-                 h_max: Optional[float] = None):
+                 h_init: Optional[float] = None, base: Union[None, str, Algorithm] = None,
+                 h_max: Optional[float] = None,
+                 breakpoints: Union[bool, Sequence[float]] = True,
+                 h_restart: float = 1e-4, dense: bool = True,
+                 scales: Optional[Mapping[str, float]] = None):
         if not (tolerance > 0 and math.isfinite(tolerance)):
             raise ValueError(f"tolerance = {tolerance!r} must be > 0 and finite")
+        if not (h_restart > 0 and math.isfinite(h_restart)):
+            raise ValueError(f"h_restart = {h_restart!r} s must be > 0 and finite")
         self.tolerance = float(tolerance)
         self.h_min = float(h_min)
         self.h_init = h_init
         self.h_max = h_max
-        self.base = make_algorithm(base)
+        self.h_restart = float(h_restart)
+        self.dense = bool(dense)
+        self.scales = {str(k): float(v) for k, v in (scales or {}).items()}
+        for k, v in self.scales.items():
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"scales[{k!r}] = {v!r} must be > 0 and finite")
+        self.breakpoints = breakpoints if isinstance(breakpoints, bool) else \
+            sorted(float(t) for t in breakpoints)
+        self._base = None if base is None else make_algorithm(base)
+        self.base = self._base
         if isinstance(self.base, VariableStep):
             raise ValueError("the base of a variable-step algorithm must be a fixed-step one")
 
     def prepare(self, execution: Execution) -> None:
         self.execution = execution
+        # the default base is made for each run: its order is the system's
+        self.base = self._base or GaussSeidel(order=exact_delay_order(execution))
         self.base.prepare(execution)
         sources: List[str] = []
         for con in execution.system.connections:
             if con.src not in sources and execution.graph.variable(con.src).type == "Real":
                 sources.append(con.src)
-        groups: Dict[str, List[int]] = {}
+        groups: Dict[str, List[str]] = {}
         for name in sources:
             inst, var = split_name(name)
-            groups.setdefault(inst, []).append(execution.vr(inst, var))
-        self._reads = [_real_reader(execution.slaves[inst], vrs) for inst, vrs in groups.items()]
-        self.peak = [0.0] * len(sources)
+            groups.setdefault(inst, []).append(name)
+        self.sources = [n for names in groups.values() for n in names]  # in reading order
+        self._reads = [_real_reader(execution.slaves[inst],
+                                    [execution.vr(*split_name(n)) for n in names])
+                       for inst, names in groups.items()]
+        delayed_inputs = {c.dst for c in execution.system.connections
+                          if execution.system.component(split_name(c.dst)[0]).model
+                          == "TransportDelay"}
+        self._dense = [j for j, n in enumerate(self.sources)
+                       if any(c.src == n and c.dst in delayed_inputs
+                              for c in execution.system.connections)] if self.dense else []
+        unknown = sorted(set(self.scales) - set(self.sources))
+        if unknown:
+            raise SystemDescriptionError(
+                f"VariableStep scales: {', '.join(unknown)} not among the connected outputs "
+                f"({', '.join(self.sources)})")
+        # the peaks start at the given scales: the error is relative to max(peak, scale)
+        self.peak = [self.scales.get(n, 0.0) for n in self.sources]
+        self._now = self._read()
+        if self.breakpoints is True:
+            stop = execution.stop_time
+            self._bps = breakpoints(execution, stop) if stop is not None else \
+                source_edges(execution, math.inf)
+        elif self.breakpoints is False:
+            self._bps = []
+        else:
+            self._bps = list(self.breakpoints)
+        self._bp_next = 0
         self.dt = self.h_init
+        self._skip_breakpoints(execution.start_time)
         self.stats = {"accepted": 0, "rejected": 0, "sweeps": 0, "min_step": math.inf,
-                      "max_step": 0.0}
+                      "max_step": 0.0, "breakpoints": len(self._bps)}
+
+    def _skip_breakpoints(self, t: float) -> bool:
+        """Move past the breakpoints at or before ``t``; True if one was at ``t``."""
+        bps, i, hit = self._bps, self._bp_next, False
+        while i < len(bps) and bps[i] <= t + 1e-9 * max(1.0, abs(t)):
+            hit = hit or bps[i] >= t - 1e-9 * max(1.0, abs(t))
+            i += 1
+        self._bp_next = i
+        if hit:
+            self.dt = min(self.dt, self.h_restart) if self.dt else self.h_restart
+        return hit
 
     def _read(self) -> List[float]:
         out: List[float] = []
@@ -906,16 +1088,31 @@ class VariableStep(Algorithm):
                 err = max(err, abs(x - y) / m)
         return err
 
+    def _dense_error(self, start: Sequence[float], mid: Sequence[float],
+                     end: Sequence[float]) -> float:
+        err = 0.0
+        peak = self.peak
+        for j in self._dense:
+            m = max(peak[j], abs(start[j]), abs(mid[j]), abs(end[j]))
+            if m > 0.0:
+                err = max(err, 0.25 * abs(mid[j] - 0.5 * (start[j] + end[j])) / m)
+        return err
+
     def step(self, t: float, h: float) -> None:
         ex, base, stats = self.execution, self.base, self.stats
         t_end = t + h
         h_top = min(h, self.h_max) if self.h_max else h
         dt = min(self.dt or h_top, h_top)
         tcur = t
+        bps = self._bps
+        eps = 1e-12 * max(1.0, abs(t_end))
         while True:
-            left = t_end - tcur
-            if left <= 1e-12 * max(1.0, abs(t_end)):
+            if t_end - tcur <= eps:
                 break
+            target = t_end
+            if self._bp_next < len(bps) and bps[self._bp_next] < t_end - eps:
+                target = bps[self._bp_next]
+            left = target - tcur
             # substeps from the ladder h/2^k, so that the FMUs' cached discretizations of
             # each step size are reused
             dt = h / 2.0 ** max(0, math.ceil(math.log2(h / dt) - 1e-9))
@@ -928,10 +1125,13 @@ class VariableStep(Algorithm):
                 ex.set_states(states)
                 half = 0.5 * step
                 base.step(tcur, half)
+                mid = self._read() if self._dense else None
                 base.step(tcur + half, step - half if last else half)
                 halves = self._read()
                 stats["sweeps"] += 3
                 err = self._error(whole, halves)
+                if mid is not None:
+                    err = max(err, self._dense_error(self._now, mid, halves))
                 accept = err <= self.tolerance or step <= self.h_min
                 if not accept:
                     ex.set_states(states)
@@ -944,17 +1144,26 @@ class VariableStep(Algorithm):
                 stats["min_step"] = min(stats["min_step"], step)
                 stats["max_step"] = max(stats["max_step"], step)
                 self.peak = [max(p, abs(v)) for p, v in zip(self.peak, halves)]
-                tcur = t_end if last else tcur + step
+                self._now = halves
+                tcur = target if last else tcur + step
                 dt = max(self.h_min, min(h_top, step * factor))
+                self.dt = dt
+                if self._skip_breakpoints(tcur):
+                    dt = self.dt
             else:
                 stats["rejected"] += 1
                 dt = max(self.h_min, step * factor)
         self.dt = dt
 
     def describe(self) -> Dict[str, Any]:
+        base = self.base.describe() if self.base is not None else {"name": "gauss-seidel",
+                                                                      "order": "exact delay"}
         return {"name": self.name, "tolerance": self.tolerance, "h_min": self.h_min,
-                "h_max": self.h_max,
-                "base": self.base.describe(), "stats": dict(getattr(self, "stats", {}))}
+                "h_max": self.h_max, "h_restart": self.h_restart, "dense": self.dense,
+                "breakpoints": (len(self._bps) if hasattr(self, "_bps") else
+                                self.breakpoints if isinstance(self.breakpoints, bool) else
+                                len(self.breakpoints)),
+                "base": base, "stats": dict(getattr(self, "stats", {}))}
 
 
 def _closing_connections(execution: Execution, forward: Sequence[Sequence[int]]) -> set:
