@@ -44,7 +44,7 @@ from orchestration.scenarios import UNIT, get
 
 __all__ = ["bare_loop_mimc", "bench_master", "bench_libcosim", "bench_reference",
            "bench_fmus", "convergence", "observed_order", "plot_convergence", "run_bench",
-           "LoopTimer"]
+           "LoopTimer", "bench_variable_step", "loop_scales"]
 
 OUTPUT = "output.y"
 ROOT = Path(__file__).resolve().parent.parent
@@ -527,7 +527,7 @@ def _machine() -> Dict[str, Any]:
 
 def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bool = False,
               with_convergence: bool = False, png: Optional[Union[str, Path]] = None,
-              echo=print) -> Dict[str, Any]:
+              with_variable_step: bool = False, echo=print) -> Dict[str, Any]:
     """Every benchmark; the figures as a dict (and JSON at ``out``)."""
     fmu_dir = Path(fmu_dir or DEFAULT_FMU_DIR)
     report: Dict[str, Any] = {"machine": _machine(), "fmu_dir": str(fmu_dir)}
@@ -577,6 +577,11 @@ def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bo
         if png is not None:
             report["convergence"]["png"] = str(plot_convergence(conv, png))
             echo(f"    plot -> {png}")
+    if with_variable_step:
+        echo("variable step against fixed steps on the delayed loops ...")
+        report["variable_step"] = bench_variable_step(
+            fmu_dir, runs=VARIABLE_STEP_RUNS[:1] if quick else VARIABLE_STEP_RUNS,
+            stop=10.0 if quick else None, echo=echo)
     if out is not None:
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -584,3 +589,111 @@ def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bo
         out.write_text(json.dumps(_clean(report), indent=2) + "\n")
         echo(f"figures -> {out}")
     return report
+
+
+# ====================================================================== variable step
+#: the delayed loops of the variable-step comparison (hysteresis off: the reference is the model)
+VARIABLE_STEP_RUNS = (("fig17", "IMC"), ("fig17", "SP-MIMC"))
+#: the fixed steps tried, coarse to fine (the pulse edge at 60 s is on each of their grids)
+FIXED_STEPS = (1e-3, 5e-4, 2.5e-4)
+
+
+def loop_scales(system) -> Dict[str, float]:
+    """The size of each connected output of a closed loop of the paper for a 1 um response:
+    1 um for the displacements and the sources, 1 um / k (the plant's static gain) for the
+    controller's voltage.  Passed to :class:`~orchestration.master.VariableStep` as ``scales``,
+    they make its tolerance an error in um per um of response."""
+    from orchestration.scenarios import K_PLANT
+
+    out = {}
+    for con in system.connections:
+        inst = con.src.split(".")[0]
+        out[con.src] = UNIT / K_PLANT if inst == "controller" else UNIT
+    return out
+
+
+def bench_variable_step(fmu_dir, runs: Sequence[Tuple[str, str]] = VARIABLE_STEP_RUNS, *,
+                        target: float = 1e-4, tolerances: Sequence[float] = (1e-4, 5e-5, 3e-5),
+                        output: float = 0.1,
+                        stop: Optional[float] = None,
+                        fixed_steps: Sequence[float] = FIXED_STEPS,
+                        fixed_modes: Sequence[str] = ("exact-delay", "gauss-seidel", "jacobi"),
+                        echo=None) -> Dict[str, Any]:
+    """The variable-step master against fixed steps on delayed loops, hysteresis off.
+
+    For each run: the variable step (each tolerance of ``tolerances`` in turn, relative to
+    :func:`loop_scales`, until one reaches ``target`` um; outputs every ``output`` s) and, for
+    each fixed-step master (``"exact-delay"``: Gauss-Seidel in the
+    variable step's base order, :func:`orchestration.master.exact_delay_order`; the default
+    ``"gauss-seidel"``; ``"jacobi"``), the steps of ``fixed_steps`` from coarse to fine until
+    one reaches ``target`` um.  Max |y - y_ref| [um] at the output points of the variable step
+    (the same points for every master) and, for the fixed steps, at all their points; FMU
+    sweeps (instances stepped once each; a variable step costs three per substep, rejected
+    ones included) and wall time of the whole run.  Nothing is asserted.
+    """
+    from orchestration import references as R
+    from orchestration.master import (Execution, FMUFactory, GaussSeidel, VariableStep,
+                                      exact_delay_order)
+
+    out: Dict[str, Any] = {"target_um": target, "tolerances": list(tolerances), "output_s": output,
+                           "runs": {}}
+    for sid, run in runs:
+        scn = get(sid)
+        system = scn.system(run, {"plant.hysteresis": False})
+        t_stop = float(stop or scn.stop_time)
+        ref = R.reference(system, t_stop, 5e-4, record=[OUTPUT])
+        grid = np.round(np.arange(0.0, t_stop + 0.5 * output, output), 9)
+
+        def errors(res):
+            # at every point on the reference's 0.5 ms grid (between them an edge is a ramp)
+            t = res.time
+            on_ref = np.abs(t / 5e-4 - np.round(t / 5e-4)) < 1e-6
+            e = np.abs(np.interp(t, ref.time, ref[OUTPUT]) - res[OUTPUT]) / UNIT
+            on = np.abs(np.interp(grid, t, e))
+            return float(on.max()), float(e[on_ref].max())
+
+        tried = []
+        for tolerance in tolerances:
+            algo = VariableStep(tolerance, scales=loop_scales(system))
+            t0 = time.perf_counter()
+            res = simulate(system, t_stop, output, fmu_dir=fmu_dir, algorithm=algo,
+                           on_message=None)
+            wall = time.perf_counter() - t0
+            e_grid, _ = errors(res)
+            tried.append({"tolerance": tolerance, "max_abs_error_um": e_grid,
+                          "sweeps": algo.stats["sweeps"], "accepted": algo.stats["accepted"],
+                          "rejected": algo.stats["rejected"],
+                          "min_step": algo.stats["min_step"], "wall_s": wall})
+            if echo:
+                echo(f"    {sid}/{run} variable tol {tolerance:g}: {e_grid:.3g} um, "
+                     f"{algo.stats['sweeps']} sweeps, {wall:.1f} s")
+            if e_grid <= target:
+                break
+        entry: Dict[str, Any] = {"stop": t_stop, "variable": tried[-1], "variable_tried": tried,
+                                 "fixed": {}}
+        with Execution(system, FMUFactory(fmu_dir), on_message=None) as ex:
+            order = exact_delay_order(ex)
+        for mode in fixed_modes:
+            rows = []
+            for h in fixed_steps:
+                base = GaussSeidel(order=order) if mode == "exact-delay" else mode
+                t0 = time.perf_counter()
+                res = simulate(system, t_stop, h, fmu_dir=fmu_dir, algorithm=base,
+                               on_message=None)
+                wall = time.perf_counter() - t0
+                e_grid, e_all = errors(res)
+                rows.append({"h": h, "max_abs_error_um": e_grid, "max_abs_error_all_um": e_all,
+                             "sweeps": int(round(t_stop / h)), "wall_s": wall})
+                if echo:
+                    echo(f"    {sid}/{run} fixed {mode} h {h:g}: {e_grid:.3g} um "
+                         f"(all points {e_all:.3g}), {rows[-1]['sweeps']} sweeps, {wall:.1f} s")
+                if e_grid <= target:
+                    break
+            entry["fixed"][mode] = rows
+            ok = [r for r in rows if r["max_abs_error_um"] <= target]
+            if ok:
+                entry["fixed"][mode + " ratio"] = {
+                    "sweeps_fixed_over_variable": ok[-1]["sweeps"] / entry["variable"]["sweeps"],
+                    "wall_fixed_over_variable": ok[-1]["wall_s"] / entry["variable"]["wall_s"]}
+        out["runs"][f"{sid}/{run}"] = entry
+    return out

@@ -354,7 +354,8 @@ def _cmd_bench(args) -> int:
     png = args.png or (str(Path(args.out).with_suffix(".png")) if args.out else
                        "out/convergence.png")
     _bench.run_bench(args.fmu_dir, out=args.out, quick=args.quick,
-                     with_convergence=args.convergence, png=png if args.convergence else None)
+                     with_convergence=args.convergence, png=png if args.convergence else None,
+                     with_variable_step=args.variable_step)
     return 0
 
 
@@ -370,6 +371,9 @@ def _add_bench_command(sub) -> None:
                         "extrapolation (log-log PNG)")
     p.add_argument("--png", help="where the convergence plot goes (default: beside --out, "
                                  "else out/convergence.png)")
+    p.add_argument("--variable-step", action="store_true",
+                   help="add the variable-step master against fixed steps on fig17 (IMC, "
+                        "SP-MIMC): max error, FMU sweeps and wall time side by side")
     p.add_argument("--quick", action="store_true", help="short runs (a smoke test of the bench)")
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_bench)

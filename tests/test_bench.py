@@ -35,3 +35,15 @@ def test_libcosim_entry_is_figures_or_a_stated_skip(fmu_dir):
 def test_observed_order_of_an_exact_power_law():
     h = [0.1, 0.01, 0.001]
     assert bench.observed_order(h, [3 * x ** 2 for x in h]) == pytest.approx(2.0)
+
+
+def test_variable_step_bench_gives_both_masters_on_the_same_points(fmu_dir):
+    out = bench.bench_variable_step(fmu_dir, runs=(("fig17", "IMC"),), stop=2.0,
+                                    tolerances=(1e-3,), fixed_steps=(2e-3,),
+                                    fixed_modes=("exact-delay",))
+    entry = out["runs"]["fig17/IMC"]
+    assert entry["variable"]["sweeps"] == 3 * (entry["variable"]["accepted"]
+                                               + entry["variable"]["rejected"])
+    row = entry["fixed"]["exact-delay"][0]
+    assert row["sweeps"] == 1000
+    assert row["max_abs_error_all_um"] >= row["max_abs_error_um"] > 0.0

@@ -83,3 +83,66 @@ def test_variable_step_meets_its_tolerance_with_fewer_steps(fmu_dir, loop):
     else:
         pytest.fail("no fixed step down to 0.5 ms is as accurate")
     assert algo.stats["sweeps"] < round(STOP / h), (algo.stats, h)
+
+
+# ---------------------------------------------------------------- variable step, delayed loop
+DELAYED_STOP = 9.0  # fig17/IMC with the pulse moved to 5 s: step, its replay at 1.5 s, pulse,
+#                     its replay at 6.5 s
+
+
+@pytest.fixture(scope="module")
+def delayed_loop():
+    system = get("fig17").system("IMC", {"plant.hysteresis": False,
+                                         "disturbance.start_time": 5.0})
+    ref = R.reference(system, DELAYED_STOP, 5e-4, record=[OUTPUT])
+    return system, ref
+
+
+def test_breakpoints_are_the_edges_and_their_echoes_through_the_delays(fmu_dir, delayed_loop):
+    from orchestration.master import Execution, FMUFactory, breakpoints, exact_delay_order
+
+    system, _ = delayed_loop
+    with Execution(system, FMUFactory(fmu_dir), stop_time=DELAYED_STOP, on_message=None) as ex:
+        bps = breakpoints(ex, DELAYED_STOP)
+        order = exact_delay_order(ex)
+    # the set-point step at 0 and the pulse at 5 s (its end at 65 s is after the stop), each
+    # shifted by every multiple of the 1.5 s delay
+    expected = sorted({round(e + 1.5 * k, 9) for e in (0.0, 5.0) for k in range(7)
+                       if e + 1.5 * k <= DELAYED_STOP})
+    assert np.allclose(bps, expected, rtol=0, atol=1e-9)
+    # the delay steps before the plant that feeds it, the sources after every other instance
+    assert order.index("delay") < order.index("plant") < order.index("controller")
+    assert set(order[-2:]) == {"reference", "disturbance"}
+
+
+def test_variable_step_meets_its_tolerance_on_a_delayed_loop_with_fewer_sweeps(
+        fmu_dir, delayed_loop):
+    """The delay replays 1.5 s later what the loop did; the sources' edges and their replays
+    are breakpoints.  The tolerance is an error per um of response (``loop_scales``)."""
+    from orchestration.bench import loop_scales
+
+    system, ref = delayed_loop
+    tol = 1e-3
+    algo = VariableStep(tolerance=tol, scales=loop_scales(system))
+    res = simulate(system, DELAYED_STOP, 0.1, fmu_dir=fmu_dir, algorithm=algo, on_message=None)
+    err = _error(res, ref)
+    assert err <= tol * UNIT, (err, algo.stats)
+    assert algo.stats["breakpoints"] == 10
+    # the coarsest fixed step (the master's default, Gauss-Seidel) that is at least as accurate
+    for h in (0.004, 0.002, 0.001, 0.0005):
+        fixed = _error(simulate(system, DELAYED_STOP, h, fmu_dir=fmu_dir, on_message=None), ref)
+        if fixed <= err:
+            break
+    else:
+        pytest.fail("no fixed step down to 0.5 ms is as accurate")
+    assert algo.stats["sweeps"] < round(DELAYED_STOP / h), (algo.stats, h, fixed, err)
+
+
+def test_variable_step_rejects_scales_of_unknown_outputs(fmu_dir, delayed_loop):
+    from orchestration.system import SystemDescriptionError
+
+    with pytest.raises(SystemDescriptionError, match="plant.v"):
+        simulate(delayed_loop[0], 0.2, 0.1, fmu_dir=fmu_dir, on_message=None,
+                 algorithm=VariableStep(1e-3, scales={"plant.v": 1.0}))
+    with pytest.raises(ValueError, match="scales"):
+        VariableStep(1e-3, scales={"plant.x": 0.0})
