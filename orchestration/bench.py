@@ -692,8 +692,15 @@ def bench_variable_step(fmu_dir, runs: Sequence[Tuple[str, str]] = VARIABLE_STEP
             entry["fixed"][mode] = rows
             ok = [r for r in rows if r["max_abs_error_um"] <= target]
             if ok:
-                entry["fixed"][mode + " ratio"] = {
+                ratio = entry["fixed"][mode + " ratio"] = {
                     "sweeps_fixed_over_variable": ok[-1]["sweeps"] / entry["variable"]["sweeps"],
                     "wall_fixed_over_variable": ok[-1]["wall_s"] / entry["variable"]["wall_s"]}
+                if echo:
+                    echo(f"    {sid}/{run} fixed {mode} h {ok[-1]['h']:g} / variable: sweeps "
+                         f"{ratio['sweeps_fixed_over_variable']:.2f}x, wall "
+                         f"{ratio['wall_fixed_over_variable']:.2f}x")
+            elif echo:
+                echo(f"    {sid}/{run} fixed {mode}: no step down to {fixed_steps[-1]:g} s "
+                     f"reaches {target:g} um")
         out["runs"][f"{sid}/{run}"] = entry
     return out
