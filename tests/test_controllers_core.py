@@ -382,6 +382,7 @@ def test_core_state_round_trip_through_json_is_exact(make):
     assert np.array_equal(first, again)
 
 
+
 @pytest.mark.parametrize("make,name,value", [
     (lambda: PIDCore(1.0, 0.0, 1.0, 0.0), "Tf", "0.0"),
     (lambda: PIDCore(1.0, 0.0, 1.0, -1.0), "Tf", "-1.0"),
