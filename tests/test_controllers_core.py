@@ -383,6 +383,44 @@ def test_core_state_round_trip_through_json_is_exact(make):
 
 
 
+@pytest.mark.parametrize("model_delay", [0.0371, 0.004], ids=["delay>h", "delay<h"])
+def test_smith_predictor_state_with_rates_round_trips_exactly(model_delay):
+    """With rate inputs the predictor's buffer holds each piece's ramp and model state; its
+    flat saved form restores the continuation bit for bit (and the older nested form too)."""
+    def run(core, r, y, dr, dy):
+        out = []
+        for k, (rk, yk, a, b) in enumerate(zip(r, y, dr, dy)):
+            out.append(core.output(rk, yk))
+            core.step(rk, yk, 0.01, 0.01 * k, a, b)
+        return np.array(out)
+
+    core = SmithPredictorCore(model_delay=model_delay)
+    r, y = inputs(120, seed=5)
+    dr, dy = np.gradient(r, 0.01), np.gradient(y, 0.01)
+    run(core, r[:60], y[:60], dr[:60], dy[:60])
+    state = core.get_state()
+    assert any(state["buffer_ext"]) == (model_delay > 0.01)  # the rich entries are there
+    saved = json.dumps(state)
+    first = run(core, r[60:], y[60:], dr[60:], dy[60:])
+    core.set_state(json.loads(saved))
+    assert run(core, r[60:], y[60:], dr[60:], dy[60:]).tolist() == first.tolist()
+    # the nested form of the earlier saved states
+    n = len(core.controller.lti.x) + len(core.model.x)
+    nested, j = [], 0
+    for t, u, du, e in zip(state["buffer_t"], state["buffer_u"], state["buffer_du"],
+                           state["buffer_ext"]):
+        if e:
+            nested.append([t, u, du, state["buffer_x0"][j * n:(j + 1) * n],
+                           state["buffer_s"][2 * j], state["buffer_s"][2 * j + 1]])
+            j += 1
+        else:
+            nested.append([t, u, du])
+    older = {k: v for k, v in state.items() if not k.startswith("buffer_")}
+    older["buffer"] = nested
+    core.set_state(json.loads(json.dumps(older)))
+    assert core.get_state() == state
+
+
 @pytest.mark.parametrize("make,name,value", [
     (lambda: PIDCore(1.0, 0.0, 1.0, 0.0), "Tf", "0.0"),
     (lambda: PIDCore(1.0, 0.0, 1.0, -1.0), "Tf", "-1.0"),

@@ -508,17 +508,40 @@ class SmithPredictorCore:
             buf.popleft()
 
     def get_state(self) -> Dict:
+        # the buffer as flat float lists: the FMU copies each in one slice (a master that rolls
+        # back saves the state at every substep; nested entries cost several times more)
+        buf = self.buffer
+        ext = [b for b in buf if len(b) > 3]
         return {"controller": self.controller.get_state(), "model": self.model.get_state(),
-                "delayed": self.delayed.get_state(), "buffer": [list(b) for b in self.buffer],
-                "t": self.t}
+                "delayed": self.delayed.get_state(), "buffer_t": [b[0] for b in buf],
+                "buffer_u": [b[1] for b in buf], "buffer_du": [b[2] for b in buf],
+                "buffer_ext": [1.0 if len(b) > 3 else 0.0 for b in buf],
+                "buffer_x0": [v for b in ext for v in b[3]],
+                "buffer_s": [v for b in ext for v in (b[4], b[5])], "t": self.t}
 
     def set_state(self, state) -> None:
         self.controller.set_state(state["controller"])
         self.model.set_state(state["model"])
         self.delayed.set_state(state["delayed"])
-        self.buffer = deque(
-            (float(b[0]), float(b[1]), float(b[2]) if len(b) > 2 else 0.0) if len(b) <= 3 else
-            (float(b[0]), float(b[1]), float(b[2]), [float(v) for v in b[3]], float(b[4]),
-             float(b[5])) for b in state["buffer"])
+        if "buffer" in state:  # the older list of entries
+            self.buffer = deque(
+                (float(b[0]), float(b[1]), float(b[2]) if len(b) > 2 else 0.0) if len(b) <= 3
+                else (float(b[0]), float(b[1]), float(b[2]), [float(v) for v in b[3]],
+                      float(b[4]), float(b[5])) for b in state["buffer"])
+        else:
+            n = len(self.controller.lti.x) + len(self.model.x)
+            xs, ss = state["buffer_x0"], state["buffer_s"]
+            buf: deque = deque()
+            j = 0
+            for t, u, du, e in zip(state["buffer_t"], state["buffer_u"], state["buffer_du"],
+                                   state["buffer_ext"]):
+                if e:
+                    buf.append((float(t), float(u), float(du),
+                                [float(v) for v in xs[j * n:(j + 1) * n]],
+                                float(ss[2 * j]), float(ss[2 * j + 1])))
+                    j += 1
+                else:
+                    buf.append((float(t), float(u), float(du)))
+            self.buffer = buf
         self.t = float(state["t"])
         self._memo = None
