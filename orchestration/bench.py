@@ -226,6 +226,15 @@ def bare_loop_mimc(fmu_dir: Union[str, Path], stop: float, h: float, *, raw: boo
     return rec, time.perf_counter() - t_start, loop
 
 
+def _simulate(system, *args, **kwargs):
+    """:func:`~orchestration.master.simulate`, but a run that ended in an FMU error is an error
+    here (a benchmark of half a run would print wrong figures); an unstable verdict is a result."""
+    res = simulate(system, *args, **kwargs)
+    if res.verdict == "error":
+        raise RuntimeError(f"bench: the run of {system.name} failed: {res.error}")
+    return res
+
+
 #: the loop of (a) and (b): M-IMC, unit set-point step at t = 0, pulse disturbance at 20 s,
 #: plant parameters 10 % off (fig13), so that every signal moves from the first step
 BENCH_LOOP = ("fig13", "MIMC")
@@ -240,7 +249,7 @@ def bench_master(fmu_dir, stop: float = 20.0, h: float = 1e-3, repeat: int = 3) 
     for _ in range(repeat):
         timer = LoopTimer()
         t0 = time.perf_counter()
-        res = simulate(system, stop, h, fmu_dir=fmu_dir, observers=[timer], on_message=None)
+        res = _simulate(system, stop, h, fmu_dir=fmu_dir, observers=[timer], on_message=None)
         total = time.perf_counter() - t0
         best["master"] = min(best["master"], (total, timer.seconds))
         mrec = np.column_stack([res.time] + [res[c] for c in cols])
@@ -303,7 +312,7 @@ def bench_libcosim(fmu_dir, stop: float = 10.0, h: float = 1e-3) -> Dict[str, An
     for algo in ("jacobi", "gauss-seidel"):
         timer = LoopTimer()
         t0 = time.perf_counter()
-        res = simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algo, observers=[timer],
+        res = _simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algo, observers=[timer],
                        on_message=None)
         total = time.perf_counter() - t0
         ours = np.interp(times, res.time, res[OUTPUT]) if len(times) else np.array([np.nan])
@@ -336,7 +345,7 @@ def bench_reference(fmu_dir, runs: Sequence[Tuple[str, str]] = REFERENCE_RUNS) -
         for hyst in (True, False):
             system = scn.system(run, {"plant.hysteresis": hyst})
             t0 = time.perf_counter()
-            res = simulate(system, scn.stop_time, scn.step, fmu_dir=fmu_dir, on_message=None)
+            res = _simulate(system, scn.stop_time, scn.step, fmu_dir=fmu_dir, on_message=None)
             t_co = time.perf_counter() - t0
             t0 = time.perf_counter()
             ref = R.reference(system, scn.stop_time, min(scn.step, 1e-3), record=[OUTPUT])
@@ -460,7 +469,7 @@ def max_error(system, stop: float, h: float, fmu_dir, *, algorithm: str = "gauss
     elif extrapolation:
         kw = {"extrapolation": extrapolation}
     t0 = time.perf_counter()
-    res = simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algorithm, on_message=None, **kw)
+    res = _simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algorithm, on_message=None, **kw)
     wall = time.perf_counter() - t0
     err = np.abs(np.interp(res.time, ref.time, ref[OUTPUT]) - res[OUTPUT])
     return float(err.max()), wall, ref
@@ -668,7 +677,7 @@ def bench_variable_step(fmu_dir, runs: Sequence[Tuple[str, str]] = VARIABLE_STEP
         for tolerance in tolerances:
             algo = VariableStep(tolerance, scales=loop_scales(system))
             t0 = time.perf_counter()
-            res = simulate(system, t_stop, output, fmu_dir=fmu_dir, algorithm=algo,
+            res = _simulate(system, t_stop, output, fmu_dir=fmu_dir, algorithm=algo,
                            on_message=None)
             wall = time.perf_counter() - t0
             e_grid, _ = errors(res)
@@ -690,7 +699,7 @@ def bench_variable_step(fmu_dir, runs: Sequence[Tuple[str, str]] = VARIABLE_STEP
             for h in fixed_steps:
                 base = GaussSeidel(order=order) if mode == "exact-delay" else mode
                 t0 = time.perf_counter()
-                res = simulate(system, t_stop, h, fmu_dir=fmu_dir, algorithm=base,
+                res = _simulate(system, t_stop, h, fmu_dir=fmu_dir, algorithm=base,
                                on_message=None)
                 wall = time.perf_counter() - t0
                 e_grid, e_all = errors(res)
