@@ -572,10 +572,10 @@ def test_fmu_built_from_other_sources_than_the_imported_ones_is_refused(fmu_dir,
 
 
 LEAK_RUNS = 100
-#: 10 MB for 100 runs (100 kB a run).  Measured: +3.3 MB after the bad-value matrix, +4.4 MB with
-#: the test alone (pythonfmu's class copy, ~8.4 kB per instantiation and 3 per run, and the
-#: allocator).  The exact leak indicators below (slaves, instances, fds, extractions, sys.path)
-#: must not grow at all.
+#: 10 MB for 100 runs (100 kB a run).  Measured: +2.35 MB after the bad-value matrix, +1.94 MB
+#: with the test alone (pythonfmu's ~1 kB per instantiation, 3 per run, and the allocator).
+#: The exact leak indicators below (slaves, instances, fds, extractions, sys.path) must not grow
+#: at all.
 RSS_BOUND = 10 * 2**20
 FD_BOUND = 0
 
