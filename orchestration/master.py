@@ -44,7 +44,8 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 import numpy as np
 
 from orchestration.fmu import FMUError, FMUPackage, LogMessage
-from orchestration.system import Component, System, SystemDescriptionError, SystemGraph, split_name
+from orchestration.system import (Component, System, SystemDescriptionError, SystemGraph,
+                                  run_times, split_name)
 
 __all__ = [
     "simulate", "check_system", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi",
@@ -1800,12 +1801,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         (actual where the source has stepped, else extrapolated).  Second order where the
         constant extrapolation is first order (docs/performance.md, section 3a).
     """
-    start_time, stop_time, step = float(start_time), float(stop_time), float(step)
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step = {step!r} s must be > 0 and finite")
-    if not (math.isfinite(stop_time) and math.isfinite(start_time) and stop_time > start_time):
-        raise ValueError(f"stop time {stop_time!r} s must be finite and after the start "
-                         f"time {start_time!r} s")
+    step, stop_time, start_time = run_times(step, stop_time, start_time)
     algo = make_algorithm(algorithm)
     if extrapolation is not None:
         extrapolation_degree(extrapolation)  # a bad name is an error before any FMU is loaded

@@ -52,7 +52,7 @@ from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 from urllib.parse import unquote, urlparse
 
-from orchestration.system import Component, Connection, System, SystemDescriptionError
+from orchestration.system import Component, Connection, System, SystemDescriptionError, run_times
 
 __all__ = ["export_ssp", "load_ssp", "ssd_bytes", "validate_ssd", "run_ssp", "Experiment",
            "SSPError", "UnsupportedSSPFeature", "UnsafeArchive", "SSD_NAME"]
@@ -163,12 +163,7 @@ def ssd_bytes(system: System, descriptions: Mapping[str, Any], sources: Mapping[
 
     from orchestration.system import _check_value_type
 
-    step, stop_time, start_time = float(step), float(stop_time), float(start_time)
-    if not (math.isfinite(step) and step > 0):
-        raise SSPError(f"step = {step!r} s must be > 0 and finite")
-    if not (math.isfinite(stop_time) and math.isfinite(start_time) and stop_time > start_time):
-        raise SSPError(f"stop time {stop_time!r} s must be finite and after the start time "
-                       f"{start_time!r} s")
+    step, stop_time, start_time = run_times(step, stop_time, start_time, SSPError)
     system.check(descriptions)  # a broken diagram is never exported
     units_defined = _unit_definitions(descriptions)
     units_used: List[str] = []

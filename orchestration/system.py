@@ -380,6 +380,18 @@ class System:
 
 
 # ---------------------------------------------------------------------- helpers
+def run_times(step, stop_time, start_time, error=ValueError):
+    """``(step, stop_time, start_time)`` as floats, checked: a finite step > 0 and a finite stop
+    after a finite start; else ``error`` naming the value."""
+    step, stop_time, start_time = float(step), float(stop_time), float(start_time)
+    if not (math.isfinite(step) and step > 0):
+        raise error(f"step = {step!r} s must be > 0 and finite")
+    if not (math.isfinite(stop_time) and math.isfinite(start_time) and stop_time > start_time):
+        raise error(f"stop time {stop_time!r} s must be finite and after the start time "
+                    f"{start_time!r} s")
+    return step, stop_time, start_time
+
+
 def _check_value_type(text: str, var, value) -> None:
     typ = var.type
     if typ == "Real":
