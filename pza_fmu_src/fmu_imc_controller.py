@@ -9,9 +9,9 @@ discretized exactly for any communication step.  ``u`` depends directly on ``r``
 and the smallest order that makes G_INV proper; a smaller order is rejected (no extra filter is
 added behind the user's back).  With a matched plant the loop is y/r = G_f.
 """
-from pza_fmu_src.core.controllers import IMCCore
-from pza_fmu_src.plant_model import model_parameters
-from pza_fmu_src.slave import PzaSlave, Var, with_rates
+from .core.controllers import IMCCore
+from .plant_model import model_parameters
+from .slave import PzaSlave, Var, with_rates
 
 
 class IMCController(PzaSlave):

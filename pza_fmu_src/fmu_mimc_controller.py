@@ -7,9 +7,9 @@ realized proper as ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2`` acting on 
 (``design_delay`` = 0: eq. 8, Kdd = 0).  The gains are calculatedParameters.  Exact for any
 communication step; ``u`` depends directly on ``r`` and ``y``.
 """
-from pza_fmu_src.core.controllers import MIMCCore
-from pza_fmu_src.plant_model import CoreGains, model_parameters
-from pza_fmu_src.slave import PzaSlave, Var, with_rates
+from .core.controllers import MIMCCore
+from .plant_model import CoreGains, model_parameters
+from .slave import PzaSlave, Var, with_rates
 
 
 class MIMCController(CoreGains, PzaSlave):

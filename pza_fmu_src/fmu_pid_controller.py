@@ -8,8 +8,8 @@ conditional integration (see :class:`pza_fmu_src.core.controllers.PIDCore`).  Th
 not give the conventional PID's tuning: the gains default to 0 (no control action) and the
 scenarios set them.
 """
-from pza_fmu_src.core.controllers import NO_LIMIT, PIDCore
-from pza_fmu_src.slave import PzaSlave, Var, with_rates
+from .core.controllers import NO_LIMIT, PIDCore
+from .slave import PzaSlave, Var, with_rates
 
 
 class PIDController(PzaSlave):

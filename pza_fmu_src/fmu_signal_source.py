@@ -5,8 +5,8 @@ definitions are in :mod:`pza_fmu_src.core.signals`.  The output at a communicati
 signal at that time exactly; a time within 1e-9 * max(1 s, |edge|) of an event edge counts as at
 the edge (right-continuous).  The signal is a function of time only, so the FMU state is the time.
 """
-from pza_fmu_src.core.signals import SignalSourceCore
-from pza_fmu_src.slave import PzaSlave, Var, positive
+from .core.signals import SignalSourceCore
+from .slave import PzaSlave, Var, positive
 
 
 

@@ -8,9 +8,9 @@ is integrated exactly across the shifted breakpoints from a bounded buffer of pa
 the model delay is exact for any step, fixed or variable.  ``u`` depends directly on ``r`` and
 ``y``, ``y_pred`` on ``y``.  model_delay = 0 is the plain M-IMC.
 """
-from pza_fmu_src.core.controllers import SmithPredictorCore
-from pza_fmu_src.plant_model import CoreGains, model_parameters
-from pza_fmu_src.slave import PzaSlave, Var, with_rates
+from .core.controllers import SmithPredictorCore
+from .plant_model import CoreGains, model_parameters
+from .slave import PzaSlave, Var, with_rates
 
 
 class SmithPredictorMIMC(CoreGains, PzaSlave):

@@ -1,5 +1,5 @@
 """FMU ``Sum``: y = k1 u1 + k2 u2 + k3 u3 (signed gains), direct feedthrough."""
-from pza_fmu_src.slave import PzaSlave, Var
+from .slave import PzaSlave, Var
 
 
 class Sum(PzaSlave):

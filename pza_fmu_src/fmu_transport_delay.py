@@ -6,8 +6,8 @@ The sample at a step's start is committed on ``doStep``; the output at the curre
 point also uses the current input, so ``y`` depends directly on ``u`` (needed when the delay is
 shorter than the step, and for ``delay`` = 0).  The buffer is part of the FMU state.
 """
-from pza_fmu_src.core.delay import TransportDelayCore
-from pza_fmu_src.slave import PzaSlave, Var
+from .core.delay import TransportDelayCore
+from .slave import PzaSlave, Var
 
 
 class TransportDelay(PzaSlave):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Tuple
 
-from pza_fmu_src.slave import Var, positive
+from .slave import Var, positive
 
 __all__ = ["NONZERO", "model_parameters", "CoreGains"]
 

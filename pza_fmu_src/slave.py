@@ -28,9 +28,12 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Dict, Optional, Sequence, Tuple
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
-from pythonfmu.enums import Fmi2Status
-from pythonfmu.enums import Fmi2Initial
+try:  # a built FMU packs pythonfmu's runtime inside this package (docs/pythonfmu-workarounds.md)
+    from ._pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+    from ._pythonfmu.enums import Fmi2Initial, Fmi2Status
+except ImportError:  # the source tree: the installed pythonfmu
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+    from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 __all__ = ["Var", "PzaSlave", "FMUInputError", "UNITS", "positive", "nonnegative", "finite",
            "with_rates", "RATE_SUFFIX"]
