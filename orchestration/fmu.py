@@ -78,11 +78,10 @@ class FMUPackage:
         """Remove the extracted copy -- at exit, if Python modules were imported from it.
 
         A pythonfmu FMU imports its Python sources from its resources folder, and they stay
-        in ``sys.modules`` for the life of the process: a package of them (``pza_fmu_src``)
-        imported by one FMU serves the next FMU's imports too, so its folder must outlive the
-        instance, or a later FMU of this process that needs a submodule not imported yet
-        fails with ModuleNotFoundError.  Only the folders that hold such a package are kept
-        (one or two per process), the others go at once.
+        in ``sys.modules`` for the life of the process: the package an FMU packs serves every
+        later instance of the same FMU in the process, so its folder is kept until exit (one
+        per distinct FMU, whatever the number of runs) in case a submodule is imported lazily;
+        the other folders go at once.
         """
         if self._unzip_dir is not None:
             d = self._unzip_dir

@@ -29,10 +29,12 @@ from typing import Any, Callable, ClassVar, Dict, Optional, Sequence, Tuple
 from xml.etree.ElementTree import Element, SubElement
 
 try:  # a built FMU packs pythonfmu's runtime inside this package (docs/pythonfmu-workarounds.md)
-    from ._pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+    from ._pythonfmu import (Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave,
+                             Fmi2Variability, Integer, Real)
     from ._pythonfmu.enums import Fmi2Initial, Fmi2Status
 except ImportError:  # the source tree: the installed pythonfmu
-    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+    from pythonfmu import (Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability,
+                           Integer, Real)
     from pythonfmu.enums import Fmi2Initial, Fmi2Status
 
 __all__ = ["Var", "PzaSlave", "FMUInputError", "UNITS", "positive", "nonnegative", "finite",
@@ -231,6 +233,8 @@ class PzaSlave(Fmi2Slave):
     license = "MIT"
     version = "0.1.0"
     variables: ClassVar[Tuple[Var, ...]] = ()
+    #: what a host runs when it is given nothing else: 1 s at the 1 ms step of the paper's loops
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=1e-3)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

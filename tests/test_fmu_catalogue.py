@@ -56,15 +56,11 @@ def test_guid_follows_the_content(tmp_path, fmu_dir):
     """Changing a parameter default must give another GUID; a rebuild the same one."""
     guid = read_model_description(str(fmu_dir / "Sum.fmu")).guid
     assert guid.startswith("{") and len(guid) == 38
-    src = zipfile.ZipFile(fmu_dir / "Sum.fmu")
-    patched = tmp_path / "raw.fmu"
-    with zipfile.ZipFile(patched, "w") as out:
-        for info in src.infolist():
-            data = src.read(info)
-            if info.filename == "modelDescription.xml":
-                data = data.replace(b'start="1"', b'start="2"', 1)
-            out.writestr(info, data)
-    build._deterministic_repack(patched, tmp_path / "Sum.fmu")
+    with zipfile.ZipFile(fmu_dir / "Sum.fmu") as src:
+        entries = {info.filename: src.read(info) for info in src.infolist()}
+    entries["modelDescription.xml"] = entries["modelDescription.xml"].replace(
+        b'start="1"', b'start="2"', 1)
+    build.write_fmu(entries, tmp_path / "Sum.fmu")
     assert read_model_description(str(tmp_path / "Sum.fmu")).guid != guid
 
 

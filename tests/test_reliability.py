@@ -24,7 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from orchestration import diagrams as dg
-from orchestration.build import CATALOGUE, _deterministic_repack, _stage_package
+from orchestration.build import CATALOGUE, build_script
 from orchestration.fmu import FMUError, FMUInstance, FMUPackage
 from orchestration.master import (Execution, FMUFactory, GaussSeidel, Observer, read_csv,
                                   simulate)
@@ -412,18 +412,9 @@ FAULTY_SCRIPT = HERE / "faulty_fmu" / "fmu_faulty_block.py"
 
 @pytest.fixture(scope="module")
 def faulty_fmu(tmp_path_factory):
-    """tests/faulty_fmu/fmu_faulty_block.py built like a catalogue FMU (PzaSlave base packed)."""
-    from pythonfmu import FmuBuilder
-
+    """tests/faulty_fmu/fmu_faulty_block.py built like a catalogue FMU (packed beside them)."""
     out = tmp_path_factory.mktemp("faulty")
-    with tempfile.TemporaryDirectory(prefix="pza_faulty_") as tmp:
-        tmp = Path(tmp)
-        pkg = _stage_package(tmp / "stage")
-        raw = FmuBuilder.build_FMU(FAULTY_SCRIPT, dest=tmp / "raw", project_files=[pkg],
-                                   canGetAndSetFMUstate=True, canSerializeFMUstate=True)
-        dest = out / "FaultyBlock.fmu"
-        _deterministic_repack(Path(raw), dest)
-    return dest
+    return build_script(FAULTY_SCRIPT, "FaultyBlock", out, extra=True)
 
 
 def _faulty_system(path, fault, fail_at=5):
@@ -478,15 +469,13 @@ def _n_fds():
 def _live_slaves():
     """Python objects of FMU slave classes alive in this process (pythonfmu runs the slaves in
     the host's interpreter): a slave kept alive by a wrong reference count shows here."""
-    from pythonfmu import Fmi2Slave
-
     gc.collect()
     # by the type's MRO, not isinstance: Fmi2Slave is an ABC, and isinstance of every object in
     # the process against it fills the negative caches of all its subclasses -- pythonfmu
     # leaves one copy of the FMU class per instantiation (docs/reliability.md), so that scan
     # itself grew the RSS by ~155 MB after the bad-value matrix (types x class copies) and was
     # the growth this test used to report
-    return sum(1 for o in gc.get_objects() if Fmi2Slave in type(o).__mro__)
+    return sum(1 for o in gc.get_objects() if _is_slave_class(type(o)))
 
 
 def _live_instances():
@@ -519,12 +508,18 @@ def test_instances_give_back_the_sys_path_entry_pythonfmu_inserts(fmu_dir):
         pkg.cleanup()
 
 
-def _live_classes(name):
-    from pythonfmu import Fmi2Slave
+def _is_slave_class(cls):
+    """Whether ``cls`` derives from pythonfmu's Fmi2Slave: by name, since every FMU derives from
+    the copy of pythonfmu it packs."""
+    return any(base.__name__ == "Fmi2Slave" for base in cls.__mro__)
 
+
+def _live_classes(name):
+    """FMU classes ``name`` of the FMUs' packed packages (not the checkout's pza_fmu_src)."""
     gc.collect()
     return sum(1 for o in gc.get_objects()
-               if isinstance(o, type) and o.__name__ == name and Fmi2Slave in o.__mro__)
+               if isinstance(o, type) and o.__name__ == name and _is_slave_class(o)
+               and not o.__module__.startswith("pza_fmu_src"))
 
 
 def test_instantiations_keep_no_copy_of_the_fmu_class(fmu_dir):
@@ -536,37 +531,14 @@ def test_instantiations_keep_no_copy_of_the_fmu_class(fmu_dir):
     pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")
     try:
         pkg.instantiate("first").close()
-        classes, refs = _live_classes("Sum"), sys.getrefcount(sys.modules["fmu_sum"].__dict__)
+        entry, = [m for name, m in sys.modules.items() if name.startswith("fmu_sum_")]
+        classes, refs = _live_classes("Sum"), sys.getrefcount(entry.__dict__)
         for k in range(20):
             pkg.instantiate(f"s{k}").close()
-        after = sys.getrefcount(sys.modules["fmu_sum"].__dict__)  # (not inside the assert:
+        after = sys.getrefcount(entry.__dict__)  # (not inside the assert:
         # pytest's rewritten assert holds the intermediate dict, one reference more)
         assert _live_classes("Sum") == classes == 1
         assert after == refs
-    finally:
-        pkg.cleanup()
-
-
-def test_fmu_built_from_other_sources_than_the_imported_ones_is_refused(fmu_dir, tmp_path):
-    """A module imported once serves the whole process: an FMU whose sources differ from the
-    pza_fmu_src this process imported would run that code under its own model description.
-    It is refused at instantiation with a message that says so; the host lives on."""
-    src = Path(fmu_dir) / "Sum.fmu"
-    bad = tmp_path / "Sum.fmu"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bad, "w") as zout:
-        for info in zin.infolist():
-            data = zin.read(info)
-            if info.filename == "resources/fmu_sum.py":
-                data, n = re.subn(rb'"([0-9a-f]{64})"', b'"' + b"0" * 64 + b'"', data)
-                assert n == 1
-            zout.writestr(info, data)
-    pkg = FMUPackage(bad)
-    try:
-        with pytest.raises(FMUError, match=r"(?s)FMU model Sum: .*sources differ"):
-            pkg.instantiate("other")
-        pkg2 = FMUPackage(src)  # the good one still loads in this process
-        pkg2.instantiate("good").close()
-        pkg2.cleanup()
     finally:
         pkg.cleanup()
 
@@ -614,7 +586,9 @@ def test_100_failing_runs_leak_nothing(fmu_dir, faulty_fmu, tmp_path, record_pro
           f"open instances {inst0} -> {inst1}, temp entries {tmp0} -> {tmp1}")
     assert slaves1 == slaves0 and inst1 == inst0 == 0
     assert fd1 - fd0 <= FD_BOUND
-    assert tmp1 == tmp0 == 0  # every extracted FMU folder was removed
+    # every extracted FMU folder was removed, but the one of each FMU whose packed package is
+    # imported (kept until exit, FMUPackage.cleanup): one per FMU, whatever the number of runs
+    assert tmp1 == tmp0 <= 3, os.listdir(private)
     assert sys.path == path0  # pythonfmu's sys.path entries were taken back
     assert growth < RSS_BOUND, (f"RSS grew by {growth / 2**20:.1f} MB over {LEAK_RUNS} failing "
                                 f"runs (bound {RSS_BOUND / 2**20:.0f} MB)")

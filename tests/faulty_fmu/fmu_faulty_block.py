@@ -6,7 +6,7 @@ into fmi2Fatal after :meth:`PzaSlave.fail` logs the message), 2 the step returns
 (``do_step`` -> False, which pythonfmu reports as a failed step without an exception).
 Only for the reliability tests; not part of the catalogue.
 """
-from pza_fmu_src.slave import PzaSlave, Var
+from .slave import PzaSlave, Var  # packed into the package beside slave.py
 
 
 class FaultyBlock(PzaSlave):

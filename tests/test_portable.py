@@ -1,0 +1,288 @@
+"""The built FMUs outside this checkout: clean Python hosts, a C host, several versions at once.
+
+Everything here runs the FMUs as a user of another tool would: in a virtual environment with only
+fmpy, numpy, scipy and libcosimpy (no pza-cosim, no pythonfmu; made once and cached, see
+``clean_python``), with the working directory outside the checkout, or in a small C host with no
+Python in it (``tests/native/c_host.c``) and nothing in its environment.  What would hide a
+broken FMU in the other tests (the editable install of pza_fmu_src) is absent there.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+
+from orchestration import build
+from orchestration import scenarios as sc
+from orchestration.master import simulate
+from orchestration.ssp import export_ssp
+
+HERE = Path(__file__).resolve().parent
+CLEAN = HERE / "clean_host"
+#: what the clean environment holds (and nothing of this project)
+CLEAN_PACKAGES = ("fmpy", "numpy", "scipy", "libcosimpy")
+
+
+# ====================================================================== the hosts
+def _clean_env(**extra):
+    """The environment of a clean host: no PYTHONPATH/PYTHONHOME, nothing of this checkout."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "VIRTUAL_ENV")}
+    env.update(extra)
+    return env
+
+
+@pytest.fixture(scope="session")
+def clean_python() -> Path:
+    """The python of a virtual environment with only :data:`CLEAN_PACKAGES`: made once per
+    machine under ``~/.cache/pza-cosim`` (or ``$PZA_CLEAN_VENV``) and reused."""
+    tag = f"py{sys.version_info[0]}{sys.version_info[1]}-" + "-".join(CLEAN_PACKAGES)
+    root = Path(os.environ.get("PZA_CLEAN_VENV",
+                               Path.home() / ".cache" / "pza-cosim" / f"clean-venv-{tag}"))
+    python = root / "bin" / "python"
+    ok = root / ".complete"
+    if not ok.is_file():
+        shutil.rmtree(root, ignore_errors=True)
+        subprocess.run([sys.executable, "-m", "venv", str(root)], check=True)
+        proc = subprocess.run([str(python), "-m", "pip", "install", "--quiet",
+                               "--disable-pip-version-check", *CLEAN_PACKAGES],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            pytest.fail(f"could not make the clean venv {root}: {proc.stderr[-2000:]}")
+        ok.write_text("ok\n")
+    # it is clean: neither this project nor pythonfmu can be imported there
+    probe = subprocess.run([str(python), "-c", "import importlib.util as u; print("
+                            "[n for n in ('pza_fmu_src', 'orchestration', 'pythonfmu') "
+                            "if u.find_spec(n)])"], capture_output=True, text=True,
+                           cwd=root, env=_clean_env())
+    assert probe.stdout.strip() == "[]", probe.stdout + probe.stderr
+    return python
+
+
+def run_clean(python: Path, script: str, *args, cwd: Path):
+    """Run ``tests/clean_host/<script>`` in the clean environment; its JSON output."""
+    proc = subprocess.run([str(python), str(CLEAN / script), *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, env=_clean_env(),
+                          timeout=600)
+    assert proc.returncode == 0, (f"{script} exited {proc.returncode}:\n"
+                                  f"{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+@pytest.fixture(scope="session")
+def c_host(tmp_path_factory) -> Path:
+    """tests/native/c_host.c compiled with the system's C compiler."""
+    import fmpy
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        pytest.fail("no C compiler (cc/gcc) on this machine: the build needs one too")
+    out = tmp_path_factory.mktemp("c_host") / "c_host"
+    headers = Path(fmpy.__file__).resolve().parent / "c-code"
+    subprocess.run([cc, "-O1", f"-I{headers}", str(HERE / "native" / "c_host.c"), "-o",
+                    str(out), "-ldl"], check=True)
+    return out
+
+
+def _extract(fmu: Path, dest: Path):
+    """(folder, modelIdentifier, GUID) of ``fmu`` extracted into ``dest``."""
+    md = read_model_description(str(fmu))
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(dest)
+    for so in (dest / "binaries" / "linux64").glob("*.so"):
+        so.chmod(0o755)
+    return str(dest), md.coSimulation.modelIdentifier, md.guid
+
+
+def _run_c_host(c_host: Path, fmus, env, steps=100):
+    args = [str(c_host), str(steps)]
+    for fmu in fmus:
+        args += list(fmu)
+    return subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
+
+
+# ====================================================================== 1. self-contained
+def test_all_eight_fmus_run_together_in_one_clean_process(clean_python, fmu_dir, tmp_path):
+    """Every FMU of the catalogue in one fmpy process of the clean environment, each after the
+    others (pythonfmu's module names used to clash there), gives what it gives here."""
+    fmus = sorted(Path(fmu_dir).glob("*.fmu"))
+    assert len(fmus) == len(build.available_models()) >= 8
+    got = run_clean(clean_python, "run_fmus.py", 0.02, 1e-3, *fmus, cwd=tmp_path)
+    for fmu, outputs_there in zip(fmus, got):
+        md = read_model_description(str(fmu))
+        outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+        here = simulate_fmu(str(fmu), stop_time=0.02, step_size=1e-3, output_interval=1e-3,
+                            output=outputs)
+        for name in outputs:
+            assert outputs_there[name] == here[name].tolist(), (fmu.name, name)
+
+
+def _other_version(tmp_path: Path) -> Path:
+    """A copy of the source tree whose Sum adds 1 to its output (another version of it)."""
+    src = tmp_path / "src" / "pza_fmu_src"
+    shutil.copytree(build.SRC, src, ignore=shutil.ignore_patterns("__pycache__"))
+    script = src / "fmu_sum.py"
+    text = script.read_text()
+    assert "+ self.k3 * self.u3\n" in text
+    script.write_text(text.replace("+ self.k3 * self.u3\n", "+ self.k3 * self.u3 + 1.0\n"))
+    return src
+
+
+@pytest.fixture(scope="module")
+def two_versions(fmu_dir, tmp_path_factory):
+    """(this version's Sum.fmu, another version's Sum.fmu)."""
+    tmp = tmp_path_factory.mktemp("versions")
+    src = _other_version(tmp)
+    other = build.build_script(src / "fmu_sum.py", "Sum", tmp / "other", src=src)
+    return Path(fmu_dir) / "Sum.fmu", other
+
+
+def _sum_outputs(fmu: Path):
+    res = simulate_fmu(str(fmu), stop_time=0.003, step_size=1e-3, output=["y"],
+                       start_values={"u1": 2.0, "u2": 3.0})
+    return res["y"].tolist()
+
+
+def test_two_versions_of_an_fmu_run_side_by_side_in_a_clean_process(clean_python, two_versions,
+                                                                    tmp_path):
+    ours, other = two_versions
+    assert read_model_description(str(ours)).guid != read_model_description(str(other)).guid
+    got = run_clean(clean_python, "run_fmus.py", 0.003, 1e-3, ours, other, ours, cwd=tmp_path)
+    # run_fmus.py uses the default inputs (0): this version gives 0, the other 1
+    assert [g["y"] for g in got] == [[0.0] * 4, [1.0] * 4, [0.0] * 4]
+
+
+def test_an_fmu_runs_the_code_it_was_built_from_not_the_checkouts(two_versions):
+    """This process has imported the checkout's pza_fmu_src (the editable install): the FMU built
+    from other sources still runs its own code, and the checkout's FMU the checkout's."""
+    import pza_fmu_src.fmu_sum  # noqa: F401  (the checkout's version, imported first)
+
+    ours, other = two_versions
+    assert _sum_outputs(other) == [6.0] * 4  # 2 + 3 + 1 (its code)
+    assert _sum_outputs(ours) == [5.0] * 4
+    assert _sum_outputs(other) == [6.0] * 4
+
+
+def test_the_package_name_follows_the_sources(tmp_path):
+    """Two trees that differ in one byte pack under different names; the same tree under one."""
+    src = _other_version(tmp_path)
+    assert build.package_name("Sum") == build.package_name("Sum")
+    assert build.package_name("Sum") != build.package_name("Sum", src=src)
+    assert build.package_name("Sum") != build.package_name("PIDController")
+
+
+# ====================================================================== 3-4. C host, exit
+def test_c_host_with_nothing_in_its_environment_runs_two_fmus_and_exits_0(c_host, fmu_dir,
+                                                                         tmp_path):
+    """No Python in the host, no variable set at all: the loader finds the interpreter the FMUs
+    were built with, and the host exits 0 every time (it used to abort at exit with 'free():
+    corrupted unsorted chunks', and to fail at dlopen without a preloaded libpython)."""
+    fmus = [_extract(Path(fmu_dir) / f"{m}.fmu", tmp_path / m)
+            for m in ("PiezoActuator", "MIMCController")]
+    for _ in range(5):
+        proc = _run_c_host(c_host, fmus, env={})
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert "c_host: 2 FMUs, 100 steps, ok" in proc.stdout
+
+
+@pytest.fixture(scope="module")
+def unrecorded_fmus(tmp_path_factory):
+    """Sum and PiezoActuator built with no interpreter recorded: they must find one on PATH."""
+    out = tmp_path_factory.mktemp("unrecorded")
+    return [build.build_fmu(m, out, python="") for m in ("Sum", "PiezoActuator")]
+
+
+def test_c_host_finds_python3_on_path(c_host, unrecorded_fmus, tmp_path):
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "python3").symlink_to(Path(sys.executable).resolve())
+    fmus = [_extract(f, tmp_path / f.stem) for f in unrecorded_fmus]
+    proc = _run_c_host(c_host, fmus, env={"PATH": str(bin_dir)})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_c_host_without_any_python_gets_a_logged_reason_not_a_crash(c_host, unrecorded_fmus,
+                                                                   tmp_path):
+    fmus = [_extract(unrecorded_fmus[0], tmp_path / "Sum")]
+    proc = _run_c_host(c_host, fmus, env={})
+    assert proc.returncode == 1, proc.stdout + proc.stderr  # fmi2Instantiate failed, no signal
+    assert "no Python interpreter found" in proc.stderr and "PZA_FMU_PYTHON" in proc.stderr
+    proc = _run_c_host(c_host, fmus, env={"PZA_FMU_PYTHON": "/nonexistent/python3"})
+    assert proc.returncode == 1 and "/nonexistent/python3 (PZA_FMU_PYTHON) does not run" in \
+        proc.stderr
+
+
+def test_c_host_names_a_python_without_numpy(c_host, unrecorded_fmus, tmp_path):
+    bare = tmp_path / "bare"  # a venv without numpy, on PATH
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True)
+    fmus = [_extract(unrecorded_fmus[0], tmp_path / "Sum")]
+    proc = _run_c_host(c_host, fmus, env={"PATH": str(bare / "bin")})
+    assert proc.returncode == 1
+    assert "cannot import numpy and scipy" in proc.stderr and "pip install numpy scipy" in \
+        proc.stderr, proc.stderr
+
+
+# ====================================================================== 2. SSP in clean hosts
+ALL_RUNS = [(s.id, r) for s in sc.SCENARIOS.values() for r in s.run_names]
+STEP = 0.01
+#: long enough for each scenario's first event and the response to it
+STOP = 30.0
+
+
+@pytest.fixture(scope="module")
+def ssp_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("clean_ssp")
+
+
+@pytest.mark.parametrize("scenario,run", ALL_RUNS, ids=[f"{s}-{r}" for s, r in ALL_RUNS])
+def test_every_exported_ssp_runs_in_libcosim_and_a_minimal_fmpy_master(
+        clean_python, fmu_dir, ssp_dir, scenario, run):
+    """In the clean environment, libcosim (its own SSP reader and master) and a minimal fmpy
+    master written as a user would (tests/clean_host/run_ssp_fmpy.py) run the archive, and both
+    give what our master gives under their transfer convention (jacobi-single-transfer)."""
+    system = sc.get(scenario).system(run)
+    stop = min(STOP, sc.get(scenario).stop_time)
+    path = export_ssp(system, ssp_dir / f"{scenario}_{run}.ssp", STEP, stop, fmu_dir=fmu_dir)
+    names = [n for n in system.record
+             if n.split(".", 1)[0] in {c.name for c in system.components}]
+    ours = simulate(system, stop, STEP, algorithm="jacobi-single-transfer", fmu_dir=fmu_dir,
+                    on_message=None)
+    assert ours.ok, ours.error
+    n = int(round(stop / STEP))
+    for engine in ("run_ssp_libcosim.py", "run_ssp_fmpy.py"):
+        got = run_clean(clean_python, engine, path, stop, STEP, *names, cwd=ssp_dir)
+        m = len(got["time"])  # libcosim's observer may not have the sample at the stop time
+        assert m >= n, (engine, m, n)
+        np.testing.assert_allclose(got["time"], ours.time[:m], rtol=0, atol=1e-9)
+        for name in names:
+            mine = ours.get(name)[:m]
+            scale = max(float(np.ptp(mine)), 1e-300)
+            diff = np.max(np.abs(np.asarray(got[name]) - mine))
+            assert diff <= 1e-9 * scale, (engine, name, diff, scale)
+
+
+# ====================================================================== no crash at exit
+def test_parallel_clean_hosts_never_abort_at_exit(clean_python, fmu_dir, ssp_dir):
+    """20 runs of the minimal fmpy master, two at a time, all exit 0 (the 100-run stress with
+    pza-cosim run FILE.ssp too is benchmarks/exit_stress.py; docs/fmus.md has its counts)."""
+    system = sc.get("fig11").system("MIMC")
+    path = export_ssp(system, ssp_dir / "stress.ssp", STEP, 1.0, fmu_dir=fmu_dir)
+
+    def one(_):
+        proc = subprocess.run([str(clean_python), str(CLEAN / "run_ssp_fmpy.py"), str(path),
+                               "1.0", str(STEP), "plant.x"], capture_output=True, text=True,
+                              cwd=ssp_dir, env=_clean_env(), timeout=300)
+        return proc.returncode, proc.stderr[-500:]
+
+    with ThreadPoolExecutor(2) as pool:
+        codes = list(pool.map(one, range(20)))
+    assert all(rc == 0 for rc, _ in codes), codes
