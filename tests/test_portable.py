@@ -243,30 +243,53 @@ def ssp_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("clean_ssp")
 
 
+ENGINES = ("run_ssp_libcosim.py", "run_ssp_fmpy.py")
+
+
+def _jobs(path: Path, jobs):
+    path.write_text(json.dumps(jobs))
+    return path
+
+
+@pytest.fixture(scope="module")
+def clean_ssp_runs(clean_python, fmu_dir, ssp_dir):
+    """Every run of every scenario exported as SSP and run by each engine of the clean
+    environment, all archives in one process per engine: {(scenario, run): (names, results)}."""
+    jobs, keys = [], []
+    for scenario, run in ALL_RUNS:
+        system = sc.get(scenario).system(run)
+        stop = min(STOP, sc.get(scenario).stop_time)
+        path = export_ssp(system, ssp_dir / f"{scenario}_{run}.ssp", STEP, stop,
+                          fmu_dir=fmu_dir)
+        jobs.append({"ssp": str(path), "stop": stop, "step": STEP, "names": list(system.record)})
+        keys.append((scenario, run))
+    jobs_file = _jobs(ssp_dir / "jobs.json", jobs)
+    results = {engine: run_clean(clean_python, engine, jobs_file, cwd=ssp_dir)
+               for engine in ENGINES}
+    return {key: (job, {e: results[e][k] for e in ENGINES})
+            for k, (key, job) in enumerate(zip(keys, jobs))}
+
+
 @pytest.mark.parametrize("scenario,run", ALL_RUNS, ids=[f"{s}-{r}" for s, r in ALL_RUNS])
 def test_every_exported_ssp_runs_in_libcosim_and_a_minimal_fmpy_master(
-        clean_python, fmu_dir, ssp_dir, scenario, run):
+        clean_ssp_runs, fmu_dir, scenario, run):
     """In the clean environment, libcosim (its own SSP reader and master) and a minimal fmpy
     master written as a user would (tests/clean_host/run_ssp_fmpy.py) run the archive, and both
     give what our master gives under their transfer convention (jacobi-single-transfer)."""
+    job, got = clean_ssp_runs[(scenario, run)]
     system = sc.get(scenario).system(run)
-    stop = min(STOP, sc.get(scenario).stop_time)
-    path = export_ssp(system, ssp_dir / f"{scenario}_{run}.ssp", STEP, stop, fmu_dir=fmu_dir)
-    names = [n for n in system.record
-             if n.split(".", 1)[0] in {c.name for c in system.components}]
-    ours = simulate(system, stop, STEP, algorithm="jacobi-single-transfer", fmu_dir=fmu_dir,
-                    on_message=None)
+    ours = simulate(system, job["stop"], STEP, algorithm="jacobi-single-transfer",
+                    fmu_dir=fmu_dir, on_message=None)
     assert ours.ok, ours.error
-    n = int(round(stop / STEP))
-    for engine in ("run_ssp_libcosim.py", "run_ssp_fmpy.py"):
-        got = run_clean(clean_python, engine, path, stop, STEP, *names, cwd=ssp_dir)
-        m = len(got["time"])  # libcosim's observer may not have the sample at the stop time
+    n = int(round(job["stop"] / STEP))
+    for engine in ENGINES:
+        m = len(got[engine]["time"])  # libcosim's observer may lack the sample at the stop time
         assert m >= n, (engine, m, n)
-        np.testing.assert_allclose(got["time"], ours.time[:m], rtol=0, atol=1e-9)
-        for name in names:
+        np.testing.assert_allclose(got[engine]["time"], ours.time[:m], rtol=0, atol=1e-9)
+        for name in job["names"]:
             mine = ours.get(name)[:m]
             scale = max(float(np.ptp(mine)), 1e-300)
-            diff = np.max(np.abs(np.asarray(got[name]) - mine))
+            diff = np.max(np.abs(np.asarray(got[engine][name]) - mine))
             assert diff <= 1e-9 * scale, (engine, name, diff, scale)
 
 
@@ -276,10 +299,12 @@ def test_parallel_clean_hosts_never_abort_at_exit(clean_python, fmu_dir, ssp_dir
     pza-cosim run FILE.ssp too is benchmarks/exit_stress.py; docs/fmus.md has its counts)."""
     system = sc.get("fig11").system("MIMC")
     path = export_ssp(system, ssp_dir / "stress.ssp", STEP, 1.0, fmu_dir=fmu_dir)
+    jobs = _jobs(ssp_dir / "stress.json", [{"ssp": str(path), "stop": 1.0, "step": STEP,
+                                            "names": ["plant.x"]}])
 
     def one(_):
-        proc = subprocess.run([str(clean_python), str(CLEAN / "run_ssp_fmpy.py"), str(path),
-                               "1.0", str(STEP), "plant.x"], capture_output=True, text=True,
+        proc = subprocess.run([str(clean_python), str(CLEAN / "run_ssp_fmpy.py"), str(jobs)],
+                              capture_output=True, text=True,
                               cwd=ssp_dir, env=_clean_env(), timeout=300)
         return proc.returncode, proc.stderr[-500:]
 

@@ -1,13 +1,16 @@
 """A minimal fixed-step master on fmpy for an SSP archive, written as a user of FMPy would.
 
-    python run_ssp_fmpy.py FILE.ssp STOP STEP INSTANCE.VARIABLE [...]
+    python run_ssp_fmpy.py JOBS.json
+
+JOBS.json: [{"ssp": path, "stop": s, "step": s, "names": ["instance.variable", ...]}, ...],
+all run one after the other in this process.
 
 It reads SystemStructure.ssd with ElementTree (components, inline parameter sets, connections
 with linear transformations), instantiates every FMU with fmpy, and steps them with libcosim's
 convention: every connection is transferred once per step, from the outputs read right after
 the step to the inputs of the next (in initialization mode, the transfers are repeated once per
-component so that start values reach the end of every chain).  Prints {"time": [...],
-"<instance.variable>": [...]} as JSON.
+component so that start values reach the end of every chain).  Prints a JSON list with, per
+job, {"time": [...], "<instance.variable>": [...]}.
 """
 import json
 import shutil
@@ -24,75 +27,81 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
 
-path, stop, step, names = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4:]
-work = Path(tempfile.mkdtemp(prefix="minimal_master_"))
-try:
-    with zipfile.ZipFile(path) as zf:
-        zf.extractall(work)
-    root = ET.parse(work / "SystemStructure.ssd").getroot()
-    system = root.find("ssd:System", NS)
-    slaves, mds, params = {}, {}, {}
-    for comp in system.find("ssd:Elements", NS).findall("ssd:Component", NS):
-        name = comp.get("name")
-        md = read_model_description(str(work / comp.get("source")))
-        unzip = extract(str(work / comp.get("source")))
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        slave.instantiate(loggingOn=True)
-        slaves[name], mds[name] = slave, {v.name: v for v in md.modelVariables}
-        params[name] = {}
-        for p in comp.findall(".//ssv:Parameter", NS):
-            for typ in ("Real", "Integer", "Boolean"):
-                value = p.find(f"ssv:{typ}", NS)
-                if value is not None:
-                    params[name][p.get("name")] = (typ, value.get("value"))
-    conns = []
-    for c in system.find("ssd:Connections", NS).findall("ssd:Connection", NS):
-        lt = c.find("ssc:LinearTransformation", NS)
-        factor, offset = (float(lt.get("factor", 1)), float(lt.get("offset", 0))) if lt is not None else (1.0, 0.0)
-        src = mds[c.get("startElement")][c.get("startConnector")].valueReference
-        dst = mds[c.get("endElement")][c.get("endConnector")].valueReference
-        conns.append((c.get("startElement"), src, c.get("endElement"), dst, factor, offset))
 
-    def transfer():
-        values = [slaves[s].getReal([vs])[0] for s, vs, *_ in conns]
-        for (s, vs, d, vd, f, o), v in zip(conns, values):
-            slaves[d].setReal([vd], [f * v + o])
+def run(path, stop, step, names):
+    work = Path(tempfile.mkdtemp(prefix="minimal_master_"))
+    try:
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(work)
+        root = ET.parse(work / "SystemStructure.ssd").getroot()
+        system = root.find("ssd:System", NS)
+        slaves, mds, params = {}, {}, {}
+        for comp in system.find("ssd:Elements", NS).findall("ssd:Component", NS):
+            name = comp.get("name")
+            md = read_model_description(str(work / comp.get("source")))
+            unzip = extract(str(work / comp.get("source")))
+            slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+            slave.instantiate(loggingOn=True)
+            slaves[name], mds[name] = slave, {v.name: v for v in md.modelVariables}
+            params[name] = {}
+            for p in comp.findall(".//ssv:Parameter", NS):
+                for typ in ("Real", "Integer", "Boolean"):
+                    value = p.find(f"ssv:{typ}", NS)
+                    if value is not None:
+                        params[name][p.get("name")] = (typ, value.get("value"))
+        conns = []
+        for c in system.find("ssd:Connections", NS).findall("ssd:Connection", NS):
+            lt = c.find("ssc:LinearTransformation", NS)
+            factor, offset = (float(lt.get("factor", 1)), float(lt.get("offset", 0))) if lt is not None else (1.0, 0.0)
+            src = mds[c.get("startElement")][c.get("startConnector")].valueReference
+            dst = mds[c.get("endElement")][c.get("endConnector")].valueReference
+            conns.append((c.get("startElement"), src, c.get("endElement"), dst, factor, offset))
 
-    for name, slave in slaves.items():
-        slave.setupExperiment(startTime=0.0)
-        slave.enterInitializationMode()
-        for pname, (typ, value) in params[name].items():
-            vr = [mds[name][pname].valueReference]
-            if typ == "Real":
-                slave.setReal(vr, [float(value)])
-            elif typ == "Integer":
-                slave.setInteger(vr, [int(value)])
-            else:
-                slave.setBoolean(vr, [value in ("true", "1")])
-    for _ in slaves:
-        transfer()
-    for slave in slaves.values():
-        slave.exitInitializationMode()
-    probes = [(n, n.split(".", 1)[0], mds[n.split(".", 1)[0]][n.split(".", 1)[1]].valueReference)
-              for n in names]
-    out = {"time": [], **{n: [] for n in names}}
+        def transfer():
+            values = [slaves[s].getReal([vs])[0] for s, vs, *_ in conns]
+            for (s, vs, d, vd, f, o), v in zip(conns, values):
+                slaves[d].setReal([vd], [f * v + o])
 
-    def sample(t):
-        out["time"].append(t)
-        for n, inst, vr in probes:
-            out[n].append(slaves[inst].getReal([vr])[0])
-
-    sample(0.0)
-    steps = round(stop / step)
-    for k in range(steps):
+        for name, slave in slaves.items():
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
+            for pname, (typ, value) in params[name].items():
+                vr = [mds[name][pname].valueReference]
+                if typ == "Real":
+                    slave.setReal(vr, [float(value)])
+                elif typ == "Integer":
+                    slave.setInteger(vr, [int(value)])
+                else:
+                    slave.setBoolean(vr, [value in ("true", "1")])
+        for _ in slaves:
+            transfer()
         for slave in slaves.values():
-            slave.doStep(currentCommunicationPoint=k * step, communicationStepSize=step)
-        sample((k + 1) * step)
-        transfer()
-    for slave in slaves.values():
-        slave.terminate()
-        slave.freeInstance()
-finally:
-    shutil.rmtree(work, ignore_errors=True)
-print(json.dumps(out))
+            slave.exitInitializationMode()
+        probes = [(n, n.split(".", 1)[0], mds[n.split(".", 1)[0]][n.split(".", 1)[1]].valueReference)
+                  for n in names]
+        out = {"time": [], **{n: [] for n in names}}
+
+        def sample(t):
+            out["time"].append(t)
+            for n, inst, vr in probes:
+                out[n].append(slaves[inst].getReal([vr])[0])
+
+        sample(0.0)
+        steps = round(stop / step)
+        for k in range(steps):
+            for slave in slaves.values():
+                slave.doStep(currentCommunicationPoint=k * step, communicationStepSize=step)
+            sample((k + 1) * step)
+            transfer()
+        for slave in slaves.values():
+            slave.terminate()
+            slave.freeInstance()
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+with open(sys.argv[1]) as f:
+    jobs = json.load(f)
+print(json.dumps([run(j["ssp"], j["stop"], j["step"], j["names"]) for j in jobs]))
