@@ -68,6 +68,10 @@ OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 # (such as a namespace declaration) on osp:Algorithm for an algorithm
 NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_NS, "pza": PZA_NS}
 
+#: the name of every component's inline parameter set: one name for all, so that an engine that
+#: applies one named set to the whole system (ecos: ``init(parameter_set="parameters")``) gets
+#: every value, as libcosim and fmpy do whatever the name
+PARAMETER_SET = "parameters"
 PZA_EXPERIMENT = "org.pza-cosim.experiment"
 PZA_SYSTEM = "org.pza-cosim.system"
 OSP_ANNOTATION = "com.opensimulationplatform"
@@ -220,7 +224,7 @@ def ssd_bytes(system: System, descriptions: Mapping[str, Any], sources: Mapping[
             binding = etree.SubElement(bindings, _q(SSD_NS, "ParameterBinding"))
             values = etree.SubElement(binding, _q(SSD_NS, "ParameterValues"))
             pset = etree.SubElement(values, _q(SSV_NS, "ParameterSet"), version="1.0",
-                                    name=comp.name)
+                                    name=PARAMETER_SET)
             params = etree.SubElement(pset, _q(SSV_NS, "Parameters"))
             for pname, value in comp.parameters.items():
                 var = variables[pname]

@@ -28,8 +28,9 @@ from orchestration.ssp import export_ssp
 
 HERE = Path(__file__).resolve().parent
 CLEAN = HERE / "clean_host"
-#: what the clean environment holds (and nothing of this project)
-CLEAN_PACKAGES = ("fmpy", "numpy", "scipy", "libcosimpy")
+#: what the clean environment holds (and nothing of this project); ecospy's binaries need the
+#: system's libtbb12 (Debian: apt-get install libtbb12), the ecos test is skipped without it
+CLEAN_PACKAGES = ("fmpy", "numpy", "scipy", "libcosimpy", "ecospy")
 
 
 # ====================================================================== the hosts
@@ -243,7 +244,13 @@ def ssp_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("clean_ssp")
 
 
-ENGINES = ("run_ssp_libcosim.py", "run_ssp_fmpy.py")
+ENGINES = ("run_ssp_libcosim.py", "run_ssp_fmpy.py", "run_ssp_ecos.py")
+
+
+def _engine_available(python: Path, engine: str) -> bool:
+    module = {"run_ssp_ecos.py": "ecospy"}.get(engine)
+    return module is None or subprocess.run([str(python), "-c", f"import {module}"],
+                                            capture_output=True, env=_clean_env()).returncode == 0
 
 
 def _jobs(path: Path, jobs):
@@ -265,32 +272,72 @@ def clean_ssp_runs(clean_python, fmu_dir, ssp_dir):
         keys.append((scenario, run))
     jobs_file = _jobs(ssp_dir / "jobs.json", jobs)
     results = {engine: run_clean(clean_python, engine, jobs_file, cwd=ssp_dir)
-               for engine in ENGINES}
-    return {key: (job, {e: results[e][k] for e in ENGINES})
+               for engine in ENGINES if _engine_available(clean_python, engine)}
+    return {key: (job, {e: results[e][k] for e in results})
             for k, (key, job) in enumerate(zip(keys, jobs))}
 
 
+def _state_outputs(system, fmu_dir):
+    """The recorded outputs that depend on no input directly (no direct feedthrough)."""
+    from orchestration.system import output_dependencies
+
+    deps = {c.name: output_dependencies(read_model_description(str(Path(fmu_dir) /
+                                                                   f"{c.model}.fmu")))
+            for c in system.components}
+    return [n for n in system.record
+            if deps[n.split(".", 1)[0]].get(n.split(".", 1)[1], ["?"]) == []]
+
+
+def _compare(got, ours, names, n):
+    m = len(got["time"])  # libcosim's observer may lack the sample at the stop time
+    assert m >= n, (m, n)
+    np.testing.assert_allclose(got["time"], ours.time[:m], rtol=0, atol=1e-9)
+    for name in names:
+        mine = ours.get(name)[:m]
+        scale = max(float(np.ptp(mine)), 1e-300)
+        diff = np.max(np.abs(np.asarray(got[name]) - mine))
+        assert diff <= 1e-9 * scale, (name, diff, scale)
+
+
+@pytest.fixture(scope="module")
+def convention_runs(fmu_dir, clean_ssp_runs):
+    """Our master on every run with libcosim's transfer convention (jacobi-single-transfer)."""
+    out = {}
+    for key, (job, _) in clean_ssp_runs.items():
+        out[key] = simulate(sc.get(key[0]).system(key[1]), job["stop"], STEP,
+                            algorithm="jacobi-single-transfer", fmu_dir=fmu_dir,
+                            on_message=None)
+        assert out[key].ok, out[key].error
+    return out
+
+
 @pytest.mark.parametrize("scenario,run", ALL_RUNS, ids=[f"{s}-{r}" for s, r in ALL_RUNS])
+@pytest.mark.parametrize("engine", ENGINES[:2], ids=["libcosim", "fmpy-minimal"])
 def test_every_exported_ssp_runs_in_libcosim_and_a_minimal_fmpy_master(
-        clean_ssp_runs, fmu_dir, scenario, run):
+        clean_ssp_runs, convention_runs, engine, scenario, run):
     """In the clean environment, libcosim (its own SSP reader and master) and a minimal fmpy
     master written as a user would (tests/clean_host/run_ssp_fmpy.py) run the archive, and both
     give what our master gives under their transfer convention (jacobi-single-transfer)."""
     job, got = clean_ssp_runs[(scenario, run)]
+    _compare(got[engine], convention_runs[(scenario, run)], job["names"],
+             int(round(job["stop"] / STEP)))
+
+
+@pytest.mark.parametrize("scenario,run", ALL_RUNS, ids=[f"{s}-{r}" for s, r in ALL_RUNS])
+def test_every_exported_ssp_runs_in_ecos_with_its_parameters(
+        clean_ssp_runs, convention_runs, fmu_dir, scenario, run):
+    """ecos applies the archive's parameters (one set name for all components) and steps like
+    libcosim: every output without direct feedthrough equals ours under that convention (ecos
+    samples feedthrough outputs after its input transfer, a convention of its own)."""
+    job, got = clean_ssp_runs[(scenario, run)]
+    if "run_ssp_ecos.py" not in got:
+        pytest.skip("ecospy does not load in the clean venv (its binaries need libtbb12: "
+                    "apt-get install libtbb12)")
     system = sc.get(scenario).system(run)
-    ours = simulate(system, job["stop"], STEP, algorithm="jacobi-single-transfer",
-                    fmu_dir=fmu_dir, on_message=None)
-    assert ours.ok, ours.error
-    n = int(round(job["stop"] / STEP))
-    for engine in ENGINES:
-        m = len(got[engine]["time"])  # libcosim's observer may lack the sample at the stop time
-        assert m >= n, (engine, m, n)
-        np.testing.assert_allclose(got[engine]["time"], ours.time[:m], rtol=0, atol=1e-9)
-        for name in job["names"]:
-            mine = ours.get(name)[:m]
-            scale = max(float(np.ptp(mine)), 1e-300)
-            diff = np.max(np.abs(np.asarray(got[engine][name]) - mine))
-            assert diff <= 1e-9 * scale, (engine, name, diff, scale)
+    states = _state_outputs(system, fmu_dir)
+    assert "plant.x" in states
+    _compare(got["run_ssp_ecos.py"], convention_runs[(scenario, run)], states,
+             int(round(job["stop"] / STEP)))
 
 
 # ====================================================================== no crash at exit

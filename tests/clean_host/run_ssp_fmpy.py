@@ -10,11 +10,12 @@ with linear transformations), instantiates every FMU with fmpy, and steps them w
 convention: every connection is transferred once per step, from the outputs read right after
 the step to the inputs of the next (in initialization mode, the transfers are repeated once per
 component so that start values reach the end of every chain).  Prints a JSON list with, per
-job, {"time": [...], "<instance.variable>": [...]}.
+job, {"time": [...], "<instance.variable>": [...], "wall": seconds}.
 """
 import json
 import shutil
 import sys
+import time
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -104,4 +105,9 @@ def run(path, stop, step, names):
 
 with open(sys.argv[1]) as f:
     jobs = json.load(f)
-print(json.dumps([run(j["ssp"], j["stop"], j["step"], j["names"]) for j in jobs]))
+results = []
+for j in jobs:
+    t0 = time.perf_counter()
+    results.append(run(j["ssp"], j["stop"], j["step"], j["names"]))
+    results[-1]["wall"] = time.perf_counter() - t0
+print(json.dumps(results))

@@ -4,10 +4,11 @@
 
 JOBS.json: [{"ssp": path, "stop": s, "step": s, "names": ["instance.variable", ...]}, ...],
 all run one after the other in this process.  Prints a JSON list with, per job,
-{"time": [...], "<instance.variable>": [...]} (the samples at every step).
+{"time": [...], "<instance.variable>": [...], "wall": seconds} (the samples at every step).
 """
 import json
 import sys
+import time
 
 from libcosimpy.CosimEnums import CosimVariableType
 from libcosimpy.CosimExecution import CosimExecution
@@ -42,4 +43,9 @@ def run(path, stop, step, names):
 log_output_level(CosimLogLevel.ERROR)
 with open(sys.argv[1]) as f:
     jobs = json.load(f)
-print(json.dumps([run(j["ssp"], j["stop"], j["step"], j["names"]) for j in jobs]))
+results = []
+for j in jobs:
+    t0 = time.perf_counter()
+    results.append(run(j["ssp"], j["stop"], j["step"], j["names"]))
+    results[-1]["wall"] = time.perf_counter() - t0
+print(json.dumps(results))
