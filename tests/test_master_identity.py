@@ -57,15 +57,14 @@ STEP = 0.01
 def _algorithms():
     """name -> (factory of the algorithm, simulate keyword arguments, loops)."""
     return {
-        "gauss-seidel": (lambda: GaussSeidel(), {}, list(LOOPS)),
+        "gauss-seidel": (lambda: GaussSeidel(order="feedthrough"), {}, list(LOOPS)),
         "jacobi": (lambda: "jacobi", {}, SOME),
         "jacobi-single-transfer": (lambda: "jacobi-single-transfer", {}, SOME),
-        "gs-linear": (lambda: GaussSeidel(), {"extrapolation": "linear"},
-                      SOME),
-        "gs-quadratic": (lambda: GaussSeidel(),
-                         {"extrapolation": "quadratic"}, SOME),
-        "gs-rates": (lambda: GaussSeidel(),
-                     {"extrapolation": "linear", "input_rates": True}, SOME),
+        "gs-linear": (lambda: GaussSeidel(order="feedthrough", coupling="linear"), {}, SOME),
+        "gs-quadratic": (lambda: GaussSeidel(order="feedthrough", coupling="quadratic"), {},
+                         SOME),
+        "gs-rates": (lambda: GaussSeidel(order="feedthrough", coupling="linear+rates"), {},
+                     SOME),
         "jacobi-linear": (lambda: "jacobi", {"extrapolation": "linear"}, SOME),
         "jacobi-rates": (lambda: "jacobi", {"extrapolation": "linear", "input_rates": True},
                          SOME),

@@ -1,0 +1,137 @@
+"""The master's package structure: the step protocol, couplings as strategies, injected
+event roles, the registry.  Mock slaves; the expected values are closed-form recurrences."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cosim_mocks import MockFactory
+from orchestration.master import (ALGORITHMS, COUPLINGS, ROLES, Algorithm, EventRoles,
+                                  Execution, GaussSeidel, Jacobi, algorithm_summaries,
+                                  breakpoints, exact_delay_order, is_jump, make_algorithm,
+                                  make_coupling, simulate)
+from orchestration.system import Component, Connection, System
+
+
+def decay_loop(k=2.0, x0=1.0):
+    """x' = u, u = -k x."""
+    return System("decay", [Component("controller", "Gain", {"k": -k}),
+                            Component("plant", "Integrator", {"x0": x0})],
+                  [Connection("plant.x", "controller.u"), Connection("controller.y", "plant.u")])
+
+
+class Substeps(Algorithm):
+    """Jacobi in substeps of at most ``h_sub``: it takes less than it is asked for."""
+
+    name = "substeps"
+    summary = "test"
+
+    def __init__(self, h_sub):
+        self.h_sub = h_sub
+
+    def prepare(self, execution):
+        self.inner = Jacobi()
+        self.inner.prepare(execution)
+
+    def step(self, t, h):
+        return self.inner.step(t, min(h, self.h_sub))
+
+
+def test_an_algorithm_chooses_its_steps_and_simulate_samples_the_output_points():
+    k, h, n = 2.0, 0.1, 20
+    factory = MockFactory()
+    res = simulate(decay_loop(k), n * h, h, algorithm=Substeps(h / 2), factory=factory)
+    # Jacobi with propagation is explicit Euler over each substep: x <- x (1 - k h/2)
+    expected = [(1 - k * h / 2) ** (2 * i) for i in range(n + 1)]
+    assert res.time.tolist() == [i * h for i in range(n + 1)]
+    assert res["plant.x"].tolist() == pytest.approx(expected, rel=1e-12)
+    plant = [s for s in factory.made if s.name == "plant"][0]
+    assert len(plant.steps) == 2 * n
+    assert all(dt == pytest.approx(h / 2, rel=1e-12) for _, dt in plant.steps)
+
+
+class Stalls(Substeps):
+    def step(self, t, h):
+        return 0.0
+
+
+def test_an_algorithm_that_takes_no_step_is_an_error():
+    with pytest.raises(RuntimeError, match="'substeps' took a step of 0.0 s at t = 0.0"):
+        simulate(decay_loop(), 1.0, 0.1, algorithm=Stalls(0.1), factory=MockFactory())
+
+
+def test_an_algorithm_object_keeps_its_own_coupling():
+    with pytest.raises(ValueError, match="give it its coupling"):
+        simulate(decay_loop(), 1.0, 0.1, algorithm=GaussSeidel(), factory=MockFactory(),
+                 extrapolation="linear")
+    with pytest.raises(ValueError, match="'jacobi-single-transfer' does not extrapolate"):
+        simulate(decay_loop(), 1.0, 0.1, algorithm="jacobi-single-transfer",
+                 factory=MockFactory(), extrapolation="linear")
+
+
+def test_couplings_by_name_and_their_errors():
+    assert set(COUPLINGS) == {"zoh", "linear", "quadratic", "linear+rates", "quadratic+rates"}
+    assert make_coupling("linear+rates").degree == 1
+    assert make_coupling(extrapolation="quadratic").name == "quadratic"
+    with pytest.raises(ValueError, match="cubic"):
+        make_coupling("cubic")
+    with pytest.raises(ValueError, match="input_rates"):
+        make_coupling(input_rates=True)
+    with pytest.raises(ValueError, match="not both"):
+        make_coupling("linear", extrapolation="linear")
+
+
+def test_the_registry_names_every_algorithm_with_one_line():
+    summaries = algorithm_summaries()
+    assert set(summaries) >= {"gauss-seidel", "jacobi", "jacobi-single-transfer",
+                              "variable-step"}
+    assert all(s and "\n" not in s for s in summaries.values())
+    assert isinstance(make_algorithm("Gauss_Seidel"), ALGORITHMS["gauss-seidel"])
+    with pytest.raises(ValueError, match="unknown algorithm 'rk4'; known: gauss-seidel"):
+        make_algorithm("rk4")
+    with pytest.raises(ValueError, match="order 'sideways'"):
+        GaussSeidel(order="sideways")
+
+
+def test_the_jump_test():
+    assert not is_jump(0.0, 1.0, 2.0)        # a straight line
+    assert not is_jump(0.0, 1.0, 5.0)        # 4x the last difference: still a trend
+    assert is_jump(0.0, 1.0, 5.1)
+    assert is_jump(1.0, 1.0, 1.0 + 1e-9)     # a step out of a constant
+    assert not is_jump(1.0, 1.0, 1.0)
+
+
+def chain():
+    """source (Constant) -> delay (Gain, standing in for a delay block) -> plant."""
+    return System("chain", [Component("plant", "Integrator"),
+                            Component("delay", "Gain", {"k": 0.5}),
+                            Component("source", "Constant", {"c": 1.0})],
+                  [Connection("source.y", "delay.u"), Connection("delay.y", "plant.u")])
+
+
+def test_event_roles_are_injected_not_known_by_name():
+    roles = EventRoles()
+    roles.source("Constant", lambda value, start, stop: [value("c")])
+    roles.delay("Gain", "k", samples_input=True)
+    with Execution(chain(), MockFactory(), stop_time=3.0, on_message=None) as ex:
+        # the edge at c = 1 s and its echoes every k = 0.5 s
+        assert breakpoints(ex, 3.0, roles) == pytest.approx([1.0, 1.5, 2.0, 2.5, 3.0])
+        # the mocks have no role in the project's table
+        assert breakpoints(ex, 3.0) == []
+        order = exact_delay_order(ex, roles)
+        assert order.index("delay") < order.index("source")
+        assert exact_delay_order(ex, EventRoles())[-1] == "source"
+
+
+def test_the_projects_fmus_fill_the_roles():
+    """The application (orchestration.event_roles), not the engine, names the FMUs."""
+    assert ROLES.delays == {"TransportDelay": "delay", "SmithPredictorMIMC": "model_delay"}
+    assert ROLES.samples_input("TransportDelay") and not ROLES.samples_input("SmithPredictorMIMC")
+    assert set(ROLES.sources) == {"SignalSource"}
+    edges = ROLES.sources["SignalSource"]
+    params = {"waveform": 2, "start_time": 20.0, "width": 5.0}
+    assert edges(params.__getitem__, 0.0, 60.0) == [20.0, 25.0]
+    params = {"waveform": 3, "start_time": 0.0, "sample_time": 0.25}
+    assert edges(params.__getitem__, 0.0, 1.0) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert math.isclose(len(edges(params.__getitem__, 0.0, 1e9)), 100_000)
