@@ -195,6 +195,25 @@ def test_c_host_with_nothing_in_its_environment_runs_two_fmus_and_exits_0(c_host
         assert "c_host: 2 FMUs, 100 steps, ok" in proc.stdout
 
 
+def test_c_host_with_libpython_preloaded_the_old_way_exits_0(c_host, fmu_dir, tmp_path):
+    """The recipe the docs gave before (LD_PRELOAD of libpython, PYTHONHOME, PYTHONPATH) still
+    works, and no longer aborts at exit: the loader starts the preloaded interpreter itself."""
+    import sysconfig
+
+    lib = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+    if not lib.is_file():
+        pytest.skip(f"this Python has no shared libpython ({lib})")
+    fmus = [_extract(Path(fmu_dir) / f"{m}.fmu", tmp_path / m)
+            for m in ("PiezoActuator", "MIMCController")]
+    import numpy
+
+    env = {"LD_PRELOAD": str(lib), "PYTHONHOME": sys.base_prefix,
+           "PYTHONPATH": str(Path(numpy.__file__).resolve().parent.parent)}
+    for _ in range(3):
+        proc = _run_c_host(c_host, fmus, env=env)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
 @pytest.fixture(scope="module")
 def unrecorded_fmus(tmp_path_factory):
     """Sum and PiezoActuator built with no interpreter recorded: they must find one on PATH."""
@@ -301,12 +320,13 @@ def _compare(got, ours, names, n):
 
 @pytest.fixture(scope="module")
 def convention_runs(fmu_dir, clean_ssp_runs):
-    """Our master on every run with libcosim's transfer convention (jacobi-single-transfer)."""
+    """``pza-cosim run FILE.ssp`` of every exported archive (:func:`run_ssp`, the command's
+    function) with libcosim's transfer convention (jacobi-single-transfer)."""
+    from orchestration.ssp import run_ssp
+
     out = {}
     for key, (job, _) in clean_ssp_runs.items():
-        out[key] = simulate(sc.get(key[0]).system(key[1]), job["stop"], STEP,
-                            algorithm="jacobi-single-transfer", fmu_dir=fmu_dir,
-                            on_message=None)
+        out[key] = run_ssp(job["ssp"], algorithm="jacobi-single-transfer", on_message=None)
         assert out[key].ok, out[key].error
     return out
 

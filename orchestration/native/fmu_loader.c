@@ -163,6 +163,7 @@ static int ask(const char *python, struct interpreter *it)
     if (pipe(fds) != 0) return 0;
     fcntl(fds[0], F_SETFD, FD_CLOEXEC);
     posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, 0, "/dev/null", O_RDONLY, 0);
     posix_spawn_file_actions_adddup2(&actions, fds[1], 1);
     posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
     posix_spawn_file_actions_addclose(&actions, fds[1]);
@@ -224,7 +225,25 @@ static int start(const char *python, struct interpreter *it)
 
 static int ensure_python(void)
 {
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) return 1; /* a Python host, or preloaded */
+    py_is_initialized_t *in_process = (py_is_initialized_t *)dlsym(RTLD_DEFAULT,
+                                                                   "Py_IsInitialized");
+    if (in_process) { /* a Python host, or a libpython preloaded by the user */
+        if (!in_process()) {
+            /* preloaded, not started: start it here (as pythonfmu would, but without signal
+             * handlers and never finalized), configured by the user's PYTHONHOME/PYTHONPATH */
+            py_initialize_ex_t *initialize =
+                (py_initialize_ex_t *)dlsym(RTLD_DEFAULT, "Py_InitializeEx");
+            py_eval_save_thread_t *save_thread =
+                (py_eval_save_thread_t *)dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+            if (!initialize || !save_thread) {
+                fail("the libpython in this process lacks Py_InitializeEx");
+                return 0;
+            }
+            initialize(0);
+            save_thread();
+        }
+        return 1;
+    }
     const char *override = getenv(OVERRIDE_VARIABLE);
     char found[PATH_MAX];
     const char *candidates[3];
