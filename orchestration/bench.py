@@ -606,8 +606,8 @@ def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bo
     if out is not None:
         out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        from orchestration.report import _clean
-        out.write_text(json.dumps(_clean(report), indent=2) + "\n")
+        from orchestration.runner import clean
+        out.write_text(json.dumps(clean(report), indent=2) + "\n")
         echo(f"figures -> {out}")
     return report
 

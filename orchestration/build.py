@@ -30,20 +30,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
+from orchestration import catalogue as _catalogue
+
 SRC = Path(__file__).resolve().parent.parent / "pza_fmu_src"
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "fmus"
 
-#: modelName -> FMU script in pza_fmu_src (one Fmi2Slave subclass per file)
-CATALOGUE: Dict[str, str] = {
-    "PiezoActuator": "fmu_piezo_actuator.py",
-    "TransportDelay": "fmu_transport_delay.py",
-    "PIDController": "fmu_pid_controller.py",
-    "IMCController": "fmu_imc_controller.py",
-    "MIMCController": "fmu_mimc_controller.py",
-    "SmithPredictorMIMC": "fmu_smith_predictor_mimc.py",
-    "SignalSource": "fmu_signal_source.py",
-    "Sum": "fmu_sum.py",
-}
+#: modelName -> FMU script in pza_fmu_src (one Fmi2Slave subclass per file), from the catalogue
+CATALOGUE: Dict[str, str] = _catalogue.scripts()
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _GUID_RE = re.compile(rb'guid="[^"]*"')

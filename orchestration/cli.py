@@ -151,13 +151,14 @@ def _cmd_run(args) -> int:
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
         try:
-            from orchestration import ssp as _ssp  # the SSP engineer's module
+            from orchestration import ssp as _ssp
         except ImportError:
             print("pza-cosim run FILE.ssp: SSP support (orchestration.ssp) is not installed",
                   file=sys.stderr)
             return 2
         return _ssp.run_ssp_command(args)
     from orchestration import report as _report
+    from orchestration import runner as _runner
     from orchestration.scenarios import get
 
     if getattr(args, "input_rates", False) and not args.extrapolation:
@@ -180,30 +181,29 @@ def _cmd_run(args) -> int:
         except KeyError as exc:
             print(f"pza-cosim run: {exc.args[0]}", file=sys.stderr)
             return 2
-        info = _report.run_scenario(scn, name, out, step=args.step, stop=args.stop,
-                                    overrides=overrides, algorithm=args.algorithm,
-                                    fmu_dir=args.fmu_dir, progress=True,
-                                    extrapolation=args.extrapolation,
-                                    input_rates=args.input_rates)
-        results[name] = info
-        m = info["metrics"]
+        info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
+                           overrides=overrides, algorithm=args.algorithm,
+                           fmu_dir=args.fmu_dir, progress=True,
+                           extrapolation=args.extrapolation, input_rates=args.input_rates)
+        results[name] = info.light()
+        m = info.metrics
         st = m.get("settling_time")
         print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
               f"{'-' if st is None else f'{st:.3f} s'}, overshoot "
               f"{'-' if m.get('overshoot') is None else format(m['overshoot'], '.2f') + ' %'}"
-              f" -> {info['csv']}")
+              f" -> {info.csv}")
     _report.plot_scenario(scn, results, out)
     metrics_path = out / "metrics.json"
     existing = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-    existing.setdefault(scn.id, {}).update({n: r["metrics"] for n, r in results.items()})
-    metrics_path.write_text(json.dumps(_report._clean(existing), indent=2) + "\n")
+    existing.setdefault(scn.id, {}).update({n: r.metrics for n, r in results.items()})
+    metrics_path.write_text(json.dumps(_runner.clean(existing), indent=2) + "\n")
     return 0
 
 
 def _cmd_reproduce(args) -> int:
-    from orchestration import report as _report
+    from orchestration import runner as _runner
 
-    done = _report.reproduce(args.out, workers=args.workers, fmu_dir=args.fmu_dir,
+    done = _runner.reproduce(args.out, workers=args.workers, fmu_dir=args.fmu_dir,
                              scenarios=args.scenarios or None, step=args.step,
                              algorithm=args.algorithm)
     print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "

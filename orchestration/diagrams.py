@@ -1,7 +1,7 @@
 """The paper's block diagrams as :class:`~orchestration.system.System` descriptions.
 
 Every diagram is made only of catalogue FMUs; the master does no arithmetic (every connection
-is an identity).  Instance names are those of DESIGN.md:
+is an identity).  Instance names are the same in every diagram (docs/architecture.md):
 
 ``reference``   SignalSource of the set point r
 ``disturbance`` SignalSource of the output disturbance d
@@ -31,21 +31,18 @@ from __future__ import annotations
 
 from typing import Dict, Mapping, Optional
 
+from orchestration import catalogue
 from orchestration.system import Component, Connection, System
+from pza_fmu_src.core import paper
 
 __all__ = ["CONTROLLERS", "closed_loop", "open_loop", "constant", "step", "pulse", "noise",
            "signal"]
 
-#: controller kind -> catalogue model
-CONTROLLERS: Dict[str, str] = {
-    "PID": "PIDController",
-    "IMC": "IMCController",
-    "MIMC": "MIMCController",
-    "SP-MIMC": "SmithPredictorMIMC",
-}
+#: controller kind -> catalogue model (from :mod:`orchestration.catalogue`)
+CONTROLLERS: Dict[str, str] = catalogue.controllers()
 
-_EXTRA_OUTPUTS = {"IMCController": ["controller.y_model"],
-                  "SmithPredictorMIMC": ["controller.y_pred"]}
+_PLANT, _DELAY, _SOURCE, _SUM = (catalogue.model_for_role(r)
+                                 for r in ("plant", "delay", "source", "sum"))
 
 
 # ---------------------------------------------------------------------- SignalSource parameters
@@ -63,7 +60,8 @@ def pulse(amplitude: float, start_time: float, width: float) -> Dict[str, float]
             "start_time": float(start_time), "width": float(width)}
 
 
-def noise(noise_power: float, sample_time: float = 0.1, seed: int = 23341,
+def noise(noise_power: float, sample_time: float = paper.NOISE_SAMPLE_TIME,
+          seed: int = paper.NOISE_SEED,
           start_time: float = 0.0) -> Dict[str, float]:
     return {"waveform": 3, "noise_power": float(noise_power), "sample_time": float(sample_time),
             "seed": int(seed), "start_time": float(start_time), "offset": 0.0}
@@ -94,10 +92,10 @@ def closed_loop(kind: str, *, name: Optional[str] = None,
         raise ValueError(f"unknown controller kind {kind!r}; known: {', '.join(CONTROLLERS)}") \
             from None
     comps = [
-        Component("reference", "SignalSource", dict(reference or constant(0.0))),
-        Component("disturbance", "SignalSource", dict(disturbance or constant(0.0))),
+        Component("reference", _SOURCE, dict(reference or constant(0.0))),
+        Component("disturbance", _SOURCE, dict(disturbance or constant(0.0))),
         Component("controller", model, dict(controller or {})),
-        Component("plant", "PiezoActuator", dict(plant or {})),
+        Component("plant", _PLANT, dict(plant or {})),
     ]
     cons = [
         Connection("reference.y", "controller.r"),
@@ -107,13 +105,13 @@ def closed_loop(kind: str, *, name: Optional[str] = None,
     ]
     record = ["reference.y", "disturbance.y", "controller.u", "plant.x"]
     if delay is not None:
-        comps.append(Component("delay", "TransportDelay", {"delay": float(delay)}))
+        comps.append(Component("delay", _DELAY, {"delay": float(delay)}))
         cons += [Connection("plant.x", "delay.u"), Connection("delay.y", "output.u1")]
         record.append("delay.y")
     else:
         cons.append(Connection("plant.x", "output.u1"))
-    comps.append(Component("output", "Sum", {"k1": 1.0, "k2": 1.0, "k3": 0.0}))
-    record += _EXTRA_OUTPUTS.get(model, []) + ["output.y"]
+    comps.append(Component("output", _SUM, {"k1": 1.0, "k2": 1.0, "k3": 0.0}))
+    record += catalogue.controller_extra_outputs(model) + ["output.y"]
     where = f" with a {delay:g} s measurement delay" if delay else ""
     return System(name or kind, comps, cons, record=record,
                   description=description or f"{kind} loop ({model}){where}; "
@@ -127,9 +125,9 @@ def open_loop(u: Mapping[str, object], *, plant: Optional[Mapping[str, object]] 
     The ``output`` Sum passes the displacement on (y = x), so that every scenario plots
     ``output.y``.
     """
-    comps = [Component("reference", "SignalSource", dict(u)),
-             Component("plant", "PiezoActuator", dict(plant or {})),
-             Component("output", "Sum", {"k1": 1.0, "k2": 0.0, "k3": 0.0})]
+    comps = [Component("reference", _SOURCE, dict(u)),
+             Component("plant", _PLANT, dict(plant or {})),
+             Component("output", _SUM, {"k1": 1.0, "k2": 0.0, "k3": 0.0})]
     cons = [Connection("reference.y", "plant.u"), Connection("plant.x", "output.u1")]
     return System(name, comps, cons, record=["reference.y", "plant.x", "plant.v", "plant.F_h",
                                              "output.y"],

@@ -70,6 +70,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy import optimize, signal
 
+from pza_fmu_src.core import paper
+
 __all__ = [
     "IdentificationError", "Record", "read_record", "write_record",
     "dahl_from_readings", "StepReadings", "StepIdentification", "identify_step",
@@ -77,7 +79,7 @@ __all__ = [
 ]
 
 #: the paper's eq. 31 (used only as the default scale and as a unit reference)
-PAPER_SCALE = {"M": 0.1828, "D": 190.154, "K": 119206.85, "T": 0.0336}
+PAPER_SCALE = {name: paper.PLANT[name] for name in ("M", "D", "K", "T")}
 _UNITS = {"M": "kg", "D": "N.s/m", "K": "N/m", "T": "N/V", "k": "m/V", "tau_prod": "s2",
           "tau_sum": "s"}
 

@@ -40,7 +40,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 __all__ = ["settling_time", "overshoot", "iae", "rms", "growth_ratio", "is_stable",
-           "window_metrics", "EventWindow"]
+           "window_metrics", "EventWindow", "fmt", "ranked"]
 
 
 @dataclass(frozen=True)
@@ -202,3 +202,47 @@ def window_metrics(t, y, w: EventWindow) -> Dict[str, object]:
     out["overshoot"] = overshoot(t, y, w.start, w.end, w.kind,
                                  size if w.kind == "disturbance" else None)
     return out
+
+
+# ====================================================================== for the report's text
+def fmt(value, spec: str = "{:.3g}", none: str = "-") -> str:
+    """A metric as report text: ``none`` for None, yes/no for a boolean, ``spec`` for a number.
+
+    Parameters
+    ----------
+    value : object
+        The metric (None, bool, int, float or anything with a ``str``).
+    spec : str
+        ``str.format`` specification of a number.
+    none : str
+        The text of a missing value.
+
+    Returns
+    -------
+    str
+    """
+    if value is None:
+        return none
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, float)):
+        return spec.format(value)
+    return str(value)
+
+
+def ranked(metrics: Dict[str, Dict[str, object]], runs: Sequence[str]) -> bool:
+    """True when the ``runs`` settle in this order, each of them settled.
+
+    Parameters
+    ----------
+    metrics : dict
+        Run name -> its metrics (``settling_time``).
+    runs : sequence of str
+        Run names, the fastest expected first.
+
+    Returns
+    -------
+    bool
+    """
+    ts = [metrics[r].get("settling_time") for r in runs]
+    return all(v is not None for v in ts) and all(a < b for a, b in zip(ts, ts[1:]))

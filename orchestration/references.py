@@ -5,7 +5,7 @@ A reference is computed from the *same system description* a co-simulation runs 
 equations written here from the paper (hysteresis off) and the whole diagram is simulated as
 one linear system.  Nothing in this module imports :mod:`pza_fmu_src`; the only things it shares
 with the FMUs are the published interface (model names, ports, parameter names and defaults of
-DESIGN.md, the documented signal conventions).
+the README and docs/fmus.md, the documented signal conventions).
 
 Models (section 2-4 of the paper):
 
@@ -51,7 +51,8 @@ __all__ = [
     "plant_tf", "loop_at_delay", "delay_margin", "mimc_unit_step", "pade_delay_tf",
 ]
 
-#: Parameter defaults of the catalogue (DESIGN.md, the paper's values)
+#: Parameter defaults of the catalogue (the paper's values, typed from the paper: not imported
+#: from the FMU sources; tests/test_catalogue.py compares them with the built FMUs)
 DEFAULTS: Dict[str, Dict[str, float]] = {
     "PiezoActuator": dict(M=0.1828, D=190.154, K=119206.85, T=0.0336, x0=0.0, v0=0.0,
                           hysteresis=True),
@@ -280,65 +281,99 @@ def _drop_const(self: Lti) -> Lti:
 Lti._drop_const = _drop_const  # type: ignore[attr-defined]
 
 
+# one function per catalogue FMU, named by its record (:attr:`orchestration.catalogue.Entry.reference`)
+def piezo_actuator(p: Mapping[str, float]) -> Lti:
+    """PiezoActuator, eq. 22 with hysteresis off: ``M x'' + D x' + K x = T u``."""
+    M, Dm, Kk, T = p["M"], p["D"], p["K"], p["T"]
+    A = np.array([[0.0, 1.0], [-Kk / M, -Dm / M]])
+    B = np.array([[0.0], [T / M]])
+    C = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    return Lti(A, B, C, np.zeros((3, 1)), ["u"], ["x", "v", "F_h"],
+               x0=np.array([p["x0"], p["v0"]]))
+
+
+def sum_block(p: Mapping[str, float]) -> Lti:
+    """Sum: ``y = k1 u1 + k2 u2 + k3 u3``."""
+    return Lti.static([[p["k1"], p["k2"], p["k3"]]], ["u1", "u2", "u3"], ["y"])
+
+
+def signal_source(p: Mapping[str, float]) -> Lti:
+    """SignalSource: an exogenous input ``src`` (its values from :func:`signal_values`)."""
+    blk = Lti.static([[1.0]], ["src"], ["y"])
+    blk.sources = {"src": dict(p)}
+    return blk
+
+
+def transport_delay(p: Mapping[str, float]) -> Lti:
+    """TransportDelay: ``y(t) = u(t - delay)``, cut into the output ``z`` and the input ``w``."""
+    if p["delay"] == 0.0:
+        return Lti.static([[1.0]], ["u"], ["y"])
+    blk = Lti.static([[0.0, 1.0], [1.0, 0.0]], ["u", "w"], ["y", "z"])
+    blk.delays = [("z", "w", float(p["delay"]), float(p["y_start"]))]
+    return blk
+
+
+def pid_controller(p: Mapping[str, float]) -> Lti:
+    """PIDController without limits: ``u = (Kp + Ki/s + Kd s/(Tf s + 1))(r - y)``."""
+    if p["u_min"] > -1e29 or p["u_max"] < 1e29:
+        raise NotImplementedError("the linear reference has no output limits")
+    return _error_controller(_pid_lti(p["Kp"], p["Ki"], p["Kd"], p["Tf"]))
+
+
+def mimc_controller(p: Mapping[str, float]) -> Lti:
+    """MIMCController: the PID form of eq. 8 / eq. 19 (:func:`mimc_gains_paper`)."""
+    g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], p["design_delay"])
+    return _error_controller(_pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], g["Kdd"]))
+
+
+def imc_controller(p: Mapping[str, float]) -> Lti:
+    """IMCController (Fig. 1): ``u = Q (r - y + y_m)``, ``Q = G^-1/(alpha s + 1)^n``."""
+    n = int(p["filter_order"])
+    if n < 2:
+        raise ValueError("filter_order < 2 makes Q = G^-1 G_f improper")
+    k, a = p["k"], p["alpha"]
+    den = np.poly1d([a, 1.0]) ** n
+    Q = _tf_lti(np.array([p["tau_prod"], p["tau_sum"], 1.0]) / k, den.coeffs, "e", "u")
+    Gm = _model_lti(k, p["tau_prod"], p["tau_sum"], "u_m", "y_model")
+    summ = Lti.static([[1.0, -1.0, 1.0]], ["r", "y", "ym_in"], ["e_sum"])
+    Q = Lti(Q.A, Q.B, Q.C, Q.D, ["e_q"], ["u"])
+    return connect([summ, Q, Gm], [("e_sum", "e_q", 1.0), ("u", "u_m", 1.0),
+                                  ("y_model", "ym_in", 1.0)],
+                   ["r", "y"], ["u", "y_model"])._drop_const()
+
+
+def smith_predictor_mimc(p: Mapping[str, float]) -> Lti:
+    """SmithPredictorMIMC (Fig. 6c): ``u = C_M-IMC (r - y_pred)``,
+    ``y_pred = y + yhat(t) - yhat(t - model_delay)``."""
+    g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], 0.0)
+    Cp = _pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], 0.0, "e_c", "u")
+    Gm = _model_lti(p["k"], p["tau_prod"], p["tau_sum"], "u_m", "z")
+    # y_pred = y + yhat - yhat_delayed ; e = r - y_pred
+    pred = Lti.static([[1.0, 1.0, -1.0]], ["y", "yh_in", "w"], ["y_pred"])
+    err = Lti.static([[1.0, -1.0]], ["r", "yp_in"], ["e"])
+    blk = connect([pred, err, Cp, Gm],
+                  [("z", "yh_in", 1.0), ("y_pred", "yp_in", 1.0), ("e", "e_c", 1.0),
+                   ("u", "u_m", 1.0)], ["r", "y", "w"], ["u", "y_pred", "z"])._drop_const()
+    theta = float(p["model_delay"])
+    if theta == 0.0:  # yhat - yhat = 0: plain M-IMC on y
+        return _error_controller(Cp)
+    blk.delays = [("z", "w", theta, 0.0)]
+    return blk
+
+
 def _block(model: str, params: Mapping[str, float]) -> Lti:
-    """The linear model of one catalogue FMU with ports named as in the FMU."""
-    p = dict(DEFAULTS[model])
+    """The linear model of one catalogue FMU with ports named as in the FMU: the function its
+    catalogue record names, on :data:`DEFAULTS` updated with ``params``."""
+    from orchestration import catalogue
+
+    try:
+        entry = catalogue.get(model)
+        defaults = DEFAULTS[model]
+    except KeyError:
+        raise ValueError(f"no linear reference model for '{model}'") from None
+    p = dict(defaults)
     p.update(params)
-    if model == "PiezoActuator":
-        M, Dm, Kk, T = p["M"], p["D"], p["K"], p["T"]
-        A = np.array([[0.0, 1.0], [-Kk / M, -Dm / M]])
-        B = np.array([[0.0], [T / M]])
-        C = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-        return Lti(A, B, C, np.zeros((3, 1)), ["u"], ["x", "v", "F_h"],
-                   x0=np.array([p["x0"], p["v0"]]))
-    if model == "Sum":
-        return Lti.static([[p["k1"], p["k2"], p["k3"]]], ["u1", "u2", "u3"], ["y"])
-    if model == "SignalSource":
-        blk = Lti.static([[1.0]], ["src"], ["y"])
-        blk.sources = {"src": p}
-        return blk
-    if model == "TransportDelay":
-        blk = Lti.static([[0.0, 1.0], [1.0, 0.0]], ["u", "w"], ["y", "z"])
-        if p["delay"] == 0.0:
-            return Lti.static([[1.0]], ["u"], ["y"])
-        blk.delays = [("z", "w", float(p["delay"]), float(p["y_start"]))]
-        return blk
-    if model == "PIDController":
-        if p["u_min"] > -1e29 or p["u_max"] < 1e29:
-            raise NotImplementedError("the linear reference has no output limits")
-        return _error_controller(_pid_lti(p["Kp"], p["Ki"], p["Kd"], p["Tf"]))
-    if model == "MIMCController":
-        g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], p["design_delay"])
-        return _error_controller(_pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], g["Kdd"]))
-    if model == "IMCController":
-        n = int(p["filter_order"])
-        if n < 2:
-            raise ValueError("filter_order < 2 makes Q = G^-1 G_f improper")
-        k, a = p["k"], p["alpha"]
-        den = np.poly1d([a, 1.0]) ** n
-        Q = _tf_lti(np.array([p["tau_prod"], p["tau_sum"], 1.0]) / k, den.coeffs, "e", "u")
-        Gm = _model_lti(k, p["tau_prod"], p["tau_sum"], "u_m", "y_model")
-        summ = Lti.static([[1.0, -1.0, 1.0]], ["r", "y", "ym_in"], ["e_sum"])
-        Q = Lti(Q.A, Q.B, Q.C, Q.D, ["e_q"], ["u"])
-        return connect([summ, Q, Gm], [("e_sum", "e_q", 1.0), ("u", "u_m", 1.0),
-                                      ("y_model", "ym_in", 1.0)],
-                       ["r", "y"], ["u", "y_model"])._drop_const()
-    if model == "SmithPredictorMIMC":
-        g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], 0.0)
-        Cp = _pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], 0.0, "e_c", "u")
-        Gm = _model_lti(p["k"], p["tau_prod"], p["tau_sum"], "u_m", "z")
-        # y_pred = y + yhat - yhat_delayed ; e = r - y_pred
-        pred = Lti.static([[1.0, 1.0, -1.0]], ["y", "yh_in", "w"], ["y_pred"])
-        err = Lti.static([[1.0, -1.0]], ["r", "yp_in"], ["e"])
-        blk = connect([pred, err, Cp, Gm],
-                      [("z", "yh_in", 1.0), ("y_pred", "yp_in", 1.0), ("e", "e_c", 1.0),
-                       ("u", "u_m", 1.0)], ["r", "y", "w"], ["u", "y_pred", "z"])._drop_const()
-        theta = float(p["model_delay"])
-        if theta == 0.0:  # yhat - yhat = 0: plain M-IMC on y
-            return _error_controller(Cp)
-        blk.delays = [("z", "w", theta, 0.0)]
-        return blk
-    raise ValueError(f"no linear reference model for '{model}'")
+    return globals()[entry.reference](p)
 
 
 # ====================================================================== signals
@@ -348,7 +383,7 @@ def _at_or_after(t: float, edge: float, side: str) -> bool:
 
 
 def signal_value(p: Mapping[str, float], t: float, side: str = "right") -> float:
-    """A SignalSource's value at ``t`` (``side``: right or left limit), from DESIGN.md's
+    """A SignalSource's value at ``t`` (``side``: right or left limit), from the documented
     waveform definitions; the noise follows the documented rule of the catalogue (variance
     noise_power/sample_time, sample k drawn from ``numpy.random.default_rng([seed, k])``)."""
     w = int(p["waveform"])

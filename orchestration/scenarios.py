@@ -7,6 +7,13 @@ paper quotes, and every choice the paper leaves open (:class:`Choice`), so that 
 name them.  Nothing here is tuned to the paper's numbers: each choice is argued from the paper's
 text or from a named design rule, and its consequence is reported whatever it is.
 
+Beside its definition each scenario carries what the report says of it: ``explain`` (the
+differences with the paper, from the run's metrics), ``analysis`` (the facts from the references
+that the explanation quotes), ``summary`` (its cells of the summary table, when settling time and
+overshoot are not the point) and ``extra_metrics``; :mod:`orchestration.report` only lays them
+out.  A new scenario is one function returning a :class:`Scenario` and one entry in
+:data:`SCENARIOS`.
+
 Units: the paper plots normalized units (a unit set-point step, a unit disturbance).  Here one
 paper unit is :data:`UNIT` = 1 um = 1e-6 m, within the actuator's 30 um travel (Table 1), and the
 plots are in um.  The loops are linear but for the Dahl hysteresis, whose force at um
@@ -15,84 +22,22 @@ choice of unit does not change the normalized responses.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Mapping, Optional, Sequence
+from typing import Any, Callable, Dict, List, Mapping, Tuple
+
+import numpy as np
 
 from orchestration import diagrams as dg
-from orchestration.metrics import EventWindow
+from orchestration.metrics import EventWindow, fmt, ranked
+from orchestration.scenario import UNIT, Choice, Run, Scenario
 from orchestration.system import System
+from pza_fmu_src.core import paper
 
 __all__ = ["UNIT", "Choice", "Run", "Scenario", "SCENARIOS", "get", "PID_TUNING",
            "pid_rivera_fopdt", "PLANT_VARIATION"]
 
-#: one paper unit (set-point step, disturbance amplitude) in metres
-UNIT = 1e-6
-
 #: the plant model of eq. 9/10 (the controllers' defaults)
-K_PLANT, TAU_PROD, TAU_SUM = 2.8186e-7, 1.5334e-6, 1.5951e-3
-ALPHA = 2.0
-
-
-@dataclass(frozen=True)
-class Choice:
-    """A choice the paper leaves open: what we took and why."""
-
-    key: str
-    value: str
-    why: str
-
-
-@dataclass(frozen=True)
-class Run:
-    """One run of a scenario: a name (as in DESIGN.md) and the diagram that makes it."""
-
-    name: str
-    build: Callable[[], System]
-    note: str = ""
-
-
-@dataclass
-class Scenario:
-    id: str
-    title: str
-    paper: str                      # section / figure
-    stop_time: float
-    step: float
-    runs: List[Run]
-    windows: List[EventWindow]
-    primary: str                    # window whose metrics are the top-level ones
-    paper_numbers: Dict[str, Dict[str, object]]
-    paper_claim: str
-    choices: List[Choice] = field(default_factory=list)
-    guard_bound: float = 50 * UNIT  # |output.y| beyond this stops the run (unstable)
-    quiet_from: float = 0.0         # start of the tail used by the growth test
-    growth_test: bool = True        # False for a stationary random disturbance (fig12)
-    events: List[float] = field(default_factory=list)  # times marked on the plot
-    xlim: Optional[Sequence[float]] = None
-
-    def run(self, name: str) -> Run:
-        for r in self.runs:
-            if r.name == name:
-                return r
-        raise KeyError(f"scenario {self.id} has no run {name!r} "
-                       f"(its runs: {', '.join(r.name for r in self.runs)})")
-
-    @property
-    def run_names(self) -> List[str]:
-        return [r.name for r in self.runs]
-
-    def system(self, run: str, overrides: Optional[Mapping[str, object]] = None) -> System:
-        sys_ = self.run(run).build()
-        sys_.name = f"{self.id}_{run}"
-        if overrides:
-            sys_ = sys_.with_parameters(overrides)
-        return sys_
-
-    def window(self, name: str) -> EventWindow:
-        for w in self.windows:
-            if w.name == name:
-                return w
-        raise KeyError(name)
+K_PLANT, TAU_PROD, TAU_SUM = paper.K_MODEL, paper.TAU_PROD, paper.TAU_SUM
+ALPHA = paper.ALPHA
 
 
 # ====================================================================== the conventional PID
@@ -138,7 +83,7 @@ PID_CHOICE = Choice(
 #: fig13: the plant parameters that differ from the nominal model (factors)
 PLANT_VARIATION = {"M": 1.10, "D": 0.90, "K": 0.90, "T": 1.10}
 
-_NOMINAL_PLANT = {"M": 0.1828, "D": 190.154, "K": 119206.85, "T": 0.0336}
+_NOMINAL_PLANT = {name: paper.PLANT[name] for name in PLANT_VARIATION}
 
 HYSTERESIS_CHOICE = Choice(
     "hysteresis in the plant",
@@ -203,6 +148,30 @@ def _loop(kind: str, *, controller=None, plant=None, delay=None, reference=None,
     return build
 
 
+_LINEAR = {"hysteresis": False}  # the references' plant (they are linear)
+
+
+def _settle(system: System, stop: float, window: EventWindow) -> Dict[str, Any]:
+    """The metrics of the reference of ``system`` (1 ms grid) in ``window``."""
+    from orchestration import metrics as M
+    from orchestration import references as R
+
+    ref = R.reference(system, stop, 1e-3)
+    return M.window_metrics(ref.time, ref["output.y"], window)
+
+
+def _margin(kind: str, delay: float, controller=None) -> Dict[str, float]:
+    """The delay margin of the linear ``kind`` loop with a measurement delay ``delay``."""
+    from orchestration import references as R
+
+    return R.delay_margin(dg.closed_loop(kind, controller=controller or {}, delay=delay,
+                                         plant=_LINEAR))
+
+
+def _st(m: Mapping[str, Mapping[str, Any]], run: str) -> str:
+    return fmt(m[run].get("settling_time"), "{:.2f}")
+
+
 def _pulse_windows(t_on: float, width: float, stop: float, target: float = 0.0,
                    amp: float = UNIT) -> List[EventWindow]:
     return [EventWindow("disturbance onset", t_on, t_on + width, "disturbance", amp, target),
@@ -226,7 +195,49 @@ def _fig7() -> Scenario:
         choices=[HYSTERESIS_CHOICE,
                  Choice("step time", "75 V applied at t = 0, 50 ms recorded at 10 us",
                         "Fig. 7 shows the step from rest; the damped period is ~10 ms.")],
-        guard_bound=1e-3, events=[0.0])
+        guard_bound=1e-3, events=[0.0], extra_metrics=_fig7_peaks, summary=_fig7_summary,
+        explain=_fig7_explain, time_unit=(1e-3, "ms"), ylabel="displacement x [um]")
+
+
+def _peaks(t: np.ndarray, y: np.ndarray) -> List[Tuple[float, float]]:
+    i = np.where((y[1:-1] > y[:-2]) & (y[1:-1] >= y[2:]))[0] + 1
+    return [(float(t[k]), float(y[k])) for k in i]
+
+
+def _fig7_peaks(t: np.ndarray, y: np.ndarray) -> Dict[str, Any]:
+    """The first three peaks of the step response and the time between the first two."""
+    pk = _peaks(t, y)
+    out: Dict[str, Any] = {"peaks": pk[:3]}
+    if len(pk) >= 2:
+        out["peak_period"] = pk[1][0] - pk[0][0]
+    return out
+
+
+def _fig7_summary(p, m, ref) -> Tuple[str, str, str]:
+    return (f"final {p.get('final_value_um')} um, peak {p.get('first_peak_um')} um",
+            f"final {m['final_value'] / UNIT:.2f} um, peak "
+            + (f"{m['peaks'][0][1] / UNIT:.2f} um" if m.get("peaks") else "-"),
+            f"final {fmt((ref.get('final_value') or 0) / UNIT, '{:.2f}')} um")
+
+
+def _fig7_explain(m, facts) -> List[str]:
+    mm = m["open-loop"]
+    pk = mm.get("peaks") or []
+    L = [f"- Final value {mm['final_value'] / UNIT:.2f} um = T u/K = "
+         f"{paper.T!r}*75/{paper.K!r} = {paper.T * 75 / paper.K / UNIT:.2f} um: eq. 31 "
+         "reproduces the paper's 21.1 um."]
+    if pk:
+        L.append(f"- First peak {pk[0][1] / UNIT:.2f} um at {pk[0][0] * 1e3:.2f} ms"
+                 + (f", period {mm.get('peak_period', float('nan')) * 1e3:.2f} ms" if
+                    mm.get("peak_period") else "")
+                 + ".  The paper's measured Fig. 7 has peaks 28.6 and 26.4 um 6 ms apart: the "
+                 "linear model of eq. 31 (zeta = 0.644, omega_n = 807.6 rad/s, 7 % overshoot, "
+                 "10.2 ms damped period) was identified from sine tests (section 4) and does "
+                 "not reproduce the measured step's 36 % overshoot; the Dahl force with the "
+                 "parameters of eq. 28 is ~1e-4 of the spring force at 21 um, so the "
+                 "hysteresis cannot add it.  This is a property of the paper's model, not "
+                 "of the co-simulation.")
+    return L
 
 
 def _fig11() -> Scenario:
@@ -249,11 +260,38 @@ def _fig11() -> Scenario:
                  Choice("settling window", "[20, 40) s, band 2 % of the 1 um amplitude",
                         "The paper quotes one settling time per controller, after the onset "
                         "at t = 20 s; M-IMC: 20 + alpha ln 50 = 27.82 s.")],
-        quiet_from=40.0, events=[20.0, 40.0])
+        quiet_from=40.0, events=[20.0, 40.0], analysis=_fig11_analysis,
+        explain=_fig11_explain)
+
+
+_FIG11_PID_THETA0 = "fig11 PID tuned on the delay-free plant (theta = 0): = M-IMC"
+
+
+def _fig11_analysis() -> Dict[str, Any]:
+    return {"alternatives": {_FIG11_PID_THETA0: _settle(
+        dg.closed_loop("MIMC", disturbance=dg.pulse(UNIT, 20, 20), plant=_LINEAR), 60.0,
+        get("fig11").window("disturbance onset"))}}
+
+
+def _fig11_explain(m, facts) -> List[str]:
+    alt = facts.get("alternatives", {})
+    return [
+        f"- M-IMC settles at {_st(m, 'MIMC')} s: the loop is L = 1/(alpha s) (eq. 6), the "
+        "output returns as e^{-(t-20)/alpha}, 20 + 2 ln 50 = 27.82 s (paper 28 s).",
+        f"- IMC settles at {_st(m, 'IMC')} s: with the proper filter n = 2 the output "
+        "returns as (1 + t'/alpha) e^{-t'/alpha}, 2 % at t' = 11.67 s -> 31.67 s "
+        "(paper 31 s).  With n = 1 the classical IMC would equal the M-IMC (27.8 s).",
+        f"- PID settles at {_st(m, 'PID')} s (paper 36 s).  The paper's PID gains are "
+        "unknown; ours come from a named rule (see the choices).  With the same rule "
+        "on the delay-free plant (theta = 0) the PID *is* the M-IMC: "
+        f"{fmt(alt.get(_FIG11_PID_THETA0, {}).get('settling_time'), '{:.2f}')} s.  "
+        + ("The ranking M-IMC < IMC < PID is reproduced" if ranked(m, ["MIMC", "IMC", "PID"])
+           else "The paper's ranking M-IMC < IMC < PID is NOT reproduced")
+        + "; the PID number is a consequence of the rule, not a check of the paper."]
 
 
 def _fig12() -> Scenario:
-    d = dg.noise(0.1 * UNIT ** 2, 0.1, 23341, 0.0)
+    d = dg.noise(0.1 * UNIT ** 2, paper.NOISE_SAMPLE_TIME, paper.NOISE_SEED, 0.0)
     r = dg.constant(0.0)
     return Scenario(
         id="fig12", title="Band-limited white noise at the plant output (r = 0)",
@@ -275,7 +313,26 @@ def _fig12() -> Scenario:
                         "'Quicker nullification' is a statement about the attenuation of the "
                         "disturbance; the sensitivity functions are S = alpha s/(alpha s+1) "
                         "(M-IMC) and 1 - 1/(alpha s+1)^2 (IMC, n = 2).")],
-        quiet_from=0.0, growth_test=False, events=[])
+        quiet_from=0.0, growth_test=False, events=[], summary=_fig12_summary,
+        explain=_fig12_explain)
+
+
+def _fig12_summary(p, m, ref) -> Tuple[str, str, str]:
+    return (str(p.get("claim", "-")),
+            f"RMS {fmt((m.get('rms') or 0) / UNIT, '{:.3f}')} um, "
+            f"IAE {fmt((m.get('iae') or 0) / UNIT, '{:.3f}')} um s",
+            f"RMS {fmt((ref.get('rms') or 0) / UNIT, '{:.3f}')} um")
+
+
+def _fig12_explain(m, facts) -> List[str]:
+    return [
+        f"- RMS of y: IMC {fmt((m['IMC'].get('rms') or 0) / UNIT, '{:.3f}')} um, M-IMC "
+        f"{fmt((m['MIMC'].get('rms') or 0) / UNIT, '{:.3f}')} um for a 1 um-RMS noise.  "
+        "The noise held for 0.1 s is mostly faster than either loop (alpha = 2 s), so "
+        "both pass most of it; the slow part is attenuated about twice as well by the "
+        "M-IMC, whose sensitivity alpha s/(alpha s + 1) is half of the IMC's "
+        "(~2 alpha s) at low frequency.  The paper's 'quicker nullification' is "
+        "reproduced as a lower RMS and IAE; the difference is small."]
 
 
 def _fig13() -> Scenario:
@@ -305,7 +362,32 @@ def _fig13() -> Scenario:
                         "unchanged (eq. 31 scales)."),
                  Choice("events", "unit step of r at t = 0, pulse of 1 um at t = 20 s, "
                         "width 20 s", "As in section 5.1.")],
-        quiet_from=40.0, events=[0.0, 20.0, 40.0])
+        quiet_from=40.0, events=[0.0, 20.0, 40.0], summary=_fig13_summary,
+        explain=_fig13_explain)
+
+
+def _fig13_summary(p, m, ref) -> Tuple[str, str, str]:
+    fv = m["windows"]["step"]["final_value"] / UNIT
+    return (f"final value {p.get('final_value_um')}",
+            f"final {fv:.5f}, settles {fmt(m.get('settling_time'), '{:.2f}')} s, "
+            f"OS {fmt(m.get('overshoot'), '{:.1f}')} %",
+            f"final {fmt((ref.get('final_value') or 0) / UNIT, '{:.5f}')}, "
+            f"settles {fmt(ref.get('settling_time'), '{:.2f}')} s")
+
+
+def _fig13_explain(m, facts) -> List[str]:
+    fi = m["IMC"]["windows"]["step"]["final_value"] / UNIT
+    fm = m["MIMC"]["windows"]["step"]["final_value"] / UNIT
+    return [
+        f"- Final values before the pulse: IMC {fi:.5f}, M-IMC {fm:.5f} (set point 1).  "
+        "Both reach 1: a classical IMC with G_f(0) = 1 and Q(0) = 1/k_model has "
+        "T(0) = G(0)Q(0)/(1 + Q(0)(G(0) - G_model(0))) = 1 for *any* stable plant "
+        "gain (the IMC structure has integral action), so the paper's 'IMC steadies at "
+        "a slightly shifted value' cannot be reproduced by the structure of Fig. 1.  "
+        "A shifted value appears only if the run ends before the IMC has settled, or "
+        "with a steady-state gain error in G_f or in the inverse.",
+        f"- Settling of the step: IMC {_st(m, 'IMC')} s, M-IMC {_st(m, 'MIMC')} s; the +22 % "
+        "plant gain makes both faster than nominally; M-IMC is still the faster one."]
 
 
 def _fig14() -> Scenario:
@@ -327,7 +409,46 @@ def _fig14() -> Scenario:
                         "measurement, y_start = 0", "Fig. 5: the delay is in the measurement."),
                  Choice("run length", "100 s, so that a growing or slowly decaying "
                         "oscillation shows", "The paper's Fig. 14b shows the output growing.")],
-        quiet_from=45.0, events=[20.0, 40.0])
+        quiet_from=45.0, events=[20.0, 40.0], analysis=_fig14_analysis,
+        explain=_fig14_explain)
+
+
+def _fig14_analysis() -> Dict[str, Any]:
+    from orchestration import metrics as M
+    from orchestration import references as R
+
+    margins = {"IMC (n = 2)": _margin("IMC", 5.0),
+               "M-IMC, design_delay = 0": _margin("MIMC", 5.0),
+               "PID (Rivera, theta = 1.5 s)": _margin("PID", 5.0, PID_TUNING),
+               "M-IMC, design_delay = 5 s": _margin(
+                   "MIMC", 5.0, {"design_delay": 5.0, "Tf": TF_DELAY_DESIGN}),
+               "IMC (n = 2) at 5 s": _margin("IMC", 5.0)}
+    s = dg.closed_loop("IMC", delay=5.0, disturbance=dg.pulse(UNIT, 20, 20), plant=_LINEAR)
+    ref = R.reference(s, 400.0, 1e-2)
+    return {"delay_margins": margins, "fig14 IMC 400 s": {
+        "amplitude 45-400 s quarters": M.growth_ratio(ref.time, ref["output.y"], 45.0)}}
+
+
+def _fig14_explain(m, facts) -> List[str]:
+    dmi = facts.get("delay_margins", {}).get("IMC (n = 2) at 5 s", {})
+    return [
+        f"- SP-M-IMC settles at {_st(m, 'SP-MIMC')} s with "
+        f"{fmt(m['SP-MIMC'].get('overshoot'), '{:.1f}')} % overshoot: with an exact "
+        "delay model the loop is eq. 21, the delay-free response shifted by 5 s: "
+        "25 + 2 ln 50 = 32.82 s, no overshoot.  The paper's 36.5 s and 13 % need a "
+        "predictor whose model differs from the plant (for instance a Pade "
+        "approximation of the delay inside the predictor); Fig. 6c shows an exact delay.",
+        f"- IMC (n = 2, delay-free model): {'stable' if m['IMC']['stable'] else 'UNSTABLE'}"
+        f" in the co-simulation.  Its loop at the delay cut is "
+        "L = e^{-theta s}/(alpha s (alpha s + 2)); crossover "
+        f"{fmt(dmi.get('crossover'), '{:.4f}')} rad/s, phase margin at 5 s "
+        f"{fmt(dmi.get('phase_margin_deg'), '{:.2f}')} deg, largest stable delay "
+        f"{fmt(dmi.get('critical_delay'), '{:.3f}')} s.  So at 5 s it is stable but "
+        "barely (a slowly decaying oscillation, overshoot "
+        f"{fmt(m['IMC'].get('overshoot'), '{:.0f}')} %), and it becomes unstable beyond "
+        f"{fmt(dmi.get('critical_delay'), '{:.2f}')} s.  The paper's 'unstable' is "
+        "reproduced by the M-IMC without delay compensation (critical delay pi s) or "
+        "by an IMC with n = 1 (the same loop), not by our n = 2 IMC at exactly 5 s."]
 
 
 def _fig15() -> Scenario:
@@ -346,10 +467,34 @@ def _fig15() -> Scenario:
                     "design without it at 16 s.",
         choices=[UNIT_CHOICE, SP_CHOICE, MIMC_DELAY_CHOICE, HYSTERESIS_CHOICE,
                  Choice("run without predictor", "MIMC with design_delay = 2 s (eq. 19)",
-                        "DESIGN.md names the run MIMC; the paper says 'IMC ... without Smith "
+                        "The project's scenario table names the run MIMC; the paper says 'IMC ... without Smith "
                         "predictor'.  The report also gives design_delay = 0 from the "
                         "reference.")],
-        quiet_from=20.0, events=[0.0])
+        quiet_from=20.0, events=[0.0], analysis=_fig15_analysis, explain=_fig15_explain)
+
+
+def _fig15_analysis() -> Dict[str, Any]:
+    return {"delay_margins": {"M-IMC, design_delay = 2 s": _margin(
+                "MIMC", 2.0, {"design_delay": 2.0, "Tf": TF_DELAY_DESIGN})},
+            "alternatives": {"fig15 MIMC design_delay = 0": _settle(
+                dg.closed_loop("MIMC", delay=2.0, reference=dg.step(UNIT), plant=_LINEAR),
+                40.0, get("fig15").window("step"))}}
+
+
+def _fig15_explain(m, facts) -> List[str]:
+    a = facts.get("alternatives", {}).get("fig15 MIMC design_delay = 0", {})
+    pm = facts.get("delay_margins", {}).get("M-IMC, design_delay = 2 s", {})
+    return [
+        f"- SP-M-IMC settles at {_st(m, 'SP-MIMC')} s (2 + 2 ln 50 = 9.82 s, no overshoot; "
+        "paper 11 s with a slight overshoot: the exact-delay predictor has none).",
+        f"- M-IMC with the eq. 19 design settles at {_st(m, 'MIMC')} s, *faster* than the "
+        "Smith predictor: eq. 19 makes the design loop (1 - theta s/2)/(alpha s + 1), "
+        "whose inverse response is absent with a real delay, and the real delay loop "
+        f"keeps {fmt(pm.get('phase_margin_deg'), '{:.0f}')}"
+        " deg of phase margin.  Without delay compensation (design_delay = 0) "
+        f"the M-IMC settles at {fmt(a.get('settling_time'), '{:.2f}')} s with "
+        f"{fmt(a.get('overshoot'), '{:.0f}')} % overshoot.  The paper's 16 s lies between "
+        "the two; which controller the paper ran is not stated precisely enough to say."]
 
 
 def _fig16() -> Scenario:
@@ -374,7 +519,53 @@ def _fig16() -> Scenario:
                  Choice("disturbance", "step of 1 um at t = 0 at the measured output, r = 0",
                         "The paper quotes settling times without an event time; with the step "
                         "at t = 0 they are both absolute and relative.")],
-        quiet_from=25.0, events=[0.0])
+        quiet_from=25.0, events=[0.0], analysis=_fig16_analysis, explain=_fig16_explain)
+
+
+_FIG16_TF = (1e-4, 1e-3, 1e-2)
+
+
+def _fig16_analysis() -> Dict[str, Any]:
+    scn = get("fig16")
+    w = scn.window("step disturbance")
+
+    def mimc(design_delay: float) -> System:
+        return dg.closed_loop("MIMC", controller={"design_delay": design_delay,
+                                                  "Tf": TF_DELAY_DESIGN},
+                              delay=2.0, disturbance=dg.step(UNIT), plant=_LINEAR)
+
+    alt = {"fig16 MIMC design_delay = 2.5 s (+0.5 s)": _settle(mimc(2.5), 50.0, w),
+           "fig16 MIMC design_delay = 2 s (matched)": _settle(mimc(2.0), 50.0, w)}
+    for tf in _FIG16_TF:
+        alt[f"fig16 MIMC Tf = {tf:g} s"] = _settle(
+            scn.system("MIMC", {"controller.Tf": tf, "plant.hysteresis": False}), 50.0, w)
+    return {"delay_margins": {"IMC (n = 2) at 2 s": _margin("IMC", 2.0)}, "alternatives": alt}
+
+
+def _fig16_explain(m, facts) -> List[str]:
+    alt = facts.get("alternatives", {})
+    dm = facts.get("delay_margins", {})
+    a = alt.get("fig16 MIMC design_delay = 2.5 s (+0.5 s)", {})
+    b = alt.get("fig16 MIMC design_delay = 2 s (matched)", {})
+    spread = [alt.get(f"fig16 MIMC Tf = {tf:g} s", {}).get("settling_time") for tf in _FIG16_TF]
+    known = [x for x in spread if x is not None]
+    inside = bool(known) and min(known) <= 8.5 <= max(known)
+    return [
+        f"- M-IMC (design 1.5 s, plant 2 s) settles at {_st(m, 'MIMC')} s; with the other "
+        f"sign (design 2.5 s) {fmt(a.get('settling_time'), '{:.2f}')} s, matched "
+        f"{fmt(b.get('settling_time'), '{:.2f}')} s.  This settling time is "
+        "ill-conditioned: the response overshoots by about 3 %, just beyond the 2 % band, "
+        "and with the derivative filter Tf = 0.1 / 1 / 10 ms the reference gives "
+        + " / ".join(fmt(x, "{:.2f}") for x in spread) + " s.  "
+        + ("The paper's 8.5 s is within that spread" if inside
+           else "The paper's 8.5 s is outside that spread")
+        + "; no single number should be read as a confirmation or a refutation.",
+        f"- IMC settles at {_st(m, 'IMC')} s with {fmt(m['IMC'].get('overshoot'), '{:.0f}')} % "
+        "overshoot (an uneven, oscillatory return: phase margin "
+        f"{fmt(dm.get('IMC (n = 2) at 2 s', {}).get('phase_margin_deg'), '{:.1f}')} deg); "
+        "the paper says 30 s.  "
+        + ("The ranking M-IMC faster than IMC is reproduced." if ranked(m, ["MIMC", "IMC"])
+           else "The paper's ranking (M-IMC faster) is NOT reproduced.")]
 
 
 def _fig17() -> Scenario:
@@ -404,7 +595,36 @@ def _fig17() -> Scenario:
                         "The paper gives no width; its PID settling time of 84 s, 24 s after "
                         "the onset, needs the pulse to last at least that long, so the pulse "
                         "is kept on for the 40 s left.")],
-        quiet_from=60.0, events=[0.0, 60.0])
+        quiet_from=60.0, events=[0.0, 60.0], analysis=_fig17_analysis,
+        explain=_fig17_explain)
+
+
+def _fig17_analysis() -> Dict[str, Any]:
+    return {"delay_margins": {
+        "M-IMC, design_delay = 1.5 s": _margin("MIMC", 1.5, {"design_delay": 1.5,
+                                                             "Tf": TF_DELAY_DESIGN}),
+        "IMC (n = 2) at 1.5 s": _margin("IMC", 1.5)}}
+
+
+def _fig17_explain(m, facts) -> List[str]:
+    dm = facts.get("delay_margins", {})
+    return [
+        f"- After the pulse at 60 s: PID {_st(m, 'PID')}, IMC {_st(m, 'IMC')}, M-IMC "
+        f"{_st(m, 'MIMC')}, SP-M-IMC {_st(m, 'SP-MIMC')} s (paper 84 / 75 / 71 / 69.5).",
+        "- SP-M-IMC: 60 + 1.5 + 2 ln 50 = 69.32 s expected from eq. 21 (paper 69.5 s).  "
+        f"IMC (n = 2 filter, delay-free model, phase margin "
+        f"{fmt(dm.get('IMC (n = 2) at 1.5 s', {}).get('phase_margin_deg'), '{:.0f}')} deg at "
+        f"1.5 s): {_st(m, 'IMC')} s with {fmt(m['IMC'].get('overshoot'), '{:.0f}')} % overshoot "
+        "(paper 75 s).  M-IMC with the eq. 19 design: "
+        f"{_st(m, 'MIMC')} s (paper 71 s); as in fig15 it is not slower than the Smith "
+        f"predictor here.  PID: {_st(m, 'PID')} s (paper 84 s): its gains are ours (see the "
+        "choices), so its number is a consequence of the rule.  "
+        + ("The paper's 'PID slowest' is reproduced." if all(
+            ranked(m, [r, "PID"]) for r in ("IMC", "MIMC", "SP-MIMC"))
+           else "The paper's 'PID slowest' is NOT reproduced with this rule: a PID "
+                "tuned for lambda = 2 s and the 1.5 s delay rejects the disturbance "
+                "about as fast as the IMC designs, as it must when all are designed "
+                "for the same closed-loop time constant.")]
 
 
 def _sine() -> Scenario:
@@ -435,7 +655,21 @@ def _sine() -> Scenario:
                  Choice("sine form", "u = Vpp/2 (1 - cos 2 pi f t) from t = 0, 2 s recorded "
                         "at 0.1 ms", "A piezo is driven unipolar from rest; the paper gives "
                         "only the frequencies and the peak-to-peak amplitudes.")],
-        guard_bound=1e-3, growth_test=False, events=[])
+        guard_bound=1e-3, growth_test=False, events=[], extra_metrics=_sine_travel,
+        summary=_sine_summary, plot="loops")
+
+
+def _sine_travel(t: np.ndarray, x: np.ndarray) -> Dict[str, Any]:
+    """Peak-to-peak displacement over the last second (a whole number of periods of the 1 and
+    10 Hz sines): how far the actuator travels."""
+    last = t >= t[-1] - 1.0
+    return {"x_peak_to_peak": float(np.ptp(x[last])) if np.any(last) else None}
+
+
+def _sine_summary(p, m, ref) -> Tuple[str, str, str]:
+    return ("(no loop shown)",
+            f"x peak to peak {fmt((m.get('x_peak_to_peak') or 0) / UNIT, '{:.3f}')} um",
+            "linear model")
 
 
 SCENARIOS: Dict[str, Scenario] = {s.id: s for s in (

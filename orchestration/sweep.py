@@ -41,6 +41,8 @@ from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Seque
 
 import numpy as np
 
+from orchestration import catalogue
+
 __all__ = ["parse_grid", "parse_range", "parse_value", "grid_points", "sample_points",
            "SweepSpec", "run_point", "sweep", "read_rows", "stability_map", "stability_boundary",
            "plot_stability_map", "delay_mismatch_map", "METRIC_COLUMNS", "SweepError"]
@@ -49,9 +51,9 @@ __all__ = ["parse_grid", "parse_range", "parse_value", "grid_points", "sample_po
 METRIC_COLUMNS = ["settling_time", "overshoot", "iae", "stable", "verdict", "why", "error",
                   "wall_time_s"]
 
-#: the controller parameter that holds the delay its model assumes, per run kind
-MODEL_DELAY_PARAMETER = {"MIMC": "controller.design_delay", "SP-MIMC": "controller.model_delay",
-                         "IMC": None}
+#: the controller parameter that holds the delay its model assumes, per run kind (None: the
+#: controller's model is delay free), from the catalogue
+MODEL_DELAY_PARAMETER = catalogue.model_delay_parameters()
 
 
 class SweepError(ValueError):
@@ -200,7 +202,7 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
     try:
         from orchestration import metrics as M
         from orchestration.master import DEFAULT_FMU_DIR, simulate
-        from orchestration.report import OUTPUT, measure
+        from orchestration.runner import OUTPUT, measure
 
         import logging
         master_log = logging.getLogger("orchestration.master")

@@ -7,7 +7,8 @@ for fmi2SetRealInputDerivatives, which pythonfmu 0.7.0 does not implement).
 The numerics (exact linear part, x-domain Dahl, adaptive internal sub-steps; correct at any
 communication step) are in :mod:`pza_fmu_src.core.plant`.  No output depends directly on ``u``.
 """
-from .core.plant import PAPER_PARAMETERS as P, PiezoPlant
+from .core.paper import PLANT as P
+from .core.plant import PiezoPlant
 from .slave import PzaSlave, Var, finite, nonnegative, positive, with_rates
 
 _PLANT_PARAMETERS = ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")

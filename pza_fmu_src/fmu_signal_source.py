@@ -5,9 +5,9 @@ definitions are in :mod:`pza_fmu_src.core.signals`.  The output at a communicati
 signal at that time exactly; a time within 1e-9 * max(1 s, |edge|) of an event edge counts as at
 the edge (right-continuous).  The signal is a function of time only, so the FMU state is the time.
 """
+from .core.paper import NOISE_SAMPLE_TIME, NOISE_SEED
 from .core.signals import SignalSourceCore
 from .slave import PzaSlave, Var, positive
-
 
 
 class SignalSource(PzaSlave):
@@ -29,9 +29,9 @@ class SignalSource(PzaSlave):
         Var.parameter("noise_power", 0.1, description="noise power: height of the power spectral "
                       "density, as in Simulink's Band-Limited White Noise (unit as connected, "
                       "squared, times s)", min=0.0),
-        Var.parameter("sample_time", 0.1, "s", "noise sample time (each sample held this long)",
+        Var.parameter("sample_time", NOISE_SAMPLE_TIME, "s", "noise sample time (each sample held this long)",
                       min=0.0, checks=(positive,)),
-        Var.parameter("seed", 23341, description="noise seed (same seed, same noise)",
+        Var.parameter("seed", NOISE_SEED, description="noise seed (same seed, same noise)",
                       type="Integer", min=0, max=2147483647),
         Var.output("y", description="the signal at the communication point (unit as connected)",
                    getter="output_y"),

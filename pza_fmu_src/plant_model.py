@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Tuple
 
+from .core.paper import ALPHA, K_MODEL, TAU_PROD, TAU_SUM
 from .slave import Var, positive
 
 __all__ = ["NONZERO", "model_parameters", "CoreGains"]
@@ -23,17 +24,17 @@ def model_parameters(internal_model: bool) -> Tuple[Var, ...]:
     ``tau_sum`` > 0."""
     text = "tau1+tau2 of the plant model (eq. 9/10)"
     if internal_model:
-        tau_sum = Var.parameter("tau_sum", 1.5951e-3, "s",
+        tau_sum = Var.parameter("tau_sum", TAU_SUM, "s",
                                 text + "; > 0 (the internal model must be stable)", min=0.0,
                                 checks=(positive,))
     else:
-        tau_sum = Var.parameter("tau_sum", 1.5951e-3, "s", text, min=0.0)
+        tau_sum = Var.parameter("tau_sum", TAU_SUM, "s", text, min=0.0)
     return (
-        Var.parameter("k", 2.8186e-7, "m/V", "plant model gain k (eq. 9)", checks=(NONZERO,)),
-        Var.parameter("tau_prod", 1.5334e-6, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
+        Var.parameter("k", K_MODEL, "m/V", "plant model gain k (eq. 9)", checks=(NONZERO,)),
+        Var.parameter("tau_prod", TAU_PROD, "s2", "tau1*tau2 of the plant model (eq. 9/10)",
                       min=0.0),
         tau_sum,
-        Var.parameter("alpha", 2.0, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
+        Var.parameter("alpha", ALPHA, "s", "IMC filter time constant alpha (paper: 2 s)", min=0.0,
                       checks=(positive,)),
     )
 

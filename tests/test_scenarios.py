@@ -7,7 +7,7 @@ import pytest
 
 from orchestration import diagrams as dg
 from orchestration import references as R
-from orchestration import report
+from orchestration import report, runner
 from orchestration.build import CATALOGUE
 from orchestration.master import simulate
 from orchestration.metrics import EventWindow, window_metrics
@@ -61,18 +61,18 @@ def test_mimc_delay_free_unit_step_within_1e3_of_first_order(fmu_dir):
 
 
 def test_fig11_mimc_settles_at_27_8(fmu_dir):
-    info = report.run_scenario("fig11", "MIMC", step=1e-2, stop=40.0, overrides=LINEAR,
-                               fmu_dir=fmu_dir)
-    assert info["metrics"]["settling_time"] == pytest.approx(20 + ALPHA * LN50, abs=0.2)
-    assert info["metrics"]["stable"] is True
-    assert info["reference"]["max_abs_diff_units"] < 5e-3
+    info = runner.run("fig11", "MIMC", step=1e-2, stop=40.0, overrides=LINEAR,
+                      fmu_dir=fmu_dir)
+    assert info.metrics["settling_time"] == pytest.approx(20 + ALPHA * LN50, abs=0.2)
+    assert info.metrics["stable"] is True
+    assert info.reference_metrics["max_abs_diff_units"] < 5e-3
 
 
 def test_fig11_imc_order2_settles_near_31_7(fmu_dir):
-    info = report.run_scenario("fig11", "IMC", step=1e-2, stop=40.0, overrides=LINEAR,
-                               fmu_dir=fmu_dir)
+    info = runner.run("fig11", "IMC", step=1e-2, stop=40.0, overrides=LINEAR,
+                      fmu_dir=fmu_dir)
     # (1 + x) e^{-x} = 0.02 at x = 5.8335: 20 + 2 x = 31.67 s
-    assert info["metrics"]["settling_time"] == pytest.approx(20 + 2 * 5.8335, abs=0.2)
+    assert info.metrics["settling_time"] == pytest.approx(20 + 2 * 5.8335, abs=0.2)
 
 
 @pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
@@ -102,12 +102,12 @@ def test_fig14_imc_stability_agrees_with_the_delay_margin(fmu_dir):
     scn = get("fig14")
     crit = R.delay_margin(scn.system("IMC", LINEAR))["critical_delay"]
     assert 5.0 < crit < 6.0
-    ok = report.run_scenario("fig14", "IMC", step=1e-2, overrides=LINEAR, fmu_dir=fmu_dir)
-    assert ok["metrics"]["stable"] is True and ok["reference"]["stable"] is True
-    bad = report.run_scenario("fig14", "IMC", step=1e-2,
-                              overrides={**LINEAR, "delay.delay": round(1.2 * crit, 1)},
-                              fmu_dir=fmu_dir, with_reference=False)
-    assert bad["metrics"]["stable"] is False
+    ok = runner.run("fig14", "IMC", step=1e-2, overrides=LINEAR, fmu_dir=fmu_dir)
+    assert ok.metrics["stable"] is True and ok.reference_metrics["stable"] is True
+    bad = runner.run("fig14", "IMC", step=1e-2,
+                     overrides={**LINEAR, "delay.delay": round(1.2 * crit, 1)},
+                     fmu_dir=fmu_dir, with_reference=False)
+    assert bad.metrics["stable"] is False
 
 
 def test_uncompensated_mimc_at_5s_is_stopped_by_the_guard(fmu_dir):
@@ -134,11 +134,11 @@ def test_master_converges_at_least_first_order(fmu_dir, algorithm):
 
 
 def test_run_scenario_metrics_schema(fmu_dir):
-    info = report.run_scenario("fig15", "SP-MIMC", step=1e-2, overrides=LINEAR, fmu_dir=fmu_dir)
-    m = info["metrics"]
+    info = runner.run("fig15", "SP-MIMC", step=1e-2, overrides=LINEAR, fmu_dir=fmu_dir)
+    m = info.metrics
     for key in ("settling_time", "overshoot", "stable", "iae", "windows"):
         assert key in m
-    prov = info["provenance"]
+    prov = info.provenance
     assert prov["step"] == 1e-2 and prov["algorithm"] == "gauss-seidel"
     assert prov["components"]["controller"]["guid"]
     assert prov["versions"]["fmpy"]
@@ -178,13 +178,10 @@ def test_cli_run_writes_csv_metrics_png_and_provenance(tmp_path, fmu_dir):
 def test_sine_scenario_draws_the_loop_and_travels_the_dc_gain(tmp_path, fmu_dir):
     """Section 4's sinusoidal tests: at 1 Hz the plant (resonance ~130 Hz) is quasi-static, so
     the peak-to-peak travel is the DC gain T/K of eq. 31 times the peak-to-peak voltage."""
-    from orchestration import report
-    from orchestration.scenarios import get
-
     scn = get("sine")
-    info = report.run_scenario(scn, "1Hz-50Vpp", tmp_path, fmu_dir=fmu_dir, with_reference=False)
+    info = runner.run(scn, "1Hz-50Vpp", tmp_path, fmu_dir=fmu_dir, with_reference=False)
     dc_gain = 0.0336 / 119206.85  # eq. 31, m/V
-    assert info["metrics"]["x_peak_to_peak"] == pytest.approx(50.0 * dc_gain, rel=5e-3)
+    assert info.metrics["x_peak_to_peak"] == pytest.approx(50.0 * dc_gain, rel=5e-3)
     png = report.plot_scenario(scn, {"1Hz-50Vpp": info}, tmp_path)
     assert png.name == "sine.png" and png.stat().st_size > 10_000
 
@@ -195,15 +192,15 @@ def test_reproduce_on_two_workers_writes_everything_and_equals_a_single_run(tmp_
     import json
 
     out = tmp_path / "out"
-    report.reproduce(out, scenarios=["fig13"], workers=2, fmu_dir=fmu_dir, progress=False)
+    runner.reproduce(out, scenarios=["fig13"], workers=2, fmu_dir=fmu_dir, progress=False)
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"fig13"} and set(metrics["fig13"]) == set(get("fig13").run_names)
     png = out / "fig13.png"
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "fig13" in (out / "report.md").read_text()
-    alone = report.run_scenario("fig13", "MIMC", step=report.reproduce_step(get("fig13")),
-                                fmu_dir=fmu_dir)
+    alone = runner.run("fig13", "MIMC", step=runner.reproduce_step(get("fig13")),
+                       fmu_dir=fmu_dir)
     for key in ("settling_time", "overshoot", "iae", "final_value"):
-        assert metrics["fig13"]["MIMC"][key] == alone["metrics"][key], key
+        assert metrics["fig13"]["MIMC"][key] == alone.metrics[key], key
     assert metrics["fig13"]["MIMC"]["reference"]["max_abs_diff"] == \
-        alone["reference"]["max_abs_diff"]
+        alone.reference_metrics["max_abs_diff"]

@@ -36,6 +36,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .lti import LTI, Realization
+from .paper import ALPHA, K_MODEL, TAU_PROD, TAU_SUM
 
 __all__ = ["mimc_gains", "pid_realization", "imc_realization", "PIDCore", "MIMCCore",
            "IMCCore", "SmithPredictorCore", "NO_LIMIT"]
@@ -301,8 +302,8 @@ class MIMCCore(PIDCore):
     = 0 is stable at every step with ``Tf`` = 1e-4 s.
     """
 
-    def __init__(self, k: float = 2.8186e-7, tau_prod: float = 1.5334e-6,
-                 tau_sum: float = 1.5951e-3, alpha: float = 2.0, design_delay: float = 0.0,
+    def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
+                 tau_sum: float = TAU_SUM, alpha: float = ALPHA, design_delay: float = 0.0,
                  Tf: float = 1e-4):
         g = mimc_gains(k, tau_prod, tau_sum, alpha, design_delay)
         super().__init__(g["Kp"], g["Ki"], g["Kd"], Tf, Kdd=g["Kdd"])
@@ -311,8 +312,8 @@ class MIMCCore(PIDCore):
 class IMCCore:
     """Classical IMC of Fig. 1 (the IMCController FMU); see :func:`imc_realization`."""
 
-    def __init__(self, k: float = 2.8186e-7, tau_prod: float = 1.5334e-6,
-                 tau_sum: float = 1.5951e-3, alpha: float = 2.0, filter_order: int = 2):
+    def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
+                 tau_sum: float = TAU_SUM, alpha: float = ALPHA, filter_order: int = 2):
         self.lti = LTI(imc_realization(k, tau_prod, tau_sum, alpha, filter_order))
 
     def output(self, r: float, y: float) -> Tuple[float, float]:
@@ -356,8 +357,8 @@ class SmithPredictorCore:
     buffer never accumulates rounding); without it the core keeps its own time.
     """
 
-    def __init__(self, k: float = 2.8186e-7, tau_prod: float = 1.5334e-6,
-                 tau_sum: float = 1.5951e-3, alpha: float = 2.0, model_delay: float = 0.0,
+    def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
+                 tau_sum: float = TAU_SUM, alpha: float = ALPHA, model_delay: float = 0.0,
                  Tf: float = 1e-4, start_time: float = 0.0):
         _check_model(k, tau_prod, tau_sum, internal=True)
         _finite(model_delay=model_delay, start_time=start_time)

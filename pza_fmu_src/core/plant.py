@@ -104,20 +104,12 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .paper import PLANT
+
 __all__ = ["PAPER_PARAMETERS", "PiezoPlant", "dynamics", "output", "check_parameters"]
 
-#: The paper's parameters: eq. 31 (M, D, K, T) and eq. 26-28 (Dahl).
-PAPER_PARAMETERS: Dict[str, float] = {
-    "M": 0.1828,
-    "D": 190.154,
-    "K": 119206.85,
-    "T": 0.0336,
-    "a1": 115.732,
-    "a2": 1098859.58,
-    "b1": 0.281 * 1098859.58,
-    "b0": 0.0,
-    "u_p": 30.0,
-}
+#: The paper's parameters: eq. 31 (M, D, K, T) and eq. 26-28 (Dahl), from :mod:`.paper`.
+PAPER_PARAMETERS: Dict[str, float] = dict(PLANT)
 
 #: Local error target of the coupling, relative to the response scale, per sub-step.
 RTOL = 1e-8

@@ -39,6 +39,7 @@ from typing import Optional, Tuple
 import numpy as np
 
 from .delay import SNAP_RELATIVE, snap_tolerance
+from .paper import NOISE_SAMPLE_TIME, NOISE_SEED
 
 __all__ = ["Waveform", "SignalSourceCore", "noise_sample", "snap_tolerance", "SNAP_RELATIVE"]
 
@@ -90,8 +91,8 @@ class SignalSourceCore:
 
     def __init__(self, waveform: int = Waveform.STEP, amplitude: float = 1.0, offset: float = 0.0,
                  start_time: float = 0.0, width: float = 1.0, frequency: float = 1.0,
-                 phase: float = 0.0, noise_power: float = 0.1, sample_time: float = 0.1,
-                 seed: int = 23341):
+                 phase: float = 0.0, noise_power: float = 0.1,
+                 sample_time: float = NOISE_SAMPLE_TIME, seed: int = NOISE_SEED):
         try:
             self.waveform = Waveform(int(waveform))
         except ValueError:

@@ -1,0 +1,458 @@
+"""Run a scenario: its co-simulation, its monolithic reference and their measurement.
+
+What the command line (``run``, ``reproduce``), the sweeps, the benchmarks and the tests share:
+
+* :func:`measure`: the metrics of one response of a scenario (every event window, the primary
+  window's at the top level, the stability verdict, the scenario's own extra metrics);
+* :func:`run`: one run of a scenario co-simulated (CSV ``<scenario>_<run>.csv`` with its
+  provenance ``<scenario>_<run>.json`` beside it), measured and compared with its reference
+  (:mod:`orchestration.references`); a :class:`RunResult`;
+* :func:`reproduce`: every run of the chosen scenarios on worker processes (pythonfmu FMUs
+  share one interpreter lock per process), their plots, the scenarios' analyses,
+  ``metrics.json`` and ``report.md`` (laid out by :mod:`orchestration.report`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from orchestration import metrics as M
+from orchestration import references as R
+from orchestration.scenarios import SCENARIOS, UNIT, Scenario, get
+
+__all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "reproduce",
+           "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_FAST"]
+
+#: the variable the paper plots and the metrics are measured on
+OUTPUT = "output.y"
+
+
+def clean(obj):
+    """``obj`` made JSON-safe: NaN and infinities become None, numpy scalars Python ones.
+
+    Parameters
+    ----------
+    obj : object
+        Nested dicts, lists and tuples of numbers, strings, booleans and None.
+
+    Returns
+    -------
+    object
+        The same structure (tuples as lists, keys as strings).
+    """
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+# ====================================================================== measuring
+def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") -> Dict[str, Any]:
+    """The metrics of one response of a scenario.
+
+    Parameters
+    ----------
+    scn : Scenario
+        Gives the event windows, the primary window, the growth test's tail and the scenario's
+        own extra metrics (:attr:`Scenario.extra_metrics`).
+    t, y : numpy.ndarray
+        The times [s] and the measured output (:data:`OUTPUT`) [m].
+    verdict : str
+        The co-simulation's verdict (``"ok"``, ``"unstable"``): an unstable run has no settling
+        time and no overshoot.
+
+    Returns
+    -------
+    dict
+        ``settling_time``, ``overshoot``, ``stable``, ``iae``, ``final_value``, ``verdict``,
+        ``stability`` (:func:`orchestration.metrics.is_stable`), ``windows`` (every window's
+        :func:`orchestration.metrics.window_metrics`), ``rms`` for a noise window, and the
+        scenario's extra metrics.
+    """
+    windows = {w.name: M.window_metrics(t, y, w) for w in scn.windows}
+    prim = windows[scn.primary]
+    target_end = scn.windows[-1].target
+    scale = max([abs(w.size) for w in scn.windows if w.size] + [UNIT])
+    stab = M.is_stable(t, y, verdict=verdict, t_from=scn.quiet_from, target=target_end,
+                       scale=scale, growth_test=scn.growth_test)
+    out: Dict[str, Any] = {
+        "settling_time": prim.get("settling_time"),
+        "overshoot": prim.get("overshoot"),
+        "stable": bool(stab["stable"]),
+        "iae": prim.get("iae"),
+        "final_value": prim.get("final_value"),
+        "verdict": verdict,
+        "stability": stab,
+        "windows": windows,
+    }
+    if prim.get("kind") == "noise":
+        out["rms"] = prim.get("rms")
+    if scn.extra_metrics is not None:
+        out.update(scn.extra_metrics(t, y))
+    if verdict == "unstable":
+        out.update(settling_time=None, overshoot=None)
+    return out
+
+
+# ====================================================================== one run
+@dataclasses.dataclass
+class RunResult:
+    """One run of a scenario: the co-simulation, its reference, their metrics and provenance.
+
+    Attributes
+    ----------
+    scenario, run : str
+        The scenario id and the run name.
+    metrics : dict
+        :func:`measure` of the co-simulation, with ``wall_time_s``, ``step`` and ``algorithm``
+        (JSON-safe).
+    reference_metrics : dict
+        The reference's metrics (``settling_time``, ``overshoot``, ``stable``, ``iae``,
+        ``final_value``, ``rms``, ``windows``), ``max_abs_diff`` [m] and
+        ``max_abs_diff_units`` (paper units) of the co-simulation from it, its ``step`` and
+        ``wall_time_s``; ``{"error": text}`` when the reference cannot do the diagram; empty
+        when no reference was asked for.
+    provenance : dict
+        FMU model names, GUIDs and SHA-256, parameters, step, algorithm, seeds, versions.
+    csv, reference_csv : pathlib.Path or None
+        The run's time series and the reference's (``time``, :data:`OUTPUT`), when written.
+    result : orchestration.master.Result or None
+        The co-simulation (None in a :meth:`light` copy).
+    reference : orchestration.references.ReferenceResult or None
+        The reference response (None in a :meth:`light` copy, or without a reference).
+    """
+
+    scenario: str
+    run: str
+    metrics: Dict[str, Any]
+    reference_metrics: Dict[str, Any]
+    provenance: Dict[str, Any]
+    csv: Optional[Path] = None
+    reference_csv: Optional[Path] = None
+    result: Any = None
+    reference: Optional[R.ReferenceResult] = None
+
+    @property
+    def time(self) -> np.ndarray:
+        """The co-simulation's communication times [s]."""
+        return self._result().time
+
+    @property
+    def y(self) -> np.ndarray:
+        """The co-simulation's measured output :data:`OUTPUT` [m]."""
+        return self._result().get(OUTPUT)
+
+    def _result(self):
+        if self.result is None:
+            raise ValueError(f"{self.scenario}/{self.run}: this copy keeps no data (read "
+                             f"{self.csv} instead)")
+        return self.result
+
+    def light(self) -> "RunResult":
+        """A copy without the data (what a worker process sends back: the CSVs hold it)."""
+        return dataclasses.replace(self, result=None, reference=None)
+
+
+def _reference_step(system, scn: Scenario, h_run: Optional[float] = None) -> float:
+    """1 ms (or the scenario's step if finer); the run's own step for a diagram without a
+    delay, whose reference is then exact on the run's grid already (exact discretization,
+    sources' edges on the grid) and needs no finer one."""
+    h = min(scn.step, 1e-3)
+    if h_run is not None and h_run > h:
+        try:
+            if not R.system_lti(system).delays:
+                return float(h_run)
+        except (ValueError, NotImplementedError):
+            pass
+    return h
+
+
+def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float):
+    """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``."""
+    t1 = time.perf_counter()
+    h_ref = _reference_step(system, scn, h)
+    try:
+        ref = R.reference(system, stop, h_ref)
+    except (ValueError, NotImplementedError) as exc:  # a diagram the reference cannot do
+        return None, {"error": str(exc)}
+    yr = ref[OUTPUT]
+    rm = measure(scn, ref.time, yr, "ok")
+    diff = np.abs(np.interp(t, ref.time, yr) - y) if len(t) else np.array([np.nan])
+    return ref, {"max_abs_diff": float(np.max(diff)),
+                 "max_abs_diff_units": float(np.max(diff) / UNIT),
+                 "settling_time": rm["settling_time"], "overshoot": rm["overshoot"],
+                 "stable": rm["stable"], "iae": rm["iae"],
+                 "final_value": rm["final_value"], "rms": rm.get("rms"),
+                 "windows": rm["windows"], "step": h_ref,
+                 "wall_time_s": time.perf_counter() - t1}
+
+
+def run(scenario: Union[str, Scenario], run_name: str,
+        out_dir: Union[str, Path, None] = None, *, step: Optional[float] = None,
+        stop: Optional[float] = None, overrides: Optional[Mapping[str, object]] = None,
+        algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
+        with_reference: bool = True, factory=None, extrapolation: Optional[str] = None,
+        input_rates: bool = False) -> RunResult:
+    """Co-simulate one run of a scenario, measure it and compare it with its reference.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        The scenario (or its id).
+    run_name : str
+        One of its runs.
+    out_dir : path, optional
+        Where ``<scenario>_<run>.csv`` (with its ``.json`` provenance) and
+        ``<scenario>_<run>_reference.csv`` are written; None keeps the data in memory only.
+    step, stop : float, optional
+        Communication step and stop time [s] (default: the scenario's).
+    overrides : mapping, optional
+        ``{"instance.parameter": value}`` on top of the run's diagram.
+    algorithm, extrapolation, input_rates, factory, progress
+        Passed to :func:`orchestration.master.simulate`.
+    fmu_dir : path, optional
+        Where the FMUs are (default: the master's).
+    with_reference : bool
+        Also compute the monolithic reference and compare.
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    RuntimeError
+        When an FMU error stops the co-simulation (the message names the run and the error).
+    """
+    from orchestration.master import DEFAULT_FMU_DIR, simulate
+
+    scn = get(scenario) if isinstance(scenario, str) else scenario
+    system = scn.system(run_name, overrides)
+    h = float(step or scn.step)
+    stop = float(stop or scn.stop_time)
+    csv_path = None
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        csv_path = out_dir / f"{scn.id}_{run_name}.csv"
+    t0 = time.perf_counter()
+    res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
+                   csv_path=csv_path, guard={OUTPUT: scn.guard_bound}, progress=progress,
+                   factory=factory, extrapolation=extrapolation, input_rates=input_rates)
+    wall = time.perf_counter() - t0
+    if res.verdict == "error":
+        raise RuntimeError(f"{scn.id}/{run_name}: {res.error}")
+    t = res.time
+    y = res.get(OUTPUT)
+    met = measure(scn, t, y, res.verdict)
+    met["wall_time_s"] = wall
+    met["step"] = h
+    met["algorithm"] = res.provenance.get("algorithm")
+    ref, ref_info, ref_csv = None, {}, None
+    if with_reference:
+        ref, ref_info = _compare(scn, system, t, y, stop, h)
+        if ref is not None and out_dir is not None:
+            ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
+            np.savetxt(ref_csv, np.column_stack([ref.time, ref[OUTPUT]]), delimiter=",",
+                       header=f"time,{OUTPUT}", comments="")
+    return RunResult(scn.id, run_name, clean(met), clean(ref_info), clean(dict(res.provenance)),
+                     csv_path, ref_csv, res, ref)
+
+
+# ====================================================================== analyses
+def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
+    """The facts from the references that the scenarios' explanations quote.
+
+    Parameters
+    ----------
+    scenario_ids : sequence of str, optional
+        Whose analyses (default: every scenario's).
+
+    Returns
+    -------
+    dict
+        ``delay_margins`` and ``alternatives`` (merged over the scenarios), and any other key
+        a scenario's :attr:`Scenario.analysis` gives, JSON-safe.
+    """
+    out: Dict[str, Any] = {"delay_margins": {}, "alternatives": {}}
+    for sid in scenario_ids or list(SCENARIOS):
+        scn = get(sid)
+        if scn.analysis is None:
+            continue
+        for key, value in scn.analysis().items():
+            if key in ("delay_margins", "alternatives"):
+                out[key].update(value)
+            else:
+                out[key] = value
+    return clean(out)
+
+
+# ====================================================================== reproduce
+#: the communication step of ``reproduce`` for the closed loops [s]: docs/performance.md gives
+#: its error against the monolithic references next to 1 ms (the scenarios' own step, kept by
+#: ``reproduce --step scenario``); fig7 (the plant alone, a 10 ms period) keeps its 10 us
+REPRODUCE_STEP = 0.01
+#: the closed-loop scenarios that ``reproduce`` runs at :data:`REPRODUCE_STEP`
+REPRODUCE_FAST = ("fig11", "fig12", "fig13", "fig14", "fig15", "fig16", "fig17")
+
+
+def reproduce_step(scn: Scenario, step: Union[None, float, str] = None) -> float:
+    """The communication step ``reproduce`` uses for a scenario.
+
+    Parameters
+    ----------
+    scn : Scenario
+    step : float, ``"scenario"`` or None
+        A number for every scenario, ``"scenario"`` for the scenario's own step, None for
+        :data:`REPRODUCE_STEP` on the closed loops (:data:`REPRODUCE_FAST`) and the scenario's
+        own step on the others.
+
+    Returns
+    -------
+    float
+        The step [s].
+    """
+    if isinstance(step, (int, float)):
+        return float(step)
+    if step == "scenario" or scn.id not in REPRODUCE_FAST:
+        return scn.step
+    return max(scn.step, REPRODUCE_STEP)
+
+
+def _task(args) -> RunResult:
+    from orchestration.master import shared_factory
+
+    sid, run_name, out_dir, step, algorithm, fmu_dir = args
+    # one extraction and load of each FMU per worker process, not per run
+    return run(sid, run_name, out_dir, step=step, algorithm=algorithm, fmu_dir=fmu_dir,
+               factory=shared_factory(fmu_dir)).light()
+
+
+def _in_run_order(sid: str, runs: Mapping[str, RunResult]) -> Dict[str, RunResult]:
+    return {rn: runs[rn] for rn in get(sid).run_names}
+
+
+def _plot_task(sid: str, runs: Mapping[str, RunResult], out_dir: str) -> str:
+    from orchestration.report import plot_scenario
+
+    return str(plot_scenario(get(sid), runs, out_dir))
+
+
+def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
+              scenarios: Optional[Sequence[str]] = None, step: Union[None, float, str] = None,
+              algorithm: str = "gauss-seidel", progress: bool = True) -> Dict[str, Any]:
+    """Every run of every scenario (or of ``scenarios``): CSVs, PNGs, ``metrics.json`` and
+    ``report.md`` in ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        The output folder (made if missing).
+    workers : int
+        Worker processes; 1 runs everything in this process.
+    fmu_dir : path, optional
+        Where the FMUs are.
+    scenarios : sequence of str, optional
+        Scenario ids (default: all, in declared order).
+    step : float, ``"scenario"`` or None
+        See :func:`reproduce_step`.
+    algorithm : str
+        The master's algorithm.
+    progress : bool
+        A tqdm bar of the runs.
+
+    Returns
+    -------
+    dict
+        ``results`` (``{scenario: {run: RunResult}}``, light copies), ``analysis`` (the facts
+        of :func:`analysis`) and ``wall_time_s``.
+    """
+    from orchestration.master import DEFAULT_FMU_DIR
+    from orchestration.report import plot_scenario, write_report
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fmu_dir = str(fmu_dir or DEFAULT_FMU_DIR)
+    ids = list(scenarios or SCENARIOS)
+    tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir)
+             for sid in ids for r in get(sid).run_names]
+
+    def cost(a) -> float:  # rough seconds: co-simulation steps and reference steps
+        scn = get(a[0])
+        h_ref = _reference_step(scn.system(a[1]), scn, a[3])
+        return scn.stop_time * (90e-6 / a[3] + 12e-6 / h_ref)
+
+    tasks.sort(key=lambda a: -cost(a))  # longest first: the two workers end together
+    t0 = time.perf_counter()
+    results: Dict[str, Dict[str, RunResult]] = {sid: {} for sid in ids}
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+            bar = tqdm(total=len(tasks), desc="reproduce", unit="run")
+        except ImportError:  # pragma: no cover
+            bar = None
+    facts = None
+    if workers <= 1:
+        for a in tasks:
+            r = _task(a)
+            results[r.scenario][r.run] = r
+            if bar:
+                bar.update(1)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            # the analyses (references only) run beside the co-simulations, first
+            facts_future = pool.submit(analysis, ids)
+            futures = {pool.submit(_task, a): a for a in tasks}
+            plots = []
+            for fut in as_completed(futures):
+                r = fut.result()
+                results[r.scenario][r.run] = r
+                if len(results[r.scenario]) == len(get(r.scenario).run_names):
+                    # a scenario complete: its plot is drawn by a worker while the others run
+                    plots.append(pool.submit(_plot_task, r.scenario,
+                                             _in_run_order(r.scenario, results[r.scenario]),
+                                             str(out_dir)))
+                if bar:
+                    bar.update(1)
+                    bar.set_postfix_str(f"{r.scenario}/{r.run}")
+            facts = facts_future.result()
+            for fut in plots:
+                fut.result()
+    if bar:
+        bar.close()
+    sim_wall = time.perf_counter() - t0
+    # keep the declared run order
+    results = {sid: _in_run_order(sid, results[sid]) for sid in ids}
+    if workers <= 1:
+        for sid in ids:
+            plot_scenario(get(sid), results[sid], out_dir)
+    if facts is None:
+        facts = analysis(ids)
+    metrics = {sid: {rn: dict(r.metrics) for rn, r in runs.items()}
+               for sid, runs in results.items()}
+    for sid, runs in results.items():
+        for rn, r in runs.items():
+            metrics[sid][rn]["reference"] = {k: v for k, v in r.reference_metrics.items()
+                                             if k != "windows"}
+    (out_dir / "metrics.json").write_text(json.dumps(clean(metrics), indent=2) + "\n")
+    total = time.perf_counter() - t0
+    write_report(out_dir, results, facts, {"simulation_wall_s": sim_wall, "total_wall_s": total,
+                                           "workers": workers, "cpus": os.cpu_count()})
+    return {"results": results, "analysis": facts, "wall_time_s": total}
