@@ -374,13 +374,9 @@ def _bench_run(name: str, steps: int, repeat: int) -> Dict[str, Any]:
 
 
 def _fresh_process(fn, *args):
-    """``fn(*args)`` (a function of this module, JSON in and out) in a new interpreter.
-
-    The benchmark scripts build FMUs, and pythonfmu's builder must not come from the
-    resources of an FMU loaded here: loading a pythonfmu FMU puts its resources folder (with a
-    copy of pythonfmu's Python code, but no binaries) on ``sys.path``, and a multiprocessing
-    child inherits ``sys.path``.  A plain subprocess does not.
-    """
+    """``fn(*args)`` (a function of this module, JSON in and out) in a new interpreter, so that
+    pythonfmu's builder is the installed one (docs/pythonfmu-workarounds.md, "The resources
+    folder is put on sys.path")."""
     import subprocess
 
     code = ("import json, sys; from orchestration import bench; "

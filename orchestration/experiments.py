@@ -25,7 +25,7 @@ from typing import Iterable, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from orchestration.build import DEFAULT_OUT
+from orchestration.master import DEFAULT_FMU_DIR
 from orchestration.fmu import FMUPackage
 from orchestration.identify import Record
 
@@ -42,7 +42,7 @@ FMULike = Union[FMUPackage, str, Path, None]
 def _package(fmu: FMULike) -> FMUPackage:
     if isinstance(fmu, FMUPackage):
         return fmu
-    return FMUPackage(Path(fmu) if fmu is not None else DEFAULT_OUT / "PiezoActuator.fmu")
+    return FMUPackage(Path(fmu) if fmu is not None else DEFAULT_FMU_DIR / "PiezoActuator.fmu")
 
 
 def run_plant(u: Sequence[float], step: float, parameters: Optional[Mapping[str, object]] = None,

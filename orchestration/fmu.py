@@ -75,14 +75,10 @@ class FMUPackage:
         return self._unzip_dir
 
     def cleanup(self) -> None:
-        """Remove the extracted copy -- at exit, if Python modules were imported from it.
-
-        A pythonfmu FMU imports its Python sources from its resources folder, and they stay
-        in ``sys.modules`` for the life of the process: the package an FMU packs serves every
-        later instance of the same FMU in the process, so its folder is kept until exit (one
-        per distinct FMU, whatever the number of runs) in case a submodule is imported lazily;
-        the other folders go at once.
-        """
+        """Remove the extracted copy -- at exit, if Python modules were imported from it (the
+        package an FMU packs serves every later instance of the same FMU in the process, and a
+        submodule may be imported lazily; docs/pythonfmu-workarounds.md, "One module of a name
+        per process")."""
         if self._unzip_dir is not None:
             d = self._unzip_dir
             self._unzip_dir = None
@@ -171,17 +167,9 @@ class FMUInstance:
         self._alive = True
 
     def _release_sys_path_entry(self) -> None:
-        """Take back the ``sys.path`` entry pythonfmu inserted for this instance.
-
-        pythonfmu 0.7.0's ``fmi2Instantiate`` inserts the FMU's resources folder at the front of
-        ``sys.path`` for every instance and never removes it.  A process that runs many
-        simulations (each extracting its FMUs to a new folder) would collect thousands of
-        entries, most of them deleted folders, and every later import and ``importlib.metadata``
-        lookup scans them all and caches a finder for each: the memory that grew with every run
-        (docs/reliability.md).  Each instance removes its own entry (one occurrence: other live
-        instances of the same extraction keep theirs) when it is freed; modules already imported
-        from the folder stay in ``sys.modules``.
-        """
+        """Take back the ``sys.path`` entry pythonfmu inserted for this instance (one
+        occurrence: other live instances of the same extraction keep theirs; docs/
+        pythonfmu-workarounds.md, "The resources folder is put on sys.path")."""
         entry, self._sys_path_entry = self._sys_path_entry, None
         if entry is None:
             return

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
 
 __all__ = [
-    "Component", "Connection", "System", "SystemDescriptionError", "SystemError_",
+    "Component", "Connection", "System", "SystemDescriptionError",
     "SystemGraph", "split_name", "variable_unit", "output_dependencies",
 ]
 
@@ -38,10 +38,6 @@ ParameterValue = Union[float, int, bool, str]
 
 class SystemDescriptionError(ValueError):
     """A system description that cannot be simulated; the message names the culprit."""
-
-
-#: the name the brief used first; the same class
-SystemError_ = SystemDescriptionError
 
 
 def split_name(qualified: str, what: str = "variable") -> Tuple[str, str]:

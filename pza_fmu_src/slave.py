@@ -398,10 +398,6 @@ class PzaSlave(Fmi2Slave):
         value = getattr(self, name)
         return value + ramp if ramp else value
 
-    def rate(self, name: str) -> float:
-        """The slope ``X_rate`` of the input ``name`` over the coming step."""
-        return getattr(self, name + RATE_SUFFIX)
-
     def _values_text(self, causalities=("input", "parameter")) -> str:
         """The inputs and parameters with their values, so that a divergence names its cause."""
         parts = []

@@ -162,3 +162,40 @@ def test_event_knowledge_is_the_table_the_master_has_by_name():
     assert master.event_delays(_execution(delays)) == [1.5, 2.0]
     assert sorted(float(c.parameters[know.replay_delays[c.model]]) for c in delays
                   if c.model in know.replay_delays) == [1.5, 2.0]
+
+
+# ====================================================================== knowledge in one place
+#: the modules of orchestration/ that may name a catalogue model in their code: the catalogue,
+#: the references (their own defaults and models), and the benchmark's trivial-FMU baseline
+MAY_NAME_MODELS = {"catalogue.py", "references.py", "bench.py"}
+#: and, until the master's event logic takes catalogue.event_knowledge() injected, the master
+#: (master.py, or the package orchestration/master/)
+MAY_NAME_MODELS_UNTIL_WIRED = "master"
+
+
+def _model_names_in_code(path):
+    """The string constants of ``path`` that are catalogue model names (docstrings aside)."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) \
+                and node.body and isinstance(node.body[0], ast.Expr) \
+                and isinstance(node.body[0].value, ast.Constant):
+            docstrings.add(id(node.body[0].value))
+    return sorted({node.value for node in ast.walk(tree)
+                   if isinstance(node, ast.Constant) and id(node) not in docstrings
+                   and node.value in catalogue.CATALOGUE})
+
+
+def test_only_the_catalogue_and_the_references_know_the_fmus_by_name():
+    """What makes adding a controller FMU four files (docs/architecture.md)."""
+    folder = build.SRC.parent / "orchestration"
+    found = {str(path.relative_to(folder)): _model_names_in_code(path)
+             for path in sorted(folder.rglob("*.py"))
+             if path.name not in MAY_NAME_MODELS
+             and path.relative_to(folder).parts[0].removesuffix(".py")
+             != MAY_NAME_MODELS_UNTIL_WIRED}
+    assert {name: models for name, models in found.items() if models} == {}
+    assert _model_names_in_code(folder / "catalogue.py") == sorted(catalogue.CATALOGUE)
