@@ -105,7 +105,22 @@ CATALOGUE: Dict[str, Entry] = {e.model: e for e in ENTRIES}
 
 
 def get(model: str) -> Entry:
-    """The record of ``model``; ``KeyError`` naming the catalogue's models if there is none."""
+    """The record of one FMU.
+
+    Parameters
+    ----------
+    model : str
+        Its modelName.
+
+    Returns
+    -------
+    Entry
+
+    Raises
+    ------
+    KeyError
+        When the catalogue has no such model (the message lists the models it has).
+    """
     try:
         return CATALOGUE[model]
     except KeyError:
@@ -114,17 +129,45 @@ def get(model: str) -> Entry:
 
 
 def models() -> List[str]:
-    """Every modelName, in catalogue order."""
+    """Every modelName, in catalogue order.
+
+    Returns
+    -------
+    list of str
+    """
     return [e.model for e in ENTRIES]
 
 
 def scripts() -> Dict[str, str]:
-    """modelName -> script in ``pza_fmu_src`` (what :mod:`orchestration.build` builds)."""
+    """What :mod:`orchestration.build` builds.
+
+    Returns
+    -------
+    dict
+        modelName -> its script in ``pza_fmu_src``.
+    """
     return {e.model: e.script for e in ENTRIES}
 
 
 def model_for_role(role: str) -> str:
-    """The one model that plays ``role`` (``"plant"``, ``"delay"``, ``"source"``, ``"sum"``)."""
+    """The one model that plays ``role`` in the diagrams.
+
+    Parameters
+    ----------
+    role : str
+        ``"plant"``, ``"delay"``, ``"source"`` or ``"sum"`` (several models are controllers:
+        see :func:`controllers`).
+
+    Returns
+    -------
+    str
+        Its modelName.
+
+    Raises
+    ------
+    KeyError
+        When not exactly one model plays the role.
+    """
     found = [e.model for e in ENTRIES if e.role == role]
     if len(found) != 1:
         raise KeyError(f"the catalogue has {len(found)} models of role {role!r} "
@@ -133,18 +176,40 @@ def model_for_role(role: str) -> str:
 
 
 def controllers() -> Dict[str, str]:
-    """Controller kind -> modelName (``{"PID": "PIDController", ...}``)."""
+    """The controllers by the kind a scenario names them with.
+
+    Returns
+    -------
+    dict
+        Kind -> modelName (``{"PID": "PIDController", ...}``).
+    """
     return {e.kind: e.model for e in ENTRIES if e.role == "controller"}
 
 
 def controller_extra_outputs(model: str) -> List[str]:
-    """The ``controller.<output>`` names recorded besides a loop's signals."""
+    """What a loop records of its controller beyond ``controller.u``.
+
+    Parameters
+    ----------
+    model : str
+        The controller's modelName.
+
+    Returns
+    -------
+    list of str
+        ``controller.<output>`` names.
+    """
     return [f"controller.{name}" for name in get(model).extra_outputs]
 
 
 def model_delay_parameters() -> Dict[str, Optional[str]]:
-    """Controller kind -> ``controller.<parameter>`` that holds the delay its model assumes
-    (None: the model is delay free)."""
+    """Where each controller keeps the delay its model assumes (the sweeps' mismatch maps).
+
+    Returns
+    -------
+    dict
+        Controller kind -> ``controller.<parameter>``, or None when its model is delay free.
+    """
     return {e.kind: (f"controller.{e.model_delay}" if e.model_delay else None)
             for e in ENTRIES if e.role == "controller"}
 
@@ -211,7 +276,13 @@ class EventKnowledge:
 
 
 def event_knowledge() -> EventKnowledge:
-    """The catalogue's :class:`EventKnowledge` (derived from the records' ``event`` roles)."""
+    """What the master's event logic must know of the catalogue, from the records' ``event``
+    roles.
+
+    Returns
+    -------
+    EventKnowledge
+    """
     return EventKnowledge(
         edges={e.model: signal_source_edges for e in ENTRIES if e.event == "source"},
         replay_delays={e.model: e.event_delay for e in ENTRIES if e.event_delay},

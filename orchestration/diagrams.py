@@ -31,9 +31,8 @@ from __future__ import annotations
 
 from typing import Dict, Mapping, Optional
 
-from orchestration import catalogue
+from orchestration import catalogue, paper
 from orchestration.system import Component, Connection, System
-from pza_fmu_src.core import paper
 
 __all__ = ["CONTROLLERS", "closed_loop", "open_loop", "constant", "step", "pulse", "noise",
            "signal"]
@@ -47,15 +46,41 @@ _PLANT, _DELAY, _SOURCE, _SUM = (catalogue.model_for_role(r)
 
 # ---------------------------------------------------------------------- SignalSource parameters
 def constant(value: float = 0.0) -> Dict[str, float]:
+    """SignalSource parameters of a constant ``value`` (waveform 0).
+
+    Parameters
+    ----------
+    value : float
+        The level (unit as connected).
+
+    Returns
+    -------
+    dict
+        The parameter set of a ``SignalSource`` component.
+    """
     return {"waveform": 0, "amplitude": float(value), "offset": 0.0}
 
 
 def step(amplitude: float, start_time: float = 0.0) -> Dict[str, float]:
+    """SignalSource parameters of a step from 0 to ``amplitude`` at ``start_time`` [s].
+
+    Returns
+    -------
+    dict
+        The parameter set of a ``SignalSource`` component (waveform 1).
+    """
     return {"waveform": 1, "amplitude": float(amplitude), "offset": 0.0,
             "start_time": float(start_time)}
 
 
 def pulse(amplitude: float, start_time: float, width: float) -> Dict[str, float]:
+    """SignalSource parameters of a pulse: ``amplitude`` on ``[start_time, start_time + width)``.
+
+    Returns
+    -------
+    dict
+        The parameter set of a ``SignalSource`` component (waveform 2).
+    """
     return {"waveform": 2, "amplitude": float(amplitude), "offset": 0.0,
             "start_time": float(start_time), "width": float(width)}
 
@@ -63,12 +88,36 @@ def pulse(amplitude: float, start_time: float, width: float) -> Dict[str, float]
 def noise(noise_power: float, sample_time: float = paper.NOISE_SAMPLE_TIME,
           seed: int = paper.NOISE_SEED,
           start_time: float = 0.0) -> Dict[str, float]:
+    """SignalSource parameters of band-limited white noise (Simulink's block, section 5.2).
+
+    Parameters
+    ----------
+    noise_power : float
+        Height of the power spectral density (unit as connected, squared, times s).
+    sample_time : float
+        Each sample is held this long [s] (the paper's 0.1 s).
+    seed : int
+        The same seed gives the same noise.
+    start_time : float
+        Zero before [s].
+
+    Returns
+    -------
+    dict
+        The parameter set of a ``SignalSource`` component (waveform 3).
+    """
     return {"waveform": 3, "noise_power": float(noise_power), "sample_time": float(sample_time),
             "seed": int(seed), "start_time": float(start_time), "offset": 0.0}
 
 
 def signal(**parameters) -> Dict[str, float]:
-    """Any SignalSource parameter set (waveform 0..4 and its parameters)."""
+    """Any SignalSource parameter set (waveform 0..4 and its parameters, as keywords).
+
+    Returns
+    -------
+    dict
+        The parameter set of a ``SignalSource`` component.
+    """
     return dict(parameters)
 
 
@@ -82,9 +131,34 @@ def closed_loop(kind: str, *, name: Optional[str] = None,
                 description: str = "") -> System:
     """One closed loop of the paper (Fig. 1-6 with the disturbance of Fig. 10a).
 
-    ``delay`` (seconds, or None for no ``delay`` instance) is the transport delay between
-    the plant and the measurement (Fig. 5); ``reference`` and ``disturbance`` are SignalSource
-    parameter sets (see :func:`step`, :func:`pulse`, :func:`noise`).
+    Parameters
+    ----------
+    kind : str
+        The controller's catalogue kind (:data:`CONTROLLERS`: ``"PID"``, ``"IMC"``, ``"MIMC"``,
+        ``"SP-MIMC"``).
+    name : str, optional
+        The system's name (default: ``kind``).
+    controller, plant : mapping, optional
+        Parameters of the ``controller`` and ``plant`` instances.
+    delay : float, optional
+        The transport delay [s] between the plant and the measurement (Fig. 5); None: no
+        ``delay`` instance.
+    reference, disturbance : mapping, optional
+        SignalSource parameter sets of r and d (:func:`step`, :func:`pulse`, :func:`noise`;
+        default 0).
+    description : str
+        The system's description (default: one made from the kind and the delay).
+
+    Returns
+    -------
+    System
+        Recording the sources, ``controller.u``, ``plant.x``, the delayed output, the
+        controller's extra outputs (its catalogue record) and ``output.y``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``kind`` (the message lists the known ones).
     """
     try:
         model = CONTROLLERS[kind]
@@ -120,10 +194,22 @@ def closed_loop(kind: str, *, name: Optional[str] = None,
 
 def open_loop(u: Mapping[str, object], *, plant: Optional[Mapping[str, object]] = None,
               name: str = "open-loop", description: str = "") -> System:
-    """The plant driven by the voltage ``u`` (a SignalSource parameter set), Fig. 7.
+    """The plant driven by the voltage ``u``, Fig. 7.
 
-    The ``output`` Sum passes the displacement on (y = x), so that every scenario plots
-    ``output.y``.
+    Parameters
+    ----------
+    u : mapping
+        The SignalSource parameter set of the voltage [V].
+    plant : mapping, optional
+        Parameters of the ``plant`` instance.
+    name, description : str
+        The system's name and description.
+
+    Returns
+    -------
+    System
+        ``reference`` (the voltage) -> ``plant`` -> ``output`` (a Sum passing x on, y = x, so
+        that every scenario plots ``output.y``).
     """
     comps = [Component("reference", _SOURCE, dict(u)),
              Component("plant", _PLANT, dict(plant or {})),

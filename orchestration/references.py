@@ -281,7 +281,9 @@ def _drop_const(self: Lti) -> Lti:
 Lti._drop_const = _drop_const  # type: ignore[attr-defined]
 
 
-# one function per catalogue FMU, named by its record (:attr:`orchestration.catalogue.Entry.reference`)
+# One function per catalogue FMU, named by its record (orchestration.catalogue.Entry.reference):
+# ``p`` is the FMU's parameter set (DEFAULTS updated with the component's parameters), the
+# result its linear model with the FMU's port names.
 def piezo_actuator(p: Mapping[str, float]) -> Lti:
     """PiezoActuator, eq. 22 with hysteresis off: ``M x'' + D x' + K x = T u``."""
     M, Dm, Kk, T = p["M"], p["D"], p["K"], p["T"]
