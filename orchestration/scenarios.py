@@ -112,6 +112,18 @@ IMC_CHOICE = Choice(
 #: derivative filter of the eq. 19 M-IMC (design_delay > 0)
 TF_DELAY_DESIGN = 0.01
 
+def _mimc_kick_gain(design_delay: float, tf: float) -> float:
+    """``k (Kp + Kd/Tf + Kdd/Tf^2)``: the loop gain of an eq. 19 M-IMC at high frequency, the
+    factor by which the plant holds a set-point edge's kick over a communication step."""
+    from orchestration.references import mimc_gains_paper
+
+    g = mimc_gains_paper(K_PLANT, TAU_PROD, TAU_SUM, ALPHA, design_delay)
+    return K_PLANT * (g["Kp"] + g["Kd"] / tf + g["Kdd"] / tf ** 2)
+
+
+#: the derivative filters whose settling times the fig15/16/17 explanations compare
+TF_ALTERNATIVES = (1e-4, 1e-3, 1e-2)
+
 MIMC_DELAY_CHOICE = Choice(
     "M-IMC with plant delay",
     "MIMCController.design_delay = the plant delay (eq. 19, first-order Pade design); in fig16 "
@@ -120,14 +132,14 @@ MIMC_DELAY_CHOICE = Choice(
     "Section 3 designs the M-IMC of a delayed plant with eq. 19; the run named MIMC uses it.  "
     "Eq. 19 is improper (a cubic over a linear polynomial), so the filter is a choice the "
     "paper does not make.  With Tf = 0.1 ms the second-derivative term Kdd s^2/(Tf s+1)^2 "
-    "has a high-frequency gain k(Kp + Kd/Tf + Kdd/Tf^2) = 57 (fig15): held by the plant for a "
-    "whole 1 ms communication step, its kick at a set-point or disturbance edge is 10 times too "
-    "large and the co-simulated output spikes by 20 um (seen in a first run).  With Tf = 10 ms "
-    "(ten communication steps) the gain is 0.39.  In the references the settling time does not "
-    "depend on Tf in fig15 (8.7279 s for Tf = 0.1 ms, 1 ms and 10 ms) and fig17 (68.569 s); in "
-    "fig16 it does (5.62, 8.01, 6.01 s) because that response overshoots by 2.9-3.6 %, just "
-    "above the 2 % band, so which ripple leaves the band last is decided by small details "
-    "(the report gives the numbers).")
+    "has a high-frequency gain k(Kp + Kd/Tf + Kdd/Tf^2) = "
+    f"{_mimc_kick_gain(2.0, 1e-4):.0f} (fig15): held by the plant for a whole 1 ms "
+    "communication step, its kick at a set-point or disturbance edge is far too large and the "
+    "co-simulated output spikes.  With Tf = 10 ms (ten communication steps) the gain is "
+    f"{_mimc_kick_gain(2.0, TF_DELAY_DESIGN):.2f}.  How much the references' settling times "
+    "depend on Tf (0.1, 1 and 10 ms) is in the explanations of fig15, fig16 and fig17: where the "
+    "response overshoots by a little more than the 2 % band, which ripple leaves the band last "
+    "is decided by small details.")
 
 SP_CHOICE = Choice(
     "Smith predictor delay model",
@@ -170,6 +182,26 @@ def _margin(kind: str, delay: float, controller=None) -> Dict[str, float]:
 
 def _st(m: Mapping[str, Mapping[str, Any]], run: str) -> str:
     return fmt(m[run].get("settling_time"), "{:.2f}")
+
+
+def _tf_alternatives(sid: str, window: str) -> Dict[str, Dict[str, Any]]:
+    """The reference settling of the scenario's MIMC run with each of :data:`TF_ALTERNATIVES`."""
+    scn = get(sid)
+    return {f"{sid} MIMC Tf = {tf:g} s": _settle(
+        scn.system("MIMC", {"controller.Tf": tf, "plant.hysteresis": False}), scn.stop_time,
+        scn.window(window)) for tf in TF_ALTERNATIVES}
+
+
+def _tf_spread(sid: str, facts: Mapping[str, Any]) -> List[Any]:
+    alt = facts.get("alternatives", {})
+    return [alt.get(f"{sid} MIMC Tf = {tf:g} s", {}).get("settling_time")
+            for tf in TF_ALTERNATIVES]
+
+
+def _tf_line(sid: str, facts: Mapping[str, Any]) -> str:
+    return ("- The derivative filter of the eq. 19 M-IMC (a choice): with Tf = 0.1 / 1 / 10 ms "
+            "the reference settles at " + " / ".join(fmt(x, "{:.3f}") for x in
+                                                     _tf_spread(sid, facts)) + " s.")
 
 
 def _pulse_windows(t_on: float, width: float, stop: float, target: float = 0.0,
@@ -478,7 +510,7 @@ def _fig15_analysis() -> Dict[str, Any]:
                 "MIMC", 2.0, {"design_delay": 2.0, "Tf": TF_DELAY_DESIGN})},
             "alternatives": {"fig15 MIMC design_delay = 0": _settle(
                 dg.closed_loop("MIMC", delay=2.0, reference=dg.step(UNIT), plant=_LINEAR),
-                40.0, get("fig15").window("step"))}}
+                40.0, get("fig15").window("step")), **_tf_alternatives("fig15", "step")}}
 
 
 def _fig15_explain(m, facts) -> List[str]:
@@ -494,7 +526,8 @@ def _fig15_explain(m, facts) -> List[str]:
         " deg of phase margin.  Without delay compensation (design_delay = 0) "
         f"the M-IMC settles at {fmt(a.get('settling_time'), '{:.2f}')} s with "
         f"{fmt(a.get('overshoot'), '{:.0f}')} % overshoot.  The paper's 16 s lies between "
-        "the two; which controller the paper ran is not stated precisely enough to say."]
+        "the two; which controller the paper ran is not stated precisely enough to say.",
+        _tf_line("fig15", facts)]
 
 
 def _fig16() -> Scenario:
@@ -522,9 +555,6 @@ def _fig16() -> Scenario:
         quiet_from=25.0, events=[0.0], analysis=_fig16_analysis, explain=_fig16_explain)
 
 
-_FIG16_TF = (1e-4, 1e-3, 1e-2)
-
-
 def _fig16_analysis() -> Dict[str, Any]:
     scn = get("fig16")
     w = scn.window("step disturbance")
@@ -536,9 +566,7 @@ def _fig16_analysis() -> Dict[str, Any]:
 
     alt = {"fig16 MIMC design_delay = 2.5 s (+0.5 s)": _settle(mimc(2.5), 50.0, w),
            "fig16 MIMC design_delay = 2 s (matched)": _settle(mimc(2.0), 50.0, w)}
-    for tf in _FIG16_TF:
-        alt[f"fig16 MIMC Tf = {tf:g} s"] = _settle(
-            scn.system("MIMC", {"controller.Tf": tf, "plant.hysteresis": False}), 50.0, w)
+    alt.update(_tf_alternatives("fig16", "step disturbance"))
     return {"delay_margins": {"IMC (n = 2) at 2 s": _margin("IMC", 2.0)}, "alternatives": alt}
 
 
@@ -547,7 +575,7 @@ def _fig16_explain(m, facts) -> List[str]:
     dm = facts.get("delay_margins", {})
     a = alt.get("fig16 MIMC design_delay = 2.5 s (+0.5 s)", {})
     b = alt.get("fig16 MIMC design_delay = 2 s (matched)", {})
-    spread = [alt.get(f"fig16 MIMC Tf = {tf:g} s", {}).get("settling_time") for tf in _FIG16_TF]
+    spread = _tf_spread("fig16", facts)
     known = [x for x in spread if x is not None]
     inside = bool(known) and min(known) <= 8.5 <= max(known)
     return [
@@ -603,7 +631,8 @@ def _fig17_analysis() -> Dict[str, Any]:
     return {"delay_margins": {
         "M-IMC, design_delay = 1.5 s": _margin("MIMC", 1.5, {"design_delay": 1.5,
                                                              "Tf": TF_DELAY_DESIGN}),
-        "IMC (n = 2) at 1.5 s": _margin("IMC", 1.5)}}
+        "IMC (n = 2) at 1.5 s": _margin("IMC", 1.5)},
+        "alternatives": _tf_alternatives("fig17", "disturbance onset")}
 
 
 def _fig17_explain(m, facts) -> List[str]:
@@ -624,7 +653,8 @@ def _fig17_explain(m, facts) -> List[str]:
            else "The paper's 'PID slowest' is NOT reproduced with this rule: a PID "
                 "tuned for lambda = 2 s and the 1.5 s delay rejects the disturbance "
                 "about as fast as the IMC designs, as it must when all are designed "
-                "for the same closed-loop time constant.")]
+                "for the same closed-loop time constant."),
+        _tf_line("fig17", facts)]
 
 
 def _sine() -> Scenario:
