@@ -9,7 +9,7 @@ lays them out, through the hooks a scenario carries (``explain``, ``analysis``, 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -61,7 +61,6 @@ class Scenario:
     quiet_from: float = 0.0         # start of the tail used by the growth test
     growth_test: bool = True        # False for a stationary random disturbance (fig12)
     events: List[float] = field(default_factory=list)  # times marked on the plot
-    xlim: Optional[Sequence[float]] = None
     #: ``explain(metrics, facts)``: the report's lines on the differences with the paper, from
     #: this run's metrics (run name -> metrics) and the facts of the analyses
     explain: Optional[Callable[[Mapping[str, Mapping[str, Any]], Mapping[str, Any]],
