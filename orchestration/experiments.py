@@ -25,16 +25,17 @@ from typing import Iterable, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from orchestration.master import DEFAULT_FMU_DIR
+from orchestration import paper
 from orchestration.fmu import FMUPackage
 from orchestration.identify import Record
+from orchestration.master import DEFAULT_FMU_DIR
 
 __all__ = ["run_plant", "sine_experiment", "paper_sine_experiments", "step_experiment",
            "chirp_experiment", "add_measurement_noise", "plot_hysteresis_loop",
            "PAPER_SINES"]
 
 #: (frequency [Hz], peak-to-peak [V]) of the paper's sinusoidal tests
-PAPER_SINES = ((1.0, 10.0), (1.0, 50.0), (10.0, 10.0), (10.0, 50.0))
+PAPER_SINES = paper.SINE_TESTS
 
 FMULike = Union[FMUPackage, str, Path, None]
 
@@ -130,7 +131,7 @@ def paper_sine_experiments(parameters: Optional[Mapping[str, object]] = None,
             pkg.cleanup()
 
 
-def step_experiment(amplitude: float = 75.0, duration: float = 0.06, step: float = 2e-5,
+def step_experiment(amplitude: float = paper.STEP_VOLTAGE, duration: float = 0.06, step: float = 2e-5,
                     t_step: float = 1e-3, parameters: Optional[Mapping[str, object]] = None,
                     fmu: FMULike = None, name: str = "step") -> Record:
     """The open-loop step of Fig. 7: 0 V until ``t_step``, then ``amplitude`` V."""

@@ -10,10 +10,9 @@ from __future__ import annotations
 import atexit
 import shutil
 import sys
-import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException

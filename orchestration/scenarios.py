@@ -212,7 +212,7 @@ def _pulse_windows(t_on: float, width: float, stop: float, target: float = 0.0,
 
 # ====================================================================== the scenarios
 def _fig7() -> Scenario:
-    u = dg.step(75.0, 0.0)
+    u = dg.step(paper.STEP_VOLTAGE, 0.0)
     return Scenario(
         id="fig7", title="Open-loop response of the actuator to a 75 V step",
         paper="section 4, Fig. 7, eq. 26-28", stop_time=0.05, step=1e-5,
@@ -672,7 +672,7 @@ def _sine() -> Scenario:
                                     description=f"open-loop plant, {f:g} Hz {vpp:g} V pp sine")
 
     runs = [Run(f"{f:g}Hz-{vpp:g}Vpp", build(f, vpp), f"u = {vpp / 2:g} V (1 - cos 2 pi {f:g} t)")
-            for f, vpp in ((1.0, 10.0), (1.0, 50.0), (10.0, 10.0), (10.0, 50.0))]
+            for f, vpp in paper.SINE_TESTS]
     return Scenario(
         id="sine", title="Sinusoidal identification tests: the hysteresis loop x(u)",
         paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=1e-4,

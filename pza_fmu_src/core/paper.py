@@ -15,7 +15,8 @@ Only the standard library is imported here: the module is packed into each FMU (
 from __future__ import annotations
 
 __all__ = ["M", "D", "K", "T", "A1", "A2", "G_DC", "B1", "B0", "U_P", "PLANT", "K_MODEL",
-           "TAU_PROD", "TAU_SUM", "ALPHA", "NOISE_SAMPLE_TIME", "NOISE_SEED"]
+           "TAU_PROD", "TAU_SUM", "ALPHA", "NOISE_SAMPLE_TIME", "NOISE_SEED", "STEP_VOLTAGE",
+           "SINE_TESTS"]
 
 # ---------------------------------------------------------------------- eq. 31: the linear plant
 #: moving mass [kg]
@@ -53,6 +54,12 @@ TAU_PROD = 1.5334e-6
 TAU_SUM = 1.5951e-3
 #: IMC filter time constant alpha [s] (section 5)
 ALPHA = 2.0
+
+# ---------------------------------------------------------------------- section 4: the experiments
+#: the open-loop step of Fig. 7 [V]
+STEP_VOLTAGE = 75.0
+#: the sinusoidal identification tests: (frequency [Hz], peak to peak [V])
+SINE_TESTS = ((1.0, 10.0), (1.0, 50.0), (10.0, 10.0), (10.0, 50.0))
 
 # ---------------------------------------------------------------------- section 5.2: the noise
 #: sample time of the band-limited white noise [s]
