@@ -167,8 +167,10 @@ class FMUInstance:
 
     def _release_sys_path_entry(self) -> None:
         """Take back the ``sys.path`` entry pythonfmu inserted for this instance (one
-        occurrence: other live instances of the same extraction keep theirs; docs/
-        pythonfmu-workarounds.md, "The resources folder is put on sys.path")."""
+        occurrence: other live instances of the same extraction keep theirs).
+
+        See docs/pythonfmu-workarounds.md, "The resources folder is put on sys.path".
+        """
         entry, self._sys_path_entry = self._sys_path_entry, None
         if entry is None:
             return
