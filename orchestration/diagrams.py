@@ -31,8 +31,9 @@ from __future__ import annotations
 
 from typing import Dict, Mapping, Optional
 
-from orchestration import catalogue, paper
+from orchestration import catalogue
 from orchestration.system import Component, Connection, System
+from pza_fmu_src.core import paper
 
 __all__ = ["CONTROLLERS", "closed_loop", "open_loop", "constant", "step", "pulse", "noise",
            "signal"]

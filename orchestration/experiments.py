@@ -25,10 +25,10 @@ from typing import Iterable, List, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from orchestration import paper
 from orchestration.fmu import FMUPackage
 from orchestration.identify import Record
 from orchestration.master import DEFAULT_FMU_DIR
+from pza_fmu_src.core import paper
 
 __all__ = ["run_plant", "sine_experiment", "paper_sine_experiments", "step_experiment",
            "chirp_experiment", "add_measurement_noise", "plot_hysteresis_loop",

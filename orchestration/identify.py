@@ -70,7 +70,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy import optimize, signal
 
-from orchestration import paper
+from pza_fmu_src.core import paper
 
 __all__ = [
     "IdentificationError", "Record", "read_record", "write_record",

@@ -27,10 +27,10 @@ from typing import Any, Callable, Dict, List, Mapping, Tuple
 import numpy as np
 
 from orchestration import diagrams as dg
-from orchestration import paper
 from orchestration.metrics import EventWindow, fmt, ranked
 from orchestration.scenario import UNIT, Choice, Run, Scenario
 from orchestration.system import System
+from pza_fmu_src.core import paper
 
 __all__ = ["UNIT", "Choice", "Run", "Scenario", "SCENARIOS", "get", "PID_TUNING",
            "pid_rivera_fopdt", "PLANT_VARIATION"]

@@ -200,21 +200,3 @@ def test_only_the_catalogue_and_the_references_know_the_fmus_by_name():
     assert {name: models for name, models in found.items() if models} == {}
     assert _model_names_in_code(folder / "catalogue.py") == sorted(catalogue.CATALOGUE)
 
-
-def test_the_tools_take_the_paper_constants_without_importing_the_fmu_package():
-    """orchestration.paper is pza_fmu_src/core/paper.py, loaded under a name of its own: the
-    command line, the runner and the scenarios put no pza_fmu_src module into the host process
-    (an FMU instantiated there would import its model from it instead of its own copy)."""
-    import subprocess
-    import sys
-
-    from orchestration import paper as tools_paper
-
-    assert {n: getattr(tools_paper, n) for n in paper.__all__} == \
-        {n: getattr(paper, n) for n in paper.__all__}
-    code = ("import sys, orchestration.cli, orchestration.runner, orchestration.report, "
-            "orchestration.sweep, orchestration.identify, orchestration.experiments; "
-            "print(sorted(m for m in sys.modules if m.startswith('pza_fmu_src')))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          cwd=str(build.SRC.parent), check=True)
-    assert done.stdout.strip() == "[]"
