@@ -255,8 +255,8 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "second-derivative term it wrecks the run, hence Tf = 10 ms there (see the "
              "choices).")
     L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
-             "the difference is 0.02 um on the 21 um of fig7 and below 1e-4 um in the "
-             "closed loops (checked on fig13/MIMC and fig17/IMC).")
+             "the difference, together with the co-simulation's coupling error, is the "
+             "summary's last column (max |co-sim - ref|).")
     L.append("")
     L.append("## Delay margins from the references (exact delay, frequency response)")
     L.append("")
