@@ -5,22 +5,22 @@ modelDescription says: the script it is built from (:mod:`orchestration.build`),
 paper's diagrams and the extra outputs recorded when it is the controller
 (:mod:`orchestration.diagrams`), the parameter that holds the delay its model assumes (the
 sweeps' mismatch maps, :mod:`orchestration.sweep`), what it means to the master's event logic
-(:func:`event_knowledge`) and the function of :mod:`orchestration.references` that is its linear
+(:func:`register_event_roles`) and the function of :mod:`orchestration.references` that is its linear
 reference model.
 
 Adding a controller FMU is one record here (see docs/architecture.md for the other files).
 
-The module imports nothing of the project, so that every layer may import it.
+The module imports nothing of the engine, so that every layer may import it.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Dict, FrozenSet, List, Mapping, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 __all__ = ["Entry", "ENTRIES", "CATALOGUE", "get", "models", "scripts", "model_for_role",
-           "controllers", "controller_extra_outputs", "model_delay_parameters", "EventKnowledge",
-           "event_knowledge", "signal_source_edges"]
+           "controllers", "controller_extra_outputs", "model_delay_parameters",
+           "register_event_roles", "signal_source_edges"]
 
 #: the roles a catalogue FMU plays in the paper's diagrams (instance names in docs/architecture.md)
 ROLES = ("plant", "delay", "controller", "source", "sum")
@@ -221,7 +221,7 @@ MAX_EDGES = 100_000
 
 def signal_source_edges(parameter: Callable[[str], float], start: float,
                         stop: float) -> List[float]:
-    """The times in ``[start, stop]`` at which a SignalSource jumps or kinks.
+    """The times at which a SignalSource jumps or kinks (the edges of a ``"source"`` record).
 
     Parameters
     ----------
@@ -234,17 +234,19 @@ def signal_source_edges(parameter: Callable[[str], float], start: float,
     Returns
     -------
     list of float
-        Step and sine start (waveforms 1, 4), pulse start and end (2), every sample time of a
-        noise source (3, at most :data:`MAX_EDGES`); none for a constant (0).  Unsorted, and
+        Step and sine start, pulse start and end, every sample time of a noise source in
+        ``[start, stop]`` (at most :data:`MAX_EDGES`); none for a constant.  Unsorted, and
         possibly outside the interval: the caller sorts and filters.
     """
+    from pza_fmu_src.core.signals import Waveform
+
     wave = int(parameter("waveform"))
     t0 = parameter("start_time")
-    if wave in (1, 4):
+    if wave in (Waveform.STEP, Waveform.SINE):
         return [t0]
-    if wave == 2:
+    if wave == Waveform.PULSE:
         return [t0, t0 + parameter("width")]
-    if wave == 3:
+    if wave == Waveform.NOISE:
         ts = parameter("sample_time")
         k0 = max(0, math.ceil((start - t0) / ts - 1e-9))
         n = int(math.floor((stop - t0) / ts + 1e-9)) - k0 + 1
@@ -252,38 +254,19 @@ def signal_source_edges(parameter: Callable[[str], float], start: float,
     return []
 
 
-@dataclass(frozen=True)
-class EventKnowledge:
-    """What the master's event logic (breakpoints, the exact-delay order of the variable step)
-    needs to know of the catalogue, to be injected into the engine.
+def register_event_roles(roles) -> None:
+    """Tell the master's event logic what the records' ``event`` roles say.
 
     Parameters
     ----------
-    edges : dict
-        modelName -> ``edges(parameter, start, stop)`` (:func:`signal_source_edges`) for the
-        models whose output jumps at times their parameters give.
-    replay_delays : dict
-        modelName -> the parameter of the delay by which it replays a signal later (a
-        TransportDelay's ``delay``, a Smith predictor's ``model_delay``).
-    transport_delays : frozenset
-        The models that replay their *input* later (stepped before their feeder in the exact
-        order; their feeders' outputs are the dense ones of the variable step).
+    roles : orchestration.master.events.EventRoles
+        Anything with ``source(model, edges)`` and ``delay(model, parameter, samples_input)``:
+        a ``"source"`` record is registered with :func:`signal_source_edges`, a
+        ``"transport-delay"`` one as a delay that samples its input, a ``"replay"`` one as a
+        delay of its own signal, each by its ``event_delay`` parameter.
     """
-
-    edges: Mapping[str, Callable[[Callable[[str], float], float, float], List[float]]]
-    replay_delays: Mapping[str, str]
-    transport_delays: FrozenSet[str]
-
-
-def event_knowledge() -> EventKnowledge:
-    """What the master's event logic must know of the catalogue, from the records' ``event``
-    roles.
-
-    Returns
-    -------
-    EventKnowledge
-    """
-    return EventKnowledge(
-        edges={e.model: signal_source_edges for e in ENTRIES if e.event == "source"},
-        replay_delays={e.model: e.event_delay for e in ENTRIES if e.event_delay},
-        transport_delays=frozenset(e.model for e in ENTRIES if e.event == "transport-delay"))
+    for e in ENTRIES:
+        if e.event == "source":
+            roles.source(e.model, signal_source_edges)
+        elif e.event in ("transport-delay", "replay"):
+            roles.delay(e.model, e.event_delay, samples_input=e.event == "transport-delay")

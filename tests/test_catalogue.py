@@ -108,7 +108,7 @@ def test_the_derived_tables():
     assert "controller.y_model" in diagrams.closed_loop("IMC").record
 
 
-# ====================================================================== the event knowledge
+# ====================================================================== the event roles
 def _execution(components, start=0.0):
     """What the master's event functions read of an execution (its system, start time and the
     start values of the variables)."""
@@ -133,44 +133,37 @@ def test_signal_source_edges_from_the_documented_waveforms():
     assert edges(c, 10.0) == []
     assert edges(s, 10.0) == [2.5]
     assert edges(p, 10.0) == [3.0, 7.0]
-    got = edges(n, 0.5)
-    assert got == pytest.approx([0.05 + 0.1 * k for k in range(5)])
+    assert edges(n, 0.5) == pytest.approx([0.05 + 0.1 * k for k in range(5)])
     assert edges(w, 10.0) == [0.7]
 
 
-def test_event_knowledge_is_the_table_the_master_has_by_name():
-    """Until the master takes the knowledge injected, it must agree with the master's own
-    tables (orchestration/master.py: _EVENT_DELAYS, source_edges, the TransportDelay order)."""
-    from orchestration import master
+def test_the_master_gets_its_event_roles_from_the_records():
+    """orchestration.event_roles registers the records' roles with the engine, which names no
+    FMU: its breakpoints follow the SignalSources, its delays the TransportDelay and the Smith
+    predictor, not the M-IMC's design delay (the delay its *design* assumes replays nothing)."""
+    from orchestration.master import events
 
-    know = catalogue.event_knowledge()
-    assert set(know.edges) == {"SignalSource"}
-    assert know.transport_delays == frozenset({"TransportDelay"})
-    if hasattr(master, "_EVENT_DELAYS"):
-        assert dict(know.replay_delays) == master._EVENT_DELAYS
+    assert events.ROLES.delays == {"TransportDelay": "delay", "SmithPredictorMIMC": "model_delay"}
+    assert events.ROLES.sampling == {"TransportDelay"}
+    assert set(events.ROLES.sources) == {"SignalSource"}
+    fresh = events.EventRoles()
+    catalogue.register_event_roles(fresh)
+    assert (fresh.sources, fresh.delays, fresh.sampling) == \
+        (events.ROLES.sources, events.ROLES.delays, events.ROLES.sampling)
     stop = 10.0
-    execution = _execution(SOURCES)
-    ours = []
-    for comp in SOURCES:
-        fn = know.edges[comp.model]
-        ours += fn(lambda name, c=comp: float(c.parameters[name]), execution.start_time, stop)
-    ours = sorted(e for e in ours if execution.start_time - 1e-12 <= e <= stop)
-    assert ours == pytest.approx(master.source_edges(execution, stop))
+    expected = sorted(e for c in SOURCES for e in
+                      catalogue.signal_source_edges(c.parameters.get, 0.0, stop) if e <= stop)
+    assert events.source_edges(_execution(SOURCES), stop) == pytest.approx(expected)
     delays = [Component("d", "TransportDelay", {"delay": 1.5}),
               Component("sp", "SmithPredictorMIMC", {"model_delay": 2.0}),
               Component("m", "MIMCController", {"design_delay": 3.0})]
-    assert master.event_delays(_execution(delays)) == [1.5, 2.0]
-    assert sorted(float(c.parameters[know.replay_delays[c.model]]) for c in delays
-                  if c.model in know.replay_delays) == [1.5, 2.0]
+    assert events.event_delays(_execution(delays)) == [1.5, 2.0]
 
 
 # ====================================================================== knowledge in one place
 #: the modules of orchestration/ that may name a catalogue model in their code: the catalogue,
 #: the references (their own defaults and models), and the benchmark's trivial-FMU baseline
 MAY_NAME_MODELS = {"catalogue.py", "references.py", "bench.py"}
-#: and, until the master's event logic takes catalogue.event_knowledge() injected, the master
-#: (master.py, or the package orchestration/master/)
-MAY_NAME_MODELS_UNTIL_WIRED = "master"
 
 
 def _model_names_in_code(path):
@@ -193,10 +186,7 @@ def test_only_the_catalogue_and_the_references_know_the_fmus_by_name():
     """What makes adding a controller FMU four files (docs/architecture.md)."""
     folder = build.SRC.parent / "orchestration"
     found = {str(path.relative_to(folder)): _model_names_in_code(path)
-             for path in sorted(folder.rglob("*.py"))
-             if path.name not in MAY_NAME_MODELS
-             and path.relative_to(folder).parts[0].removesuffix(".py")
-             != MAY_NAME_MODELS_UNTIL_WIRED}
+             for path in sorted(folder.rglob("*.py")) if path.name not in MAY_NAME_MODELS}
     assert {name: models for name, models in found.items() if models} == {}
     assert _model_names_in_code(folder / "catalogue.py") == sorted(catalogue.CATALOGUE)
 
