@@ -514,12 +514,12 @@ def _is_slave_class(cls):
     return any(base.__name__ == "Fmi2Slave" for base in cls.__mro__)
 
 
-def _live_classes(name):
-    """FMU classes ``name`` of the FMUs' packed packages (not the checkout's pza_fmu_src)."""
+def _live_classes(name, package):
+    """FMU classes ``name`` defined in the FMU package ``package`` (one FMU's packed sources)."""
     gc.collect()
     return sum(1 for o in gc.get_objects()
                if isinstance(o, type) and o.__name__ == name and _is_slave_class(o)
-               and not o.__module__.startswith("pza_fmu_src"))
+               and o.__module__.startswith(package + "."))
 
 
 def test_instantiations_keep_no_copy_of_the_fmu_class(fmu_dir):
@@ -531,13 +531,15 @@ def test_instantiations_keep_no_copy_of_the_fmu_class(fmu_dir):
     pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")
     try:
         pkg.instantiate("first").close()
-        entry, = [m for name, m in sys.modules.items() if name.startswith("fmu_sum_")]
-        classes, refs = _live_classes("Sum"), sys.getrefcount(entry.__dict__)
+        with zipfile.ZipFile(pkg.path) as zf:  # this FMU's entry module (other builds of Sum
+            entry = sys.modules[zf.read("resources/slavemodule.txt").decode().strip()]  # may run)
+        package = entry.bind.__module__.rsplit(".", 1)[0]
+        classes, refs = _live_classes("Sum", package), sys.getrefcount(entry.__dict__)
         for k in range(20):
             pkg.instantiate(f"s{k}").close()
         after = sys.getrefcount(entry.__dict__)  # (not inside the assert:
         # pytest's rewritten assert holds the intermediate dict, one reference more)
-        assert _live_classes("Sum") == classes == 1
+        assert _live_classes("Sum", package) == classes == 1
         assert after == refs
     finally:
         pkg.cleanup()
