@@ -426,6 +426,9 @@ def make_parser() -> argparse.ArgumentParser:
     _add_scenario_commands(sub)
     _add_sweep_command(sub)
     _add_bench_command(sub)
+    from orchestration.check import add_command as _add_check_command
+
+    _add_check_command(sub)  # pza-cosim check SPEC.toml (orchestration/check.py)
     p = sub.add_parser("export-ssp", help="a scenario run's block diagram as an SSP 1.0 archive "
                                           "(FMUs included)")
     p.add_argument("scenario", help="scenario id (pza-cosim list)")
