@@ -33,7 +33,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 __all__ = ["SpecError", "Window", "Requires", "SystemSpec", "Assertion", "Spec", "METRICS",
-           "load_spec", "RunData", "Outcome", "run_system", "reference_run", "evaluate",
+           "load_spec", "system_spec", "assertion", "RunData", "Outcome", "run_system", "reference_run", "evaluate",
            "run_check", "CheckReport", "write_junit", "format_outcome", "plot_outcome"]
 
 #: the metrics an assertion can bound: name -> (unit, what)
@@ -185,6 +185,8 @@ class _Where:
 
     def error(self, message: str, *path: Any) -> SpecError:
         key = next((p for p in reversed(path) if isinstance(p, str)), None)
+        if len(path) == 2 and isinstance(path[1], int):
+            key = None  # the table itself ([[assert]] #2), not one of its keys
         table = ""
         if len(path) >= 2 and isinstance(path[1], int):
             table = f"[[{path[0]}]] #{path[1] + 1}: "
@@ -686,63 +688,116 @@ def _default_name(a: Assertion) -> str:
     return f"{a.system}: {a.signal}{span} {a.bound_text()}"
 
 
-def _check_against_fmus(spec: Spec, w: _Where, loaded: Mapping[int, Any]) -> None:
-    """Unknown instances, parameters and variables, found from the FMUs' model descriptions
-    (read from the FMU files; nothing is extracted or instantiated)."""
-    from fmpy import read_model_description
+class _Descriptions:
+    """Model descriptions read from the FMU files (nothing extracted or instantiated)."""
 
-    from orchestration.master import FMUFactory
+    def __init__(self, fmu_dir: Union[str, Path], w: _Where):
+        from orchestration.master import FMUFactory
+
+        self.factory, self.w, self.cache = FMUFactory(fmu_dir), w, {}
+
+    def __call__(self, system, s: SystemSpec) -> Dict[str, Any]:
+        from fmpy import read_model_description
+
+        out = {}
+        for comp in system.components:
+            path = self.factory.path(comp).resolve()
+            if path not in self.cache:
+                if not path.is_file():
+                    raise SpecError(f"system {s.name!r}: no FMU {path} for instance "
+                                    f"{comp.name!r} (build the FMUs with `pza-cosim build`, or "
+                                    "give the FMU folder)", self.w.path, s.line)
+                try:
+                    self.cache[path] = read_model_description(str(path))
+                except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
+                    raise SpecError(f"system {s.name!r}: cannot read {path}: {exc}",
+                                    self.w.path, s.line) from None
+            out[comp.name] = self.cache[path]
+        return out
+
+
+def _check_system_fmus(i: int, s: SystemSpec, signals: Sequence[Tuple[str, Tuple[Any, ...]]],
+                       w: _Where, loaded: Mapping[int, Any], describe: _Descriptions) -> None:
+    """Unknown instances, parameters and variables of system #i, from its FMUs' model
+    descriptions; fills ``s.recorded``."""
     from orchestration.scenarios import get
     from orchestration.system import SystemDescriptionError
 
-    factory = FMUFactory(spec.fmu_dir)
-    cache: Dict[Path, Any] = {}
+    p = ("system", i)
+    if s.scenario:
+        base_system = get(s.scenario).system(s.run)
+        descriptions = describe(base_system, s)
+        system = base_system
+        try:
+            system = base_system.with_parameters(s.set) if s.set else base_system
+            graph = system.analyse(descriptions)
+        except SystemDescriptionError as exc:
+            # which entry of 'set' is it: try them one by one, for its line
+            for key, value in s.set.items():
+                try:
+                    base_system.with_parameters({key: value}).analyse(descriptions)
+                except SystemDescriptionError as one:
+                    raise w.error(str(one), *p, "set", key) from None
+            raise w.error(str(exc), *p, "set") from None
+    else:
+        system = loaded[i][0]
+        try:
+            graph = system.analyse(describe(system, s))
+        except SystemDescriptionError as exc:
+            raise w.error(str(exc), *p, "ssp") from None
+    s.recorded = tuple(system.recorded(graph))
+    for signal, where in [(s.output, p + ("output",))] + list(signals):
+        _check_signal(signal, s, graph, w, where)
 
-    def describe(comp, s: SystemSpec):
-        path = factory.path(comp).resolve()
-        if path not in cache:
-            if not path.is_file():
-                raise SpecError(f"system {s.name!r}: no FMU {path} for instance {comp.name!r} "
-                                f"(build the FMUs with `pza-cosim build`, or give --fmu-dir)",
-                                w.path, s.line)
-            try:
-                cache[path] = read_model_description(str(path))
-            except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
-                raise SpecError(f"system {s.name!r}: cannot read {path}: {exc}", w.path,
-                                s.line) from None
-        return cache[path]
 
+def _check_against_fmus(spec: Spec, w: _Where, loaded: Mapping[int, Any]) -> None:
+    describe = _Descriptions(spec.fmu_dir, w)
     used: Dict[str, List[Tuple[str, Tuple[Any, ...]]]] = {}
     for i, a in enumerate(spec.assertions):
         for name in a.systems:
             if a.signal:
                 used.setdefault(name, []).append((a.signal, ("assert", i, "signal")))
     for i, (name, s) in enumerate(spec.systems.items()):
-        p = ("system", i)
-        if s.scenario:
-            base_system = get(s.scenario).system(s.run)
-            descriptions = {c.name: describe(c, s) for c in base_system.components}
-            system = base_system
-            try:
-                system = base_system.with_parameters(s.set) if s.set else base_system
-                graph = system.analyse(descriptions)
-            except SystemDescriptionError as exc:
-                # which entry of 'set' is it: try them one by one for the line
-                for key, value in s.set.items():
-                    try:
-                        base_system.with_parameters({key: value}).analyse(descriptions)
-                    except SystemDescriptionError as one:
-                        raise w.error(str(one), *p, "set", key) from None
-                raise w.error(str(exc), *p, "set") from None
-        else:
-            system = loaded[i][0]
-            try:
-                graph = system.analyse({c.name: describe(c, s) for c in system.components})
-            except SystemDescriptionError as exc:
-                raise w.error(str(exc), *p, "ssp") from None
-        s.recorded = tuple(system.recorded(graph))
-        for signal, where in [(s.output, p + ("output",))] + used.get(name, []):
-            _check_signal(signal, s, graph, w, where)
+        _check_system_fmus(i, s, used.get(name, []), w, loaded, describe)
+
+
+def system_spec(item: Mapping[str, Any], fmu_dir: Union[str, Path],
+                where: Union[str, Path] = "<system>", base: Union[str, Path, None] = None,
+                signals: Sequence[str] = ()) -> SystemSpec:
+    """One validated :class:`SystemSpec` from the keys of a ``[[system]]`` table (the pytest
+    plugin's way in); ``signals`` must be recorded by it.  Raises :class:`SpecError`."""
+    w = _Where(Path(where), KeyLines(""))
+    loaded: Dict[int, Any] = {}
+    try:
+        s = _system(item, 0, {}, Path(base) if base is not None else Path.cwd(), w, loaded)
+        _check_system_fmus(0, s, [(x, ("system", 0)) for x in signals], w, loaded,
+                           _Descriptions(fmu_dir, w))
+        return s
+    finally:
+        _cleanup(loaded)
+
+
+def assertion(item: Mapping[str, Any], systems: Mapping[str, SystemSpec],
+              where: Union[str, Path] = "<assertion>",
+              base: Union[str, Path, None] = None) -> Assertion:
+    """One validated :class:`Assertion` from the keys of an ``[[assert]]`` table, on
+    ``systems`` (whose ``recorded`` must be known).  Raises :class:`SpecError`."""
+    w = _Where(Path(where), KeyLines(""))
+    a = _assertion(item, 0, systems, Path(base) if base is not None else Path.cwd(), w)
+    if a.signal:
+        for name in a.systems:
+            if a.signal not in systems[name].recorded:
+                raise w.error(f"{a.signal} is not recorded by system {name!r} (recorded: "
+                              f"{', '.join(systems[name].recorded)})", "signal")
+    return a
+
+
+def _cleanup(loaded: Mapping[int, Any]) -> None:
+    import shutil
+
+    for _, workdir in loaded.values():
+        if workdir is not None:
+            shutil.rmtree(workdir, ignore_errors=True)
 
 
 def _check_signal(signal: str, s: SystemSpec, graph, w: _Where, where) -> None:
@@ -832,11 +887,7 @@ def load_spec(path: Union[str, Path], fmu_dir: Union[str, Path, None] = None,
             _check_against_fmus(spec, w, loaded)
         return spec
     finally:
-        import shutil
-
-        for _, workdir in loaded.values():
-            if workdir is not None:
-                shutil.rmtree(workdir, ignore_errors=True)
+        _cleanup(loaded)
 
 
 # ====================================================================== running

@@ -1,0 +1,337 @@
+"""``pza-cosim check``: spec errors (file, line, key) before anything runs, verdicts, JUnit XML,
+exit codes, the coupling-or-regression diagnosis, the example spec of examples/ci/."""
+from __future__ import annotations
+
+import math
+import textwrap
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestration import check
+from orchestration.check import KeyLines, SpecError, load_spec
+from orchestration.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples" / "ci"
+
+
+def write(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text).lstrip("\n"))
+    return path
+
+
+# ====================================================================== key lines
+def test_key_lines_tables_arrays_dotted_and_multiline():
+    text = textwrap.dedent('''\
+        step = 0.01            # line 1
+        [[system]]             # 2
+        scenario = "fig11"     # 3
+        set = { "plant.M" = 0.2 }
+        [system.windows]       # 5
+        name = "a [b] {c}"     # 6
+        [[system]]             # 7
+        order = [              # 8
+          "x", "y = 3",
+        ]
+        run = "MIMC"           # 11
+        doc = """
+        max = 3
+        """
+        'quoted.key' = 1       # 15
+        ''')
+    lines = KeyLines(text)
+    assert lines.line(("step",)) == 1
+    assert lines.line(("system", 0)) == 2
+    assert lines.line(("system", 0, "scenario")) == 3
+    assert lines.line(("system", 0, "set", "plant.M")) == 4  # inside an inline table: its key
+    assert lines.line(("system", 0, "windows", "name")) == 6
+    assert lines.line(("system", 1, "order")) == 8
+    assert lines.line(("system", 1, "run")) == 11            # not fooled by the array's lines
+    assert lines.line(("system", 1, "max")) == 7             # inside a string: not a key
+    assert lines.line(("system", 1, "quoted.key")) == 15
+
+
+# ====================================================================== spec errors
+GOOD_SYSTEM = '''
+[[system]]
+scenario = "fig11"
+run = "MIMC"
+step = 0.05
+'''
+
+SPEC_ERRORS = [
+    # (id, text after GOOD_SYSTEM, expected line, expected key, words in the message)
+    ("unknown-top-key", "\nstepp = 1\n", 6, "stepp", ["unknown key", "step"]),
+    ("unknown-assert-key", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'maxx = 1\n', 9, "maxx", ["unknown key 'maxx'", "max"]),
+    ("unknown-metric", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "settle"\nmax = 1\n',
+     8, "metric", ["unknown metric", "settling_time"]),
+    ("unknown-system", '\n[[assert]]\nsystem = "fig11/PID"\nmetric = "overshoot"\nmax = 1\n',
+     7, "system", ["no system 'fig11/PID'", "fig11/MIMC"]),
+    ("min-above-max", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'max = 1\nmin = 2\n', 10, "min", ["greater than max"]),
+    ("bound-not-a-number", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'max = "small"\n', 9, "max", ["not a finite number"]),
+    ("no-bound", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n', 6, None,
+     ["no bound"]),
+    ("equals-on-a-number", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'equals = true\n', 9, "equals", ["min/max"]),
+    ("unknown-window", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'window = "onset"\nmax = 1\n', 9, "window", ["no window 'onset'", "disturbance onset"]),
+    ("unknown-signal-variable", '\n[[assert]]\nsystem = "fig11/MIMC"\nsignal = "plant.xx"\n'
+     'max = 1\n', 8, "signal", ["instance 'plant'", "no variable 'xx'"]),
+    ("unknown-signal-instance", '\n[[assert]]\nsystem = "fig11/MIMC"\nsignal = "plnt.x"\n'
+     'max = 1\n', 8, "signal", ["no instance 'plnt'"]),
+    ("signal-not-recorded", '\n[[assert]]\nsystem = "fig11/MIMC"\nsignal = "plant.v"\n'
+     'max = 1\n', 8, "signal", ["not recorded", "plant.x"]),
+    ("requires-smaller-step", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'max = 1\nrequires = { max_step = 0.001 }\n', 10, "max_step",
+     ["step <= 0.001 s", "0.05 s"]),
+    ("requires-algorithm", '\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "overshoot"\n'
+     'max = 1\nrequires = { algorithm = ["jacobi"] }\n', 10, "algorithm",
+     ["jacobi", "gauss-seidel"]),
+    ("tracking-without-tolerance", '\n[[assert]]\nsystem = "fig11/MIMC"\n'
+     'signal = "output.y"\nexpected = "EXPECTED"\n', 6, None, ["needs 'tolerance'"]),
+    ("tracking-column-missing", '\n[[assert]]\nsystem = "fig11/MIMC"\nsignal = "plant.x"\n'
+     'expected = "EXPECTED"\ntolerance = 1e-8\n', 9, "expected", ["no column 'plant.x'"]),
+    ("order-of-one", '\n[[assert]]\norder = ["fig11/MIMC"]\nmetric = "settling_time"\n', 7,
+     "order", ["at least two"]),
+    ("no-assertion", "\n", None, None, ["asserts nothing"]),
+]
+
+
+@pytest.mark.parametrize("tail, line, key, words", [c[1:] for c in SPEC_ERRORS],
+                         ids=[c[0] for c in SPEC_ERRORS])
+def test_spec_errors_name_file_line_and_key(tmp_path, fmu_dir, tail, line, key, words):
+    (tmp_path / "expected.csv").write_text("time,output.y\n0,0\n1,0\n")
+    path = write(tmp_path, GOOD_SYSTEM + tail.replace("EXPECTED", "expected.csv"))
+    with pytest.raises(SpecError) as info:
+        load_spec(path, fmu_dir=fmu_dir)
+    err = info.value
+    assert err.line == line, str(err)
+    assert err.key == key, str(err)
+    assert str(err).startswith(f"{path}:{line}:" if line else f"{path}:"), str(err)
+    for word in words:
+        assert word in str(err), str(err)
+
+
+SYSTEM_ERRORS = [
+    ("unknown-scenario", 'scenario = "fig99"\nrun = "MIMC"\n', 2, "scenario",
+     ["unknown scenario 'fig99'", "fig11"]),
+    ("unknown-run", 'scenario = "fig11"\nrun = "SP"\n', 3, "run", ["has no run 'SP'", "MIMC"]),
+    ("unknown-instance", 'scenario = "fig11"\nrun = "MIMC"\nset = { "plnt.M" = 0.2 }\n', 4,
+     "plnt.M", ["no instance 'plnt'"]),
+    ("unknown-parameter", 'scenario = "fig11"\nrun = "MIMC"\n[system.set]\n"plant.K" = 1e5\n'
+     '"plant.MM" = 0.2\n', 6, "plant.MM", ["has no variable 'MM'"]),
+    ("bad-algorithm", 'scenario = "fig11"\nrun = "MIMC"\nalgorithm = "rk4"\n', 4, "algorithm",
+     ["unknown algorithm 'rk4'", "jacobi"]),
+    ("bad-step", 'scenario = "fig11"\nrun = "MIMC"\nstep = -0.1\n', 4, "step", ["must be > 0"]),
+    ("both-kinds", 'scenario = "fig11"\nrun = "MIMC"\nssp = "x.ssp"\n', 1, None,
+     ["exactly one"]),
+    ("missing-ssp", 'ssp = "nowhere.ssp"\n', 2, "ssp", ["does not exist"]),
+]
+
+
+@pytest.mark.parametrize("body, line, key, words", [c[1:] for c in SYSTEM_ERRORS],
+                         ids=[c[0] for c in SYSTEM_ERRORS])
+def test_system_errors_name_file_line_and_key(tmp_path, fmu_dir, body, line, key, words):
+    path = write(tmp_path, "[[system]]\n" + body + '\n[[assert]]\nsystem = "fig11/MIMC"\n'
+                 'metric = "stable"\nequals = true\n')
+    with pytest.raises(SpecError) as info:
+        load_spec(path, fmu_dir=fmu_dir)
+    err = info.value
+    assert (err.line, err.key) == (line, key), str(err)
+    for word in words:
+        assert word in str(err), str(err)
+
+
+def test_toml_syntax_error_has_its_line(tmp_path):
+    path = write(tmp_path, '[[system]]\nscenario = "fig11"\nrun = MIMC\n')
+    with pytest.raises(SpecError) as info:
+        load_spec(path, check_fmus=False)
+    assert info.value.line == 3 and "not valid TOML" in str(info.value)
+
+
+def test_a_bad_spec_runs_nothing_and_exits_2(tmp_path, fmu_dir, monkeypatch, capsys):
+    path = write(tmp_path, GOOD_SYSTEM + '\n[[assert]]\nsystem = "fig11/MIMC"\n'
+                 'metric = "overshoot"\nmax = 1\n\n[[assert]]\nsystem = "fig11/MIMC"\n'
+                 'metric = "iae"\nmax = 1\nmin = 2\n')
+
+    def no_run(*args, **kwargs):  # pragma: no cover - the point is that it is not called
+        raise AssertionError("a system ran although the spec is bad")
+
+    monkeypatch.setattr(check, "run_system", no_run)
+    monkeypatch.setattr(check, "run_check", no_run)
+    assert main(["check", str(path), "--fmu-dir", str(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:15:" in err and "'min'" in err and "[[assert]] #2" in err
+
+
+# ====================================================================== runs and verdicts
+def test_verdicts_junit_and_the_reference_diagnosis(tmp_path, fmu_dir, capsys):
+    """fig11/MIMC settles at 20 + alpha ln 50 = 27.82 s (analytic, eq. 6 with a matched
+    model): a bound of 27 s fails on the co-simulation and on the reference (the loop itself);
+    fig17/IMC at 0.1 s with Jacobi settles late while its reference settles at the paper's
+    75 s (a coupling error)."""
+    spec = write(tmp_path, '''
+        [[system]]
+        scenario = "fig11"
+        run = "MIMC"
+        step = 0.01
+
+        [[system]]
+        name = "coarse IMC"
+        scenario = "fig17"
+        run = "IMC"
+        step = 0.1
+        algorithm = "jacobi"
+
+        [[assert]]
+        name = "analytic settling"
+        system = "fig11/MIMC"
+        metric = "settling_time"
+        min = 27.72
+        max = 27.92
+
+        [[assert]]
+        name = "too tight"
+        system = "fig11/MIMC"
+        metric = "settling_time"
+        max = 27.0
+
+        [[assert]]
+        name = "paper's 75 s"
+        system = "coarse IMC"
+        metric = "settling_time"
+        min = 74.0
+        max = 76.0
+
+        [[assert]]
+        name = "window bound"
+        system = "fig11/MIMC"
+        signal = "output.y"
+        window = [20.0, 40.0]
+        min = 0.0
+        max = 1.0e-6
+        ''')
+    junit = tmp_path / "out" / "check.xml"
+    rc = main(["check", str(spec), "--fmu-dir", str(fmu_dir), "--junit", str(junit),
+               "--workers", "0", "--plots", str(tmp_path / "plots")])
+    out = capsys.readouterr().out
+    assert rc == 1
+    lines = {ln.split(":")[0].split(None, 1)[1]: ln for ln in out.splitlines()
+             if ln.startswith(("PASS", "FAIL", "ERROR"))}
+    assert lines["analytic settling"].startswith("PASS")
+    assert lines["window bound"].startswith("PASS")
+    assert lines["too tight"].startswith("FAIL")
+    assert "fails on the monolithic reference too" in lines["too tight"]
+    assert lines["paper's 75 s"].startswith("FAIL")
+    assert "holds on the monolithic reference" in lines["paper's 75 s"]
+    assert "coupling" in lines["paper's 75 s"]
+    measured = float(lines["analytic settling"].split("measured ")[1].split()[0])
+    assert measured == pytest.approx(20 + 2 * math.log(50), abs=0.1)
+
+    suite = ET.parse(junit).getroot().find("testsuite")
+    assert (suite.get("tests"), suite.get("failures"), suite.get("errors")) == ("4", "2", "0")
+    cases = {c.get("name"): c for c in suite.findall("testcase")}
+    assert cases["too tight"].find("failure") is not None
+    assert cases["analytic settling"].find("failure") is None
+    assert "bound <= 27 s" in cases["too tight"].find("failure").get("message")
+    assert cases["too tight"].get("line") == "20"
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 2
+
+
+def test_a_failed_run_is_an_error_and_exits_1(tmp_path, fmu_dir, capsys):
+    spec = write(tmp_path, '''
+        [[system]]
+        scenario = "fig11"
+        run = "PID"
+        step = 0.05
+        set = { "controller.u_min" = 1.0, "controller.u_max" = -1.0 }
+
+        [[assert]]
+        system = "fig11/PID"
+        metric = "stable"
+        equals = true
+        ''')
+    junit = tmp_path / "check.xml"
+    assert main(["check", str(spec), "--fmu-dir", str(fmu_dir), "--junit", str(junit),
+                 "--workers", "0"]) == 1
+    out = capsys.readouterr().out
+    assert "ERROR fig11/PID: run failed" in out and "u_min" in out
+    suite = ET.parse(junit).getroot().find("testsuite")
+    assert suite.get("errors") == "2"  # the run, and the assertion that needed it
+
+
+def test_tracking_and_order_on_dask(tmp_path, fmu_dir):
+    """The same spec on a Dask scheduler (a LocalCluster standing in for a remote one)."""
+    distributed = pytest.importorskip("distributed")
+    t = np.arange(0.0, 60.0001, 0.5)
+    y = np.where(t >= 20, np.exp(-(t - 20) / 2.0), 0) - np.where(t >= 40, np.exp(-(t - 40) / 2.0), 0)
+    np.savetxt(tmp_path / "expected.csv", np.column_stack([t, y * 1e-6]), delimiter=",",
+               header="time,output.y", comments="")
+    spec = write(tmp_path, '''
+        step = 0.05
+        [[system]]
+        scenario = "fig11"
+        run = "MIMC"
+        [[system]]
+        scenario = "fig11"
+        run = "IMC"
+        [[assert]]
+        system = "fig11/MIMC"
+        signal = "output.y"
+        expected = "expected.csv"
+        tolerance = 2e-8
+        [[assert]]
+        order = ["fig11/MIMC", "fig11/IMC"]
+        metric = "settling_time"
+        [[assert]]
+        name = "reversed"
+        order = ["fig11/IMC", "fig11/MIMC"]
+        metric = "settling_time"
+        ''')
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        report = check.run_check(load_spec(spec, fmu_dir=fmu_dir), scheduler=cluster.scheduler_address)
+    status = {o.assertion.name: o.status for o in report.outcomes}
+    assert list(status.values()) == ["pass", "pass", "fail"], [check.format_outcome(o)
+                                                               for o in report.outcomes]
+    assert "dask" in report.executor
+    rev = report.outcomes[2]
+    assert rev.measured["fig11/IMC"] > rev.measured["fig11/MIMC"]
+
+
+# ====================================================================== the examples
+def test_the_example_spec_passes(tmp_path, fmu_dir, capsys):
+    """examples/ci/paper_claims.toml: the paper's claims this project reproduces."""
+    junit = tmp_path / "check.xml"
+    assert main(["check", str(EXAMPLES / "paper_claims.toml"), "--fmu-dir", str(fmu_dir),
+                 "--junit", str(junit)]) == 0, capsys.readouterr().out
+    suite = ET.parse(junit).getroot().find("testsuite")
+    assert int(suite.get("tests")) >= 10 and suite.get("failures") == "0"
+
+
+def test_the_example_expectation_is_the_analytic_response(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_expected", EXAMPLES / "make_expected.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    fresh = mod.main(tmp_path / "expected.csv")
+    assert fresh.read_text() == (EXAMPLES / "fig11_mimc_expected.csv").read_text()
+
+
+@pytest.mark.parametrize("name", ["github-actions.yml", "gitlab-ci.yml"])
+def test_the_ci_configurations_run_both_checks(name):
+    yaml = pytest.importorskip("yaml")
+    text = (EXAMPLES / name).read_text()
+    data = yaml.safe_load(text)
+    assert isinstance(data, dict) and data
+    assert "pza-cosim check examples/ci/paper_claims.toml" in text
+    assert "pytest examples/ci" in text and "--junit" in text
