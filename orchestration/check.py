@@ -247,6 +247,7 @@ class SystemSpec:
     growth_test: bool = True
     guard: Optional[float] = None
     recorded: Tuple[str, ...] = ()
+    units: Dict[str, str] = field(default_factory=dict)
     line: Optional[int] = None
 
 
@@ -273,6 +274,7 @@ class Assertion:
     column: Optional[str] = None
     tolerance: Optional[float] = None
     requires: Requires = field(default_factory=Requires)
+    signal_unit: str = ""
     line: Optional[int] = None
 
     @property
@@ -300,7 +302,7 @@ class Assertion:
     def unit(self) -> str:
         if self.metric is not None:
             return METRICS[self.metric][0]
-        return ""
+        return self.signal_unit
 
     def signals(self) -> List[str]:
         return [self.signal] if self.signal else []
@@ -745,9 +747,13 @@ def _check_system_fmus(i: int, s: SystemSpec, signals: Sequence[Tuple[str, Tuple
             graph = system.analyse(describe(system, s))
         except SystemDescriptionError as exc:
             raise w.error(str(exc), *p, "ssp") from None
+    from orchestration.system import variable_unit
+
     s.recorded = tuple(system.recorded(graph))
     for signal, where in [(s.output, p + ("output",))] + list(signals):
         _check_signal(signal, s, graph, w, where)
+    for name in s.recorded:
+        s.units[name] = variable_unit(graph.variable(name)) or ""
 
 
 def _check_against_fmus(spec: Spec, w: _Where, loaded: Mapping[int, Any]) -> None:
@@ -759,6 +765,9 @@ def _check_against_fmus(spec: Spec, w: _Where, loaded: Mapping[int, Any]) -> Non
                 used.setdefault(name, []).append((a.signal, ("assert", i, "signal")))
     for i, (name, s) in enumerate(spec.systems.items()):
         _check_system_fmus(i, s, used.get(name, []), w, loaded, describe)
+    for a in spec.assertions:
+        if a.signal:
+            a.signal_unit = spec.systems[a.system].units.get(a.signal, "")
 
 
 def system_spec(item: Mapping[str, Any], fmu_dir: Union[str, Path],
@@ -789,6 +798,7 @@ def assertion(item: Mapping[str, Any], systems: Mapping[str, SystemSpec],
             if a.signal not in systems[name].recorded:
                 raise w.error(f"{a.signal} is not recorded by system {name!r} (recorded: "
                               f"{', '.join(systems[name].recorded)})", "signal")
+        a.signal_unit = systems[a.system].units.get(a.signal, "")
     return a
 
 

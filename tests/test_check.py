@@ -335,3 +335,45 @@ def test_the_ci_configurations_run_both_checks(name):
     assert isinstance(data, dict) and data
     assert "pza-cosim check examples/ci/paper_claims.toml" in text
     assert "pytest examples/ci" in text and "--junit" in text
+
+
+def test_an_ssp_system(tmp_path, fmu_dir, capsys):
+    """An SSP archive (here exported by us) with windows of its own; its monolithic reference
+    is found from the archive's components."""
+    from orchestration import scenarios, ssp
+
+    ssp.export_ssp(scenarios.get("fig11").system("MIMC"), tmp_path / "loop.ssp", step=0.01,
+                   stop_time=60.0, fmu_dir=fmu_dir)
+    spec = write(tmp_path, '''
+        [[system]]
+        name = "exported"
+        ssp = "loop.ssp"
+        windows = [{ name = "onset", start = 20.0, end = 40.0, kind = "disturbance", size = 1e-6 }]
+        quiet_from = 40.0
+
+        [[assert]]
+        name = "analytic settling"
+        system = "exported"
+        metric = "settling_time"
+        min = 27.72
+        max = 27.92
+
+        [[assert]]
+        name = "x opposes d"
+        system = "exported"
+        signal = "plant.x"
+        window = [20, 40]
+        max = 0.0
+        min = -1.0e-6
+
+        [[assert]]
+        name = "too fast"
+        system = "exported"
+        metric = "settling_time"
+        max = 27.0
+        ''')
+    assert main(["check", str(spec), "--fmu-dir", str(fmu_dir), "--workers", "0"]) == 1
+    out = capsys.readouterr().out
+    assert "PASS  analytic settling" in out and "PASS  x opposes d" in out
+    assert "FAIL  too fast" in out and "fails on the monolithic reference too (27.8" in out
+    assert "bound >= -1e-06 m, <= 0 m" in out  # the signal's unit from the FMU
