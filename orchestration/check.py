@@ -33,7 +33,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 __all__ = ["SpecError", "Window", "Requires", "SystemSpec", "Assertion", "Spec", "METRICS",
-           "load_spec", "system_spec", "assertion", "RunData", "Outcome", "run_system", "reference_run", "evaluate",
+           "load_spec", "spec_schema", "system_spec", "assertion", "RunData", "Outcome", "run_system", "reference_run", "evaluate",
            "run_check", "CheckReport", "write_junit", "format_outcome", "plot_outcome"]
 
 #: the metrics an assertion can bound: name -> (unit, what)
@@ -330,6 +330,56 @@ _WINDOW_KEYS = ("name", "start", "end", "kind", "size", "target", "tol")
 _ASSERT_KEYS = ("name", "system", "order", "metric", "window", "signal", "min", "max",
                 "abs_max", "equals", "expected", "column", "tolerance", "requires")
 _REQUIRES_KEYS = ("max_step", "algorithm")
+
+
+def spec_schema() -> Dict[str, Any]:
+    """The spec format as a JSON Schema (draft 2020-12), for editors and other tools (TOML
+    language servers take one).  :func:`load_spec` is the validator that counts: it checks
+    what a schema cannot (the systems' FMUs, windows and signals, bounds against each other)."""
+    from orchestration.master import ALGORITHMS
+
+    num = {"type": "number"}
+    pos = {"type": "number", "exclusiveMinimum": 0}
+    algo = {"enum": list(ALGORITHMS)}
+    value = {"type": ["number", "boolean", "string"]}
+    window = {"type": "object", "additionalProperties": False,
+              "required": ["name", "start", "end"],
+              "properties": {"name": {"type": "string"}, "start": num, "end": num,
+                             "kind": {"enum": list(_WINDOW_KINDS)}, "size": num,
+                             "target": num, "tol": pos}}
+    system = {"type": "object", "additionalProperties": False,
+              "oneOf": [{"required": ["scenario"]}, {"required": ["ssp"]}],
+              "properties": {
+                  "name": {"type": "string"}, "scenario": {"type": "string"},
+                  "run": {"type": "string"}, "ssp": {"type": "string"},
+                  "set": {"type": "object", "additionalProperties": value,
+                          "propertyNames": {"pattern": r"^[^.]+\.[^.].*$"}},
+                  "step": pos, "stop": pos, "algorithm": algo,
+                  "output": {"type": "string"}, "windows": {"type": "array", "items": window},
+                  "primary": {"type": "string"}, "quiet_from": num, "guard": pos}}
+    assertion = {"type": "object", "additionalProperties": False,
+                 "oneOf": [{"required": ["system"]}, {"required": ["order"]}],
+                 "properties": {
+                     "name": {"type": "string"}, "system": {"type": "string"},
+                     "order": {"type": "array", "items": {"type": "string"}, "minItems": 2},
+                     "metric": {"enum": list(METRICS)},
+                     "window": {"oneOf": [{"type": "string"},
+                                          {"type": "array", "items": num, "minItems": 2,
+                                           "maxItems": 2}]},
+                     "signal": {"type": "string"}, "min": num, "max": num,
+                     "abs_max": {"type": "number", "minimum": 0}, "equals": {"type": "boolean"},
+                     "expected": {"type": "string"}, "column": {"type": "string"},
+                     "tolerance": pos,
+                     "requires": {"type": "object", "additionalProperties": False,
+                                  "properties": {"max_step": pos, "algorithm": {
+                                      "oneOf": [algo, {"type": "array", "items": algo}]}}}}}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "pza-cosim check spec", "description": "docs/check.md",
+            "type": "object", "additionalProperties": False, "required": ["system", "assert"],
+            "properties": {"fmu_dir": {"type": "string"}, "step": pos, "stop": pos,
+                           "algorithm": algo,
+                           "system": {"type": "array", "items": system, "minItems": 1},
+                           "assert": {"type": "array", "items": assertion, "minItems": 1}}}
 
 
 def _number(value, w: _Where, *path, positive: bool = False, allow_zero: bool = True) -> float:
@@ -1516,7 +1566,9 @@ def add_command(sub) -> None:
     """Register ``pza-cosim check`` on an argparse subparsers object."""
     p = sub.add_parser("check", help="co-simulation tests from a spec (TOML): one line per "
                                      "assertion, JUnit XML, non-zero exit on any failure")
-    p.add_argument("spec", help="the spec file (docs/check.md)")
+    p.add_argument("spec", nargs="?", help="the spec file (docs/check.md)")
+    p.add_argument("--schema", action="store_true",
+                   help="print the spec format as a JSON Schema and exit")
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML here")
     p.add_argument("--workers", type=int, help="local worker processes (default: one per core, "
                                                "at most one per system; 0: this process)")
@@ -1534,6 +1586,14 @@ def add_command(sub) -> None:
 def command(args) -> int:
     """``check``: 0 when every assertion passed, 1 on a failure or a failed run, 2 on a bad
     spec (nothing is run then)."""
+    if args.schema:
+        import json
+
+        print(json.dumps(spec_schema(), indent=2))
+        return 0
+    if args.spec is None:
+        print("pza-cosim check: give a SPEC.toml (or --schema)", file=sys.stderr)
+        return 2
     try:
         spec = load_spec(args.spec, fmu_dir=args.fmu_dir)
     except SpecError as exc:

@@ -377,3 +377,24 @@ def test_an_ssp_system(tmp_path, fmu_dir, capsys):
     assert "PASS  analytic settling" in out and "PASS  x opposes d" in out
     assert "FAIL  too fast" in out and "fails on the monolithic reference too (27.8" in out
     assert "bound >= -1e-06 m, <= 0 m" in out  # the signal's unit from the FMU
+
+
+def test_the_json_schema_knows_every_key_and_accepts_the_example():
+    from orchestration.check import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTEM_KEYS, _TOP_KEYS,
+                                     _WINDOW_KEYS, spec_schema)
+    import tomllib
+
+    schema = spec_schema()
+    system = schema["properties"]["system"]["items"]
+    assertion = schema["properties"]["assert"]["items"]
+    assert set(schema["properties"]) == set(_TOP_KEYS)
+    assert set(system["properties"]) == set(_SYSTEM_KEYS)
+    assert set(system["properties"]["windows"]["items"]["properties"]) == set(_WINDOW_KEYS)
+    assert set(assertion["properties"]) == set(_ASSERT_KEYS)
+    assert set(assertion["properties"]["requires"]["properties"]) == set(_REQUIRES_KEYS)
+    jsonschema = pytest.importorskip("jsonschema")
+    example = tomllib.loads((EXAMPLES / "paper_claims.toml").read_text())
+    jsonschema.validate(example, schema)
+    example["assert"][0]["maxx"] = 1
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(example, schema)
