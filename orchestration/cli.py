@@ -428,7 +428,7 @@ def make_parser() -> argparse.ArgumentParser:
     _add_bench_command(sub)
     from orchestration.check import add_command as _add_check_command
 
-    _add_check_command(sub)  # pza-cosim check SPEC.toml (orchestration/check.py)
+    _add_check_command(sub)  # pza-cosim check SPEC.toml (orchestration/check/)
     p = sub.add_parser("export-ssp", help="a scenario run's block diagram as an SSP 1.0 archive "
                                           "(FMUs included)")
     p.add_argument("scenario", help="scenario id (pza-cosim list)")

@@ -271,7 +271,8 @@ def test_tracking_and_order_on_dask(tmp_path, fmu_dir):
     """The same spec on a Dask scheduler (a LocalCluster standing in for a remote one)."""
     distributed = pytest.importorskip("distributed")
     t = np.arange(0.0, 60.0001, 0.5)
-    y = np.where(t >= 20, np.exp(-(t - 20) / 2.0), 0) - np.where(t >= 40, np.exp(-(t - 40) / 2.0), 0)
+    y = (np.where(t >= 20, np.exp(-(t - 20) / 2.0), 0)
+         - np.where(t >= 40, np.exp(-(t - 40) / 2.0), 0))  # y = S d, S = alpha s/(alpha s + 1)
     np.savetxt(tmp_path / "expected.csv", np.column_stack([t, y * 1e-6]), delimiter=",",
                header="time,output.y", comments="")
     spec = write(tmp_path, '''
@@ -298,7 +299,8 @@ def test_tracking_and_order_on_dask(tmp_path, fmu_dir):
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None,
                                   silence_logs=40) as cluster:
-        report = check.run_check(load_spec(spec, fmu_dir=fmu_dir), scheduler=cluster.scheduler_address)
+        report = check.run_check(load_spec(spec, fmu_dir=fmu_dir),
+                                 scheduler=cluster.scheduler_address)
     status = {o.assertion.name: o.status for o in report.outcomes}
     assert list(status.values()) == ["pass", "pass", "fail"], [check.format_outcome(o)
                                                                for o in report.outcomes]
@@ -377,6 +379,14 @@ def test_an_ssp_system(tmp_path, fmu_dir, capsys):
     assert "PASS  analytic settling" in out and "PASS  x opposes d" in out
     assert "FAIL  too fast" in out and "fails on the monolithic reference too (27.8" in out
     assert "bound >= -1e-06 m, <= 0 m" in out  # the signal's unit from the FMU
+
+
+def test_the_package_is_installed_with_its_subpackage():
+    import tomllib
+
+    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"]
+    assert "orchestration.check" in packages
 
 
 def test_the_json_schema_knows_every_key_and_accepts_the_example():
