@@ -408,3 +408,21 @@ def test_the_json_schema_knows_every_key_and_accepts_the_example():
     example["assert"][0]["maxx"] = 1
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(example, schema)
+
+
+def test_an_identified_plant_from_params_json(tmp_path, fmu_dir):
+    """``params`` reads PARAMS.json of ``pza-cosim identify``; ``set`` wins over it; a bad file
+    or an unknown parameter in it is an error at the ``params`` line."""
+    (tmp_path / "plant.json").write_text('{"K": 125000.0, "M": 0.19, "_meta": {"how": "x"}}')
+    (tmp_path / "bad.json").write_text('{"KK": 1.0}')
+    (tmp_path / "broken.json").write_text('{"K": ')
+    body = ('[[system]]\nscenario = "fig11"\nrun = "MIMC"\nparams = "{}"\nset = {{ "plant.M" = 0.2 }}'
+            '\n\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "stable"\nequals = true\n')
+    spec = load_spec(write(tmp_path, body.format("plant.json")), fmu_dir=fmu_dir)
+    assert spec.systems["fig11/MIMC"].set == {"plant.K": 125000.0, "plant.M": 0.2}
+    for name, words in (("bad.json", "has no variable 'KK'"), ("broken.json", "not a JSON file"),
+                        ("missing.json", "no such file")):
+        with pytest.raises(SpecError) as info:
+            load_spec(write(tmp_path, body.format(name)), fmu_dir=fmu_dir)
+        assert (info.value.line, info.value.key) == (4, "params"), str(info.value)
+        assert words in str(info.value)

@@ -57,17 +57,19 @@ class Requires:
 
 @dataclass
 class SystemSpec:
-    """One system of a spec: a scenario run (``scenario``, ``run``, ``set``) or an SSP file
-    (``ssp``).  ``step``, ``stop`` and ``algorithm`` default to the spec's, then to the
-    scenario's (or the SSP file's experiment).  ``output`` is the signal the metrics measure;
-    ``windows`` the event windows (a scenario's own, plus or replaced by these by name);
-    ``primary`` the default window; ``quiet_from`` the start of the growth test's tail."""
+    """One system of a spec: a scenario run (``scenario``, ``run``, ``set``; ``set`` holds the
+    values of the ``params`` file too, ``params`` names them) or an SSP file (``ssp``).
+    ``step``, ``stop`` and ``algorithm`` default to the spec's, then to the scenario's (or the
+    SSP file's experiment).  ``output`` is the signal the metrics measure; ``windows`` the
+    event windows (a scenario's own, plus or replaced by these by name); ``primary`` the
+    default window; ``quiet_from`` the start of the growth test's tail."""
 
     name: str
     scenario: Optional[str] = None
     run: Optional[str] = None
     ssp: Optional[str] = None
     set: Dict[str, Any] = field(default_factory=dict)
+    params: Tuple[str, ...] = ()
     step: Optional[float] = None
     stop: Optional[float] = None
     algorithm: str = "gauss-seidel"

@@ -18,8 +18,8 @@ __all__ = ["load_spec", "spec_schema", "system_spec", "assertion"]
 
 
 _TOP_KEYS = ("fmu_dir", "step", "stop", "algorithm", "system", "assert")
-_SYSTEM_KEYS = ("name", "scenario", "run", "ssp", "set", "step", "stop", "algorithm", "output",
-                "windows", "primary", "quiet_from", "guard")
+_SYSTEM_KEYS = ("name", "scenario", "run", "ssp", "set", "params", "step", "stop", "algorithm",
+                "output", "windows", "primary", "quiet_from", "guard")
 _WINDOW_KEYS = ("name", "start", "end", "kind", "size", "target", "tol")
 _ASSERT_KEYS = ("name", "system", "order", "metric", "window", "signal", "min", "max",
                 "abs_max", "equals", "expected", "column", "tolerance", "requires")
@@ -48,6 +48,7 @@ def spec_schema() -> Dict[str, Any]:
                   "run": {"type": "string"}, "ssp": {"type": "string"},
                   "set": {"type": "object", "additionalProperties": value,
                           "propertyNames": {"pattern": r"^[^.]+\.[^.].*$"}},
+                  "params": {"type": "string"},
                   "step": pos, "stop": pos, "algorithm": algo,
                   "output": {"type": "string"}, "windows": {"type": "array", "items": window},
                   "primary": {"type": "string"}, "quiet_from": num, "guard": pos}}
@@ -175,6 +176,18 @@ def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
             raise w.error(f"{name} = {value!r}: a parameter value is a number, a boolean or "
                           "a string", *p, "set", name)
     spec.set = dict(sets)
+    if "params" in item:
+        # PARAMS.json of `pza-cosim identify` (an identified plant), as `run --params` reads it
+        from orchestration.cli import _load_plant_params
+
+        params = Path(_text(item["params"], w, *p, "params"))
+        params = params if params.is_absolute() else base / params
+        try:
+            identified = _load_plant_params(params)
+        except ValueError as exc:
+            raise w.error(str(exc).replace("--params ", ""), *p, "params") from None
+        spec.params = tuple(k for k in identified if k not in sets)
+        spec.set = {**identified, **sets}  # 'set' wins over 'params', as on the command line
 
     if has_scn:
         from orchestration.scenarios import get
@@ -208,9 +221,10 @@ def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
         default_name = f"{scn.id}/{run}"
     else:
         if spec.set:
-            raise w.error("'set' applies to scenario systems; an SSP file carries its own "
+            key = "set" if "set" in item else "params"
+            raise w.error(f"'{key}' applies to scenario systems; an SSP file carries its own "
                           "parameter values (edit its .ssv, or export another archive)",
-                          *p, "set")
+                          *p, key)
         path = Path(_text(item["ssp"], w, *p, "ssp"))
         path = path if path.is_absolute() else base / path
         if not path.exists():
@@ -483,7 +497,8 @@ def _check_system_fmus(i: int, s: SystemSpec, signals: Sequence[Tuple[str, Tuple
                 try:
                     base_system.with_parameters({key: value}).analyse(descriptions)
                 except SystemDescriptionError as one:
-                    raise w.error(str(one), *p, "set", key) from None
+                    where = ("params",) if key in s.params else ("set", key)
+                    raise w.error(str(one), *p, *where) from None
             raise w.error(str(exc), *p, "set") from None
     else:
         system = loaded[i][0]
