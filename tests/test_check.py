@@ -417,7 +417,8 @@ def test_an_identified_plant_from_params_json(tmp_path, fmu_dir):
     (tmp_path / "bad.json").write_text('{"KK": 1.0}')
     (tmp_path / "broken.json").write_text('{"K": ')
     body = ('[[system]]\nscenario = "fig11"\nrun = "MIMC"\nparams = "{}"\n'
-            'set = {{ "plant.M" = 0.2 }}\n\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "stable"\nequals = true\n')
+            'set = {{ "plant.M" = 0.2 }}\n\n[[assert]]\nsystem = "fig11/MIMC"\n'
+            'metric = "stable"\nequals = true\n')
     spec = load_spec(write(tmp_path, body.format("plant.json")), fmu_dir=fmu_dir)
     assert spec.systems["fig11/MIMC"].set == {"plant.K": 125000.0, "plant.M": 0.2}
     for name, words in (("bad.json", "has no variable 'KK'"), ("broken.json", "not a JSON file"),
