@@ -262,6 +262,17 @@ def plot_outcome(o: Outcome, systems: Mapping[str, SystemSpec], runs: Mapping[st
                 ax.axhline(b, color="r", lw=0.8)
         if a.span:
             ax.axvspan(*a.span, color="0.9", zorder=0)
+    if a.metric == "settling_time":  # the bounds and the measured times on the time axis
+        for b in (a.min, a.max):
+            if b is not None:
+                ax.axvline(b, color="r", lw=0.8, ls="--")
+        values = o.measured.values() if isinstance(o.measured, dict) else [o.measured]
+        for v in values:
+            if v is not None:
+                ax.axvline(v, color="k", lw=0.8, ls=":")
+    first = systems[a.systems[0]]
+    unit = first.units.get(a.signal or first.output, "")
+    ax.set_ylabel(f"{a.signal or first.output}" + (f" [{unit}]" if unit else ""))
     ax.set_xlabel("time [s]")
     ax.set_title(f"{o.status.upper()}: {a.name}\nmeasured {_show(o.measured, a)}; bound "
                  f"{a.bound_text()}", fontsize=9)
