@@ -210,6 +210,9 @@ def _assert(runs: Sequence[SystemRun], item: Dict[str, Any], plot: Optional[Path
     from orchestration import check
 
     systems = {r.name: r.spec for r in runs}
+    if len(systems) != len(runs):
+        raise ValueError(f"the runs {[r.name for r in runs]} share a name: give each its own "
+                         "(pza_run(..., name=...))")
     a = check.assertion({k: v for k, v in item.items() if v is not None}, systems,
                         where="pza_check")
     data = {r.name: r.data for r in runs}

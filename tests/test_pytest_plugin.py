@@ -65,6 +65,8 @@ def test_helpers_pass_return_the_value_and_fail_readably(fmu_dir, tmp_path):
         plugin.assert_signal(run, "plant.x", abs_max=5e-7, window=(20.0, 40.0))
     with pytest.raises(check.SpecError, match="not recorded"):
         plugin.assert_signal(run, "plant.v", max=1.0)
+    with pytest.raises(ValueError, match="share a name"):
+        plugin.assert_order([run, run], "settling_time")
     with pytest.raises(check.SpecError, match="step <= 0.001 s"):
         plugin.assert_metric(run, "overshoot", max=1.0, requires={"max_step": 0.001})
 
