@@ -41,8 +41,8 @@ class RunData:
 def _cosimulate(s: SystemSpec, fmu_dir: Union[str, Path], out_dir: Path, factory=None):
     """Run one system; ``(verdict, error, structured array, provenance)``.
 
-    The one place that makes a run (``report.run_scenario`` for a scenario, ``ssp.run_ssp``
-    for an SSP file): when the runs move to another module, only this function changes.
+    The one place that makes a run (:func:`orchestration.runner.run` for a scenario,
+    :func:`orchestration.ssp.run_ssp` for an SSP file).
     """
     from orchestration.master import read_csv
 
@@ -54,15 +54,15 @@ def _cosimulate(s: SystemSpec, fmu_dir: Union[str, Path], out_dir: Path, factory
                       guard=guard, on_message=None)
         data = res.data if res.data is not None else read_csv(res.csv_path)
         return res.verdict, res.error, data, res.provenance
-    from orchestration import report
+    from orchestration import runner
 
     try:
-        out = report.run_scenario(s.scenario, s.run, out_dir, step=s.step, stop=s.stop,
-                                  overrides=s.set or None, algorithm=s.algorithm,
-                                  fmu_dir=fmu_dir, with_reference=False, factory=factory)
-    except RuntimeError as exc:  # run_scenario's "the run ended in an FMU error"
+        out = runner.run(s.scenario, s.run, None, step=s.step, stop=s.stop,
+                         overrides=s.set or None, algorithm=s.algorithm, fmu_dir=fmu_dir,
+                         with_reference=False, factory=factory)
+    except RuntimeError as exc:  # runner.run's "the run ended in an FMU error"
         return "error", str(exc), None, {}
-    return out["metrics"]["verdict"], None, read_csv(out["csv"]), out["provenance"]
+    return out.metrics["verdict"], None, out.result.data, out.provenance
 
 
 def run_system(s: SystemSpec, fmu_dir: Union[str, Path], signals: Sequence[str],
