@@ -6,15 +6,22 @@ the work itself lives in the modules of :mod:`orchestration`, so that the comman
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from pathlib import Path
 from typing import List, Optional
 
 from orchestration import build as _build
+from orchestration.fmu import FMUError
+from orchestration.limits import LimitError, check_times
+from orchestration.output import (FolderLock, OutputError, RunError,
+                                  atomic_write_text, check_out_dir, check_out_file)
+from orchestration.system import SystemDescriptionError
 
 
 def _cmd_build(args) -> int:
-    out = Path(args.out)
+    out = check_out_dir(args.out)
     models = args.models or _build.available_models()
     missing = [m for m in models if m not in _build.CATALOGUE]
     if missing:
@@ -28,6 +35,8 @@ def _cmd_build(args) -> int:
 
 
 def _cmd_validate(args) -> int:
+    import zipfile
+
     out = Path(args.dir)
     targets: List[Path] = []
     for item in args.fmus or _build.available_models():
@@ -35,7 +44,15 @@ def _cmd_validate(args) -> int:
         targets.append(p if p.suffix == ".fmu" else out / f"{item}.fmu")
     bad = 0
     for path in targets:
-        problems = _build.validate(path)
+        if not path.is_file():
+            problems = [f"no such file{' (a folder)' if path.is_dir() else ''}"]
+        elif not zipfile.is_zipfile(path):
+            problems = ["not an FMU (not a zip archive)"]
+        else:
+            try:
+                problems = _build.validate(path)
+            except Exception as exc:  # noqa: BLE001 - a broken FMU is a problem, not a crash
+                problems = [f"cannot be read: {_one_line(exc)}"]
         if problems:
             bad += 1
             print(f"{path}: {len(problems)} problem(s)")
@@ -51,12 +68,15 @@ def _cmd_identify(args) -> int:
     import json
     from orchestration import identify as _identify
 
+    out = check_out_file(args.output)  # before the computation, not after it
+    read = _identify.read_record  # refuses NaN/inf, naming the line
+
     try:
         if args.method == "step":
             if len(args.data) != 1:
                 raise _identify.IdentificationError(
                     f"identify step takes one record, got {len(args.data)}")
-            result = _identify.identify_step(_identify.read_record(args.data[0]),
+            result = _identify.identify_step(read(args.data[0]),
                                              method=args.readings, b1_units=args.b1_units)
         else:
             name, _, value = args.fix.partition("=")
@@ -70,16 +90,13 @@ def _cmd_identify(args) -> int:
                 raise _identify.IdentificationError(
                     f"--fix must be NAME=VALUE with NAME one of M, D, K, T and VALUE > 0, "
                     f"not {args.fix!r}")
-            result = _identify.identify_linear([_identify.read_record(d) for d in args.data],
-                                               fix=fix)
+            result = _identify.identify_linear([read(d) for d in args.data], fix=fix)
     except _identify.IdentificationError as exc:
         print(f"pza-cosim identify: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
     payload = result.to_json()
     payload["_meta"]["data"] = [str(d) for d in args.data]
-    out.write_text(json.dumps(payload, indent=2) + "\n")
+    atomic_write_text(out, json.dumps(payload, indent=2) + "\n")
     print(", ".join(f"{k}={v:.6g}" for k, v in result.parameters().items()) + f" -> {out}")
     return 0
 
@@ -147,65 +164,100 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    """``run SCENARIO`` (or ``run FILE.ssp``): every argument checked before an FMU is loaded;
+    each run's files renamed into place when it finishes (:mod:`orchestration.output`); exit 1
+    when a run ended in an error (its output stays partial), 2 on bad input."""
     import json
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
-        try:
-            from orchestration import ssp as _ssp
-        except ImportError:
-            print("pza-cosim run FILE.ssp: SSP support (orchestration.ssp) is not installed",
-                  file=sys.stderr)
-            return 2
+        from orchestration import ssp as _ssp
+
+        check_times(args.step, args.stop)
         return _ssp.run_ssp_command(args)
     from orchestration import report as _report
     from orchestration import runner as _runner
     from orchestration.scenarios import get
 
     if getattr(args, "input_rates", False) and not args.extrapolation:
-        print("pza-cosim run: --input-rates needs --extrapolation linear or quadratic",
-              file=sys.stderr)
-        return 2
-    try:
-        scn = get(args.scenario)
-        overrides = _load_plant_params(args.params)
-        overrides.update(_parse_set(args.set))  # --set wins over --params
-    except (KeyError, ValueError) as exc:
-        print(f"pza-cosim run: {exc.args[0] if exc.args else exc}", file=sys.stderr)
-        return 2
-    runs = [args.run] if args.run else scn.run_names
-    out = Path(args.out)
-    results = {}
+        raise ValueError("--input-rates needs --extrapolation linear or quadratic")
+    scn = get(args.scenario)
+    runs = [args.run] if args.run is not None else scn.run_names
     for name in runs:
-        try:
-            scn.run(name)
-        except KeyError as exc:
-            print(f"pza-cosim run: {exc.args[0]}", file=sys.stderr)
-            return 2
-        info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
-                           overrides=overrides, algorithm=args.algorithm,
-                           fmu_dir=args.fmu_dir, progress=True,
-                           extrapolation=args.extrapolation, input_rates=args.input_rates)
-        results[name] = info.light()
-        m = info.metrics
-        st = m.get("settling_time")
-        print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
-              f"{'-' if st is None else f'{st:.3f} s'}, overshoot "
-              f"{'-' if m.get('overshoot') is None else format(m['overshoot'], '.2f') + ' %'}"
-              f" -> {info.csv}")
-    _report.plot_scenario(scn, results, out)
-    metrics_path = out / "metrics.json"
-    existing = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-    existing.setdefault(scn.id, {}).update({n: r.metrics for n, r in results.items()})
-    metrics_path.write_text(json.dumps(_runner.clean(existing), indent=2) + "\n")
-    return 0
+        scn.run(name)  # KeyError naming the runs
+    check_times(args.step, args.stop)
+    check_times(scn.step if args.step is None else args.step,
+                scn.stop_time if args.stop is None else args.stop,
+                step_name="--step" if args.step is not None else f"the step of {scn.id}",
+                stop_name="--stop" if args.stop is not None else f"the stop time of {scn.id}")
+    overrides = _load_plant_params(args.params)
+    overrides.update(_parse_set(args.set))  # --set wins over --params
+    out = check_out_dir(args.out)
+    from orchestration.master import check_system
+
+    for name in runs:  # a bad --set fails here, before any instance or output
+        check_system(scn.system(name, overrides), args.fmu_dir)
+    results, failed = {}, []
+    with FolderLock(out):
+        for name in runs:
+            try:
+                info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
+                                   overrides=overrides, algorithm=args.algorithm,
+                                   fmu_dir=args.fmu_dir, progress=True,
+                                   extrapolation=args.extrapolation, input_rates=args.input_rates)
+            except RunError as exc:
+                failed.append(name)
+                print(f"pza-cosim run: {_one_line(exc)} (partial output: "
+                      f"{out / f'{scn.id}_{name}.partial.csv'})", file=sys.stderr)
+                continue
+            results[name] = info.light()
+            m = info.metrics
+            st = m.get("settling_time")
+            ref = info.reference_metrics or {}
+            print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
+                  f"{'-' if st is None else f'{st:.3f} s'}, overshoot "
+                  f"{'-' if m.get('overshoot') is None else format(m['overshoot'], '.2f') + ' %'}"
+                  f" -> {info.csv}")
+            if ref.get("nonfinite"):  # a NaN/inf reference is an error, not a comparison
+                failed.append(name)
+                print(f"pza-cosim run: {_one_line(ref['error'])}", file=sys.stderr)
+        if results:
+            # the plot and the metrics of the runs that finished, renamed into place
+            import shutil
+            import tempfile
+
+            tmp_dir = Path(tempfile.mkdtemp(prefix=".plot-", dir=out))
+            try:  # drawn aside, renamed into place
+                made = _report.plot_scenario(scn, results, tmp_dir)
+                os.replace(made, out / Path(made).name)
+            finally:
+                shutil.rmtree(tmp_dir, ignore_errors=True)
+            metrics_path = out / "metrics.json"
+            try:
+                existing = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+            except ValueError:
+                existing = {}  # a damaged metrics.json is rewritten from what is known
+            if not isinstance(existing, dict):
+                existing = {}
+            existing.setdefault(scn.id, {}).update({n: r.metrics for n, r in results.items()})
+            atomic_write_text(metrics_path, json.dumps(_runner.clean(existing), indent=2) + "\n")
+    return 1 if failed else 0
 
 
 def _cmd_reproduce(args) -> int:
     from orchestration import runner as _runner
+    from orchestration.scenarios import get
 
-    done = _runner.reproduce(args.out, workers=args.workers, fmu_dir=args.fmu_dir,
-                             scenarios=args.scenarios or None, step=args.step,
-                             algorithm=args.algorithm)
+    for sid in args.scenarios or ():
+        get(sid)  # KeyError naming the scenarios, before anything runs
+    if isinstance(args.step, float):
+        check_times(args.step, None)
+    if not 1 <= args.workers <= 64:
+        raise ValueError(f"--workers = {args.workers} must be between 1 and 64")
+    out = check_out_dir(args.out)
+    with FolderLock(out):
+        done = _runner.reproduce(out, workers=args.workers, fmu_dir=args.fmu_dir,
+                                 scenarios=args.scenarios or None, step=args.step,
+                                 algorithm=args.algorithm)
     print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "
           f"{done['wall_time_s']:.1f} s -> {Path(args.out) / 'report.md'}")
     return 0
@@ -266,24 +318,33 @@ def _cmd_sweep(args) -> int:
     """``sweep``: a parameter sweep of one scenario run on Dask; DIR/sweep.csv, resumable."""
     from orchestration import sweep as _sweep
 
-    try:
-        grids = [_sweep.parse_grid(g) for g in args.grid or []]
-        ranges = [_sweep.parse_range(r) for r in args.range or []]
-        if ranges and not args.samples:
-            raise _sweep.SweepError("--range needs --samples N")
-        points = _sweep.grid_points(grids) if grids else [{}]
-        if ranges:
-            samples = _sweep.sample_points(ranges, args.samples, args.seed)
-            points = [dict(p, **s) for p in points for s in samples]
-        spec = _sweep.SweepSpec(args.scenario, args.run, _parse_set(args.set), stop=args.stop,
-                                step=args.step, window=args.window, quiet_from=args.quiet_from,
-                                growth=args.growth, fmu_dir=str(Path(args.fmu_dir).resolve()),
-                                algorithm=args.algorithm)
-        done = _sweep.sweep(spec, points, args.out, workers=args.workers,
+    check_times(args.step, args.stop)
+    grids = [_sweep.parse_grid(g) for g in args.grid or []]
+    ranges = [_sweep.parse_range(r) for r in args.range or []]
+    if ranges and not args.samples:
+        raise _sweep.SweepError("--range needs --samples N")
+    if args.samples < 0:
+        raise _sweep.SweepError(f"--samples = {args.samples} must be >= 0")
+    if args.limit is not None and args.limit < 0:
+        raise _sweep.SweepError(f"--limit = {args.limit} must be >= 0")
+    if args.workers < 0:
+        raise _sweep.SweepError(f"--workers = {args.workers} must be >= 0")
+    if not (math.isfinite(args.growth) and args.growth > 0):
+        raise _sweep.SweepError(f"--growth = {args.growth!r} must be > 0 and finite")
+    _sweep.check_point_count(grids, args.samples if ranges else 0)
+    points = _sweep.grid_points(grids) if grids else [{}]
+    if ranges:
+        samples = _sweep.sample_points(ranges, args.samples, args.seed)
+        points = [dict(p, **s) for p in points for s in samples]
+    spec = _sweep.SweepSpec(args.scenario, args.run, _parse_set(args.set), stop=args.stop,
+                            step=args.step, window=args.window, quiet_from=args.quiet_from,
+                            growth=args.growth, fmu_dir=str(Path(args.fmu_dir).resolve()),
+                            algorithm=args.algorithm)
+    _sweep.check_sweep(spec, points)  # names, clashes, scenario, FMU variables: nothing written
+    out = check_out_dir(args.out)
+    with FolderLock(out):
+        done = _sweep.sweep(spec, points, out, workers=args.workers,
                             scheduler=args.scheduler, limit=args.limit)
-    except (_sweep.SweepError, KeyError, ValueError) as exc:
-        print(f"pza-cosim sweep: {exc.args[0] if exc.args else exc}", file=sys.stderr)
-        return 2
     rows = done["rows"]
     n_err = sum(1 for r in rows if r.get("verdict") == "error")
     n_unst = sum(1 for r in rows if r.get("stable") is False)
@@ -292,6 +353,11 @@ def _cmd_sweep(args) -> int:
           f"{done['wall_time_s']:.1f} s -> {done['csv']}")
     for plot in done["plots"]:
         print(f"  map: {plot}")
+    if rows and n_err == len(rows):
+        first = next((r.get("error") for r in rows if r.get("error")), "")
+        print(f"pza-cosim sweep: every point failed; the first: {_one_line(first)}",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -337,21 +403,16 @@ def _cmd_export_ssp(args) -> int:
     from orchestration import scenarios as _scenarios
     from orchestration import ssp as _ssp
 
-    try:
-        scenario = _scenarios.get(args.scenario)
-        run = args.run or (scenario.run_names[0] if len(scenario.run_names) == 1 else None)
-        if run is None:
-            raise KeyError(f"scenario {scenario.id} has several runs; choose one with --run "
-                           f"({', '.join(scenario.run_names)})")
-        system = scenario.system(run)
-        path = _ssp.export_ssp(system, args.output,
-                               step=args.step if args.step is not None else scenario.step,
-                               stop_time=args.stop if args.stop is not None else scenario.stop_time,
-                               fmu_dir=args.fmu_dir)
-    except (KeyError, ValueError, FileNotFoundError) as exc:
-        print(f"pza-cosim export-ssp: {exc.args[0] if isinstance(exc, KeyError) else exc}",
-              file=sys.stderr)
-        return 2
+    scenario = _scenarios.get(args.scenario)
+    run = args.run or (scenario.run_names[0] if len(scenario.run_names) == 1 else None)
+    if run is None:
+        raise KeyError(f"scenario {scenario.id} has several runs; choose one with --run "
+                       f"({', '.join(scenario.run_names)})")
+    system = scenario.system(run)
+    step, stop = check_times(args.step if args.step is not None else scenario.step,
+                             args.stop if args.stop is not None else scenario.stop_time)
+    out = check_out_file(args.output)
+    path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=args.fmu_dir)
     print(f"exported {system.name} -> {path}")
     return 0
 
@@ -360,6 +421,8 @@ def _cmd_bench(args) -> int:
     """``bench``: master vs bare fmpy loop, vs libcosim, vs the references, per-FMU costs."""
     from orchestration import bench as _bench
 
+    if args.out:
+        check_out_file(args.out, "--out")
     png = args.png or (str(Path(args.out).with_suffix(".png")) if args.out else
                        "out/convergence.png")
     _bench.run_bench(args.fmu_dir, out=args.out, quick=args.quick,
@@ -441,21 +504,59 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(exc) -> str:
+    """An exception (or a text) as one line: a KeyError without its quotes, whitespace joined."""
+    if isinstance(exc, KeyError) and exc.args:
+        exc = exc.args[0]
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+#: what the user gets wrong (exit 2): the message names the culprit
+_BAD_INPUT = (SystemDescriptionError, FMUError, LimitError, OutputError, KeyError, ValueError,
+              OSError, MemoryError, OverflowError)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
+    """The ``pza-cosim`` command: every error ends in one line on stderr naming the culprit
+    and a non-zero exit (1: a run failed, 2: bad input, 3: a bug of pza-cosim, 130:
+    interrupted); ``--debug`` (anywhere on the line) shows the traceback as well."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     parser = make_parser()
     args = parser.parse_args(argv)
-    from orchestration.fmu import FMUError
-    from orchestration.system import SystemDescriptionError
-
+    prefix = f"pza-cosim {args.command}"
     try:
         return int(args.func(args) or 0)
-    except (SystemDescriptionError, FMUError, FileNotFoundError) as exc:
-        # bad input (a system, an FMU, a file): the message names it; no traceback
-        print(f"pza-cosim {args.command}: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
-        print("pza-cosim: interrupted", file=sys.stderr)
+        print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",
+              file=sys.stderr)
         return 130
+    except RunError as exc:
+        _traceback(debug)
+        print(f"{prefix}: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except _BAD_INPUT as exc:
+        _traceback(debug)
+        text = _one_line(exc)
+        if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in text:
+            text = f"{exc.filename}: {text}"
+        if isinstance(exc, MemoryError):
+            text = f"out of memory ({text}); ask for fewer steps or points"
+        print(f"{prefix}: {text}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - a bug: still one line, the traceback on --debug
+        _traceback(debug)
+        print(f"{prefix}: internal error: {type(exc).__name__}: {_one_line(exc)} (run again "
+              "with --debug for the traceback)", file=sys.stderr)
+        return 3
+
+
+def _traceback(debug: bool) -> None:
+    if debug:
+        import traceback
+
+        traceback.print_exc()
 
 
 if __name__ == "__main__":  # pragma: no cover

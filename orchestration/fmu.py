@@ -8,6 +8,7 @@ raises :class:`FMUError` carrying the instance name and the FMU's own logged mes
 from __future__ import annotations
 
 import atexit
+import re
 import shutil
 import sys
 from dataclasses import dataclass
@@ -18,22 +19,78 @@ from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
-__all__ = ["FMUError", "FMUInstance", "FMUPackage", "LogMessage"]
+INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
+
+__all__ = ["FMUError", "FMUFileError", "FMUInstance", "FMUPackage", "LogMessage"]
 
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
 
 
+#: pythonfmu 0.7.0's own text for an exception that left a callback; the reason is the message
+#: the FMU logged before it (docs/reliability.md, "FMU errors")
+_PYTHONFMU_BOILERPLATE = ("Fatal py exception encountered", "unknown error")
+
+
+def _reason(messages: Sequence[str]) -> Optional[str]:
+    """The FMU's own reason among its logged lines (``"[status] text"``): the last error or
+    fatal line the model logged itself, else the exception pythonfmu quotes after its
+    boilerplate, else the last line of any status."""
+    texts = [m for m in messages if m.strip()]
+    quoted = None
+    for m in reversed(texts):
+        body = m.split("] ", 1)[-1]
+        if body.startswith(_PYTHONFMU_BOILERPLATE):
+            rest = body.split("\n", 1)[1].strip() if "\n" in body else ""
+            if quoted is None and rest and rest != "unknown error":
+                quoted = rest
+            continue
+        if m.startswith(("[error]", "[fatal]", "[discard]")):
+            return body
+    if quoted is not None:
+        return quoted
+    for m in reversed(texts):
+        body = m.split("] ", 1)[-1]
+        if not body.startswith(_PYTHONFMU_BOILERPLATE):
+            return body
+    return None
+
+
+class FMUFileError(ValueError):
+    """A file that is not a readable FMU; the message names the file."""
+
+
 class FMUError(RuntimeError):
-    """An FMU call failed; the message names the instance and quotes the FMU's log."""
+    """An FMU call failed; the message names the instance and gives the FMU's logged reason.
+
+    ``str(exc)`` is one line, ``FMU instance 'plant': fmi2SetReal failed: <the FMU's reason>``
+    (the FMI status when the FMU logged nothing); ``messages`` keeps the tail of the FMU's log
+    and :attr:`log_text` shows it.
+    """
 
     def __init__(self, instance: str, call: str, detail: str, messages: Sequence[str] = ()):
         self.instance = instance
         self.call = call
+        self.detail = detail
         self.messages = list(messages)
-        text = f"FMU instance '{instance}': {call} failed: {detail}"
-        if self.messages:
-            text += "\n  FMU log:\n    " + "\n    ".join(self.messages)
+        self.reason = _reason(self.messages)
+        text = f"FMU instance '{instance}': {call} failed"
+        if self.reason:
+            # fmpy's "fmi2SetReal failed with status 4 (fatal)." -> "fatal"; a short detail of
+            # the master's ("the FMU discarded the step (fmi2Discard)") is kept as it is
+            m = re.match(r"^\w+ failed with status \d+ \((\w+)\)", str(detail))
+            status = m.group(1) if m else detail if len(str(detail)) <= 80 else None
+            text += (f" ({status})" if status else "") + ": " + " ".join(self.reason.split())
+        else:
+            text += ": " + " ".join(str(detail).split())
         super().__init__(text)
+
+    @property
+    def log_text(self) -> str:
+        """The status and the FMU's log, several lines (for ``--debug`` and the provenance)."""
+        out = f"{self.call}: {self.detail}"
+        if self.messages:
+            out += "\n  FMU log:\n    " + "\n    ".join(self.messages)
+        return out
 
 
 @dataclass(frozen=True)
@@ -55,7 +112,11 @@ class FMUPackage:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"FMU file {self.path} does not exist")
-        self.model_description = read_model_description(str(self.path))
+        try:
+            self.model_description = read_model_description(str(self.path))
+        except Exception as exc:  # noqa: BLE001 - not a zip, no modelDescription.xml, bad XML
+            raise FMUFileError(f"{self.path}: not a readable FMU ({type(exc).__name__}: "
+                               f"{' '.join(str(exc).split())})") from None
         self.variables = {v.name: v for v in self.model_description.modelVariables}
         self._unzip_dir: Optional[str] = None
 
@@ -126,9 +187,17 @@ class FMUInstance:
         self.name = instance_name
         self.messages: List[LogMessage] = []
         self._on_message = on_message
-        self._slave = FMU2Slave(guid=package.guid, unzipDirectory=package.unzip_dir,
-                                modelIdentifier=package.model_description.coSimulation.modelIdentifier,
-                                instanceName=instance_name)
+        cs = package.model_description.coSimulation
+        if cs is None:
+            raise FMUError(instance_name, "loading", f"{package.path} has no co-simulation "
+                                                      "interface (model exchange only)")
+        try:
+            self._slave = FMU2Slave(guid=package.guid, unzipDirectory=package.unzip_dir,
+                                    modelIdentifier=cs.modelIdentifier,
+                                    instanceName=instance_name)
+        except Exception as exc:  # noqa: BLE001 - a missing or broken shared library
+            raise FMUError(instance_name, "loading its shared library",
+                           f"{package.path.name}: {type(exc).__name__}: {exc}") from exc
         self._alive = False
         self._initialized = False
         self._sys_path_entry: Optional[str] = None
@@ -213,7 +282,14 @@ class FMUInstance:
             if typ == "Real":
                 self._call("fmi2SetReal", self._slave.setReal, vrs, [float(v) for v in vals])
             elif typ in ("Integer", "Enumeration"):
-                self._call("fmi2SetInteger", self._slave.setInteger, vrs, [int(v) for v in vals])
+                ints = [int(v) for v in vals]
+                for v, x in zip(vrs, ints):  # ctypes would wrap it to 32 bits silently
+                    if not INT32_MIN <= x <= INT32_MAX:
+                        name = next(n for n, (_, r) in self._vr_cache.items() if r == v)
+                        raise FMUError(self.name, "fmi2SetInteger",
+                                       f"'{name}' = {x!r} does not fit an FMI Integer "
+                                       f"(32 bits: {INT32_MIN} .. {INT32_MAX})")
+                self._call("fmi2SetInteger", self._slave.setInteger, vrs, ints)
             elif typ == "Boolean":
                 self._call("fmi2SetBoolean", self._slave.setBoolean, vrs, [bool(v) for v in vals])
             elif typ == "String":

@@ -26,6 +26,7 @@ import numpy as np
 
 from orchestration import metrics as M
 from orchestration import references as R
+from orchestration.output import RunError, RunFiles, atomic_path, check_finite, first_nonfinite
 from orchestration.scenarios import SCENARIOS, UNIT, Scenario, get
 
 __all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "reproduce",
@@ -192,6 +193,9 @@ def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h
     except (ValueError, NotImplementedError) as exc:  # a diagram the reference cannot do
         return None, {"error": str(exc)}
     yr = ref[OUTPUT]
+    bad = first_nonfinite(ref.time, {OUTPUT: yr})
+    if bad is not None:  # never measured, never written: the run's report says error
+        return None, {"error": f"the reference of {scn.id} has {bad}", "nonfinite": True}
     rm = measure(scn, ref.time, yr, "ok")
     diff = np.abs(np.interp(t, ref.time, yr) - y) if len(t) else np.array([np.nan])
     return ref, {"max_abs_diff": float(np.max(diff)),
@@ -237,27 +241,38 @@ def run(scenario: Union[str, Scenario], run_name: str,
 
     Raises
     ------
-    RuntimeError
-        When an FMU error stops the co-simulation (the message names the run and the error).
+    orchestration.output.RunError
+        When an FMU error stops the co-simulation or a recorded value is NaN or infinite (the
+        message names the run and the error); the output is then left as
+        ``<scenario>_<run>.partial.csv`` with a provenance saying why, and a finished result
+        of the same run in ``out_dir`` is left as it was.
     """
     from orchestration.master import DEFAULT_FMU_DIR, simulate
 
     scn = get(scenario) if isinstance(scenario, str) else scenario
     system = scn.system(run_name, overrides)
-    h = float(step or scn.step)
-    stop = float(stop or scn.stop_time)
-    csv_path = None
-    if out_dir is not None:
+    h = float(scn.step if step is None else step)  # 0 is an error of simulate, not a default
+    stop = float(scn.stop_time if stop is None else stop)
+    csv_path = files = res = None
+    if out_dir is not None:  # atomic: streamed to <stem>.partial.csv, renamed when finished
         out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        csv_path = out_dir / f"{scn.id}_{run_name}.csv"
+        files = RunFiles(out_dir, f"{scn.id}_{run_name}").begin()
     t0 = time.perf_counter()
-    res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
-                   csv_path=csv_path, guard={OUTPUT: scn.guard_bound}, progress=progress,
-                   factory=factory, extrapolation=extrapolation, input_rates=input_rates)
+    try:
+        res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
+                       csv_path=files and files.partial_csv, guard={OUTPUT: scn.guard_bound},
+                       progress=progress, factory=factory, extrapolation=extrapolation,
+                       input_rates=input_rates)
+        if res.verdict == "error":
+            raise RunError(f"{scn.id}/{run_name}: {res.error}")
+        check_finite(res.data, f"{scn.id}/{run_name}")
+    except BaseException as exc:
+        if files is not None:
+            files.fail(f"{type(exc).__name__}: {exc}", res and res.provenance)
+        raise
+    if files is not None:
+        csv_path = res.csv_path = files.commit(res.provenance)
     wall = time.perf_counter() - t0
-    if res.verdict == "error":
-        raise RuntimeError(f"{scn.id}/{run_name}: {res.error}")
     t = res.time
     y = res.get(OUTPUT)
     met = measure(scn, t, y, res.verdict)
@@ -269,8 +284,9 @@ def run(scenario: Union[str, Scenario], run_name: str,
         ref, ref_info = _compare(scn, system, t, y, stop, h)
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
-            np.savetxt(ref_csv, np.column_stack([ref.time, ref[OUTPUT]]), delimiter=",",
-                       header=f"time,{OUTPUT}", comments="")
+            with atomic_path(ref_csv) as tmp:
+                np.savetxt(tmp, np.column_stack([ref.time, ref[OUTPUT]]), delimiter=",",
+                           header=f"time,{OUTPUT}", comments="")
     return RunResult(scn.id, run_name, clean(met), clean(ref_info), clean(dict(res.provenance)),
                      csv_path, ref_csv, res, ref)
 

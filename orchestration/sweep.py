@@ -41,8 +41,10 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from orchestration import catalogue
+from orchestration.limits import MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError, check_times
 
-__all__ = ["parse_grid", "parse_range", "parse_value", "grid_points", "sample_points",
+__all__ = ["check_point_count", "check_sweep", "parse_grid", "parse_range", "parse_value",
+           "grid_points", "sample_points",
            "SweepSpec", "run_point", "sweep", "read_rows", "stability_map", "stability_boundary",
            "plot_stability_map", "delay_mismatch_map", "METRIC_COLUMNS", "SweepError"]
 
@@ -108,6 +110,9 @@ def parse_grid(item: str) -> Tuple[str, List[Any]]:
                              "integer") from None
         if num < 1 or not (math.isfinite(start) and math.isfinite(stop)):
             raise SweepError(f"--grid {item!r}: NUM must be >= 1 and START, STOP finite")
+        if num > MAX_GRID_VALUES:
+            raise SweepError(f"--grid {item!r}: NUM = {num} is more than the limit of "
+                             f"{MAX_GRID_VALUES} values per axis (docs/reliability.md)")
         values = [_clean_float(v) for v in np.linspace(start, stop, num)]
         ints = all(isinstance(parse_value(p), int) for p in parts[:2])
         if ints and all(v.is_integer() for v in values):
@@ -116,7 +121,26 @@ def parse_grid(item: str) -> Tuple[str, List[Any]]:
     values = [parse_value(v) for v in spec.split(",") if v.strip()]
     if not values:
         raise SweepError(f"--grid {item!r}: no values")
+    if len(values) > MAX_GRID_VALUES:
+        raise SweepError(f"--grid {item!r}: {len(values)} values, more than the limit of "
+                         f"{MAX_GRID_VALUES} per axis (docs/reliability.md)")
+    bad = [v for v in values if isinstance(v, float) and not math.isfinite(v)]
+    if bad:
+        raise SweepError(f"--grid {item!r}: the value {bad[0]!r} is not finite")
     return name, values
+
+
+def check_point_count(grids: Sequence[Tuple[str, Sequence[Any]]], samples: int = 0) -> int:
+    """The number of points of the grids' product (times ``samples`` when > 0), computed
+    without making them; above :data:`~orchestration.limits.MAX_SWEEP_POINTS` a
+    :class:`SweepError`."""
+    n = math.prod(len(g[1]) for g in grids) if grids else 1
+    if samples:
+        n *= int(samples)
+    if n > MAX_SWEEP_POINTS:
+        raise SweepError(f"the sweep has {n} points, more than the limit of "
+                         f"{MAX_SWEEP_POINTS} (docs/reliability.md)")
+    return n
 
 
 def parse_range(item: str) -> Tuple[str, float, float]:
@@ -139,12 +163,16 @@ def grid_points(grids: Sequence[Tuple[str, Sequence[Any]]]) -> List[Dict[str, An
     names = [g[0] for g in grids]
     if len(set(names)) != len(names):
         raise SweepError(f"a parameter is swept twice: {names}")
+    check_point_count(grids)
     return [dict(zip(names, combo)) for combo in itertools.product(*(g[1] for g in grids))]
 
 
 def sample_points(ranges: Sequence[Tuple[str, float, float]], n: int,
                   seed: Optional[int] = 0) -> List[Dict[str, float]]:
     """``n`` points uniform in the ranges (``numpy.random.default_rng(seed)``), reproducible."""
+    if n > MAX_SWEEP_POINTS:
+        raise SweepError(f"{n} samples, more than the limit of {MAX_SWEEP_POINTS} points "
+                         "(docs/reliability.md)")
     rng = np.random.default_rng(seed)
     return [{name: float(rng.uniform(lo, hi)) for name, lo, hi in ranges} for _ in range(n)]
 
@@ -188,6 +216,12 @@ def _scenario(spec: SweepSpec):
         changes["primary"] = spec.window
     if spec.quiet_from is not None:
         changes["quiet_from"] = float(spec.quiet_from)
+    try:
+        check_times(changes.get("step", scn.step), changes.get("stop_time", scn.stop_time),
+                    step_name="--step" if spec.step is not None else f"the step of {scn.id}",
+                    stop_name="--stop" if spec.stop is not None else f"the stop time of {scn.id}")
+    except LimitError as exc:
+        raise SweepError(str(exc)) from None
     return dataclasses.replace(scn, **changes) if changes else scn
 
 
@@ -272,20 +306,61 @@ def read_rows(path: Union[str, Path]) -> List[Dict[str, Any]]:
 
 
 def _existing(path: Path, names: Sequence[str]) -> Dict[Tuple[str, ...], Dict[str, str]]:
+    """The finished rows of ``path`` by their parameter key; a damaged file is repaired first.
+
+    A sweep killed while writing leaves a cut last line (or, on a crash of the file system, a
+    damaged tail): every line from the first one that is not a complete row (wrong field count,
+    no line end, an unknown verdict, NUL bytes) is dropped, the file rewritten atomically with
+    the good rows, and their points run again.  A header of another sweep is refused."""
     if not path.is_file() or path.stat().st_size == 0:
         return {}
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.reader(fh)
-        header = next(reader, None)
-        expected = list(names) + METRIC_COLUMNS
-        if header != expected:
-            raise SweepError(f"{path} has the columns {header}, this sweep writes {expected}: "
-                             "use another --out folder")
-        done = {}
-        for rec in reader:
-            if len(rec) == len(expected):  # a row cut by an interruption is run again
-                done[tuple(rec[:len(names)])] = dict(zip(expected, rec))
-    return done
+    expected = list(names) + METRIC_COLUMNS
+    raw = path.read_bytes()
+    lines = raw.split(b"\n")
+    complete = raw.endswith(b"\n")
+    good: List[List[str]] = []
+    header_ok = False
+    dropped = 0
+    for k, line in enumerate(lines[:-1] if complete else lines):
+        last_cut = not complete and k == len(lines) - 1
+        try:
+            text = line.decode("utf-8")
+            if text.endswith("\r"):  # csv.writer ends its lines with \r\n
+                text = text[:-1]
+            if "\x00" in text:
+                raise ValueError("NUL")
+            rec = next(csv.reader([text]), [])
+        except (UnicodeDecodeError, ValueError, csv.Error):
+            rec = None
+        if k == 0:
+            if rec == expected and not last_cut:
+                header_ok = True
+                continue
+            cut_header = rec is not None and last_cut and 0 < len(rec) <= len(expected) and \
+                expected[:len(rec) - 1] == rec[:-1] and expected[len(rec) - 1].startswith(rec[-1])
+            if rec is not None and not cut_header:
+                raise SweepError(f"{path} has the columns {rec}, this sweep writes "
+                                 f"{expected}: use another --out folder")
+            break  # a cut or undecodable header: nothing of the file can be trusted
+        ok = (rec is not None and not last_cut and len(rec) == len(expected)
+              and rec[len(names) + METRIC_COLUMNS.index("verdict")] in _VERDICTS)
+        if not ok:
+            dropped = (len(lines) - 1 if complete else len(lines)) - k
+            break
+        good.append(rec)
+    if not header_ok or dropped or not complete:
+        from orchestration.output import atomic_path
+
+        with atomic_path(path) as tmp:
+            with open(tmp, "w", newline="", encoding="utf-8") as fh:
+                w = csv.writer(fh)
+                w.writerow(expected)
+                w.writerows(good)
+    return {tuple(rec[:len(names)]): dict(zip(expected, rec)) for rec in good}
+
+
+#: the verdicts a finished row can have
+_VERDICTS = ("ok", "unstable", "error")
 
 
 # ====================================================================== executors
@@ -347,19 +422,14 @@ class _Dask:
 
 
 # ====================================================================== the sweep
-def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[str, Path], *,
-          workers: int = 2, scheduler: Optional[str] = None, progress: bool = True,
-          plot: bool = True, limit: Optional[int] = None) -> Dict[str, Any]:
-    """Run the points not yet in ``out_dir/sweep.csv`` and append their rows as they finish.
+def check_sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]]) -> List[str]:
+    """Check a sweep before anything runs or is written; return the swept parameter names.
 
-    ``limit`` runs at most that many of the missing points (then stops: a later call resumes).
-    Returns ``{"csv", "run", "skipped", "rows", "plots", "wall_time_s"}`` with ``rows`` every
-    row of the file (parsed, see :func:`read_rows`).
+    A :class:`SweepError` names the problem: no swept parameter, a point that lacks one, a
+    parameter both fixed and swept, a bad scenario / run / window / step, or (checked on the
+    first point against the FMUs' model descriptions) a parameter that does not exist or a
+    value of the wrong type.
     """
-    t_start = time.perf_counter()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    points = [dict(p) for p in points]
     names: List[str] = []
     for p in points:
         for n in p:
@@ -374,7 +444,34 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     clash = [n for n in names if n in spec.fixed]
     if clash:
         raise SweepError(f"{clash} both fixed (--set) and swept")
-    _scenario(spec)  # a bad scenario / run / window fails here, not in every point
+    scn = _scenario(spec)  # a bad scenario / run / window / step fails here, not in every point
+    if points:
+        from orchestration.master import DEFAULT_FMU_DIR, check_system
+
+        # a typo'd parameter or a wrong type is one error now, not a failed row per point
+        try:
+            check_system(scn.system(spec.run, dict(spec.fixed, **points[0])),
+                         spec.fmu_dir or DEFAULT_FMU_DIR)
+        except (KeyError, ValueError) as exc:
+            raise SweepError(f"point {points[0]}: {exc.args[0] if exc.args else exc}") from None
+
+    return names
+
+
+def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[str, Path], *,
+          workers: int = 2, scheduler: Optional[str] = None, progress: bool = True,
+          plot: bool = True, limit: Optional[int] = None) -> Dict[str, Any]:
+    """Run the points not yet in ``out_dir/sweep.csv`` and append their rows as they finish.
+
+    ``limit`` runs at most that many of the missing points (then stops: a later call resumes).
+    Returns ``{"csv", "run", "skipped", "rows", "plots", "wall_time_s"}`` with ``rows`` every
+    row of the file (parsed, see :func:`read_rows`).
+    """
+    t_start = time.perf_counter()
+    points = [dict(p) for p in points]
+    names = check_sweep(spec, points)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
 
     settings = {"scenario": spec.settings(), "parameters": names}
     cfg_path = out / "sweep.json"
@@ -400,10 +497,12 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     from orchestration.master import package_versions
 
     executor = _Sequential() if (workers == 0 and not scheduler) else _Dask(workers, scheduler)
-    cfg_path.write_text(json.dumps({"settings": settings, "fmu_dir": spec.fmu_dir,
-                                    "executor": executor.description,
-                                    "versions": package_versions()},
-                                   indent=2, default=str) + "\n", encoding="utf-8")
+    from orchestration.output import atomic_write_text
+
+    atomic_write_text(cfg_path, json.dumps({"settings": settings, "fmu_dir": spec.fmu_dir,
+                                            "executor": executor.description,
+                                            "versions": package_versions()},
+                                           indent=2, default=str) + "\n")
     bar = None
     if progress:
         from tqdm import tqdm

@@ -396,6 +396,9 @@ def _check_value_type(text: str, var, value) -> None:
             raise SystemDescriptionError(f"{text} = {value!r} must be finite")
     elif typ in ("Integer", "Enumeration"):
         ok = isinstance(value, int) and not isinstance(value, bool)
+        if ok and not -2**31 <= value <= 2**31 - 1:  # fmi2Integer is 32 bits: never wrapped
+            raise SystemDescriptionError(f"{text} = {value!r} does not fit an FMI Integer "
+                                         f"(32 bits: {-2**31} .. {2**31 - 1})")
     elif typ == "Boolean":
         ok = isinstance(value, (bool, int)) and value in (0, 1, True, False)
     else:

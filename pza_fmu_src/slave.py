@@ -24,6 +24,7 @@ import copy
 import ctypes
 import functools
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Dict, Optional, Sequence, Tuple
 from xml.etree.ElementTree import Element, SubElement
@@ -97,6 +98,64 @@ _NATIVE_CALLBACKS = ("setup_experiment", "enter_initialization_mode", "exit_init
                      "do_step", "terminate", "get_integer", "get_real", "get_boolean",
                      "get_string", "set_integer", "set_real", "set_boolean", "set_string",
                      "_get_fmu_state", "_set_fmu_state", "_get_log_queue")
+
+#: the FMI calls each phase of an instance allows (FMI 2.0 co-simulation state machine,
+#: section 4.2.4), quoted in the message of a call made out of order
+_ALLOWED = {
+    "instantiated": "fmi2SetupExperiment, fmi2Set*/fmi2Get* (start values), "
+                    "fmi2Get/SetFMUstate, fmi2FreeInstance",
+    "experiment set up": "fmi2EnterInitializationMode, fmi2Set*/fmi2Get*, "
+                         "fmi2Get/SetFMUstate, fmi2FreeInstance",
+    "initialization mode": "fmi2ExitInitializationMode, fmi2Set*/fmi2Get*, "
+                           "fmi2Get/SetFMUstate, fmi2FreeInstance",
+    "step complete": "fmi2DoStep, fmi2Set* (inputs, tunable parameters), fmi2Get*, "
+                     "fmi2Get/SetFMUstate, fmi2Terminate, fmi2FreeInstance",
+    "terminated": "fmi2Get*, fmi2Get/SetFMUstate, fmi2FreeInstance",
+}
+#: the format tag of a pza-cosim FMU state (checked, with the model and its build, on set)
+STATE_FORMAT = "pza-cosim-fmu-state/1"
+_REFUSED = "__pza_refused__"
+
+
+@functools.lru_cache(maxsize=None)
+def _source_fingerprint(folder: str) -> str:
+    """A digest of the Python sources of the package in ``folder``: which build a state is of."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for root, dirs, files in sorted(os.walk(folder)):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(files):
+            if name.endswith(".py"):
+                path = os.path.join(root, name)
+                h.update(os.path.relpath(path, folder).encode() + b"\0")
+                try:
+                    with open(path, "rb") as f:
+                        h.update(f.read())
+                except OSError:
+                    pass
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=None)
+def _fmu_guid(resources: Optional[str]) -> Optional[str]:
+    """The GUID of the FMU whose ``resources`` folder this is (its modelDescription.xml is one
+    level up), or None outside an FMU."""
+    import re
+
+    if not resources:
+        return None
+    path = str(resources)
+    if path.startswith("file:"):
+        from urllib.parse import unquote, urlparse
+        path = unquote(urlparse(path).path)
+    try:
+        with open(os.path.join(os.path.dirname(os.path.normpath(path)), "modelDescription.xml"),
+                  "rb") as f:
+            m = re.search(rb'guid="([^"]*)"', f.read(65536))
+    except OSError:
+        return None
+    return m.group(1).decode(errors="replace") if m else None
 
 Check = Tuple[Callable[[Any], bool], str]
 positive: Check = (lambda v: v > 0, "must be > 0")
@@ -241,6 +300,7 @@ class PzaSlave(Fmi2Slave):
         self.modelName = type(self).__name__
         self._specs: Dict[str, Var] = {}
         self._ready = False  # set when initialization mode has been left
+        self._phase = "instantiated"  # where the instance is in FMI's state machine
         self._stale = True  # the core does not reflect the parameters yet (before _ready)
         self.time = 0.0
         names = {v.name for v in self.variables}
@@ -268,6 +328,11 @@ class PzaSlave(Fmi2Slave):
                 kw["initial"] = Fmi2Initial.calculated
             self.register_variable(cls(var.name, **kw))
         self._param_names = [v.name for v in self.variables if v.causality == "parameter"]
+        # the value references fmi2Set<Type> may name: parameters and inputs of that type
+        self._settable = {t: frozenset(vr for vr, v in self.vars.items()
+                                       if self._specs[v.name].causality in ("parameter", "input")
+                                       and self._specs[v.name].type == t)
+                          for t in ("Real", "Integer", "Boolean")}
         # (name, reader) of every Real output, for the finite check after each step
         self._real_outputs = [
             (v.name, getattr(self, v.getter) if v.getter else
@@ -348,13 +413,87 @@ class PzaSlave(Fmi2Slave):
                 setattr(cls, name, _guarded(cls.__dict__[name]))
 
     # ------------------------------------------------------------------ FMI life cycle
+    def _require(self, call: str, *phases: str) -> None:
+        """Refuse ``call`` unless the instance is in one of ``phases``, saying what the phase
+        it is in allows (a host that calls out of order gets an FMI error, never an
+        AttributeError from inside the model)."""
+        if self._phase not in phases:
+            self.fail(f"{call} is not allowed in the state '{self._phase}'; allowed there: "
+                      f"{_ALLOWED[self._phase]}")
+
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
-        self.time = float(start_time)
+        self._require("fmi2SetupExperiment", "instantiated", "experiment set up")
+        start = float(start_time)
+        if not math.isfinite(start):
+            self.fail(f"fmi2SetupExperiment: start time = {start_time!r} s must be finite")
+        if stop_time is not None and not (float(stop_time) >= start):
+            self.fail(f"fmi2SetupExperiment: stop time = {stop_time!r} s must not be before "
+                      f"the start time {start!r} s")
+        self.time = start
+        self._phase = "experiment set up"
+
+    def enter_initialization_mode(self):
+        self._require("fmi2EnterInitializationMode", "experiment set up")
+        self._phase = "initialization mode"
 
     def exit_initialization_mode(self):
+        self._require("fmi2ExitInitializationMode", "initialization mode")
         self._configure()
         self._stale = False
         self._ready = True
+        self._phase = "step complete"
+
+    def terminate(self):
+        self._require("fmi2Terminate", "step complete", "initialization mode")
+        self._phase = "terminated"
+
+    def _check_set(self, typ: str, vrs) -> None:
+        """Every value reference of an fmi2Set<typ> names a parameter or input of that type,
+        and the instance is not terminated."""
+        if self._phase == "terminated":
+            self._require(f"fmi2Set{typ}", "step complete")
+        if self._settable[typ].issuperset(vrs):
+            return
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if var is None:
+                self.fail(f"fmi2Set{typ}: no variable has the value reference {vr}")
+            spec = self._specs[var.name]
+            if spec.type != typ:
+                self.fail(f"fmi2Set{typ}: '{var.name}' (value reference {vr}) is a {spec.type} "
+                          f"variable; use fmi2Set{spec.type}")
+            if spec.causality not in ("parameter", "input"):
+                self.fail(f"fmi2Set{typ}: '{var.name}' is an {spec.causality} and can only be "
+                          f"read (fmi2Get{typ}); only parameters and inputs can be set")
+
+    def _check_get(self, typ: str, vrs) -> None:
+        for vr in vrs:
+            var = self.vars.get(vr)
+            if var is None:
+                self.fail(f"fmi2Get{typ}: no variable has the value reference {vr}")
+            if self._specs[var.name].type != typ:
+                self.fail(f"fmi2Get{typ}: '{var.name}' (value reference {vr}) is a "
+                          f"{self._specs[var.name].type} variable; use "
+                          f"fmi2Get{self._specs[var.name].type}")
+
+    def set_real(self, vrs, values):
+        if self._phase == "terminated" or not self._settable["Real"].issuperset(vrs):
+            self._check_set("Real", vrs)  # refuses, naming the variable and why
+        return Fmi2Slave.set_real(self, vrs, values)
+
+    def set_integer(self, vrs, values):
+        if self._phase == "terminated" or not self._settable["Integer"].issuperset(vrs):
+            self._check_set("Integer", vrs)  # refuses, naming the variable and why
+        return Fmi2Slave.set_integer(self, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        if self._phase == "terminated" or not self._settable["Boolean"].issuperset(vrs):
+            self._check_set("Boolean", vrs)  # refuses, naming the variable and why
+        return Fmi2Slave.set_boolean(self, vrs, values)
+
+    def set_string(self, vrs, values):
+        self.fail(f"fmi2SetString: this FMU has no String variables (value references "
+                  f"{list(vrs)})")
 
     def _fresh(self) -> None:
         """Before initialization is done, build the core on demand so that outputs can be read
@@ -365,19 +504,46 @@ class PzaSlave(Fmi2Slave):
 
     def get_real(self, vrs):
         self._fresh()
-        return super().get_real(vrs)
+        try:
+            return super().get_real(vrs)
+        except (KeyError, TypeError):
+            self._check_get("Real", vrs)
+            raise
 
     def get_integer(self, vrs):
         self._fresh()
-        return super().get_integer(vrs)
+        try:
+            return super().get_integer(vrs)
+        except (KeyError, TypeError):
+            self._check_get("Integer", vrs)
+            raise
 
     def get_boolean(self, vrs):
         self._fresh()
-        return super().get_boolean(vrs)
+        try:
+            return super().get_boolean(vrs)
+        except (KeyError, TypeError):
+            self._check_get("Boolean", vrs)
+            raise
+
+    def get_string(self, vrs):
+        self.fail(f"fmi2GetString: this FMU has no String variables (value references "
+                  f"{list(vrs)})")
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._phase != "step complete":
+            self._require("fmi2DoStep", "step complete")
         if not (math.isfinite(step_size) and step_size > 0.0):
             self.fail(f"communication step size = {step_size!r} s is invalid: must be > 0 and finite")
+        if current_time != self.time:
+            # a communication point must be where the last step ended (t + h), up to rounding
+            # of t0 + n h against an accumulated time; going back needs fmi2SetFMUstate
+            tol = min(1e-9 * max(abs(current_time), abs(self.time), 1.0), 0.5 * step_size)
+            if not abs(current_time - self.time) <= tol:
+                self.fail(f"fmi2DoStep: communication point t = {current_time!r} s does not "
+                          f"follow the last one (the FMU is at t = {self.time!r} s): each "
+                          "step starts where the previous ended (t + h); to go back, restore "
+                          "an FMU state first")
         self.step(current_time, step_size)
         self.time = current_time + step_size
         for name in self._rated:
@@ -445,20 +611,89 @@ class PzaSlave(Fmi2Slave):
             self._core.set_state(state)
 
     # ------------------------------------------------------------------ FMU state
+    def _state_header(self) -> Dict[str, Any]:
+        """What a state says about the FMU it is of: model, build (GUID and source digest)."""
+        header = getattr(self, "_header", None)
+        if header is None:
+            header = {"format": STATE_FORMAT, "model": type(self).__name__,
+                      "guid": _fmu_guid(self.resources),
+                      "sources": _source_fingerprint(os.path.dirname(os.path.abspath(__file__)))}
+            self._header = header
+        return header
+
     def _get_fmu_state(self) -> Dict[str, Any]:
         values = {v.name: getattr(self, v.name) for v in self.variables
                   if v.causality in ("parameter", "input")}
-        return {"values": values, "time": self.time, "ready": self._ready,
+        return {"fmu": self._state_header(), "phase": self._phase,
+                "values": values, "time": self.time, "ready": self._ready,
                 "ramp": dict(self._ramp),
                 "core": _copy_state(self.get_state()) if self._ready else None}
 
+    def _refuse_state(self, state: Any) -> None:
+        """Fail unless ``state`` is a state of this FMU (same model, same build)."""
+        if not isinstance(state, dict):
+            self.fail(f"fmi2SetFMUstate: the state is not an FMU state of this FMU "
+                      f"({type(state).__name__})")
+        if _REFUSED in state:
+            self.fail(f"fmi2SetFMUstate: the state was refused when it was deserialized: "
+                      f"{state[_REFUSED]}")
+        header = state.get("fmu")
+        if not isinstance(header, dict) or header.get("format") != STATE_FORMAT:
+            fmt = header.get("format") if isinstance(header, dict) else None
+            self.fail("fmi2SetFMUstate: the state is not a pza-cosim FMU state of this "
+                      f"version (format {fmt!r}, this FMU writes {STATE_FORMAT!r})")
+        mine = self._state_header()
+        if header.get("model") != mine["model"]:
+            self.fail(f"fmi2SetFMUstate: the state is of the FMU model "
+                      f"{header.get('model')!r}, not of this {mine['model']!r}")
+        for key, what in (("guid", "GUID"), ("sources", "source digest")):
+            if header.get(key) and mine[key] and header[key] != mine[key]:
+                self.fail(f"fmi2SetFMUstate: the state is of another build of "
+                          f"{mine['model']} ({what} {header[key]}, this FMU {mine[key]}); "
+                          "a state can only be set in the FMU that made it")
+        if not isinstance(state.get("values"), dict) or \
+                not isinstance(state.get("time"), (int, float)) or \
+                set(state["values"]) != {v.name for v in self.variables
+                                         if v.causality in ("parameter", "input")}:
+            self.fail("fmi2SetFMUstate: the state is damaged (its values do not match the "
+                      "variables of this FMU)")
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: Dict[str, Any]) -> bytes:
+        # called by pythonfmu's native layer on the class: it must never raise (an exception
+        # here would release the instance's references once too often, see _guarded)
+        import json
+
+        try:
+            return json.dumps(state).encode("utf-8")
+        except Exception as exc:  # noqa: BLE001
+            return json.dumps({_REFUSED: f"the state could not be serialized "
+                                         f"({type(exc).__name__}: {exc})"}).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> Dict[str, Any]:
+        # never raises, for the reason above; bytes that are no state become a marker that
+        # fmi2SetFMUstate refuses with the reason (the first call that has the instance's log)
+        import json
+
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+        except Exception as exc:  # noqa: BLE001
+            return {_REFUSED: f"the {len(data)} bytes are not a serialized FMU state of "
+                              f"pza-cosim ({type(exc).__name__}: {exc})"}
+        if not isinstance(state, dict):
+            return {_REFUSED: f"the bytes hold a {type(state).__name__}, not an FMU state"}
+        return state
+
     def _set_fmu_state(self, state: Dict[str, Any]):
+        self._refuse_state(state)
         was_ready = self._ready
         before = {name: getattr(self, name) for name in self._param_names}
         for name, value in state["values"].items():
             setattr(self, name, value)
         self.time = state["time"]
         self._ready = state["ready"]
+        self._phase = state.get("phase", "step complete" if self._ready else "instantiated")
         self._ramp.update(state.get("ramp", {}))
         if self._ready:
             # a roll-back with the same parameters keeps the core (and its cached
