@@ -184,7 +184,8 @@ def _reference_step(system, scn: Scenario, h_run: Optional[float] = None) -> flo
     return h
 
 
-def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float):
+def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float,
+             label: Optional[str] = None):
     """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``."""
     t1 = time.perf_counter()
     h_ref = _reference_step(system, scn, h)
@@ -195,7 +196,8 @@ def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h
     yr = ref[OUTPUT]
     bad = first_nonfinite(ref.time, {OUTPUT: yr})
     if bad is not None:  # never measured, never written: the run's report says error
-        return None, {"error": f"the reference of {scn.id} has {bad}", "nonfinite": True}
+        return None, {"error": f"the reference of {label or scn.id} has {bad}",
+                      "nonfinite": True}
     rm = measure(scn, ref.time, yr, "ok")
     diff = np.abs(np.interp(t, ref.time, yr) - y) if len(t) else np.array([np.nan])
     return ref, {"max_abs_diff": float(np.max(diff)),
@@ -281,7 +283,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
     met["algorithm"] = res.provenance.get("algorithm")
     ref, ref_info, ref_csv = None, {}, None
     if with_reference:
-        ref, ref_info = _compare(scn, system, t, y, stop, h)
+        ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}")
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
             with atomic_path(ref_csv) as tmp:
