@@ -27,7 +27,7 @@ _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pend
 
 
 #: pythonfmu 0.7.0's own text for an exception that left a callback; the reason is the message
-#: the FMU logged before it (docs/reliability.md, "FMU errors")
+#: the FMU logged before it (docs/reliability.md, "One error path")
 _PYTHONFMU_BOILERPLATE = ("Fatal py exception encountered", "unknown error")
 
 
