@@ -15,10 +15,13 @@ Models (section 2-4 of the paper):
   :math:`\alpha' = \alpha + \Delta T/2`, :math:`K_i = 1/(k\alpha')`,
   :math:`K_p = (\tau_s + \Delta T/2)/(k\alpha')`, :math:`K_d = (\tau_p + \tau_s\Delta T/2)/(k\alpha')`,
   :math:`K_{dd} = \tau_p \Delta T/2/(k\alpha')` (the numerator of eq. 19 expanded);
-* ``IMCController`` (Fig. 1, eq. 1): :math:`u = Q(r - y + y_m)`, :math:`y_m = \tilde G u`,
-  :math:`Q = \tilde G^{-1}/(\alpha s+1)^n` (n >= 2, proper);
+* ``IMCController`` (Fig. 1, eq. 1): :math:`u = Q(r - y + y_m)`, :math:`y_m = \tilde G_m u`,
+  :math:`Q = \tilde G^{-1}/(\alpha s+1)^n` (n >= 2, proper); :math:`\tilde G_m` is the
+  inverted model or its own (``own_model``), delayed by ``model_delay`` exactly or by
+  ``control.pade`` of order ``delay_model``;
 * ``SmithPredictorMIMC`` (Fig. 6c): :math:`u = C_{M-IMC}(r - y_p)`,
-  :math:`y_p = y + \hat y(t) - \hat y(t-\theta_m)`, :math:`\hat y = \tilde G u`;
+  :math:`y_p = y + \hat y(t) - \hat y(t-\theta_m)`, :math:`\hat y = \tilde G u`; the delayed
+  model exact, or ``\tilde G`` times ``control.pade(theta_m, delay_model)``;
 * ``PIDController``: :math:`u = (K_p + K_i/s + K_d s/(T_f s+1))(r-y)` (no limits);
 * ``TransportDelay``: :math:`y(t) = u(t-\theta)`, ``y_start`` before; ``Sum``; ``SignalSource``.
 
@@ -61,9 +64,11 @@ DEFAULTS: Dict[str, Dict[str, float]] = {
     "MIMCController": dict(k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
                            design_delay=0.0, Tf=1e-4),
     "IMCController": dict(k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
-                          filter_order=2),
+                          filter_order=2, own_model=False, k_model=2.8186e-7,
+                          tau_prod_model=1.5334e-6, tau_sum_model=1.5951e-3, model_delay=0.0,
+                          delay_model=0),
     "SmithPredictorMIMC": dict(k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
-                               model_delay=0.0, Tf=1e-4),
+                               model_delay=0.0, Tf=1e-4, delay_model=0),
     "SignalSource": dict(waveform=1, amplitude=1.0, offset=0.0, start_time=0.0, width=1.0,
                          frequency=1.0, phase=0.0, noise_power=0.1, sample_time=0.1, seed=23341),
     "Sum": dict(k1=1.0, k2=1.0, k3=0.0),
@@ -263,6 +268,14 @@ def _model_lti(k, tau_prod, tau_sum, inp="u", out="y") -> Lti:
     return Lti(A, B, np.array([[1.0, 0.0]]), np.zeros((1, 1)), [inp], [out])
 
 
+def _pade_model_lti(k, tau_prod, tau_sum, theta, order, inp, out) -> Lti:
+    """``k/(tau_p s^2 + tau_s s + 1)`` times ``control.pade(theta, order)`` (strictly proper)."""
+    import control
+
+    num, den = control.pade(theta, order)
+    return _tf_lti(np.polymul([k], num), np.polymul([tau_prod, tau_sum, 1.0], den), inp, out)
+
+
 def _error_controller(ctrl: Lti) -> Lti:
     """``u = ctrl(r - y)`` with inputs r, y."""
     return connect([Lti.static([[1.0, -1.0]], ["r", "y"], ["e"]),
@@ -329,16 +342,32 @@ def mimc_controller(p: Mapping[str, float]) -> Lti:
 
 
 def imc_controller(p: Mapping[str, float]) -> Lti:
-    """IMCController (Fig. 1): ``u = Q (r - y + y_m)``, ``Q = G^-1/(alpha s + 1)^n``."""
+    """IMCController (Fig. 1): ``u = Q (r - y + y_m)``, ``Q = G^-1/(alpha s + 1)^n``; the
+    internal model the inverted one or its own (``own_model``), delayed by ``model_delay``
+    exactly (a delay cut, as the TransportDelay) or by python-control's Pade polynomials."""
     n = int(p["filter_order"])
     if n < 2:
         raise ValueError("filter_order < 2 makes Q = G^-1 G_f improper")
     k, a = p["k"], p["alpha"]
     den = np.poly1d([a, 1.0]) ** n
     Q = _tf_lti(np.array([p["tau_prod"], p["tau_sum"], 1.0]) / k, den.coeffs, "e", "u")
-    Gm = _model_lti(k, p["tau_prod"], p["tau_sum"], "u_m", "y_model")
+    km, tpm, tsm = ((p["k_model"], p["tau_prod_model"], p["tau_sum_model"])
+                    if p["own_model"] else (k, p["tau_prod"], p["tau_sum"]))
+    theta, order = float(p["model_delay"]), int(p["delay_model"])
     summ = Lti.static([[1.0, -1.0, 1.0]], ["r", "y", "ym_in"], ["e_sum"])
     Q = Lti(Q.A, Q.B, Q.C, Q.D, ["e_q"], ["u"])
+    if theta > 0.0 and order == 0:
+        Gm = _model_lti(km, tpm, tsm, "u_m", "z")
+        wpass = Lti.static([[1.0]], ["w"], ["y_model"])  # y_model(t) = z(t - theta)
+        blk = connect([summ, Q, Gm, wpass], [("e_sum", "e_q", 1.0), ("u", "u_m", 1.0),
+                                             ("y_model", "ym_in", 1.0)],
+                      ["r", "y", "w"], ["u", "y_model", "z"])._drop_const()
+        blk.delays = [("z", "w", theta, 0.0)]
+        return blk
+    if theta > 0.0:
+        Gm = _pade_model_lti(km, tpm, tsm, theta, order, "u_m", "y_model")
+    else:
+        Gm = _model_lti(km, tpm, tsm, "u_m", "y_model")
     return connect([summ, Q, Gm], [("e_sum", "e_q", 1.0), ("u", "u_m", 1.0),
                                   ("y_model", "ym_in", 1.0)],
                    ["r", "y"], ["u", "y_model"])._drop_const()
@@ -359,6 +388,13 @@ def smith_predictor_mimc(p: Mapping[str, float]) -> Lti:
     theta = float(p["model_delay"])
     if theta == 0.0:  # yhat - yhat = 0: plain M-IMC on y
         return _error_controller(Cp)
+    if int(p["delay_model"]) > 0:  # the delayed model as G times python-control's Pade
+        Gp = _pade_model_lti(p["k"], p["tau_prod"], p["tau_sum"], theta,
+                             int(p["delay_model"]), "u_p", "wp")
+        return connect([pred, err, Cp, Gm, Gp],
+                       [("z", "yh_in", 1.0), ("y_pred", "yp_in", 1.0), ("e", "e_c", 1.0),
+                        ("u", "u_m", 1.0), ("u", "u_p", 1.0), ("wp", "w", 1.0)],
+                       ["r", "y"], ["u", "y_pred"])._drop_const()
     blk.delays = [("z", "w", theta, 0.0)]
     return blk
 

@@ -8,10 +8,15 @@ discretized exactly for any communication step.  ``u`` depends directly on ``r``
 ``y_model`` only on the state.  ``filter_order`` n defaults to 2, the model's relative degree
 and the smallest order that makes G_INV proper; a smaller order is rejected (no extra filter is
 added behind the user's back).  With a matched plant the loop is y/r = G_f.
+
+The internal model is the inverted one unless ``own_model`` is true: then it is
+k_model/(tau_prod_model s^2 + tau_sum_model s + 1) while G_INV keeps k, tau_prod, tau_sum.
+``model_delay`` > 0 delays the internal model, exactly (``delay_model`` = 0: a buffer of past u,
+exact for any step) or by its Pade approximation of order ``delay_model`` (1: eq. 12).
 """
-from .core.controllers import IMCCore
-from .plant_model import model_parameters
-from .slave import PzaSlave, Var, with_rates
+from .core.controllers import MAX_PADE_ORDER, IMCCore
+from .plant_model import NONZERO, model_parameters
+from .slave import PzaSlave, Var, positive, with_rates
 
 
 class IMCController(PzaSlave):
@@ -30,12 +35,35 @@ class IMCController(PzaSlave):
                       "model's relative degree (2), so that G_INV is proper; <= 10 (a higher order is "
                       "ill-conditioned, and its realization's size would be unbounded)",
                       type="Integer", min=1, max=10),
+        Var.parameter("own_model", False, None, "false: the internal model is the inverted one "
+                      "(k, tau_prod, tau_sum); true: it is k_model/(tau_prod_model s^2 + "
+                      "tau_sum_model s + 1) while G_INV keeps k, tau_prod, tau_sum (a model that "
+                      "differs from the inverse)", type="Boolean"),
+        Var.parameter("k_model", 2.8186e-7, "m/V", "gain of the internal model when own_model",
+                      checks=(NONZERO,)),
+        Var.parameter("tau_prod_model", 1.5334e-6, "s2", "tau1*tau2 of the internal model when "
+                      "own_model", min=0.0),
+        Var.parameter("tau_sum_model", 1.5951e-3, "s", "tau1+tau2 of the internal model when "
+                      "own_model; > 0 (the internal model must be stable)", min=0.0,
+                      checks=(positive,)),
+        Var.parameter("model_delay", 0.0, "s", "delay of the internal model, y_model = "
+                      "G_model e^(-model_delay s) u (0: no delay, as in Fig. 1)", min=0.0),
+        Var.parameter("delay_model", 0, None, "how model_delay is represented: 0 the exact "
+                      f"delay (a buffer of past u), N = 1..{MAX_PADE_ORDER} its Pade "
+                      "approximation of order N (1: first-order Pade of eq. 12)",
+                      type="Integer", min=0, max=MAX_PADE_ORDER),
     ), "r", "y")
 
-    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "filter_order")
+    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "filter_order", "own_model",
+                       "k_model", "tau_prod_model", "tau_sum_model", "model_delay",
+                       "delay_model")
 
     def make_core(self) -> IMCCore:
-        return IMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order)
+        model = ((self.k_model, self.tau_prod_model, self.tau_sum_model) if self.own_model
+                 else None)
+        return IMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order,
+                       model=model, model_delay=self.model_delay, delay_model=self.delay_model,
+                       start_time=self.time)
 
     def output_u(self) -> float:
         return self._core.output(self.now("r"), self.now("y"))[0]
@@ -44,4 +72,4 @@ class IMCController(PzaSlave):
         return self._core.output(self.now("r"), self.now("y"))[1]
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.now("r"), self.now("y"), h, self.r_rate, self.y_rate)
+        self._core.step(self.now("r"), self.now("y"), h, self.r_rate, self.y_rate, t)

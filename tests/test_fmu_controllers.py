@@ -200,3 +200,79 @@ def test_controller_fmu_outputs_readable_in_initialization_mode(fmu_package, mod
             assert inst.get("Kdd")[0] == pytest.approx(TP / (K * 3.0), rel=1e-13)
     finally:
         inst.close()
+
+
+# ------------------------------------------------------------------ model delays (exact, Pade)
+VARIANTS = {
+    "SP-pade1": ("SmithPredictorMIMC", dict(model_delay=0.0537, delay_model=1),
+                 lambda: SmithPredictorCore(K, TP, TS, ALPHA, 0.0537, 1e-4, delay_model=1)),
+    "SP-pade4": ("SmithPredictorMIMC", dict(model_delay=2.0, delay_model=4),
+                 lambda: SmithPredictorCore(K, TP, TS, ALPHA, 2.0, 1e-4, delay_model=4)),
+    "IMC-own-model": ("IMCController", dict(own_model=True, k_model=3.4e-7,
+                                            tau_prod_model=1.9e-6, tau_sum_model=1.6e-3),
+                      lambda: IMCCore(K, TP, TS, ALPHA, 2, model=(3.4e-7, 1.9e-6, 1.6e-3))),
+    "IMC-exact-delay": ("IMCController", dict(model_delay=0.0537),
+                        lambda: IMCCore(K, TP, TS, ALPHA, 2, model_delay=0.0537)),
+    "IMC-pade2-own": ("IMCController", dict(model_delay=1.5, delay_model=2, own_model=True,
+                                            k_model=3.0e-7),
+                      lambda: IMCCore(K, TP, TS, ALPHA, 2, model=(3.0e-7, TP, TS),
+                                      model_delay=1.5, delay_model=2)),
+}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_delay_model_variants_reproduce_their_core_and_roll_back(fmu_instance, variant):
+    model, params, make = VARIANTS[variant]
+    inst = fmu_instance(model, "controller", **params)
+    core = make()
+    r, y, hs = sequence(120, seed=7)
+    got, t_end = run_fmu(inst, model, r[:80], y[:80], hs[:80])
+    t = 0.0
+    for (rk, yk, h), out in zip(zip(r, y, hs), got):
+        assert out == core_outputs(core, rk, yk)
+        if isinstance(core, SmithPredictorCore):
+            core.step(rk, yk, h, t)
+        else:
+            core.step(rk, yk, h, t=t)
+        t += h
+    # the new internal states (Pade states, the IMC's delay buffer) are in the FMU state
+    state = inst.get_state()
+    first, _ = run_fmu(inst, model, r[80:], y[80:], hs[80:], t_end)
+    inst.set_state(inst.deserialize_state(inst.serialize_state(state)))
+    again, _ = run_fmu(inst, model, r[80:], y[80:], hs[80:], t_end)
+    assert again == first
+    inst.free_state(state)
+
+
+@pytest.mark.parametrize("model,params,name,value", [
+    ("SmithPredictorMIMC", {"delay_model": 11}, "delay_model", "11"),
+    ("SmithPredictorMIMC", {"delay_model": -1}, "delay_model", "-1"),
+    ("IMCController", {"delay_model": 12}, "delay_model", "12"),
+    ("IMCController", {"model_delay": -0.5}, "model_delay", "-0.5"),
+    ("IMCController", {"k_model": 0.0}, "k_model", "0.0"),
+    ("IMCController", {"tau_sum_model": 0.0}, "tau_sum_model", "0.0"),
+], ids=lambda v: v if isinstance(v, str) else "")
+def test_delay_model_parameters_are_rejected_naming_them(fmu_package, model, params, name,
+                                                          value):
+    inst = fmu_package(model).instantiate("controller")
+    try:
+        with pytest.raises(FMUError) as info:
+            inst.initialize(parameters=params)
+        assert f"'{name}' = {value}" in str(info.value)
+    finally:
+        inst.close()
+
+
+def test_delay_model_parameters_carry_units_ranges_descriptions(fmu_package):
+    for model, names in (("SmithPredictorMIMC", ("delay_model",)),
+                         ("IMCController", ("own_model", "k_model", "tau_prod_model",
+                                            "tau_sum_model", "model_delay", "delay_model"))):
+        md = fmu_package(model).model_description
+        var = {v.name: v for v in md.modelVariables}
+        for name in names:
+            assert var[name].description and var[name].causality == "parameter"
+        assert var["delay_model"].type == "Integer"
+        assert (var["delay_model"].min, var["delay_model"].max) == ("0", "10")
+        if model == "IMCController":
+            assert var["model_delay"].unit == "s" and var["k_model"].unit == "m/V"
+            assert var["tau_prod_model"].unit == "s2"

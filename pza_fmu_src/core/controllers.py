@@ -38,13 +38,17 @@ import numpy as np
 from .lti import LTI, Realization
 from .paper import ALPHA, K_MODEL, TAU_PROD, TAU_SUM
 
-__all__ = ["mimc_gains", "pid_realization", "imc_realization", "PIDCore", "MIMCCore",
-           "IMCCore", "SmithPredictorCore", "NO_LIMIT"]
+__all__ = ["mimc_gains", "pid_realization", "imc_realization", "pade_coefficients",
+           "PIDCore", "MIMCCore", "IMCCore", "SmithPredictorCore", "NO_LIMIT", "MAX_PADE_ORDER"]
 
 #: u_min/u_max at or beyond this magnitude mean "no limit" (FMI start values must be finite)
 NO_LIMIT = 1e30
 
 _GRID = 4294967296.0  # 2**32: piece lengths of the delayed model are multiples of h / 2**32
+
+#: the highest Pade order a model delay may have (beyond it the coefficients span more than
+#: 1e30 for the delays of the paper and the realization is ill-conditioned)
+MAX_PADE_ORDER = 10
 
 
 def _bad(name: str, value, unit: str, reason: str) -> ValueError:
@@ -78,7 +82,60 @@ def _check_alpha(alpha: float) -> None:
         raise _bad("alpha", alpha, "s", "must be > 0 (IMC filter time constant)")
 
 
+def _check_delay_model(name: str, delay: float, delay_model: int) -> None:
+    _finite(**{name: delay})
+    if delay < 0.0:
+        raise _bad(name, delay, "s", "must be >= 0")
+    if int(delay_model) != delay_model or not 0 <= delay_model <= MAX_PADE_ORDER:
+        raise _bad("delay_model", delay_model, "", f"must be an integer from 0 (exact delay) "
+                   f"to {MAX_PADE_ORDER} (Pade order)")
+
+
 # ----------------------------------------------------------------------------------- design
+def pade_coefficients(delay: float, order: int) -> Tuple[List[float], List[float]]:
+    r"""Numerator and denominator (highest power first) of the ``order``-th Pade approximation
+    of ``exp(-delay s)``.
+
+    Written out here because an FMU may not import python-control (``control.pade`` gives the
+    same polynomials; the tests compare them).  The [N/N] Pade approximant of ``exp(-x)`` is
+    ``P_N(-x)/P_N(x)`` with
+
+    .. math::
+
+        P_N(x) = \sum_{j=0}^{N} c_j x^j, \qquad
+        c_j = \frac{(2N - j)!\,N!}{(2N)!\,j!\,(N - j)!}
+
+    (Baker & Graves-Morris, *Pade Approximants*, 2nd ed., 1996, sec. 1.2), and ``x = delay s``.
+    ``order`` = 1 is the paper's eq. 12, ``(1 - 0.5 dT s)/(1 + 0.5 dT s)``.  ``delay`` = 0 gives
+    ``1/1``.  The polynomials are scaled so that the denominator's leading coefficient is 1, as
+    ``control.pade`` returns them.
+    """
+    _finite(delay=delay)
+    if delay < 0.0:
+        raise _bad("delay", delay, "s", "must be >= 0")
+    if int(order) != order or not 1 <= order <= MAX_PADE_ORDER:
+        raise _bad("delay_model", order, "", f"Pade order must be an integer from 1 to "
+                   f"{MAX_PADE_ORDER}")
+    n = int(order)
+    if delay == 0.0:
+        return [1.0], [1.0]
+    c = [math.factorial(2 * n - j) * math.factorial(n)
+         / (math.factorial(2 * n) * math.factorial(j) * math.factorial(n - j)) for j in range(n + 1)]
+    num = [c[j] * (-delay) ** j for j in range(n, -1, -1)]
+    den = [c[j] * delay ** j for j in range(n, -1, -1)]
+    lead = den[0]
+    return [v / lead for v in num], [v / lead for v in den]
+
+
+def _delayed_model_realization(k: float, tau_prod: float, tau_sum: float, delay: float,
+                               order: int) -> Realization:
+    """``k/(tau_prod s^2 + tau_sum s + 1)`` times the Pade approximation of ``exp(-delay s)``
+    (strictly proper: the model's relative degree is at least 1, the approximation's 0)."""
+    num, den = pade_coefficients(delay, order)
+    return Realization.from_tf(np.polymul([k], num), np.polymul(_poly([tau_prod, tau_sum, 1.0]),
+                                                                den))
+
+
 def mimc_gains(k: float, tau_prod: float, tau_sum: float, alpha: float,
                design_delay: float = 0.0) -> Dict[str, float]:
     """PID gains of the modified IMC controller, eq. 6/8 and eq. 19.
@@ -163,7 +220,7 @@ def _poly(p: Sequence[float]) -> np.ndarray:
 
 
 def imc_realization(k: float, tau_prod: float, tau_sum: float, alpha: float,
-                    filter_order: int = 2) -> Realization:
+                    filter_order: int = 2, model: Optional[Realization] = None) -> Realization:
     """Classical IMC of Fig. 1 as one state space, inputs ``(r, y)``, outputs ``(u, y_model)``.
 
     .. math::
@@ -176,6 +233,10 @@ def imc_realization(k: float, tau_prod: float, tau_sum: float, alpha: float,
     ``e = r - y`` the controller is ``u = G_INV/(1 - G_f) e``, which has an integrator: the
     realization keeps the inverse controller's and the model's states (``n + 2``), exactly the
     structure of Fig. 1, so ``y_model`` is available.
+
+    ``model`` replaces the internal model ``k/(tau_prod s^2 + tau_sum s + 1)`` (the inverse
+    keeps ``k``, ``tau_prod``, ``tau_sum``): a model that differs from the inverted one, or one
+    with a Pade-approximated delay (:class:`IMCCore`).
     """
     _check_model(k, tau_prod, tau_sum, internal=True)
     _check_alpha(alpha)
@@ -192,7 +253,7 @@ def imc_realization(k: float, tau_prod: float, tau_sum: float, alpha: float,
     for _ in range(n):
         filt = np.polymul(filt, [alpha, 1.0])
     q = Realization.from_tf(model_den / k, filt)        # G_INV
-    m = Realization.from_tf([k], model_den)             # internal model
+    m = Realization.from_tf([k], model_den) if model is None else model  # internal model
     A1, B1, C1, D1 = q.A, q.B, q.C, float(q.D[0, 0])
     A2, B2, C2, D2 = m.A, m.B, m.C, float(m.D[0, 0])
     n1, n2 = q.n, m.n
@@ -310,30 +371,149 @@ class MIMCCore(PIDCore):
 
 
 class IMCCore:
-    """Classical IMC of Fig. 1 (the IMCController FMU); see :func:`imc_realization`."""
+    """Classical IMC of Fig. 1 (the IMCController FMU); see :func:`imc_realization`.
+
+    The internal model is by default the inverted one.  ``model = (k_m, tau_prod_m, tau_sum_m)``
+    gives it parameters of its own (the inverse keeps ``k``, ``tau_prod``, ``tau_sum``), and
+    ``model_delay`` > 0 delays it, ``y_model = G_m(s) e^{-T_m s} u``, represented as chosen by
+    ``delay_model``: 0 the exact delay, ``N`` >= 1 the Pade approximation of order ``N``
+    (:func:`pade_coefficients`).  Pade: one state space as without delay.  Exact: the inverse
+    controller ``G_INV`` and the delayed model are integrated together, exactly, over the
+    pieces between the shifted breakpoints ``t_j + T_m`` of ``u`` (a buffer of past
+    ``(t_j, u_j, du_j)``, at most ``T_m / h + 2`` entries), ``u`` as the plant receives it:
+    held over each step, or (with input rates) the ramp between its values at the step's ends;
+    a ``model_delay`` shorter than such a step replays that step's ``u`` held.
+    """
 
     def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
-                 tau_sum: float = TAU_SUM, alpha: float = ALPHA, filter_order: int = 2):
-        self.lti = LTI(imc_realization(k, tau_prod, tau_sum, alpha, filter_order))
+                 tau_sum: float = TAU_SUM, alpha: float = ALPHA, filter_order: int = 2,
+                 model: Optional[Sequence[float]] = None, model_delay: float = 0.0,
+                 delay_model: int = 0, start_time: float = 0.0):
+        km, tpm, tsm = (k, tau_prod, tau_sum) if model is None else (float(v) for v in model)
+        if model is not None:
+            try:
+                _check_model(km, tpm, tsm, internal=True)
+            except ValueError as exc:  # name the model's own parameters
+                text = str(exc)
+                for name in ("k", "tau_prod", "tau_sum"):
+                    text = text.replace(f"'{name}'", f"'{name}_model'", 1)
+                raise ValueError(text) from None
+        _check_delay_model("model_delay", model_delay, delay_model)
+        _finite(start_time=start_time)
+        self.model_delay = float(model_delay)
+        self.delay_model = int(delay_model)
+        self.exact_delay = self.model_delay > 0.0 and self.delay_model == 0
+        self.t = float(start_time)
+        if not self.exact_delay:
+            m = None
+            if self.model_delay > 0.0:
+                m = _delayed_model_realization(km, tpm, tsm, self.model_delay, self.delay_model)
+            elif model is not None:
+                m = Realization.from_tf([km], _poly([tpm, tsm, 1.0]))
+            self.lti = LTI(imc_realization(k, tau_prod, tau_sum, alpha, filter_order, m))
+            return
+        # exact delay: G_INV (input e_q = r - y + y_model) and the delayed model together,
+        # inputs (r - y, w), w = u(t - T_m) from the buffer
+        imc_realization(k, tau_prod, tau_sum, alpha, filter_order)  # the same parameter rules
+        n = int(filter_order)
+        filt = np.array([1.0])
+        for _ in range(n):
+            filt = np.polymul(filt, [alpha, 1.0])
+        q = Realization.from_tf(_poly([tau_prod, tau_sum, 1.0]) / k, filt)
+        m = Realization.from_tf([km], _poly([tpm, tsm, 1.0]))
+        nq, nm = q.n, m.n
+        A = np.block([[q.A, q.B @ m.C], [np.zeros((nm, nq)), m.A]])
+        B = np.block([[q.B, np.zeros((nq, 1))], [np.zeros((nm, 1)), m.B]])
+        # outputs: u = C_q x_q + D_q (e + C_m x_m), y_model = C_m x_m
+        Dq = float(q.D[0, 0])
+        C = np.vstack([np.hstack([q.C, Dq * m.C]), np.hstack([np.zeros((1, nq)), m.C])])
+        D = np.array([[Dq, 0.0], [0.0, 0.0]])
+        self.lti = LTI(Realization(A, B, C, D))
+        self.buffer: deque = deque()  # (t_j, u_j, du_j): u_j + du_j (t - t_j) from t_j on
 
     def output(self, r: float, y: float) -> Tuple[float, float]:
         """``(u, y_model)`` from the current inputs."""
+        if self.exact_delay:
+            u, ym = self.lti.output((r - y, 0.0))
+            return u, ym
         u, ym = self.lti.output((r, y))
         return u, ym
 
     def step(self, r: float, y: float, h: float, r_rate: float = 0.0,
-             y_rate: float = 0.0) -> None:
-        """Advance by ``h`` with ``r`` and ``y`` held, or ramping at ``r_rate``, ``y_rate``."""
-        if r_rate == 0.0 and y_rate == 0.0:
-            self.lti.advance((r, y), h)
-        else:
-            self.lti.advance_foh((r, y), (r_rate, y_rate), h)
+             y_rate: float = 0.0, t: Optional[float] = None) -> None:
+        """Advance by ``h`` with ``r`` and ``y`` held, or ramping at ``r_rate``, ``y_rate``
+        (``t``: the communication time of the step's start, for the exact model delay)."""
+        if not self.exact_delay:
+            if r_rate == 0.0 and y_rate == 0.0:
+                self.lti.advance((r, y), h)
+            else:
+                self.lti.advance_foh((r, y), (r_rate, y_rate), h)
+            return
+        t = self.t if t is None else float(t)
+        u0 = self.output(r, y)[0]
+        e, e_rate = r - y, r_rate - y_rate
+        held = (r_rate == 0.0 and y_rate == 0.0) or self.model_delay < h
+        if held:  # the model sees u as the plant does: held (or this step's u, held)
+            self.buffer.append((t, u0, 0.0))
+        self._advance(t, h, e, e_rate)
+        if not held:
+            u1 = self.lti.output((e + e_rate * h, 0.0))[0]
+            self.buffer.append((t, u0, (u1 - u0) / h))
+        self.t = t + h
+
+    def _advance(self, t: float, h: float, e: float, e_rate: float) -> None:
+        """Integrate over ``[t, t + h]`` piece by piece of ``w(s) = u(s - model_delay)``
+        (pieces snapped to the grid ``h / 2**32`` as in :class:`SmithPredictorCore`)."""
+        buf = self.buffer
+        scale = _GRID / h
+        g = h / _GRID
+        half = 0.5 * g
+        a = t - self.model_delay
+        end = a + h
+        j = -1
+        nb = len(buf)
+        while j + 1 < nb and buf[j + 1][0] <= a + half:
+            j += 1
+        lti = self.lti
+        while True:
+            if j >= 0:
+                tj, u, du = buf[j]
+            else:
+                tj, u, du = a, 0.0, 0.0  # before the first entry: at rest, u = 0
+            nxt = buf[j + 1][0] if j + 1 < nb else math.inf
+            last = nxt >= end - half
+            n = round(((end if last else nxt) - a) * scale)
+            if n > 0:
+                ea = e + e_rate * (a + self.model_delay - t)
+                wa = u + du * (a - tj)
+                if e_rate == 0.0 and du == 0.0:
+                    lti.advance((ea, wa), n * g)
+                else:
+                    lti.advance_foh((ea, wa), (e_rate, du), n * g)
+            if last:
+                break
+            a = nxt
+            j += 1
+        for _ in range(j):
+            buf.popleft()
 
     def get_state(self) -> Dict[str, List[float]]:
+        if self.exact_delay:
+            buf = self.buffer
+            return {"x": self.lti.get_state(), "t": self.t, "buffer_t": [b[0] for b in buf],
+                    "buffer_u": [b[1] for b in buf], "buffer_du": [b[2] for b in buf]}
         return {"x": self.lti.get_state()}
 
     def set_state(self, state) -> None:
+        if self.exact_delay != ("buffer_t" in state):
+            raise ValueError("the state is of an IMC with another delay model "
+                             f"(model_delay = {self.model_delay!r} s, delay_model = "
+                             f"{self.delay_model})")
         self.lti.set_state(state["x"])
+        if self.exact_delay:
+            self.t = float(state["t"])
+            self.buffer = deque((float(a), float(b), float(c)) for a, b, c in
+                                zip(state["buffer_t"], state["buffer_u"], state["buffer_du"]))
 
 
 class SmithPredictorCore:
@@ -355,18 +535,35 @@ class SmithPredictorCore:
 
     ``step`` takes the communication time ``t`` of the step's start (the master's, so the
     buffer never accumulates rounding); without it the core keeps its own time.
+
+    ``delay_model`` chooses how the model delay is represented: 0 (default) the exact delay
+    above; ``N`` = 1 ... :data:`MAX_PADE_ORDER` its Pade approximation of order ``N``
+    (:func:`pade_coefficients`; ``N`` = 1 is the paper's eq. 12), so that the delayed model is
+    the rational ``G(s) P_N(-T_m s)/P_N(T_m s)``, with no buffer.  As with the exact delay,
+    ``e = r - y_pred`` and ``u`` are held over a step with held inputs (both models driven by
+    ``u`` as the plant receives it); with input rates the primary controller and both models
+    are integrated as one exact linear system with inputs ``(r, y)``.
     """
 
     def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
                  tau_sum: float = TAU_SUM, alpha: float = ALPHA, model_delay: float = 0.0,
-                 Tf: float = 1e-4, start_time: float = 0.0):
+                 Tf: float = 1e-4, start_time: float = 0.0, delay_model: int = 0):
         _check_model(k, tau_prod, tau_sum, internal=True)
         _finite(model_delay=model_delay, start_time=start_time)
         if model_delay < 0.0:
             raise _bad("model_delay", model_delay, "s", "must be >= 0")
+        _check_delay_model("model_delay", model_delay, delay_model)
+        self.delay_model = int(delay_model)
         self.controller = MIMCCore(k, tau_prod, tau_sum, alpha, 0.0, Tf)
         self.gains = self.controller.gains
         model = Realization.from_tf([k], _poly([tau_prod, tau_sum, 1.0]))
+        #: Pade mode: the whole controller as one LTI, inputs (r, y), outputs (u, y_pred)
+        self.pade: Optional[LTI] = None
+        if self.delay_model > 0 and model_delay > 0.0:
+            pade_model = _delayed_model_realization(k, tau_prod, tau_sum, model_delay,
+                                                    self.delay_model)
+            self.pade = LTI(self._pade_controller(self.controller, model, pade_model))
+            self._pade_model = LTI(pade_model)
         self.model = LTI(model)
         self.delayed = LTI(model)   # shares the realization and its discretization cache
         self.model_delay = float(model_delay)
@@ -381,8 +578,40 @@ class SmithPredictorCore:
     def _yhat(self, x: List[float]) -> float:
         return sum(map(mul, self._c_model, x))
 
+    @staticmethod
+    def _pade_controller(controller: "PIDCore", model: Realization,
+                         delayed: Realization) -> Realization:
+        """Primary controller, model and (Pade-)delayed model as one state space.
+
+        States ``[x_c, x_m, x_d]``; ``e = r - y - C_m x_m + C_d x_d``, ``u = C_c x_c + D_c e``
+        (the controller's integrator and derivative inputs both take ``e``),
+        ``y_pred = y + C_m x_m - C_d x_d``; model and delayed model are strictly proper.
+        """
+        c = controller.lti.sys
+        Be = c.B[:, :1] + c.B[:, 1:]
+        De = float(c.D[0, 0] + c.D[0, 1])
+        nc, nm, nd = c.n, model.n, delayed.n
+        Ce = np.hstack([np.zeros((1, nc)), -model.C, delayed.C])   # e = Ce x + [1, -1] (r, y)
+        Ee = np.array([[1.0, -1.0]])
+        Cu = np.hstack([c.C, np.zeros((1, nm + nd))]) + De * Ce
+        Eu = De * Ee
+        A = np.zeros((nc + nm + nd,) * 2)
+        A[:nc, :nc] = c.A
+        A[nc:nc + nm, nc:nc + nm] = model.A
+        A[nc + nm:, nc + nm:] = delayed.A
+        Bx = np.vstack([Be, np.zeros((nm + nd, 1))])
+        Bu = np.vstack([np.zeros((nc, 1)), model.B, delayed.B])
+        A = A + Bx @ Ce + Bu @ Cu
+        B = Bx @ Ee + Bu @ Eu
+        Cp = np.hstack([np.zeros((1, nc)), model.C, -delayed.C])
+        return Realization(A, B, np.vstack([Cu, Cp]),
+                           np.vstack([Eu, [[0.0, 1.0]]]))
+
     def output(self, r: float, y: float) -> Tuple[float, float]:
         """``(u, y_pred)`` from the current inputs (memoized until the next step)."""
+        if self.pade is not None:
+            u, y_pred = self.pade.output((r, y))
+            return u, y_pred
         memo = self._memo
         if memo is not None and memo[0] == r and memo[1] == y:
             return memo[2], memo[3]
@@ -405,6 +634,25 @@ class SmithPredictorCore:
         current step's part of ``u`` held.
         """
         t = self.t if t is None else float(t)
+        if self.pade is not None:
+            if r_rate == 0.0 and y_rate == 0.0:
+                # as with the exact delay: e = r - y_pred and u held over the step, the model
+                # and its Pade-delayed copy driven by u as the plant receives it
+                u, y_pred = self.pade.output((r, y))
+                x = self.pade.x
+                nc, nm = len(self.controller.lti.x), len(self.model.x)
+                self.controller.lti.x = x[:nc]
+                self.controller.step_e(r - y_pred, h)
+                self.model.x = x[nc:nc + nm]
+                self.model.advance((u,), h)
+                self._pade_model.x = x[nc + nm:]
+                self._pade_model.advance((u,), h)
+                self.pade.x = self.controller.lti.x + self.model.x + self._pade_model.x
+            else:  # first-order hold: the three as one exact linear system, as in the
+                # exact-delay case (there the controller and the undelayed model)
+                self.pade.advance_foh((r, y), (r_rate, y_rate), h)
+            self.t = t + h
+            return
         u, y_pred = self.output(r, y)
         self._memo = None
         if r_rate == 0.0 and y_rate == 0.0:
@@ -509,6 +757,8 @@ class SmithPredictorCore:
             buf.popleft()
 
     def get_state(self) -> Dict:
+        if self.pade is not None:
+            return {"pade": self.pade.get_state(), "t": self.t}
         # the buffer as flat float lists: the FMU copies each in one slice (a master that rolls
         # back saves the state at every substep; nested entries cost several times more)
         buf = self.buffer
@@ -521,6 +771,13 @@ class SmithPredictorCore:
                 "buffer_s": [v for b in ext for v in (b[4], b[5])], "t": self.t}
 
     def set_state(self, state) -> None:
+        if self.pade is not None or "pade" in state:
+            if self.pade is None or "pade" not in state:
+                raise ValueError("the state is of a Smith predictor with another delay model "
+                                 f"(delay_model = {self.delay_model})")
+            self.pade.set_state(state["pade"])
+            self.t = float(state["t"])
+            return
         self.controller.set_state(state["controller"])
         self.model.set_state(state["model"])
         self.delayed.set_state(state["delayed"])
