@@ -22,6 +22,10 @@ record of the model of eq. 22-25 it therefore returns ``a1 = D/M``, ``a2 = K/M``
 act on x as the independent variable, eq. 25); this module implements the paper's procedure as
 written and says so in its result.
 
+The computation from the readings themselves (and ``pza-cosim identify readings``, which takes
+the paper's readings directly) is :mod:`orchestration.identify_readings`.  A record whose ``u``
+is one nonzero level throughout is a step at its first sample from rest (the form of Fig. 7).
+
 Unit convention of ``b1``: the paper computes ``G_dc = 21.1/75`` with ``Hs`` in micrometres, so
 ``G_dc`` is in um/V and ``b1 = 0.281 a2``; the PiezoActuator FMU's default ``b1 = 0.281*a2``
 follows the paper.  By default (``b1_units="um/V"``) this module does the same: it converts the
@@ -70,6 +74,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from scipy import optimize, signal
 
+from orchestration.identify_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
 
 __all__ = [
@@ -85,10 +90,6 @@ _UNITS = {"M": "kg", "D": "N.s/m", "K": "N/m", "T": "N/V", "k": "m/V", "tau_prod
 
 #: a record needs at least this many samples
 MIN_SAMPLES = 20
-
-
-class IdentificationError(ValueError):
-    """The data cannot give the parameters; the message says what is missing and where."""
 
 
 # ----------------------------------------------------------------------------------- records
@@ -107,8 +108,11 @@ class Record:
         self.u = np.asarray(self.u, dtype=float)
         self.x = np.asarray(self.x, dtype=float)
 
-    def check(self, min_samples: int = MIN_SAMPLES) -> "Record":
-        """Raise :class:`IdentificationError` unless the record is usable; return it."""
+    def check(self, min_samples: int = MIN_SAMPLES, step_at_start: bool = False) -> "Record":
+        """Raise :class:`IdentificationError` unless the record is usable; return it.
+
+        ``step_at_start``: a constant nonzero ``u`` is a step at the first sample from rest
+        (the form of Fig. 7), not a record without excitation."""
         n = {c: getattr(self, c).shape for c in ("time", "u", "x")}
         if any(len(s) != 1 for s in n.values()) or len({s[0] for s in n.values()}) != 1:
             raise IdentificationError(f"{self.name}: columns time, u, x must be 1-D and of equal "
@@ -129,7 +133,8 @@ class Record:
             raise IdentificationError(
                 f"{self.name}: time is not strictly increasing at row {i + 1} "
                 f"(t={self.time[i]!r} then t={self.time[i + 1]!r})")
-        if np.ptp(self.u) <= 1e-12 * max(1.0, float(np.max(np.abs(self.u)))):
+        if np.ptp(self.u) <= 1e-12 * max(1.0, float(np.max(np.abs(self.u)))) and not (
+                step_at_start and self.u[0] != 0.0):
             raise IdentificationError(f"{self.name}: no excitation: u is constant "
                                       f"({self.u[0]!r} V) over the whole record")
         return self
@@ -204,37 +209,6 @@ def _noise_sigma(y: np.ndarray) -> float:
 
 
 # ------------------------------------------------------------------------------ step method
-def dahl_from_readings(t1: float, t2: float, H1: float, H2: float, Hs: float, step: float,
-                       S0: float = 0.0) -> Dict[str, float]:
-    """Eq. 26 from the readings of a step response (any consistent units).
-
-    ``t1 < t2`` are the times of the first and second peaks, ``t2 - t1`` the period; ``H1``,
-    ``H2`` the peak heights, ``Hs`` the steady state, ``step`` the input step, ``S0`` the initial
-    slope.  Returns ``a1``, ``a2``, ``b1`` (= ``G_dc a2``, in the units of H per unit of step),
-    ``b0`` (= ``S0``), ``G_dc`` and ``period``.
-    """
-    vals = dict(t1=t1, t2=t2, H1=H1, H2=H2, Hs=Hs, step=step, S0=S0)
-    for k, v in vals.items():
-        if not math.isfinite(v):
-            raise IdentificationError(f"reading {k}={v!r} is not finite")
-    period = t2 - t1
-    if period <= 0:
-        raise IdentificationError(f"the second peak (t2={t2!r}) must come after the first "
-                                  f"(t1={t1!r}): t2 - t1 is the oscillation period")
-    if step == 0:
-        raise IdentificationError("the step amplitude is zero: no excitation")
-    sgn = -1.0 if Hs < 0 else 1.0  # a negative step: overshoots are below the steady state
-    o1, o2 = sgn * (H1 - Hs), sgn * (H2 - Hs)
-    if not (o1 > 0 and o2 > 0) or o2 >= o1:
-        raise IdentificationError(
-            f"no decaying oscillation: the peaks must overshoot the steady state and decay "
-            f"(H1 - Hs = {o1!r}, H2 - Hs = {o2!r})")
-    a1 = 2.0 / period * math.log(o1 / o2)
-    a2 = 4.0 * math.pi ** 2 / period ** 2 + a1 ** 2 / 4.0
-    g_dc = Hs / step
-    return {"a1": a1, "a2": a2, "b1": g_dc * a2, "b0": S0, "G_dc": g_dc, "period": period}
-
-
 @dataclass
 class StepReadings:
     """What eq. 26 reads off a step response; times from the step instant, heights from the
@@ -299,7 +273,12 @@ class StepIdentification:
 
 
 def _detect_step(rec: Record) -> Tuple[int, float, float]:
-    """Index of the first sample at the new level, the levels before and after."""
+    """Index of the first sample at the new level, the levels before and after.
+
+    A record whose ``u`` has one nonzero level throughout starts with the step: the step is at
+    its first sample, from rest at 0 V (index 0; ``x[0]`` is the rest position)."""
+    if np.ptp(rec.u) <= 1e-12 * max(1.0, float(np.max(np.abs(rec.u)))):
+        return 0, 0.0, float(rec.u[0])
     du = np.abs(np.diff(rec.u))
     i = int(np.argmax(du)) + 1
     before, after = float(np.median(rec.u[:i])), float(np.median(rec.u[i:]))
@@ -392,7 +371,7 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
         raise ValueError(f"method must be 'fit' or 'peaks', not {method!r}")
     if b1_units not in ("um/V", "m/V"):
         raise ValueError(f"b1_units must be 'um/V' or 'm/V', not {b1_units!r}")
-    rec = record.check()
+    rec = record.check(step_at_start=True)
     i0, _, step = _detect_step(rec)
     pr, S0_std = _peak_readings(rec, i0, step)
     tau = rec.time[i0:] - rec.time[i0]

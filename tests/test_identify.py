@@ -147,6 +147,25 @@ class TestStepRoundTrip:
         wd = math.sqrt(ref["a2"] - ref["a1"] ** 2 / 4)
         assert rel(r.readings.t2 - r.readings.t1, 2 * math.pi / wd) < 1e-3
 
+    @pytest.mark.parametrize("hysteresis", [False, True])
+    def test_step_at_the_first_sample_from_rest(self, plant, hysteresis):
+        """The form of Fig. 7 (and of the fig7 scenario's CSV): 75 V from the first sample,
+        x at rest there.  The same readings as a step later in the record; S0 = b0 from the
+        fitted response is 0 for the second-order step (the paper's b0 = 0)."""
+        rec = ex.step_experiment(75.0, duration=0.06, step=2e-5, t_step=0.0,
+                                 parameters={"hysteresis": hysteresis, **EQ31}, fmu=plant)
+        assert np.ptp(rec.u) == 0.0 and rec.x[0] == 0.0
+        ref = second_order(EQ31)
+        for method in ("fit", "peaks"):
+            r = identify_step(rec, method=method)
+            assert r.readings.t_step == rec.time[0]
+            tol = 2e-3 if hysteresis else 1e-3  # the Dahl force bends the response slightly
+            assert rel(r.a1, ref["a1"]) < tol and rel(r.a2, ref["a2"]) < tol
+            # |S0| small against the rise rate Hs/t1 (um/s against um/s)
+            assert abs(r.b0) * r.readings.t1 / (r.readings.Hs * 1e6) < 2e-3
+            if method == "fit" and not hysteresis:
+                assert abs(r.b0) < 1e-6  # um/s: zero to round-off for the linear plant
+
     def test_negative_step(self, plant):
         rec = ex.step_experiment(-75.0, duration=0.15, step=2e-5, parameters={**LINEAR, **FIG7},
                                  fmu=plant)
@@ -284,7 +303,7 @@ def _good(n=200):
 class TestBadData:
     @pytest.mark.parametrize("mutate, what", [
         (lambda t, u, x: (t[:5], u[:5], x[:5]), "too short"),
-        (lambda t, u, x: (t, np.full_like(u, 75.0), x), "no excitation"),
+        (lambda t, u, x: (t, np.zeros_like(u), x), "no excitation"),
         (lambda t, u, x: (t, u, np.where(np.arange(len(x)) == 17, np.nan, x)),
          "column 'x' has 1 NaN/inf value.*row 17"),
         (lambda t, u, x: (t, np.where(np.arange(len(u)) == 3, np.inf, u), x),
@@ -373,7 +392,7 @@ class TestCommandLine:
 
     @pytest.mark.parametrize("content, what", [
         ("time,u\n0,0\n", "missing column(s) 'x'"),
-        ("time,u,x\n" + "".join(f"{i},5,{i}\n" for i in range(30)), "no excitation"),
+        ("time,u,x\n" + "".join(f"{i},0,{i}\n" for i in range(30)), "no excitation"),
         ("time,u,x\n" + "".join(f"{i},{i},{'nan' if i == 4 else i}\n" for i in range(30)),
          "NaN/inf"),
     ], ids=["missing-x", "constant-u", "nan"])
@@ -386,6 +405,60 @@ class TestCommandLine:
         err = capsys.readouterr().err
         assert what in err and "Traceback" not in err
         assert not out.exists()
+
+    def test_constant_nonzero_u_is_a_step_for_step_only(self, tmp_path, capsys):
+        # u = 5 V throughout: a step at the first sample for `identify step` (here x is a
+        # ramp, not a step response: no oscillation), still no excitation for `sine`
+        data = tmp_path / "d.csv"
+        data.write_text("time,u,x\n" + "".join(f"{i},5,{i}\n" for i in range(30)))
+        assert cli.main(["identify", "sine", str(data), "-o", str(tmp_path / "p.json")]) == 2
+        assert "no excitation" in capsys.readouterr().err
+        assert cli.main(["identify", "step", str(data), "-o", str(tmp_path / "p.json")]) == 2
+        err = capsys.readouterr().err
+        assert "no excitation" not in err and "Traceback" not in err and "oscillation" in err
+
+    def test_readings_reproduce_eq27_28(self, tmp_path, capsys):
+        """The paper's own readings of Fig. 7 give its printed eq. 27-28 (a2 with pi = 3.14,
+        as printed; with the exact pi 4 pi^2/0.006^2 + a1^2/4 by hand)."""
+        args = ["identify", "readings", "--t1", "0.015", "--t2", "0.021", "--H1", "28.6",
+                "--H2", "26.4", "--Hs", "21.1", "--step", "75"]
+        out = tmp_path / "p314.json"
+        assert cli.main(args + ["--pi", "3.14", "-o", str(out)]) == 0
+        p = json.loads(out.read_text())
+        assert set(p) == {"a1", "a2", "b1", "b0", "_meta"}
+        assert p["a1"] == pytest.approx(115.732, abs=5e-4)         # eq. 27 as printed
+        assert p["a2"] == pytest.approx(1098859.58, abs=0.02)      # eq. 28 as printed
+        assert p["b1"] / p["a2"] == pytest.approx(0.281, abs=5e-4)  # b1 = 0.281 a2
+        assert p["b0"] == 0.0
+        exact = tmp_path / "pexact.json"
+        assert cli.main(args + ["-o", str(exact)]) == 0
+        a1 = 2 / 0.006 * math.log(7.5 / 5.3)
+        assert json.loads(exact.read_text())["a2"] == pytest.approx(
+            4 * math.pi ** 2 / 0.006 ** 2 + a1 ** 2 / 4, rel=1e-12)
+        assert json.loads(exact.read_text())["a2"] == pytest.approx(1099971.19, abs=0.01)
+        # the readings are PiezoActuator parameters: --params of `run` accepts the file
+        assert cli._load_plant_params(out) == {f"plant.{k}": p[k] for k in ("a1", "a2", "b1",
+                                                                              "b0")}
+
+    @pytest.mark.parametrize("extra, what", [
+        ([], "needs --step"), (["--step", "75", "--H2", "29"], "no decaying oscillation"),
+        (["--step", "75", "--t2", "0.01"], "after the first"), (["--step", "0"], "zero"),
+        (["--step", "75", "--pi", "0"], "pi"), (["--step", "75", "REC"], "takes no record"),
+    ], ids=["missing", "growing", "swapped", "zero-step", "zero-pi", "record"])
+    def test_bad_readings_exit_2(self, extra, what, tmp_path, capsys):
+        args = ["identify", "readings", "--t1", "0.015", "--H1", "28.6", "--Hs", "21.1",
+                "-o", str(tmp_path / "p.json")]
+        defaults = {"--t2": "0.021", "--H2": "26.4"}
+        for k, v in defaults.items():
+            if k not in extra:
+                args += [k, v]
+        if "REC" in extra:  # a record given to `readings`
+            extra = [e for e in extra if e != "REC"]
+            args.insert(2, "rec.csv")
+        assert cli.main(args + extra) == 2
+        err = capsys.readouterr().err
+        assert what in err and "Traceback" not in err
+        assert not (tmp_path / "p.json").exists()
 
     def test_bad_fix_exit_2(self, tmp_path, capsys):
         t, u, x = _good()
