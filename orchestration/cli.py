@@ -63,11 +63,39 @@ def _cmd_validate(args) -> int:
     return 1 if bad else 0
 
 
+def _cmd_identify_readings(args) -> int:
+    """``identify readings``: eq. 26-28 from the readings of a step response (t1, t2, H1, H2,
+    Hs, step, S0), as the paper's eq. 27-28; bad readings exit 2."""
+    from orchestration import identify_readings as _ir
+
+    missing = [f"--{n}" for n in ("t1", "t2", "H1", "H2", "Hs", "step")
+               if getattr(args, n) is None]
+    try:
+        if args.data:
+            raise _ir.IdentificationError(f"identify readings takes no record (got "
+                                          f"{', '.join(args.data)}); give the readings as options")
+        if missing:
+            raise _ir.IdentificationError(f"identify readings needs {', '.join(missing)}")
+        params = _ir.write_readings_params(args.output, args.t1, args.t2, args.H1, args.H2,
+                                           args.Hs, args.step, args.S0, args.pi)
+    except _ir.IdentificationError as exc:
+        print(f"pza-cosim identify: {exc}", file=sys.stderr)
+        return 2
+    print(", ".join(f"{k}={params[k]:.10g}" for k in ("a1", "a2", "b1", "b0"))
+          + f" -> {args.output}")
+    return 0
+
+
 def _cmd_identify(args) -> int:
-    """``identify step|sine``: the paper's section 4 identification; bad data exit 2."""
+    """``identify step|sine|readings``: the paper's section 4 identification; bad data exit 2."""
     import json
     from orchestration import identify as _identify
 
+    if args.method == "readings":
+        return _cmd_identify_readings(args)
+    if not args.data:
+        print(f"pza-cosim identify {args.method}: give the CSV record(s)", file=sys.stderr)
+        return 2
     out = check_out_file(args.output)  # before the computation, not after it
     read = _identify.read_record  # refuses NaN/inf, naming the line
 
@@ -203,7 +231,8 @@ def _cmd_run(args) -> int:
                 info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
                                    overrides=overrides, algorithm=args.algorithm,
                                    fmu_dir=args.fmu_dir, progress=True,
-                                   extrapolation=args.extrapolation, input_rates=args.input_rates)
+                                   extrapolation=args.extrapolation, input_rates=args.input_rates,
+                                   band=args.band)
             except RunError as exc:
                 failed.append(name)
                 print(f"pza-cosim run: {_one_line(exc)} (partial output: "
@@ -257,7 +286,7 @@ def _cmd_reproduce(args) -> int:
     with FolderLock(out):
         done = _runner.reproduce(out, workers=args.workers, fmu_dir=args.fmu_dir,
                                  scenarios=args.scenarios or None, step=args.step,
-                                 algorithm=args.algorithm)
+                                 algorithm=args.algorithm, band=args.band)
     print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "
           f"{done['wall_time_s']:.1f} s -> {Path(args.out) / 'report.md'}")
     return 0
@@ -270,6 +299,21 @@ def _reproduce_step(text: str):
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is neither a step in s nor 'scenario'")
+
+
+def _band(text: str) -> float:
+    """``--band PERCENT`` -> the settling band as a fraction (2 -> 0.02)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--band {text!r}: not a number (percent, e.g. 2)")
+    if not (0.0 < value < 100.0):
+        raise argparse.ArgumentTypeError(f"--band {text!r}: must be a percentage in (0, 100)")
+    return value / 100.0
+
+
+_BAND_HELP = ("settling band in percent of the event size (default 2, as the paper quotes "
+              "its settling times)")
 
 
 def _add_scenario_commands(sub) -> None:
@@ -298,6 +342,7 @@ def _add_scenario_commands(sub) -> None:
                    help="with --extrapolation: a first-order hold through the FMUs' X_rate "
                         "inputs instead of constant extrapolated inputs (second order; "
                         "docs/performance.md, section 3a)")
+    p.add_argument("--band", type=_band, default=None, metavar="PERCENT", help=_BAND_HELP)
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_run)
 
@@ -310,6 +355,7 @@ def _add_scenario_commands(sub) -> None:
                         "closed loops, 10 us for fig7 (see docs/performance.md)")
     p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    p.add_argument("--band", type=_band, default=None, metavar="PERCENT", help=_BAND_HELP)
     p.add_argument("scenarios", nargs="*", help="only these scenarios (default: all)")
     p.set_defaults(func=_cmd_reproduce)
 
@@ -471,10 +517,22 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("identify", help="identify PiezoActuator parameters from measured records "
                                         "(paper section 4; CSV columns time [s], u [V], x [m])")
-    p.add_argument("method", choices=("step", "sine"),
+    p.add_argument("method", choices=("step", "sine", "readings"),
                    help="step: Dahl a1, a2, b1, b0 from a step response (eq. 26-28); sine: M, D, "
-                        "K, T of eq. 31 by least squares (records of any input: sines, chirp)")
-    p.add_argument("data", nargs="+", help="CSV record(s)")
+                        "K, T of eq. 31 by least squares (records of any input: sines, chirp); "
+                        "readings: eq. 26-28 from the readings --t1 --t2 --H1 --H2 --Hs --step "
+                        "[--S0] [--pi], as the paper's eq. 27-28")
+    p.add_argument("data", nargs="*", help="CSV record(s) (step, sine)")
+    for name, what in (("t1", "time of the first peak [s]"), ("t2", "time of the second peak "
+                       "[s] (t2 - t1: the period)"), ("H1", "height of the first peak"),
+                       ("H2", "height of the second peak"), ("Hs", "steady state"),
+                       ("step", "input step [V]")):
+        p.add_argument(f"--{name}", type=float, help=f"readings: {what}")
+    p.add_argument("--S0", type=float, default=0.0,
+                   help="readings: initial slope (default 0, as the paper)")
+    p.add_argument("--pi", type=float, default=None,
+                   help="readings: the value of pi in eq. 26 (default math.pi; the paper's "
+                        "eq. 28 used 3.14)")
     p.add_argument("-o", "--output", required=True, help="PARAMS.json to write")
     p.add_argument("--readings", choices=("fit", "peaks"), default="fit",
                    help="step: read t1, t2, H1, H2, Hs from a second-order fit of the whole "

@@ -89,8 +89,15 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
     import matplotlib.pyplot as plt
     from orchestration.master import read_csv
 
+    from orchestration import readings as RD
+
     out_dir = Path(out_dir)
-    fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
+    if scn.id == "fig12":  # the difference is in the spectrum, not in the time plot
+        fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=110,
+                                       gridspec_kw={"width_ratios": [3, 2]})
+    else:
+        fig, ax = plt.subplots(figsize=(8, 4.5), dpi=110)
+        ax_s = None
     styles = ["-", "--", "-.", ":"]
     scale, unit = scn.time_unit
     dist = None
@@ -108,7 +115,11 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
             label += f" (settles {m['settling_time']:.3g} s)"
         if not m.get("stable", True):
             label += " (unstable)"
-        ax.plot(t / scale, y / UNIT, styles[k % 4], lw=1.4, label=label)
+        if RD.is_reading(scn.id, run):  # the other readings: thin, so the main runs stay clear
+            ax.plot(t / scale, y / UNIT, styles[k % 4], lw=0.9, alpha=0.85,
+                    label=label + " [reading]")
+        else:
+            ax.plot(t / scale, y / UNIT, styles[k % 4], lw=1.4, label=label)
     if dist is not None and np.any(dist[1] != 0):
         ax.plot(dist[0], dist[1] / UNIT, color="0.6", lw=0.8, label="disturbance d", zorder=0)
     for te in scn.events:
@@ -118,11 +129,43 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
     ax.set_title(f"{scn.id}: {scn.title}", fontsize=10)
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=8, loc="best")
+    if ax_s is not None:
+        _plot_attenuation(ax_s, runs)
     fig.tight_layout()
     path = out_dir / f"{scn.id}.png"
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _plot_attenuation(ax, runs: Mapping[str, Any]) -> None:
+    """fig12's difference where it is: |Y/D| from Welch spectra of the recorded output and
+    disturbance (scipy.signal.welch), beside the sensitivities |S(j omega)| of eq. 6 (M-IMC,
+    alpha s/(alpha s + 1)) and of Fig. 1 with n = 2 (1 - 1/(alpha s + 1)^2)."""
+    from scipy.signal import welch
+    from orchestration.master import read_csv
+
+    alpha = 2.0
+    for run, info in runs.items():
+        if not getattr(info, "csv", None):
+            continue
+        d = read_csv(info.csv)
+        t = d["time"]
+        fs = 1.0 / float(np.median(np.diff(t)))
+        nper = min(len(t), int(round(20.0 * fs)))  # 20 s segments: 0.05 Hz resolution
+        f, pyy = welch(d[OUTPUT], fs=fs, nperseg=nper)
+        _, pdd = welch(d["disturbance.y"], fs=fs, nperseg=nper)
+        keep = (f > 0) & (f <= 2.0) & (pdd > 0)
+        ax.loglog(f[keep], np.sqrt(pyy[keep] / pdd[keep]), lw=1.2, label=f"{run} |Y/D| (Welch)")
+    f = np.logspace(-2, np.log10(2.0), 200)
+    s = 2j * np.pi * f
+    ax.loglog(f, np.abs(alpha * s / (alpha * s + 1)), "k--", lw=0.8, label="|S| M-IMC (eq. 6)")
+    ax.loglog(f, np.abs(1 - 1 / (alpha * s + 1) ** 2), "k:", lw=0.8, label="|S| IMC, n = 2")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("attenuation |Y/D|")
+    ax.set_title("attenuation of the noise (lower is better)", fontsize=10)
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7, loc="lower right")
 
 
 # ====================================================================== report
@@ -173,8 +216,10 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "from this run's co-simulation (FMUs on fmpy, Gauss-Seidel unless stated) and from "
              "an independent monolithic reference of the same diagram (linear, hysteresis off, "
              "exact delays; `orchestration/references.py`).  Settling time: absolute time after "
-             "which the output stays within 2 % of the event size around its final value "
-             "(`orchestration/metrics.py`).")
+             f"which the output stays within {timing.get('band', 0.02) * 100:g} % of the event "
+             "size around its final value (`orchestration/metrics.py`; `--band`)"
+             + (".  The reference facts of the explanations (delay margins, alternative "
+                "designs) keep the paper's 2 %." if timing.get("band", 0.02) != 0.02 else "."))
     L.append("")
     L.append(f"Wall time of `pza-cosim reproduce`: {timing['total_wall_s']:.1f} s "
              f"(co-simulations {timing['simulation_wall_s']:.1f} s on {timing['workers']} "
@@ -182,19 +227,28 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
     L.append("")
     L.append("Versions: " + ", ".join(f"{k} {v}" for k, v in package_versions().items()))
     L.append("")
+    from orchestration import readings as RD
+
     L.append("## Summary")
     L.append("")
-    L.append("| scenario | run | paper | ours (co-sim) | reference | stable | max |co-sim - ref| [um] |")
+    L.append("| scenario | run | paper | ours (co-sim) | reference | stable | "
+             "max abs(co-sim - ref) [um] |")
     L.append("|---|---|---|---|---|---|---|")
     for sid, runs in results.items():
         scn = get(sid)
         for rn, info in runs.items():
             m, ref = info.metrics, info.reference_metrics
             p = scn.paper_numbers.get(rn, {})
+            reading = RD.reading_of(sid, rn)
+            if reading is not None:  # a reading run: the paper's numbers of the run it reads
+                p = scn.paper_numbers.get(reading.of, {})
             paper, ours, refc = (scn.summary or _summary)(p, m, ref)
+            if reading is not None:
+                paper = f"(reading of {reading.of}) {paper}"
             L.append(f"| {sid} | {rn} | {paper} | {ours} | {refc} | {_f(m.get('stable'))} | "
                      f"{_f(ref.get('max_abs_diff_units'), '{:.2e}')} |")
     L.append("")
+    L += RD.readings_table(RD.readings_rows(results))
     for sid, runs in results.items():
         scn = get(sid)
         L.append(f"## {sid}: {scn.title}")
@@ -233,6 +287,7 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
         L.append("")
         if scn.explain is not None:
             L += scn.explain({rn: info.metrics for rn, info in runs.items()}, facts)
+        L += RD.readings_explain(sid, runs)
         L.append("")
         L.append("Provenance: " + ", ".join(
             f"`{Path(info.csv).with_suffix('.json').name}`" for info in runs.values()
@@ -256,7 +311,11 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "choices).")
     L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
              "the difference, together with the co-simulation's coupling error, is the "
-             "summary's last column (max |co-sim - ref|).")
+             "summary's last column (max abs(co-sim - ref)).  Said plainly: with the paper's "
+             "parameters (eq. 26-28) its hysteresis has no visible effect on any figure; the "
+             "Dahl force is 8.2e-4 of the spring force at fig7's 21 um and ~4e-5 at the 1 um "
+             "of the closed loops.  Hysteresis that matters needs other Dahl parameters (the "
+             "realistic actuator preset that DESIGN.md plans).")
     L.append("")
     L.append("## Delay margins from the references (exact delay, frequency response)")
     L.append("")

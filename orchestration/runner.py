@@ -64,7 +64,19 @@ def clean(obj):
 
 
 # ====================================================================== measuring
-def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") -> Dict[str, Any]:
+def _banded(scn: Scenario, band: Optional[float]):
+    """The scenario's windows with the settling band ``band`` (a fraction; None: their own,
+    2 %)."""
+    if band is None:
+        return list(scn.windows)
+    if not (isinstance(band, (int, float)) and math.isfinite(band) and 0.0 < band < 1.0):
+        raise ValueError(f"settling band = {band!r} is invalid: must be a fraction in (0, 1) "
+                         "(0.02 is the paper's 2 %)")
+    return [dataclasses.replace(w, tol=float(band)) for w in scn.windows]
+
+
+def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
+            band: Optional[float] = None) -> Dict[str, Any]:
     """The metrics of one response of a scenario.
 
     Parameters
@@ -77,6 +89,8 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") ->
     verdict : str
         The co-simulation's verdict (``"ok"``, ``"unstable"``): an unstable run has no settling
         time and no overshoot.
+    band : float, optional
+        The settling band as a fraction of the event size (default: the windows' 2 %).
 
     Returns
     -------
@@ -86,7 +100,7 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") ->
         :func:`orchestration.metrics.window_metrics`), ``rms`` for a noise window, and the
         scenario's extra metrics.
     """
-    windows = {w.name: M.window_metrics(t, y, w) for w in scn.windows}
+    windows = {w.name: M.window_metrics(t, y, w) for w in _banded(scn, band)}
     prim = windows[scn.primary]
     target_end = scn.windows[-1].target
     scale = max([abs(w.size) for w in scn.windows if w.size] + [UNIT])
@@ -185,7 +199,7 @@ def _reference_step(system, scn: Scenario, h_run: Optional[float] = None) -> flo
 
 
 def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float,
-             label: Optional[str] = None):
+             label: Optional[str] = None, band: Optional[float] = None):
     """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``."""
     t1 = time.perf_counter()
     h_ref = _reference_step(system, scn, h)
@@ -198,7 +212,7 @@ def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h
     if bad is not None:  # never measured, never written: the run's report says error
         return None, {"error": f"the reference of {label or scn.id} has {bad}",
                       "nonfinite": True}
-    rm = measure(scn, ref.time, yr, "ok")
+    rm = measure(scn, ref.time, yr, "ok", band)
     diff = np.abs(np.interp(t, ref.time, yr) - y) if len(t) else np.array([np.nan])
     return ref, {"max_abs_diff": float(np.max(diff)),
                  "max_abs_diff_units": float(np.max(diff) / UNIT),
@@ -214,7 +228,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
         stop: Optional[float] = None, overrides: Optional[Mapping[str, object]] = None,
         algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
         with_reference: bool = True, factory=None, extrapolation: Optional[str] = None,
-        input_rates: bool = False) -> RunResult:
+        input_rates: bool = False, band: Optional[float] = None) -> RunResult:
     """Co-simulate one run of a scenario, measure it and compare it with its reference.
 
     Parameters
@@ -277,13 +291,13 @@ def run(scenario: Union[str, Scenario], run_name: str,
     wall = time.perf_counter() - t0
     t = res.time
     y = res.get(OUTPUT)
-    met = measure(scn, t, y, res.verdict)
+    met = measure(scn, t, y, res.verdict, band)
     met["wall_time_s"] = wall
     met["step"] = h
     met["algorithm"] = res.provenance.get("algorithm")
     ref, ref_info, ref_csv = None, {}, None
     if with_reference:
-        ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}")
+        ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}", band)
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
             with atomic_path(ref_csv) as tmp:
@@ -356,10 +370,11 @@ def reproduce_step(scn: Scenario, step: Union[None, float, str] = None) -> float
 def _task(args) -> RunResult:
     from orchestration.master import shared_factory
 
-    sid, run_name, out_dir, step, algorithm, fmu_dir = args
+    sid, run_name, out_dir, step, algorithm, fmu_dir = args[:6]
+    band = args[6] if len(args) > 6 else None
     # one extraction and load of each FMU per worker process, not per run
     return run(sid, run_name, out_dir, step=step, algorithm=algorithm, fmu_dir=fmu_dir,
-               factory=shared_factory(fmu_dir)).light()
+               factory=shared_factory(fmu_dir), band=band).light()
 
 
 def _in_run_order(sid: str, runs: Mapping[str, RunResult]) -> Dict[str, RunResult]:
@@ -374,9 +389,11 @@ def _plot_task(sid: str, runs: Mapping[str, RunResult], out_dir: str) -> str:
 
 def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
               scenarios: Optional[Sequence[str]] = None, step: Union[None, float, str] = None,
-              algorithm: str = "gauss-seidel", progress: bool = True) -> Dict[str, Any]:
-    """Every run of every scenario (or of ``scenarios``): CSVs, PNGs, ``metrics.json`` and
-    ``report.md`` in ``out_dir``.
+              algorithm: str = "gauss-seidel", progress: bool = True,
+              band: Optional[float] = None) -> Dict[str, Any]:
+    """Every run of every scenario (or of ``scenarios``): CSVs, PNGs, ``metrics.json``,
+    ``readings.json`` (:func:`orchestration.readings.readings_rows`), ``report.md`` and the
+    self-contained ``report.html`` (:mod:`orchestration.report_html`) in ``out_dir``.
 
     Parameters
     ----------
@@ -394,6 +411,8 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
         The master's algorithm.
     progress : bool
         A tqdm bar of the runs.
+    band : float, optional
+        The settling band, a fraction of the event size (default 0.02, the paper's 2 %).
 
     Returns
     -------
@@ -408,7 +427,9 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
     out_dir.mkdir(parents=True, exist_ok=True)
     fmu_dir = str(fmu_dir or DEFAULT_FMU_DIR)
     ids = list(scenarios or SCENARIOS)
-    tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir)
+    if band is not None:
+        _banded(get(ids[0]), band)  # a bad band fails here, before any run
+    tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir, band)
              for sid in ids for r in get(sid).run_names]
 
     def cost(a) -> float:  # rough seconds: co-simulation steps and reference steps
@@ -469,8 +490,21 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
         for rn, r in runs.items():
             metrics[sid][rn]["reference"] = {k: v for k, v in r.reference_metrics.items()
                                              if k != "windows"}
+    from orchestration import readings as RD
+
+    for sid, runs in results.items():
+        for rn in runs:
+            reading = RD.reading_of(sid, rn)
+            if reading is not None:  # a reading run: which paper run it is another reading of
+                metrics[sid][rn]["reading"] = {"of": reading.of, "what": reading.what}
     (out_dir / "metrics.json").write_text(json.dumps(clean(metrics), indent=2) + "\n")
+    (out_dir / "readings.json").write_text(
+        json.dumps(clean(RD.readings_rows(results)), indent=2) + "\n")
     total = time.perf_counter() - t0
     write_report(out_dir, results, facts, {"simulation_wall_s": sim_wall, "total_wall_s": total,
-                                           "workers": workers, "cpus": os.cpu_count()})
+                                           "workers": workers, "cpus": os.cpu_count(),
+                                           "band": 0.02 if band is None else band})
+    from orchestration import report_html
+
+    report_html.write_html(out_dir)
     return {"results": results, "analysis": facts, "wall_time_s": total}

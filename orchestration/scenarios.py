@@ -16,8 +16,8 @@ out.  A new scenario is one function returning a :class:`Scenario` and one entry
 
 Units: the paper plots normalized units (a unit set-point step, a unit disturbance).  Here one
 paper unit is :data:`UNIT` = 1 um = 1e-6 m, within the actuator's 30 um travel (Table 1), and the
-plots are in um.  The loops are linear but for the Dahl hysteresis, whose force at um
-displacements is of the order of 1e-4 of the spring force (it grows as x^2, eq. 25): the
+plots are in um.  The loops are linear but for the Dahl hysteresis, whose force is 8.2e-4 of
+the spring force at fig7's 21 um and about 4e-5 at 1 um (the ratio grows as x, eq. 25): the
 choice of unit does not change the normalized responses.
 """
 from __future__ import annotations
@@ -74,8 +74,9 @@ PID_CHOICE = Choice(
     "the worst delay it must tolerate; the only PID scenario with a delay is fig17 (1.5 s), so "
     "the rule is applied with theta = 1.5 s, and with the closed-loop time constant lambda = "
     "alpha = 2 s that every IMC design of the paper uses.  Tuned on the delay-free plant the "
-    "same rule gives exactly the M-IMC gains of eq. 8 (the paper's eq. 6-8 *is* the IMC-PID "
-    "derivation), which would make the PID run a copy of the MIMC run.  The derivative time "
+    "same rule gives eq. 8's Kp and Ki but Kd = 0 (eq. 8: Kd = 2.72 V s/m; the FOPDT model "
+    "has no tau_prod), and a PID that responds as the M-IMC on the loop's time scale, which "
+    "would make the PID run a copy of the MIMC run.  The derivative time "
     "(1.6 ms) is far below the loop's time scale, so the PID acts as a PI there.  Its "
     "high-frequency gain k*Kp = 0.21 < 1 keeps the co-simulation stable at any step.  The "
     "fig11 consequence was computed analytically when this rule was chosen; it is not a fit.")
@@ -88,10 +89,11 @@ _NOMINAL_PLANT = {name: paper.PLANT[name] for name in PLANT_VARIATION}
 HYSTERESIS_CHOICE = Choice(
     "hysteresis in the plant",
     "on (PiezoActuator.hysteresis = true, Dahl parameters of eq. 26-28) in every scenario run",
-    "The paper simulates its nonlinear model (Fig. 8).  At um displacements the Dahl force is "
-    "about 1e-4 of the spring force (p1 = u_p x^2/2 for x << 1/a1-scale), so the responses are "
-    "those of the linear model to within that; the monolithic references are linear "
-    "(hysteresis off) and the report gives the difference.")
+    "The paper simulates its nonlinear model (Fig. 8).  With its parameters the Dahl force is "
+    "8.2e-4 of the spring force at fig7's 21 um and ~4e-5 at the 1 um of the closed loops "
+    "(p1 = u_p x^2/2 for small x, F_h = b1 p1), so the hysteresis has no visible effect: "
+    "the responses are those of the linear model to within that; the monolithic references "
+    "are linear (hysteresis off) and the report gives the difference.")
 
 UNIT_CHOICE = Choice(
     "units",
@@ -106,8 +108,9 @@ IMC_CHOICE = Choice(
     "Q = G^-1 G_f proper for the second-order plant; internal model equal to the nominal "
     "eq. 9 model, without delay",
     "Eq. 1 leaves n open; with n = 1 the classical IMC of Fig. 1 is improper and, with a "
-    "matched model, its loop is identical to the M-IMC one (eq. 6).  The IMCController has "
-    "no delay parameter, so in the delayed scenarios its model is delay free.")
+    "matched model, its loop is identical to the M-IMC one (eq. 6).  In the delayed scenarios "
+    "its internal model is delay free (IMCController.model_delay = 0), as Fig. 1 draws it "
+    "and as the paper's 'conventional IMC' is not said to know the delay.")
 
 #: derivative filter of the eq. 19 M-IMC (design_delay > 0)
 TF_DELAY_DESIGN = 0.01
@@ -146,7 +149,9 @@ SP_CHOICE = Choice(
     "exact delay (a buffer inside SmithPredictorMIMC, model_delay = plant delay), M-IMC "
     "primary controller of eq. 6/8 with Tf = 1e-4 s",
     "Fig. 6c has the delay block itself, not its Pade approximation; with a matched model the "
-    "closed loop is eq. 21, the delay-free loop shifted by the delay.")
+    "closed loop is eq. 21, the delay-free loop shifted by the delay.  The abstract and "
+    "eq. 12 approximate the dead time by a first-order Pade expansion: that reading is the "
+    "run SP-MIMC-pade (delay_model = 1) beside this one.")
 
 
 # ====================================================================== helpers
@@ -266,10 +271,23 @@ def _fig7_explain(m, facts) -> List[str]:
                  "linear model of eq. 31 (zeta = 0.644, omega_n = 807.6 rad/s, 7 % overshoot, "
                  "10.2 ms damped period) was identified from sine tests (section 4) and does "
                  "not reproduce the measured step's 36 % overshoot; the Dahl force with the "
-                 "parameters of eq. 28 is ~1e-4 of the spring force at 21 um, so the "
-                 "hysteresis cannot add it.  This is a property of the paper's model, not "
-                 "of the co-simulation.")
+                 f"parameters of eq. 28 is {_dahl_ratio(mm['final_value']):.2g} of the spring "
+                 "force at the final value (F_h = b1 p1, p1 = u_p x^2/2 for small x, eq. 25), "
+                 "so the hysteresis cannot add it.  This is a property of the paper's model, "
+                 "not of the co-simulation.")
+    L.append("- Table 1 gives a static large-signal stiffness of 27 N/um; eq. 31's K = "
+             f"{paper.K:g} N/m is {paper.K * 1e-6:.3f} N/um, {27e6 / paper.K:.0f} times smaller.  "
+             "Eq. 31 was identified from voltage and displacement only, where only the ratios "
+             "T/K, M/K, D/K are identifiable (`orchestration/identify.py`): its M, D, K, T are "
+             "one scaling of the transfer function, not the stack's physical mass and "
+             f"stiffness (with K = 27 N/um the same transfer function needs T = "
+             f"{paper.T / paper.K * 27e6:.1f} N/V).")
     return L
+
+
+def _dahl_ratio(x: float) -> float:
+    """|F_h|/(K x) of eq. 25 for a displacement x from rest (p1 = u_p x^2/2, F_h = b1 p1)."""
+    return paper.B1 * paper.U_P * abs(x) / (2.0 * paper.K)
 
 
 def _fig11() -> Scenario:
@@ -296,13 +314,15 @@ def _fig11() -> Scenario:
         explain=_fig11_explain)
 
 
-_FIG11_PID_THETA0 = "fig11 PID tuned on the delay-free plant (theta = 0): = M-IMC"
+_FIG11_PID_THETA0 = "fig11 PID, Rivera rule with theta = 0"
 
 
 def _fig11_analysis() -> Dict[str, Any]:
-    return {"alternatives": {_FIG11_PID_THETA0: _settle(
-        dg.closed_loop("MIMC", disturbance=dg.pulse(UNIT, 20, 20), plant=_LINEAR), 60.0,
-        get("fig11").window("disturbance onset"))}}
+    rivera0 = pid_rivera_fopdt(**{**PID_DESIGN, "theta": 0.0})  # Kd = 0, Tf = 0
+    return {"alternatives": {_FIG11_PID_THETA0: dict(_settle(
+        dg.closed_loop("PID", controller=rivera0, disturbance=dg.pulse(UNIT, 20, 20),
+                       plant=_LINEAR), 60.0, get("fig11").window("disturbance onset")),
+        gains=rivera0)}}
 
 
 def _fig11_explain(m, facts) -> List[str]:
@@ -314,9 +334,14 @@ def _fig11_explain(m, facts) -> List[str]:
         "returns as (1 + t'/alpha) e^{-t'/alpha}, 2 % at t' = 11.67 s -> 31.67 s "
         "(paper 31 s).  With n = 1 the classical IMC would equal the M-IMC (27.8 s).",
         f"- PID settles at {_st(m, 'PID')} s (paper 36 s).  The paper's PID gains are "
-        "unknown; ours come from a named rule (see the choices).  With the same rule "
-        "on the delay-free plant (theta = 0) the PID *is* the M-IMC: "
-        f"{fmt(alt.get(_FIG11_PID_THETA0, {}).get('settling_time'), '{:.2f}')} s.  "
+        "unknown; ours come from a named rule (see the choices).  The same rule on the "
+        "delay-free plant (theta = 0) gives eq. 8's Kp = "
+        f"{fmt(alt.get(_FIG11_PID_THETA0, {}).get('gains', {}).get('Kp'), '{:.1f}')} V/m and "
+        f"Ki = {fmt(alt.get(_FIG11_PID_THETA0, {}).get('gains', {}).get('Ki'), '{:.4g}')} "
+        "V/(m s) but Kd = 0 (eq. 8: Kd = tau_prod/(k alpha) = 2.72 V s/m); the missing "
+        "derivative acts only near the plant's 800 rad/s, so that PID settles at "
+        f"{fmt(alt.get(_FIG11_PID_THETA0, {}).get('settling_time'), '{:.2f}')} s, as the "
+        "M-IMC.  "
         + ("The ranking M-IMC < IMC < PID is reproduced" if ranked(m, ["MIMC", "IMC", "PID"])
            else "The paper's ranking M-IMC < IMC < PID is NOT reproduced")
         + "; the PID number is a consequence of the rule, not a check of the paper."]
@@ -364,7 +389,10 @@ def _fig12_explain(m, facts) -> List[str]:
         "both pass most of it; the slow part is attenuated about twice as well by the "
         "M-IMC, whose sensitivity alpha s/(alpha s + 1) is half of the IMC's "
         "(~2 alpha s) at low frequency.  The paper's 'quicker nullification' is "
-        "reproduced as a lower RMS and IAE; the difference is small."]
+        "reproduced as a lower RMS and IAE; the difference is small, and in the time plot "
+        "both outputs lie on top of the noise.  The right panel of the figure shows it where "
+        "it is: the attenuation |Y/D| (Welch spectra of the recorded y and d) against the "
+        "sensitivities, M-IMC below IMC under 0.1 Hz."]
 
 
 def _fig13() -> Scenario:
@@ -728,3 +756,10 @@ def get(scenario_id: str) -> Scenario:
     except KeyError:
         raise KeyError(f"unknown scenario {scenario_id!r}; the scenarios are "
                        f"{', '.join(SCENARIOS)}") from None
+
+
+# ====================================================================== reading runs
+# the other defensible readings of the paper (orchestration/readings.py), after the main runs
+from orchestration import readings as _readings  # noqa: E402
+
+_readings.add_to(SCENARIOS)

@@ -41,9 +41,14 @@ def test_every_run_is_a_valid_diagram_of_catalogue_fmus(sid, fmu_package):
 
 
 def test_paper_runs_of_design_md():
-    assert get("fig11").run_names == ["PID", "IMC", "MIMC"]
-    assert get("fig14").run_names == ["SP-MIMC", "IMC"]
-    assert get("fig17").run_names == ["PID", "IMC", "MIMC", "SP-MIMC"]
+    from orchestration.readings import is_reading
+
+    def main(sid):  # the reading runs (orchestration/readings.py) come after the main runs
+        return [r for r in get(sid).run_names if not is_reading(sid, r)]
+
+    assert main("fig11") == get("fig11").run_names == ["PID", "IMC", "MIMC"]
+    assert main("fig14") == get("fig14").run_names[:2] == ["SP-MIMC", "IMC"]
+    assert main("fig17") == get("fig17").run_names[:4] == ["PID", "IMC", "MIMC", "SP-MIMC"]
     assert PID_TUNING["Kp"] > 0 and PID_TUNING["Ki"] > 0
 
 
