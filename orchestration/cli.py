@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
+from orchestration import interrupts
 from orchestration import build as _build
 from orchestration.fmu import FMUError
 from orchestration.limits import LimitError, check_times
@@ -587,6 +588,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
     prefix = f"pza-cosim {args.command}"
+    interrupts.install()
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

@@ -24,6 +24,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
+from orchestration import interrupts
 from orchestration import metrics as M
 from orchestration import references as R
 from orchestration.output import RunError, RunFiles, atomic_path, check_finite, first_nonfinite
@@ -455,7 +456,7 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             if bar:
                 bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=interrupts.install) as pool:
             # the analyses (references only) run beside the co-simulations, first
             facts_future = pool.submit(analysis, ids)
             futures = {pool.submit(_task, a): a for a in tasks}

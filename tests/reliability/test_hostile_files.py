@@ -270,10 +270,10 @@ def test_failing_rerun_replaces_nothing(finished, fmu_dir, tmp_path):
     assert prov["partial"] is True and "'M' = -1.0" in prov["why"]
 
 
-#: Ctrl-C: 130, or 1 when the interrupt lands inside an FMU callback, which pythonfmu turns
-#: into fmi2Fatal (the run then ends as an FMU error whose reason is the KeyboardInterrupt)
+#: Ctrl-C: 130, wherever it lands (orchestration.interrupts: a KeyboardInterrupt raised inside
+#: an FMU callback used to end in a segmentation fault, -11, now and then)
 @pytest.mark.parametrize("sig,rc,why", [(signal.SIGKILL, (-9,), "has not finished"),
-                                        (signal.SIGINT, (130, 1), "KeyboardInterrupt")],
+                                        (signal.SIGINT, (130,), "KeyboardInterrupt")],
                          ids=["killed", "interrupted"])
 def test_killed_or_interrupted_rerun_replaces_nothing(finished, fmu_dir, tmp_path, sig, rc, why):
     out, before = _fresh_copy(finished, tmp_path)
@@ -463,3 +463,37 @@ def test_sweep_refuses_another_sweeps_csv(good_sweep, fmu_dir, tmp_path):
     path.write_bytes(before.replace(b"controller.alpha", b"controller.Tf", 1))
     with pytest.raises(S.SweepError, match="use another --out folder"):
         S.sweep(_spec(fmu_dir), POINTS, out, workers=0, progress=False, plot=False)
+
+
+def test_an_interrupt_is_deferred_out_of_fmu_code(fmu_dir):
+    """orchestration.interrupts tells FMU code (the packed package of a loaded FMU) from the
+    master's: code that runs inside an FMU callback sees itself as FMU code."""
+    import gc
+
+    from orchestration import interrupts
+    from orchestration.fmu import FMUPackage
+
+    seen = []
+    pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")
+    try:
+        pkg.instantiate("first").close()  # imports the FMU's package
+        cls = next(o for o in gc.get_objects() if isinstance(o, type) and o.__name__ == "Sum"
+                   and o.__module__.startswith("pza_Sum_"))
+        original = cls.output_y
+
+        def spy(self):
+            seen.append(interrupts.in_fmu_code(sys._getframe()))
+            return original(self)
+
+        cls.output_y = spy
+        try:
+            inst = pkg.instantiate("probe")
+            inst.initialize(start_time=0.0, parameters={})
+            inst.get("y")
+            inst.close()
+        finally:
+            cls.output_y = original
+    finally:
+        pkg.cleanup()
+    assert seen and all(seen), seen
+    assert not interrupts.in_fmu_code(sys._getframe())
