@@ -241,12 +241,12 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
         L.append("")
     L.append("## Co-simulation notes (found while reproducing; see tests/test_scenarios.py)")
     L.append("")
-    L.append("- Gauss-Seidel and the TransportDelay: the master hands the delay its input at "
-             "t + h (the plant has already stepped) before the delay steps from t, and the "
-             "delay stores it as its sample at t, so under Gauss-Seidel the delay is one "
-             "communication step short (exact under Jacobi).  An O(h) error: one step h on delays "
-             "of 1.5-5 s, invisible in the settling times, visible as the largest pointwise "
-             "difference to the reference right after a delayed edge.")
+    L.append("- Gauss-Seidel and the TransportDelay: in the plain feedthrough order the delay "
+             "steps after the plant and stores the plant's value at t + h as its sample at t: "
+             "the delay is one communication step short, which at 10 ms moves settling times "
+             "by up to 0.25 s.  The master's Gauss-Seidel therefore steps in the exact-delay "
+             "order (every TransportDelay before the instance that feeds it, the sources last): "
+             "no delay is shortened and no edge comes early, as under Jacobi.")
     L.append("- Zero-order hold of derivative kicks: at a set-point or disturbance edge a "
              "controller with a derivative filter Tf outputs Kd/Tf times the jump; the "
              "continuous kick lasts ~Tf, the plant holds it for a whole step h.  For the M-IMC "

@@ -1,6 +1,7 @@
 """The algorithm interface and the registry of algorithms."""
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from typing import Any, Callable, Dict, List, Optional, Sequence, Type, Union
 
@@ -104,14 +105,48 @@ def algorithm_summaries() -> Dict[str, str]:
     return {name: cls.summary for name, cls in ALGORITHMS.items()}
 
 
+def _value(text: str) -> Any:
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def parse_options(spec: str, what: str) -> Dict[str, Any]:
+    """``"key=value,key=value"`` as a dict (numbers as float, true/false as bool)."""
+    out: Dict[str, Any] = {}
+    for item in spec.split(","):
+        key, eq, value = item.partition("=")
+        key, value = key.strip().replace("-", "_"), value.strip()
+        if not eq or not key or not value:
+            raise ValueError(f"{what}: option {item.strip()!r} is not key=value")
+        if key in out:
+            raise ValueError(f"{what}: option {key!r} given twice")
+        out[key] = _value(value)
+    return out
+
+
+def algorithm_spec(name: str, **options: Any) -> str:
+    """The spec string of :func:`make_algorithm` for ``name`` with ``options`` (None left out)."""
+    items = [f"{k}={v!r}" if isinstance(v, float) else f"{k}={v}"
+             for k, v in options.items() if v is not None and v is not False]
+    return name + (":" + ",".join(items) if items else "")
+
+
 def make_algorithm(algorithm: Union[str, Algorithm], **options: Any) -> Algorithm:
     """An algorithm from its name in :data:`ALGORITHMS` (with ``options``), or as given.
 
     Parameters
     ----------
     algorithm : str or Algorithm
-        A name (``"gauss-seidel"``, ``"jacobi"``, ...; ``_`` for ``-`` and case do not matter)
-        or an instance, returned as it is.
+        A name (``"gauss-seidel"``, ``"jacobi"``, ...; ``_`` for ``-`` and case do not matter),
+        optionally with options as ``NAME:key=value,key=value`` (a spec that a command line,
+        a worker process or an SSP annotation can carry: ``"variable-step:tolerance=1e-4"``,
+        ``"gauss-seidel:coupling=linear+rates,order=feedthrough"``), or an instance, returned
+        as it is.
     **options
         Keyword arguments of the algorithm's class (only with a name).
 
@@ -129,14 +164,30 @@ def make_algorithm(algorithm: Union[str, Algorithm], **options: Any) -> Algorith
             raise ValueError(f"options {sorted(options)} are for an algorithm given by name; "
                              f"pass them to {type(algorithm).__name__}(...) instead")
         return algorithm
-    key = str(algorithm).lower().replace("_", "-")
+    key, _, spec = str(algorithm).partition(":")
+    key = key.strip().lower().replace("_", "-")
     key = _ALIASES.get(key, key)
+    if spec.strip():
+        parsed = parse_options(spec, f"algorithm {algorithm!r}")
+        clash = sorted(set(parsed) & set(options))
+        if clash:
+            raise ValueError(f"algorithm {algorithm!r}: {', '.join(clash)} given twice")
+        options = {**parsed, **options}
     try:
         cls = ALGORITHMS[key]
     except KeyError:
         raise ValueError(f"unknown algorithm {algorithm!r}; known: {', '.join(ALGORITHMS)}"
                          ) from None
-    try:
-        return cls(**options)
-    except TypeError as exc:
-        raise ValueError(f"algorithm {key!r}: {exc}") from None
+    known = algorithm_options(cls)
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ValueError(f"algorithm {key!r} takes no option {', '.join(map(repr, unknown))} "
+                         f"(its options: {', '.join(known) or 'none'})")
+    return cls(**options)
+
+
+def algorithm_options(cls: Type[Algorithm]) -> List[str]:
+    """The keyword options of an algorithm class."""
+    params = inspect.signature(cls.__init__).parameters.values()
+    return [p.name for p in params if p.name != "self"
+            and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]

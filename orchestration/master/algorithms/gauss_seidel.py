@@ -20,12 +20,14 @@ class GaussSeidel(SweepAlgorithm):
 
     Parameters
     ----------
-    order : sequence of str, ``"feedthrough"`` or ``"exact-delay"``
+    order : sequence of str, ``"exact-delay"`` or ``"feedthrough"``
         ``"feedthrough"``: from the FMUs' output dependencies
         (:meth:`orchestration.system.System.analyse`), an instance whose outputs feeding others
-        do not depend directly on its inputs (a plant) first.  ``"exact-delay"``:
-        :func:`~orchestration.master.events.exact_delay_order` (no delay shortened, no source
-        edge early).  Or the instance names in stepping order.  Default ``"feedthrough"``.
+        do not depend directly on its inputs (a plant) first.  ``"exact-delay"`` (default):
+        that order changed by :func:`~orchestration.master.events.exact_delay_order`, so that
+        no delay is shortened and no source edge comes a step early (in the feedthrough order
+        a transport delay after its feeder is one step short).  Or the instance names in
+        stepping order.
     coupling, extrapolation, input_rates
         See :class:`~orchestration.master.algorithms.base.SweepAlgorithm`: the backward
         connections (to an instance that stepped earlier) only have their value at ``t``; the
@@ -33,14 +35,14 @@ class GaussSeidel(SweepAlgorithm):
     """
 
     name = "gauss-seidel"
-    summary = "instances step in turn, each passing its new outputs on (feedthrough order)"
+    summary = "instances step in turn, each passing its new outputs on (exact-delay order)"
 
     def __init__(self, order: Union[None, str, Sequence[str]] = None,
                  coupling: Union[None, str, Coupling] = None, *,
                  extrapolation: Optional[str] = None, input_rates: bool = False):
         super().__init__(coupling, extrapolation=extrapolation, input_rates=input_rates)
         if order is None:
-            order = "feedthrough"
+            order = "exact-delay"
         if isinstance(order, str):
             if order not in ORDERS:
                 raise ValueError(f"Gauss-Seidel order {order!r}: a list of instance names or "

@@ -1,0 +1,72 @@
+"""No fixed-step algorithm of the master shortens a delay (issue 15, item 1).
+
+References: the analytic delayed sine ``A sin(2 pi f (t - d))`` (a TransportDelay interpolates
+its input linearly between samples: error at most ``A (2 pi f h)^2 / 8``), and the monolithic
+references of :mod:`orchestration.references` (exact delays) for the paper's delayed loops.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from orchestration.master import GaussSeidel, simulate
+from orchestration.system import Component, Connection, System
+
+A, F, D, H = 1.0, 0.5, 0.3, 0.01
+
+
+def delayed_sine():
+    return System("delayed_sine", [
+        Component("source", "SignalSource", {"waveform": 4, "amplitude": A, "frequency": F,
+                                             "start_time": 0.0}),
+        Component("delay", "TransportDelay", {"delay": D}),
+        Component("out", "Sum", {"k1": 1.0, "k2": 0.0, "k3": 0.0})],
+        [Connection("source.y", "delay.u"), Connection("delay.y", "out.u1")],
+        record=["out.y"])
+
+
+def _error(res):
+    t = res.time
+    exact = np.where(t >= D, A * np.sin(2 * math.pi * F * (t - D)), 0.0)
+    return float(np.max(np.abs(res["out.y"] - exact)))
+
+
+INTERPOLATION = A * (2 * math.pi * F * H) ** 2 / 8  # the linear interpolation's own error
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_the_default_algorithms_delay_exactly(fmu_dir, algorithm):
+    res = simulate(delayed_sine(), 3.0, H, fmu_dir=fmu_dir, algorithm=algorithm,
+                   on_message=None)
+    assert _error(res) <= 1.01 * INTERPOLATION
+
+
+def test_the_feedthrough_order_is_one_step_short(fmu_dir):
+    """The check discriminates: delayed after its feeder, the delay commits the value at
+    ``t + h`` as the sample at ``t`` -- an error of about ``2 pi f A h``, far above the bound."""
+    res = simulate(delayed_sine(), 3.0, H, fmu_dir=fmu_dir,
+                   algorithm=GaussSeidel(order="feedthrough"), on_message=None)
+    assert _error(res) > 0.8 * 2 * math.pi * F * A * H > 10 * INTERPOLATION
+
+
+# the paper's delayed loops at 10 ms, against their references: the settling time within
+# max(1 % of the time after the event, 0.05 s) and the largest difference within the 2 % band
+DELAYED = [("fig14", "SP-MIMC"), ("fig15", "SP-MIMC"), ("fig17", "IMC")]
+
+
+@pytest.mark.parametrize("sid,run", DELAYED, ids=[f"{s}/{r}" for s, r in DELAYED])
+def test_delayed_loops_at_10_ms_agree_with_their_references(fmu_dir, sid, run):
+    from orchestration.report import run_scenario
+    from orchestration.scenarios import UNIT, get
+
+    scn = get(sid)
+    info = run_scenario(scn, run, None, step=0.01, fmu_dir=fmu_dir,
+                        overrides={"plant.hysteresis": False})
+    ref = info["reference"]
+    assert ref["max_abs_diff"] <= 0.02 * UNIT, ref["max_abs_diff_units"]
+    st, st_ref = info["metrics"]["settling_time"], ref["settling_time"]
+    event = scn.window(scn.primary).start
+    assert st is not None and st_ref is not None
+    assert abs(st - st_ref) <= max(0.01 * (st_ref - event), 0.05), (st, st_ref)
