@@ -335,8 +335,9 @@ def bench_libcosim(fmu_dir, stop: float = 10.0, h: float = 1e-3) -> Dict[str, An
 REFERENCE_RUNS = (("fig11", "MIMC"), ("fig17", "SP-MIMC"))
 
 
-def bench_reference(fmu_dir, runs: Sequence[Tuple[str, str]] = REFERENCE_RUNS) -> Dict[str, Any]:
-    """(c) co-simulation (scenario step, Gauss-Seidel) against the monolithic reference."""
+def bench_reference(fmu_dir, runs: Sequence[Tuple[str, str]] = REFERENCE_RUNS,
+                    algorithm: str = "gauss-seidel") -> Dict[str, Any]:
+    """(c) co-simulation (scenario step, ``algorithm``) against the monolithic reference."""
     from orchestration import references as R
 
     out: Dict[str, Any] = {}
@@ -345,14 +346,15 @@ def bench_reference(fmu_dir, runs: Sequence[Tuple[str, str]] = REFERENCE_RUNS) -
         for hyst in (True, False):
             system = scn.system(run, {"plant.hysteresis": hyst})
             t0 = time.perf_counter()
-            res = _simulate(system, scn.stop_time, scn.step, fmu_dir=fmu_dir, on_message=None)
+            res = _simulate(system, scn.stop_time, scn.step, fmu_dir=fmu_dir, on_message=None,
+                            algorithm=algorithm)
             t_co = time.perf_counter() - t0
             t0 = time.perf_counter()
             ref = R.reference(system, scn.stop_time, min(scn.step, 1e-3), record=[OUTPUT])
             t_ref = time.perf_counter() - t0
             err = np.abs(np.interp(res.time, ref.time, ref[OUTPUT]) - res[OUTPUT])
             out[f"{sid}/{run} hysteresis={'on' if hyst else 'off'}"] = {
-                "stop": scn.stop_time, "step": scn.step,
+                "stop": scn.stop_time, "step": scn.step, "algorithm": algorithm,
                 "max_abs_error_um": float(err.max() / UNIT),
                 "cosim_wall_s": t_co, "reference_wall_s": t_ref}
     return out
@@ -544,8 +546,10 @@ def _machine() -> Dict[str, Any]:
 
 def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bool = False,
               with_convergence: bool = False, png: Optional[Union[str, Path]] = None,
-              with_variable_step: bool = False, echo=print) -> Dict[str, Any]:
-    """Every benchmark; the figures as a dict (and JSON at ``out``)."""
+              with_variable_step: bool = False, echo=print,
+              algorithm: str = "gauss-seidel") -> Dict[str, Any]:
+    """Every benchmark; the figures as a dict (and JSON at ``out``); ``algorithm`` (a spec of
+    :func:`orchestration.master.make_algorithm`) is that of (c)."""
     fmu_dir = Path(fmu_dir or DEFAULT_FMU_DIR)
     report: Dict[str, Any] = {"machine": _machine(), "fmu_dir": str(fmu_dir)}
     stop = 5.0 if quick else 20.0
@@ -569,7 +573,7 @@ def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bo
              f"{b['jacobi']['max_abs_diff_to_libcosim_um']:.3g} um")
     echo("(c) co-simulation against the monolithic references ...")
     report["reference"] = c = bench_reference(
-        fmu_dir, REFERENCE_RUNS[:1] if quick else REFERENCE_RUNS)
+        fmu_dir, REFERENCE_RUNS[:1] if quick else REFERENCE_RUNS, algorithm=algorithm)
     for k, v in c.items():
         echo(f"    {k}: max error {v['max_abs_error_um']:.3g} um, co-sim {v['cosim_wall_s']:.2f} s,"
              f" reference {v['reference_wall_s']:.2f} s")

@@ -178,8 +178,7 @@ def _cmd_run(args) -> int:
     from orchestration import runner as _runner
     from orchestration.scenarios import get
 
-    if getattr(args, "input_rates", False) and not args.extrapolation:
-        raise ValueError("--input-rates needs --extrapolation linear or quadratic")
+    algorithm = _algorithm_spec(args, "run")
     scn = get(args.scenario)
     runs = [args.run] if args.run is not None else scn.run_names
     for name in runs:
@@ -201,9 +200,8 @@ def _cmd_run(args) -> int:
         for name in runs:
             try:
                 info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
-                                   overrides=overrides, algorithm=args.algorithm,
-                                   fmu_dir=args.fmu_dir, progress=True,
-                                   extrapolation=args.extrapolation, input_rates=args.input_rates)
+                                   overrides=overrides, algorithm=algorithm,
+                                   fmu_dir=args.fmu_dir, progress=True)
             except RunError as exc:
                 failed.append(name)
                 print(f"pza-cosim run: {_one_line(exc)} (partial output: "
@@ -253,11 +251,12 @@ def _cmd_reproduce(args) -> int:
         check_times(args.step, None)
     if not 1 <= args.workers <= 64:
         raise ValueError(f"--workers = {args.workers} must be between 1 and 64")
+    algorithm = _algorithm_spec(args, "reproduce")
     out = check_out_dir(args.out)
     with FolderLock(out):
         done = _runner.reproduce(out, workers=args.workers, fmu_dir=args.fmu_dir,
                                  scenarios=args.scenarios or None, step=args.step,
-                                 algorithm=args.algorithm)
+                                 algorithm=algorithm)
     print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "
           f"{done['wall_time_s']:.1f} s -> {Path(args.out) / 'report.md'}")
     return 0
@@ -270,6 +269,64 @@ def _reproduce_step(text: str):
         return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is neither a step in s nor 'scenario'")
+
+
+def _add_algorithm_options(p, coupling: bool = True) -> None:
+    """``--algorithm`` from the master's registry, ``--tolerance`` and the coupling options."""
+    from orchestration.master import COUPLINGS, algorithm_summaries
+
+    names = algorithm_summaries()
+    p.add_argument("--algorithm", default="gauss-seidel", choices=list(names),
+                   help="the master algorithm (default gauss-seidel; listed below)")
+    p.add_argument("--tolerance", type=float,
+                   help="variable-step: the local error tolerance, relative to each output's "
+                        "size (default 1e-4)")
+    width = max(map(len, list(names) + list(COUPLINGS))) + 2
+    lines = ["algorithms (--algorithm):"] + [f"  {n:{width}s}{line}" for n, line in names.items()]
+    if coupling:
+        p.add_argument("--coupling", choices=list(COUPLINGS),
+                       help="how gauss-seidel and jacobi hold the inputs over a step (default "
+                            "zoh; listed below)")
+        lines += ["", "couplings (--coupling):"] + [f"  {n:{width}s}{line}"
+                                                   for n, (_, line) in COUPLINGS.items()]
+    p.epilog = "\n".join(([p.epilog, ""] if p.epilog else []) + lines)
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+
+
+def _algorithm_spec(args, command: str) -> str:
+    """The algorithm spec (``NAME[:key=value,...]``) of the parsed options; a bad combination
+    is a ValueError naming the options."""
+    import math
+
+    from orchestration.master import algorithm_spec, make_algorithm
+
+    name = args.algorithm
+    coupling = getattr(args, "coupling", None)
+    extrapolation = getattr(args, "extrapolation", None)
+    if getattr(args, "input_rates", False):
+        if not extrapolation:
+            raise ValueError("--input-rates needs --extrapolation linear or quadratic")
+        extrapolation = f"{extrapolation}+rates"
+    if extrapolation:
+        if coupling and coupling != extrapolation:
+            raise ValueError(f"--coupling {coupling} and --extrapolation/--input-rates "
+                             f"({extrapolation}) disagree; give one")
+        coupling = extrapolation
+    options = {}
+    tol = getattr(args, "tolerance", None)
+    if tol is not None:
+        if name != "variable-step":
+            raise ValueError(f"--tolerance is for --algorithm variable-step, not {name}")
+        if not (tol > 0 and math.isfinite(tol)):
+            raise ValueError(f"--tolerance {tol!r} must be > 0 and finite")
+        options["tolerance"] = float(tol)
+    if coupling and coupling != "zoh":
+        if name not in ("gauss-seidel", "jacobi"):
+            raise ValueError(f"--coupling {coupling} is for gauss-seidel or jacobi, not {name}")
+        options["coupling"] = coupling
+    spec = algorithm_spec(name, **options)
+    make_algorithm(spec)  # every error before anything is loaded
+    return spec
 
 
 def _add_scenario_commands(sub) -> None:
@@ -290,7 +347,7 @@ def _add_scenario_commands(sub) -> None:
     p.add_argument("--params", metavar="PARAMS.json",
                    help="plant parameters from `pza-cosim identify` (keyed by PiezoActuator "
                         "parameter names; --set overrides them)")
-    p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    _add_algorithm_options(p)
     p.add_argument("--extrapolation", choices=("linear", "quadratic"),
                    help="extrapolate the inputs over each step instead of holding them "
                         "(docs/performance.md)")
@@ -308,7 +365,7 @@ def _add_scenario_commands(sub) -> None:
                    help="communication step [s] of every scenario, or 'scenario' for each "
                         "scenario's own (1 ms for the closed loops); default 0.01 s for the "
                         "closed loops, 10 us for fig7 (see docs/performance.md)")
-    p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    _add_algorithm_options(p)
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.add_argument("scenarios", nargs="*", help="only these scenarios (default: all)")
     p.set_defaults(func=_cmd_reproduce)
@@ -339,7 +396,7 @@ def _cmd_sweep(args) -> int:
     spec = _sweep.SweepSpec(args.scenario, args.run, _parse_set(args.set), stop=args.stop,
                             step=args.step, window=args.window, quiet_from=args.quiet_from,
                             growth=args.growth, fmu_dir=str(Path(args.fmu_dir).resolve()),
-                            algorithm=args.algorithm)
+                            algorithm=_algorithm_spec(args, "sweep"))
     _sweep.check_sweep(spec, points)  # names, clashes, scenario, FMU variables: nothing written
     out = check_out_dir(args.out)
     with FolderLock(out):
@@ -393,7 +450,7 @@ def _add_sweep_command(sub) -> None:
                    help="growth test: unstable when the last quarter's peak exceeds GROWTH "
                         "times the previous quarter's (default 1.1)")
     p.add_argument("--limit", type=int, help="run at most this many of the missing points")
-    p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    _add_algorithm_options(p)
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_sweep)
 
@@ -412,7 +469,8 @@ def _cmd_export_ssp(args) -> int:
     step, stop = check_times(args.step if args.step is not None else scenario.step,
                              args.stop if args.stop is not None else scenario.stop_time)
     out = check_out_file(args.output)
-    path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=args.fmu_dir)
+    path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=args.fmu_dir,
+                           algorithm=_algorithm_spec(args, "export-ssp"))
     print(f"exported {system.name} -> {path}")
     return 0
 
@@ -425,9 +483,10 @@ def _cmd_bench(args) -> int:
         check_out_file(args.out, "--out")
     png = args.png or (str(Path(args.out).with_suffix(".png")) if args.out else
                        "out/convergence.png")
+    algorithm = _algorithm_spec(args, "bench")
     _bench.run_bench(args.fmu_dir, out=args.out, quick=args.quick,
                      with_convergence=args.convergence, png=png if args.convergence else None,
-                     with_variable_step=args.variable_step)
+                     with_variable_step=args.variable_step, algorithm=algorithm)
     return 0
 
 
@@ -448,6 +507,7 @@ def _add_bench_command(sub) -> None:
                         "SP-MIMC): max error, FMU sweeps and wall time side by side")
     p.add_argument("--quick", action="store_true", help="short runs (a smoke test of the bench)")
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
+    _add_algorithm_options(p)  # of (c), the co-simulations against the references
     p.set_defaults(func=_cmd_bench)
 
 
@@ -502,6 +562,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
     p.add_argument("--fmu-dir", default=str(_build.DEFAULT_OUT),
                    help="where the built FMUs are (default: fmus/)")
+    _add_algorithm_options(p)  # written to the archive as the experiment's annotation
     p.set_defaults(func=_cmd_export_ssp)
 
     return parser

@@ -24,6 +24,7 @@ The communication points are ``t_n = start + n*h`` (never accumulated).
 from orchestration.master.algorithms import (ALGORITHMS, Algorithm, GaussSeidel, Jacobi,
                                              JacobiSingleTransfer, SweepAlgorithm, VariableStep,
                                              algorithm_summaries, make_algorithm, register)
+from orchestration.master.algorithms.base import algorithm_spec
 from orchestration.master.coupling import (COUPLINGS, EXTRAPOLATIONS, Coupling, Extrapolation,
                                            FirstOrderHold, InputExtrapolator, InputRates, Sweep,
                                            ZeroOrderHold, extrapolation_degree, is_jump,
@@ -44,7 +45,8 @@ __all__ = [
     "FMUFactory", "Observer", "ArrayRecorder", "CSVRecorder", "Guard", "Unstable",
     "DEFAULT_FMU_DIR", "package_versions", "read_csv",
     # also part of the API
-    "JacobiSingleTransfer", "SweepAlgorithm", "algorithm_summaries", "make_algorithm",
+    "JacobiSingleTransfer", "SweepAlgorithm", "algorithm_summaries", "algorithm_spec",
+    "make_algorithm",
     "register", "COUPLINGS", "EXTRAPOLATIONS", "Coupling", "Extrapolation", "FirstOrderHold",
     "Sweep", "ZeroOrderHold", "extrapolation_degree", "is_jump", "lagrange_weights",
     "make_coupling", "ROLES", "EventRoles", "breakpoints", "event_delays",

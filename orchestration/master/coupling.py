@@ -624,11 +624,11 @@ class FirstOrderHold(Extrapolation):
 #: the couplings by name, each with one line for ``--help``
 COUPLINGS: Dict[str, Tuple[Callable[[], Coupling], str]] = {
     "zoh": (ZeroOrderHold, "zero-order hold: inputs held at their value at the step's start"),
-    "linear": (lambda: Extrapolation(1), "inputs not known yet extrapolated linearly to the "
-               "step's end, forward inputs at the step's middle"),
+    "linear": (lambda: Extrapolation(1), "backward inputs extrapolated linearly to the step's "
+               "end, forward ones at its middle"),
     "quadratic": (lambda: Extrapolation(2), "as linear, through three points"),
     "linear+rates": (lambda: FirstOrderHold(1), "first-order hold through the FMUs' X_rate "
-                     "inputs, towards the actual or linearly extrapolated end value"),
+                     "inputs, towards the actual or extrapolated end value"),
     "quadratic+rates": (lambda: FirstOrderHold(2), "as linear+rates, extrapolated through "
                         "three points"),
 }
