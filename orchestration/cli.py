@@ -447,8 +447,10 @@ def _add_sweep_command(sub) -> None:
     p.add_argument("--quiet-from", type=float,
                    help="start of the growth test's tail [s] (default: the scenario's)")
     p.add_argument("--growth", type=float, default=1.1,
-                   help="growth test: unstable when the last quarter's peak exceeds GROWTH "
-                        "times the previous quarter's (default 1.1)")
+                   help="stability: the factor by which the envelope of the tail must grow or "
+                        "decay over the tail for a verdict (default 1.1); a rate within that "
+                        "margin is undecided and the point is rerun with a tail twice as long "
+                        "(up to twice), else reported undecided (no colour on the map)")
     p.add_argument("--limit", type=int, help="run at most this many of the missing points")
     _add_algorithm_options(p)
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")

@@ -26,10 +26,16 @@ IAE
 
 stability
     A run is unstable when the master's guard stopped it (verdict ``"unstable"``), when its
-    output is not finite, or when the tail test finds growth: after the last event, the largest
-    deviation from the set point in the last quarter is more than ``growth`` (1.1) times that of
-    the quarter before and larger than 5 % of the event size.  (A stationary random disturbance
-    has no quiet tail; its scenario skips the growth test and relies on the guard.)
+    output is not finite, or when the *rate* of its tail is positive: after the last event
+    (``t_from``), the envelope of ``|y - target|`` (its peaks, or the samples themselves when
+    the tail does not oscillate) is fitted by ``exp(sigma t)`` (:func:`tail_rate`).  The tail is
+    stable when ``sigma`` is below ``-margin``, unstable above ``+margin``, and *undecided*
+    within (``stable`` None: a longer run decides; :func:`orchestration.sweep.run_point` extends
+    its run), where ``margin`` is the larger of twice the fit's standard error and
+    ``ln(growth) / T`` (``T`` the tail's length: an envelope that changes by less than the
+    factor ``growth`` over the whole tail).  A tail that has decayed to below 1e-9 of the event
+    size, or that does not oscillate and stays within that factor, is stable.  (A stationary random disturbance has no quiet tail; its scenario skips the
+    test and relies on the guard.)
 """
 from __future__ import annotations
 
@@ -39,7 +45,7 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 
-__all__ = ["settling_time", "overshoot", "iae", "rms", "growth_ratio", "is_stable",
+__all__ = ["settling_time", "overshoot", "iae", "rms", "growth_ratio", "tail_rate", "is_stable",
            "window_metrics", "EventWindow", "fmt", "ranked"]
 
 
@@ -158,21 +164,133 @@ def growth_ratio(t, y, t_from: float, target: float = 0.0) -> Dict[str, float]:
     return {"last": a, "previous": b, "ratio": a / b if b > 0 else (math.inf if a > 0 else 1.0)}
 
 
+def tail_rate(t, y, t_from: float, target: float = 0.0,
+              floor: float = 0.0) -> Dict[str, object]:
+    """The growth (> 0) or decay (< 0) rate ``sigma`` [1/s] of ``|y - target|`` after ``t_from``.
+
+    Parameters
+    ----------
+    t, y : array_like
+        The samples.
+    t_from : float
+        The start of the tail [s].
+    target : float
+        What the output tends to.
+    floor : float
+        Peaks at or below this size are left out (round-off once a tail has decayed).
+
+    Returns
+    -------
+    dict
+        ``rate`` and its standard error ``stderr`` [1/s], the fitted points ``n``, the tail's
+        length ``span`` [s], ``method`` (``"peaks"``: least squares of the log of the
+        envelope's peaks, with a prominence of at least a fifth of their height, so that
+        ripples do not count; ``"samples"``: of every sample's log, for a tail that does not
+        oscillate; the first of four or more peaks is left out) and ``last`` (the largest deviation in the tail's last tenth).
+    """
+    from scipy.signal import find_peaks
+
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    keep = t >= t_from
+    tt, a = t[keep], np.abs(y[keep] - target)
+    out: Dict[str, object] = {"rate": math.nan, "stderr": math.inf, "n": 0, "method": None,
+                              "span": float(tt[-1] - tt[0]) if tt.size else 0.0,
+                              "last": math.nan}
+    if tt.size < 4:
+        return out
+    out["last"] = float(np.max(a[tt >= tt[-1] - 0.1 * out["span"]]))
+    # the peaks of the whole record (so that the first peak of the tail has its left side)
+    full = np.abs(y - target)
+    idx, props = find_peaks(full, prominence=0.0)
+    height = full[idx]
+    left = height - np.array([full[lb:i + 1].min() for lb, i in zip(props["left_bases"], idx)])
+    right = height - np.array([full[i:rb + 1].min() for i, rb in zip(idx, props["right_bases"])])
+    # a ripple drops little on both sides; the last peak is cut by the end of the run
+    deep = np.minimum(left, right) >= 0.2 * height
+    if idx.size:
+        deep[-1] = deep[-1] or left[-1] >= 0.2 * height[-1]
+    sel = idx[deep & (height > floor) & (t[idx] >= t_from)]
+    if sel.size >= 4:
+        sel = sel[1:]  # the first may still be the event's own response, not the loop's mode
+    if sel.size >= 3:
+        x, v, method = t[sel], np.log(full[sel]), "peaks"
+    else:
+        ok = a > floor
+        x, v, method = tt[ok], np.log(np.where(ok, a, 1.0)[ok]), "samples"
+    if x.size < 3 or x[-1] <= x[0]:
+        return out
+    A = np.vstack([x - x.mean(), np.ones_like(x)]).T
+    sol, res, _, _ = np.linalg.lstsq(A, v, rcond=None)
+    dof = max(x.size - 2, 1)
+    s2 = float(res[0]) / dof if res.size else 0.0
+    stderr = math.sqrt(s2 / float(np.sum((x - x.mean()) ** 2)))
+    out.update(rate=float(sol[0]), stderr=stderr, n=int(x.size), method=method)
+    return out
+
+
 def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float = 0.0,
               scale: float = 1.0, growth: float = 1.1,
               growth_test: bool = True) -> Dict[str, object]:
-    """The stability verdict of a run (see the module docstring)."""
+    """The stability verdict of a run (see the module docstring).
+
+    Parameters
+    ----------
+    t, y : array_like
+        The output's samples.
+    verdict : str
+        The run's verdict (``"unstable"``: the guard stopped it).
+    t_from : float
+        The start of the quiet tail [s] (after the last event).
+    target : float
+        What the output tends to in the tail.
+    scale : float
+        The size of the events (the floor of the fit is 1e-9 of it).
+    growth : float
+        The factor of change over the whole tail within which the rate is undecided.
+    growth_test : bool
+        False: no tail test (a stationary random disturbance).
+
+    Returns
+    -------
+    dict
+        ``stable`` (True, False, or None for undecided), ``verdict`` (``"stable"``,
+        ``"unstable"``, ``"undecided"``), ``why``, and the fit of :func:`tail_rate` with its
+        ``margin`` [1/s].
+    """
     y = np.asarray(y, float)
     if verdict == "unstable":
-        return {"stable": False, "why": "stopped by the guard"}
+        return {"stable": False, "verdict": "unstable", "why": "stopped by the guard"}
     if not np.all(np.isfinite(y)):
-        return {"stable": False, "why": "non-finite output"}
+        return {"stable": False, "verdict": "unstable", "why": "non-finite output"}
     if not growth_test:
-        return {"stable": True, "why": "bounded (guard); no growth test for this scenario"}
-    g = growth_ratio(t, y, t_from, target)
-    if g["ratio"] > growth and g["last"] > 0.05 * abs(scale):
-        return {"stable": False, "why": f"growing tail (ratio {g['ratio']:.3g})", **g}
-    return {"stable": True, "why": "bounded, non-growing tail", **g}
+        return {"stable": True, "verdict": "stable",
+                "why": "bounded (guard); no growth test for this scenario"}
+    floor = 1e-9 * abs(scale)
+    r = tail_rate(t, y, t_from, target, floor=floor)
+    if not (r["last"] > floor):
+        return {"stable": True, "verdict": "stable",
+                "why": "the tail has decayed to round-off", **r}
+    if r["method"] is None:
+        return {"stable": None, "verdict": "undecided", "why": "too short a tail to fit", **r}
+    span = max(float(r["span"]), 1e-300)
+    margin = max(2.0 * float(r["stderr"]), math.log(max(growth, 1.0 + 1e-12)) / span)
+    rate = float(r["rate"])
+    r["margin"] = margin
+    if rate > margin:
+        return {"stable": False, "verdict": "unstable",
+                "why": f"growing tail (rate {rate:.3g}/s > {margin:.2g}/s)", **r}
+    if rate < -margin:
+        return {"stable": True, "verdict": "stable",
+                "why": f"decaying tail (rate {rate:.3g}/s < -{margin:.2g}/s)", **r}
+    if r["method"] == "samples":
+        # no oscillation and an envelope that changes by less than ``growth`` over the tail:
+        # the output has come to rest (at the target or at an offset from it)
+        return {"stable": True, "verdict": "stable",
+                "why": f"at rest (no oscillation, rate {rate:.3g}/s)", **r}
+    return {"stable": None, "verdict": "undecided",
+            "why": f"undecided: tail rate {rate:.3g}/s within +-{margin:.2g}/s of zero over "
+                   f"{span:.3g} s", **r}
 
 
 def window_metrics(t, y, w: EventWindow) -> Dict[str, object]:

@@ -106,8 +106,10 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
         label = run
         if m.get("settling_time") is not None:
             label += f" (settles {m['settling_time']:.3g} s)"
-        if not m.get("stable", True):
+        if m.get("stable") is False:
             label += " (unstable)"
+        elif m.get("stable") is None and "stable" in m:
+            label += " (undecided)"
         ax.plot(t / scale, y / UNIT, styles[k % 4], lw=1.4, label=label)
     if dist is not None and np.any(dist[1] != 0):
         ax.plot(dist[0], dist[1] / UNIT, color="0.6", lw=0.8, label="disturbance d", zorder=0)

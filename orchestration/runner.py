@@ -95,7 +95,7 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok") ->
     out: Dict[str, Any] = {
         "settling_time": prim.get("settling_time"),
         "overshoot": prim.get("overshoot"),
-        "stable": bool(stab["stable"]),
+        "stable": stab["stable"],  # None: undecided (metrics.is_stable)
         "iae": prim.get("iae"),
         "final_value": prim.get("final_value"),
         "verdict": verdict,

@@ -194,6 +194,9 @@ class SweepSpec:
     growth: float = 1.1
     fmu_dir: Optional[str] = None
     algorithm: str = "gauss-seidel"
+    #: an undecided verdict (a tail rate within the margin of zero) reruns the point with the
+    #: stop time doubled, at most this many times
+    extend: int = 2
 
     def settings(self) -> Dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -245,14 +248,12 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
         overrides = dict(spec.fixed)
         overrides.update(point)
         system = scn.system(spec.run, overrides)
-        res = simulate(system, scn.stop_time, scn.step, algorithm=spec.algorithm,
-                       fmu_dir=spec.fmu_dir or DEFAULT_FMU_DIR, guard={OUTPUT: scn.guard_bound},
-                       on_message=None)
-        master_log.setLevel(level)
-        row["verdict"] = res.verdict
-        if res.verdict == "error":
-            row["error"] = res.error
-        else:
+        for extension in range(max(0, int(spec.extend)) + 1):
+            res = simulate(system, scn.stop_time, scn.step, algorithm=spec.algorithm,
+                           fmu_dir=spec.fmu_dir or DEFAULT_FMU_DIR,
+                           guard={OUTPUT: scn.guard_bound}, on_message=None)
+            if res.verdict == "error":
+                break
             t, y = res.time, res.get(OUTPUT)
             met = measure(scn, t, y, res.verdict)
             stab = met["stability"]
@@ -261,9 +262,21 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
                 stab = M.is_stable(t, y, verdict=res.verdict, t_from=scn.quiet_from,
                                    target=scn.windows[-1].target, scale=scale,
                                    growth=spec.growth, growth_test=scn.growth_test)
+            if stab["stable"] is not None or extension == spec.extend:
+                break
+            # undecided: the same point with a tail twice as long after the last event
+            scn = dataclasses.replace(
+                scn, stop_time=scn.quiet_from + 2.0 * (scn.stop_time - scn.quiet_from))
+        master_log.setLevel(level)
+        row["verdict"] = res.verdict
+        if res.verdict == "error":
+            row["error"] = res.error
+        else:
+            why = res.reason if res.verdict == "unstable" else stab.get("why")
+            if extension:
+                why = f"{why} (run extended to {scn.stop_time:g} s)"
             row.update(settling_time=met["settling_time"], overshoot=met["overshoot"],
-                       iae=met["iae"], stable=bool(stab["stable"]),
-                       why=(res.reason if res.verdict == "unstable" else stab.get("why")))
+                       iae=met["iae"], stable=stab["stable"], why=why)
     except Exception as exc:  # noqa: BLE001 - a failed point is a row, not the end of the sweep
         row["verdict"] = "error"
         row["error"] = f"{type(exc).__name__}: {exc}"

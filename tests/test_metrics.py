@@ -71,11 +71,29 @@ def test_already_settled_returns_window_start(t):
     assert settling_time(t, np.zeros_like(t), 5.0, 60.0, band=0.02) == pytest.approx(5.0)
 
 
-@pytest.mark.parametrize("sigma, stable", [(0.05, False), (-0.05, True), (0.0, True)],
+@pytest.mark.parametrize("sigma, stable", [(0.05, False), (-0.05, True), (0.0, None)],
                          ids=["growing", "decaying", "sustained"])
 def test_growth_test(t, sigma, stable):
     y = np.exp(sigma * t) * np.sin(1.3 * t)
     assert is_stable(t, y, t_from=0.0, scale=1.0)["stable"] is stable
+
+
+# the delay-free M-IMC loop e^{-s theta}/(alpha s), alpha = 2, near its delay margin pi: the
+# rightmost root W(-theta/alpha)/theta (Lambert W) at theta = 3.0 and 3.25
+@pytest.mark.parametrize("theta, stable", [(3.0, True), (3.25, False)])
+def test_the_rate_decides_one_grid_step_from_the_boundary(theta, stable):
+    from scipy.special import lambertw
+
+    s = complex(lambertw(-theta / 2.0, 0)) / theta
+    tt = np.linspace(0.0, 100.0, 10001)
+    y = np.exp(s.real * tt) * np.cos(s.imag * tt) + 0.3 * np.exp(-2.0 * tt)
+    r = is_stable(tt, y, t_from=60.0, scale=1.0)
+    assert r["stable"] is stable, r
+    assert r["rate"] == pytest.approx(s.real, abs=2e-4)
+
+
+def test_an_offset_at_rest_is_stable(t):
+    assert is_stable(t, np.full_like(t, 0.3), t_from=20.0)["stable"] is True
 
 
 def test_guard_verdict_and_non_finite_are_unstable(t):
