@@ -186,7 +186,8 @@ def tail_rate(t, y, t_from: float, target: float = 0.0,
         length ``span`` [s], ``method`` (``"peaks"``: least squares of the log of the
         envelope's peaks, with a prominence of at least a fifth of their height, so that
         ripples do not count; ``"samples"``: of every sample's log, for a tail that does not
-        oscillate; the first of four or more peaks is left out) and ``last`` (the largest deviation in the tail's last tenth).
+        oscillate; the first of four or more peaks is left out) and ``last`` (the largest
+        deviation in the tail's last tenth).
     """
     from scipy.signal import find_peaks
 

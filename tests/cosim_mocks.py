@@ -150,6 +150,22 @@ class MockSlave:
             self.set_values(parameters)
         self.exit_initialization_mode()
 
+    # fmi2GetFMUstate & co.: the values and the model's own attributes (``x``, ``time``)
+    _STATE = ("values", "time", "x")
+
+    def get_state(self):
+        self._event("get_state")
+        return {k: (dict(v) if isinstance(v, dict) else v)
+                for k, v in self.__dict__.items() if k in self._STATE}
+
+    def set_state(self, state):
+        self._event("set_state")
+        for k, v in state.items():
+            setattr(self, k, dict(v) if isinstance(v, dict) else v)
+
+    def free_state(self, state):
+        self._event("free_state")
+
     def do_step(self, t, h):
         self._event("do_step", t, h)
         if self.events is not None:

@@ -57,8 +57,9 @@ class Stalls(Substeps):
 
 
 def test_an_algorithm_that_takes_no_step_is_an_error():
-    with pytest.raises(RuntimeError, match="'substeps' took a step of 0.0 s at t = 0.0"):
-        simulate(decay_loop(), 1.0, 0.1, algorithm=Stalls(0.1), factory=MockFactory())
+    res = simulate(decay_loop(), 1.0, 0.1, algorithm=Stalls(0.1), factory=MockFactory())
+    assert res.verdict == "error" and res.partial
+    assert "'substeps' took a step of 0.0 s at t = 0.0 s" in res.error
 
 
 def test_an_algorithm_object_keeps_its_own_coupling():
@@ -135,3 +136,52 @@ def test_the_projects_fmus_fill_the_roles():
     params = {"waveform": 3, "start_time": 0.0, "sample_time": 0.25}
     assert edges(params.__getitem__, 0.0, 1.0) == [0.0, 0.25, 0.5, 0.75, 1.0]
     assert math.isclose(len(edges(params.__getitem__, 0.0, 1e9)), 100_000)
+
+
+# ---------------------------------------------------------------- refused or stopped runs
+def test_a_step_longer_than_the_run_is_an_error():
+    with pytest.raises(ValueError, match=r"step = 2.0 s is longer than the run, from 0.0 to "
+                                         r"stop time 1.0 s"):
+        simulate(decay_loop(), 1.0, 2.0, factory=MockFactory())
+
+
+def test_too_many_steps_are_refused_before_anything_is_loaded(tmp_path):
+    from orchestration.master.run import MAX_STEPS
+
+    with pytest.raises(ValueError, match=r"step = 1e-12 s to stop time 1.0 s is 1e\+12 steps, "
+                                         r"more than the limit of 10,000,000"):
+        simulate(decay_loop(), 1.0, 1e-12, fmu_dir=tmp_path / "none")  # no FMU there
+    with pytest.raises(ValueError, match="limit"):
+        simulate(decay_loop(), 1e300, 1e-300, fmu_dir=tmp_path / "none")
+    assert MAX_STEPS == 10_000_000
+
+
+def test_a_recorded_nan_makes_the_run_an_error_naming_it():
+    system = System("nan", [Component("plant", "Integrator", {"x0": 1.0}),
+                            Component("source", "Constant", {"c": 0.0})],
+                    [Connection("source.y", "plant.u")], record=["plant.x", "source.y"])
+    factory = MockFactory()
+    res = simulate(system, 1.0, 0.1, factory=factory)
+    assert res.verdict == "ok"
+    system.components[0].parameters["k"] = 1e3
+    system.components[1].parameters["c"] = 1e308  # x overflows to inf at the first step
+    res = simulate(system, 1.0, 0.1, factory=MockFactory())
+    assert res.verdict == "error" and res.partial
+    assert "recorded output plant.x = inf at t = 0.1 s" in res.error
+    assert len(res.time) == 2  # the offending sample is kept
+
+
+def test_variable_step_refuses_or_stops_on_a_tolerance_it_cannot_meet():
+    from orchestration.master import VariableStep
+
+    with pytest.raises(ValueError, match="tolerance = 1e-300 cannot be met"):
+        VariableStep(1e-300)
+    algo = VariableStep(tolerance=1e-13, h_min=0.01, breakpoints=False)
+    res = simulate(decay_loop(), 2.0, 0.1, algorithm=algo, factory=MockFactory())
+    assert res.verdict == "error"
+    assert "the tolerance 1e-13 cannot be met above the minimum step h_min = 0.01 s" in res.error
+    # a tolerance the loop can meet at that minimum step runs to the end
+    ok = simulate(decay_loop(), 2.0, 0.1, algorithm=VariableStep(tolerance=1e-2, h_min=0.01,
+                                                                 breakpoints=False),
+                  factory=MockFactory())
+    assert ok.verdict == "ok"

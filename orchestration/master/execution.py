@@ -21,6 +21,11 @@ from orchestration.system import System, SystemGraph, split_name
 log = logging.getLogger("orchestration.master")
 
 
+class RunError(RuntimeError):
+    """A run that cannot go on, for a reason of the master's (not an FMU's): the run's verdict
+    becomes ``"error"`` with this message, and its partial result is kept."""
+
+
 def real_reader(slave, vrs) -> Callable[[], List[float]]:
     """``read() -> values`` of ``vrs``: the instance's precompiled fmi2GetReal when it has one."""
     vrs = list(vrs)

@@ -13,7 +13,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
 from orchestration.fmu import FMUError, LogMessage
 from orchestration.master.algorithms import Algorithm, SweepAlgorithm, make_algorithm
 from orchestration.master.coupling import make_coupling
-from orchestration.master.execution import Execution
+from orchestration.master.execution import Execution, RunError
 from orchestration.master.factory import DEFAULT_FMU_DIR, FMUFactory, log_message
 from orchestration.master.observers import ArrayRecorder, CSVRecorder, Guard, Observer, \
     Sampler, Unstable
@@ -21,6 +21,20 @@ from orchestration.master.result import Result
 from orchestration.system import System, SystemDescriptionError, run_times, split_name
 
 log = logging.getLogger("orchestration.master")
+
+#: the most communication steps one run may take: a run asking for more is refused before
+#: anything is loaded or allocated (docs/reliability.md)
+MAX_STEPS = 10_000_000
+
+
+class NonFiniteOutput(RunError):
+    """A recorded output became NaN or infinite: the run is an error (which variable, when)."""
+
+
+def _check_finite(names: Sequence[str], row: Sequence, t: float) -> None:
+    for name, v in zip(names, row):
+        if not math.isfinite(v):
+            raise NonFiniteOutput(f"recorded output {name} = {v!r} at t = {t!r} s")
 
 
 def package_versions() -> Dict[str, Optional[str]]:
@@ -114,7 +128,7 @@ def _finish_interval(algo: Algorithm, t: float, h: float, taken: float) -> None:
     done = taken
     while True:
         if not (taken > 0.0 and math.isfinite(taken)) or done > h * (1 + 1e-12):
-            raise RuntimeError(f"algorithm {algo.name!r} took a step of {taken!r} s at "
+            raise RunError(f"algorithm {algo.name!r} took a step of {taken!r} s at "
                                f"t = {t + done - taken!r} s (asked for at most {h!r} s)")
         if done >= h * (1 - 1e-12):
             return
@@ -178,17 +192,27 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
     Returns
     -------
     Result
-        ``verdict`` ``"ok"``, ``"unstable"`` or ``"error"`` (with ``partial`` and ``error``).
+        ``verdict`` ``"ok"``, ``"unstable"`` or ``"error"`` (with ``partial`` and ``error``:
+        an FMU error, a recorded NaN or inf (:class:`NonFiniteOutput`), a variable step that
+        cannot meet its tolerance, ...).
 
     Raises
     ------
     ValueError
-        For bad times, an unknown algorithm or coupling, or a coupling given both to an
-        algorithm object and here.
+        For bad times (a step longer than the run, more than :data:`MAX_STEPS` steps), an
+        unknown algorithm or coupling, or a coupling given both to an algorithm object and
+        here.
     SystemDescriptionError
         When the system does not fit its FMUs.
     """
     step, stop_time, start_time = run_times(step, stop_time, start_time)
+    span = stop_time - start_time
+    if step > span * (1 + 1e-12):
+        raise ValueError(f"step = {step!r} s is longer than the run, from {start_time!r} to "
+                         f"stop time {stop_time!r} s")
+    if span / step > MAX_STEPS + 0.5:
+        raise ValueError(f"step = {step!r} s to stop time {stop_time!r} s is {span / step:.4g} "
+                         f"steps, more than the limit of {MAX_STEPS:,} steps per run")
     algo = _algorithm(algorithm, extrapolation, input_rates)
     n_total = _n_steps(start_time, stop_time, step)
     if isinstance(guard, Guard):
@@ -294,6 +318,9 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
                 rec_row = row[:n_rec] if trim else row
                 for s in rec_samples:
                     s(n, t, rec_row)
+                total = sum(rec_row)  # NaN or inf when a value is (or, rarely, an overflow)
+                if total - total != 0.0:
+                    _check_finite(recorded, rec_row, t)
                 if guard_sample is not None:
                     guard_sample(n, t, row)
 
@@ -316,7 +343,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         except Unstable as exc:
             verdict, reason = "unstable", str(exc)
             log.info("%s: stopped, unstable: %s", system.name, reason)
-        except FMUError as exc:
+        except (FMUError, RunError) as exc:
             partial_run, error, exc_kept, verdict = True, str(exc), exc, "error"
             log.error("%s: run stopped at t = %r s: %s", system.name,
                       start_time + n_done * step, exc)

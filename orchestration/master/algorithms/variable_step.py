@@ -7,7 +7,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 from orchestration.master.algorithms.base import Algorithm, make_algorithm, register
 from orchestration.master.algorithms.gauss_seidel import GaussSeidel
 from orchestration.master.events import ROLES, breakpoints, source_edges
-from orchestration.master.execution import Execution, real_reader
+from orchestration.master.execution import Execution, RunError, real_reader
 from orchestration.system import SystemDescriptionError, split_name
 
 
@@ -56,6 +56,11 @@ class VariableStep(Algorithm):
     instance stepped once) they cost.
     """
 
+    #: substeps in a row at ``h_min`` whose error is above the tolerance before the run stops
+    MAX_FORCED = 100
+    #: the smallest tolerance accepted: 100 times the double's relative round-off
+    SMALLEST_TOLERANCE = 100 * 2.0 ** -52
+
     name = "variable-step"
     summary = "adaptive substeps with step-doubling error control and roll-back (--tolerance)"
 
@@ -67,6 +72,12 @@ class VariableStep(Algorithm):
                  scales: Optional[Mapping[str, float]] = None):
         if not (tolerance > 0 and math.isfinite(tolerance)):
             raise ValueError(f"tolerance = {tolerance!r} must be > 0 and finite")
+        if tolerance < self.SMALLEST_TOLERANCE:
+            raise ValueError(f"tolerance = {tolerance!r} cannot be met: it is below "
+                             f"{self.SMALLEST_TOLERANCE!r}, a hundred times the relative "
+                             "round-off of a double")
+        if not (h_min > 0 and math.isfinite(h_min)):
+            raise ValueError(f"h_min = {h_min!r} s must be > 0 and finite")
         if not (h_restart > 0 and math.isfinite(h_restart)):
             raise ValueError(f"h_restart = {h_restart!r} s must be > 0 and finite")
         self.tolerance = float(tolerance)
@@ -126,6 +137,7 @@ class VariableStep(Algorithm):
         else:
             self._bps = list(self.breakpoints)
         self._bp_next = 0
+        self._forced = 0
         self.dt = self.h_init
         self._skip_breakpoints(execution.start_time)
         self.stats = {"accepted": 0, "rejected": 0, "sweeps": 0, "min_step": math.inf,
@@ -201,7 +213,20 @@ class VariableStep(Algorithm):
                 err = self._error(whole, halves)
                 if mid is not None:
                     err = max(err, self._dense_error(self._now, mid, halves))
-                accept = err <= self.tolerance or step <= self.h_min
+                accept = err <= self.tolerance
+                if not accept and step <= self.h_min:
+                    # at h_min the step is taken whatever its error (an edge's kick), but not
+                    # for ever: a tolerance that cannot be met stops the run
+                    self._forced += 1
+                    if self._forced > self.MAX_FORCED:
+                        raise RunError(
+                            f"variable-step: the tolerance {self.tolerance!r} cannot be met "
+                            f"above the minimum step h_min = {self.h_min!r} s: "
+                            f"{self._forced} substeps in a row at h_min, the last with an "
+                            f"error of {err:.3g} at t = {tcur!r} s")
+                    accept = True
+                elif accept:
+                    self._forced = 0
                 if not accept:
                     ex.set_states(states)
             finally:
