@@ -271,13 +271,13 @@ def _reproduce_step(text: str):
         raise argparse.ArgumentTypeError(f"{text!r} is neither a step in s nor 'scenario'")
 
 
-def _add_algorithm_options(p, coupling: bool = True) -> None:
+def _add_algorithm_options(p, coupling: bool = True, default: str = "gauss-seidel") -> None:
     """``--algorithm`` from the master's registry, ``--tolerance`` and the coupling options."""
     from orchestration.master import COUPLINGS, algorithm_summaries
 
     names = algorithm_summaries()
-    p.add_argument("--algorithm", default="gauss-seidel", choices=list(names),
-                   help="the master algorithm (default gauss-seidel; listed below)")
+    p.add_argument("--algorithm", default=default, choices=list(names),
+                   help=f"the master algorithm (default {default}; listed below)")
     p.add_argument("--tolerance", type=float,
                    help="variable-step: the local error tolerance, relative to each output's "
                         "size (default 1e-4)")
@@ -285,8 +285,8 @@ def _add_algorithm_options(p, coupling: bool = True) -> None:
     lines = ["algorithms (--algorithm):"] + [f"  {n:{width}s}{line}" for n, line in names.items()]
     if coupling:
         p.add_argument("--coupling", choices=list(COUPLINGS),
-                       help="how gauss-seidel and jacobi hold the inputs over a step (default "
-                            "zoh; listed below)")
+                       help="how the inputs are held over a step (gauss-seidel, jacobi: default "
+                            "zoh; refined-step: default linear+rates; listed below)")
         lines += ["", "couplings (--coupling):"] + [f"  {n:{width}s}{line}"
                                                    for n, (_, line) in COUPLINGS.items()]
     p.epilog = "\n".join(([p.epilog, ""] if p.epilog else []) + lines)
@@ -298,7 +298,8 @@ def _algorithm_spec(args, command: str) -> str:
     is a ValueError naming the options."""
     import math
 
-    from orchestration.master import algorithm_spec, make_algorithm
+    from orchestration.master import ALGORITHMS, algorithm_spec, make_algorithm
+    from orchestration.master.algorithms.base import algorithm_options
 
     name = args.algorithm
     coupling = getattr(args, "coupling", None)
@@ -320,10 +321,13 @@ def _algorithm_spec(args, command: str) -> str:
         if not (tol > 0 and math.isfinite(tol)):
             raise ValueError(f"--tolerance {tol!r} must be > 0 and finite")
         options["tolerance"] = float(tol)
-    if coupling and coupling != "zoh":
-        if name not in ("gauss-seidel", "jacobi"):
-            raise ValueError(f"--coupling {coupling} is for gauss-seidel or jacobi, not {name}")
-        options["coupling"] = coupling
+    if coupling:
+        if "coupling" not in algorithm_options(ALGORITHMS[name]):
+            raise ValueError(f"--coupling {coupling} is not an option of {name} (it is of "
+                             + ", ".join(n for n, c in ALGORITHMS.items()
+                                         if "coupling" in algorithm_options(c)) + ")")
+        if coupling != "zoh" or name == "refined-step":
+            options["coupling"] = coupling
     spec = algorithm_spec(name, **options)
     make_algorithm(spec)  # every error before anything is loaded
     return spec
@@ -365,7 +369,7 @@ def _add_scenario_commands(sub) -> None:
                    help="communication step [s] of every scenario, or 'scenario' for each "
                         "scenario's own (1 ms for the closed loops); default 0.01 s for the "
                         "closed loops, 10 us for fig7 (see docs/performance.md)")
-    _add_algorithm_options(p)
+    _add_algorithm_options(p, default="refined-step")
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.add_argument("scenarios", nargs="*", help="only these scenarios (default: all)")
     p.set_defaults(func=_cmd_reproduce)

@@ -17,7 +17,7 @@ from typing import Any, List, Mapping, Optional, Tuple, Union
 import numpy as np
 
 from orchestration.metrics import fmt as _f
-from orchestration.runner import OUTPUT
+from orchestration.runner import OUTPUT, agrees_with_reference
 from orchestration.scenarios import UNIT, Scenario, get
 
 __all__ = ["plot_scenario", "plot_loops", "write_report"]
@@ -186,6 +186,10 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
     L.append("")
     L.append("## Summary")
     L.append("")
+    L.append("A max |co-sim - ref| marked **outside** is above the 2 % settling band of its "
+             "event, or its settling time differs from the reference's by more than "
+             "max(1 % of the time after the event, 0.05 s).")
+    L.append("")
     L.append("| scenario | run | paper | ours (co-sim) | reference | stable | max |co-sim - ref| [um] |")
     L.append("|---|---|---|---|---|---|---|")
     for sid, runs in results.items():
@@ -194,8 +198,9 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
             m, ref = info.metrics, info.reference_metrics
             p = scn.paper_numbers.get(rn, {})
             paper, ours, refc = (scn.summary or _summary)(p, m, ref)
+            flag = "" if agrees_with_reference(scn, info) is not False else " **outside**"
             L.append(f"| {sid} | {rn} | {paper} | {ours} | {refc} | {_f(m.get('stable'))} | "
-                     f"{_f(ref.get('max_abs_diff_units'), '{:.2e}')} |")
+                     f"{_f(ref.get('max_abs_diff_units'), '{:.2e}')}{flag} |")
     L.append("")
     for sid, runs in results.items():
         scn = get(sid)
@@ -255,7 +260,13 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "of eq. 8 (Tf = 0.1 ms) at h = 1 ms this is a transient error of a few 1e-3 of "
              "the step in the first milliseconds, growing with h; for the eq. 19 M-IMC with its "
              "second-derivative term it wrecks the run, hence Tf = 10 ms there (see the "
-             "choices).")
+             "choices).  The jagged eq. 19 curves of fig15-17 are real: the controller's "
+             "first- and second-derivative terms answer every edge and, a plant delay later, "
+             "its echo in the measured output (the plant follows the voltage within ms).  "
+             "Held over a 10 ms step such a kick is an error of about 0.1 um; the main job "
+             "therefore takes 2.5 ms substeps for 30 ms after every edge and echo "
+             "(`refined-step`), which keeps every closed-loop run within its 2 % band of the "
+             "reference.")
     L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
              "the difference, together with the co-simulation's coupling error, is the "
              "summary's last column (max |co-sim - ref|).")

@@ -30,7 +30,8 @@ from orchestration.output import RunError, RunFiles, atomic_path, check_finite, 
 from orchestration.scenarios import SCENARIOS, UNIT, Scenario, get
 
 __all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "reproduce",
-           "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_FAST"]
+           "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_FAST", "REPRODUCE_ALGORITHM",
+           "agrees_with_reference"]
 
 #: the variable the paper plots and the metrics are measured on
 OUTPUT = "output.y"
@@ -326,8 +327,32 @@ def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
 #: its error against the monolithic references next to 1 ms (the scenarios' own step, kept by
 #: ``reproduce --step scenario``); fig7 (the plant alone, a 10 ms period) keeps its 10 us
 REPRODUCE_STEP = 0.01
+#: the algorithm of the main job: 10 ms steps, refined to 2.5 ms for 30 ms after every edge
+#: and its echoes through the delays, where the derivative kicks are (docs/performance.md)
+REPRODUCE_ALGORITHM = "refined-step"
 #: the closed-loop scenarios that ``reproduce`` runs at :data:`REPRODUCE_STEP`
 REPRODUCE_FAST = ("fig11", "fig12", "fig13", "fig14", "fig15", "fig16", "fig17")
+
+
+def agrees_with_reference(scn: Scenario, info: "RunResult") -> Optional[bool]:
+    """Whether a closed-loop run agrees with its reference: max |co-sim - ref| within the 2 %
+    band of the primary event, and the settling time within max(1 % of the time after the
+    event, 0.05 s) of the reference's.  None where that does not apply (no band, no
+    reference)."""
+    m, ref = info.metrics or {}, info.reference_metrics or {}
+    w = (m.get("windows") or {}).get(scn.primary) or {}
+    band = w.get("band")
+    if not band or "max_abs_diff" not in ref:
+        return None
+    if not ref["max_abs_diff"] <= band:
+        return False
+    st, st_ref = m.get("settling_time"), ref.get("settling_time")
+    if (st is None) != (st_ref is None):
+        return False
+    if st is not None:
+        start = scn.window(scn.primary).start
+        return abs(st - st_ref) <= max(0.01 * (st_ref - start), 0.05)
+    return True
 
 
 def reproduce_step(scn: Scenario, step: Union[None, float, str] = None) -> float:
@@ -374,7 +399,7 @@ def _plot_task(sid: str, runs: Mapping[str, RunResult], out_dir: str) -> str:
 
 def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
               scenarios: Optional[Sequence[str]] = None, step: Union[None, float, str] = None,
-              algorithm: str = "gauss-seidel", progress: bool = True) -> Dict[str, Any]:
+              algorithm: str = REPRODUCE_ALGORITHM, progress: bool = True) -> Dict[str, Any]:
     """Every run of every scenario (or of ``scenarios``): CSVs, PNGs, ``metrics.json`` and
     ``report.md`` in ``out_dir``.
 

@@ -42,7 +42,7 @@ def test_the_options_make_a_spec_of_the_registry(argv, spec):
     (("--tolerance", "1e-3"), "--tolerance is for --algorithm variable-step"),
     (("--algorithm", "variable-step", "--tolerance", "0"), "must be > 0"),
     (("--algorithm", "variable-step", "--tolerance", "nan"), "must be > 0"),
-    (("--algorithm", "variable-step", "--coupling", "linear"), "not variable-step"),
+    (("--algorithm", "variable-step", "--coupling", "linear"), "not an option of variable-step"),
     (("--input-rates",), "--input-rates needs --extrapolation"),
     (("--coupling", "quadratic", "--extrapolation", "linear"), "disagree"),
 ])

@@ -70,3 +70,21 @@ def test_delayed_loops_at_10_ms_agree_with_their_references(fmu_dir, sid, run):
     event = scn.window(scn.primary).start
     assert st is not None and st_ref is not None
     assert abs(st - st_ref) <= max(0.01 * (st_ref - event), 0.05), (st, st_ref)
+
+
+# the main job (reproduce: 10 ms, its algorithm) on the runs whose derivative kicks a held
+# 10 ms step cannot carry (issue 15, item 2); scenario settings (hysteresis on)
+@pytest.mark.parametrize("sid,run", [("fig15", "MIMC"), ("fig16", "MIMC")])
+def test_the_main_job_agrees_with_the_references_where_kicks_are_replayed(fmu_dir, sid, run):
+    from orchestration.report import (REPRODUCE_ALGORITHM, agrees_with_reference,
+                                      reproduce_step, run_scenario)
+    from orchestration.scenarios import get
+
+    scn = get(sid)
+    h = reproduce_step(scn)
+    assert h == 0.01
+    info = run_scenario(scn, run, None, step=h, algorithm=REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
+    assert agrees_with_reference(scn, info) is True, info["reference"]["max_abs_diff_units"]
+    if sid == "fig15":  # the check discriminates: held inputs are 6.6 bands off there
+        held = run_scenario(scn, run, None, step=h, algorithm="gauss-seidel", fmu_dir=fmu_dir)
+        assert agrees_with_reference(scn, held) is False

@@ -185,3 +185,23 @@ def test_variable_step_refuses_or_stops_on_a_tolerance_it_cannot_meet():
                                                                  breakpoints=False),
                   factory=MockFactory())
     assert ok.verdict == "ok"
+
+
+def test_refined_step_takes_fine_substeps_only_after_the_breakpoints(monkeypatch):
+    """A mock source registered with an edge at 0.5 s: substeps of h/4 over [0.5, 0.53)."""
+    from orchestration.master import RefinedStep
+
+    monkeypatch.setitem(ROLES.sources, "Constant", lambda value, start, stop: [0.5])
+    system = System("edge", [Component("plant", "Integrator"),
+                             Component("source", "Constant", {"c": 1.0})],
+                    [Connection("source.y", "plant.u")])
+    factory = MockFactory()
+    algo = RefinedStep(h_fine=0.0025, window=0.03, coupling="zoh")
+    res = simulate(system, 1.0, 0.01, algorithm=algo, factory=factory)
+    assert res.verdict == "ok"
+    plant = [s for s in factory.made if s.name == "plant"][0]
+    fine = [(t, h) for t, h in plant.steps if h < 0.01]
+    assert len(fine) == 4 * 3 and all(h == 0.0025 for _, h in fine)
+    assert fine[0][0] == pytest.approx(0.5) and fine[-1][0] == pytest.approx(0.5275)
+    assert algo.stats == {"steps": 97, "substeps": 12, "breakpoints": 1}
+    assert res["plant.x"][-1] == pytest.approx(1.0)  # x' = 1 for 1 s, whatever the steps

@@ -6,7 +6,8 @@
   :class:`~orchestration.system.System`, initializes them, transfers values along the
   connections (precompiled :class:`TransferPlan`) and frees them on every path;
 * :mod:`~orchestration.master.algorithms` -- how an execution advances: :class:`GaussSeidel`
-  (default), :class:`Jacobi`, :class:`JacobiSingleTransfer`, :class:`VariableStep`, one module
+  (default), :class:`Jacobi`, :class:`JacobiSingleTransfer`, :class:`RefinedStep`,
+  :class:`VariableStep`, one module
   each, registered in :data:`ALGORITHMS`; an algorithm's ``step`` returns the step it took;
 * :mod:`~orchestration.master.coupling` -- how the inputs are held over a step
   (:class:`ZeroOrderHold`, :class:`Extrapolation`, :class:`FirstOrderHold`), a strategy any
@@ -22,7 +23,8 @@
 The communication points are ``t_n = start + n*h`` (never accumulated).
 """
 from orchestration.master.algorithms import (ALGORITHMS, Algorithm, GaussSeidel, Jacobi,
-                                             JacobiSingleTransfer, SweepAlgorithm, VariableStep,
+                                             JacobiSingleTransfer, RefinedStep, SweepAlgorithm,
+                                             VariableStep,
                                              algorithm_summaries, make_algorithm, register)
 from orchestration.master.algorithms.base import algorithm_spec
 from orchestration.master.coupling import (COUPLINGS, EXTRAPOLATIONS, Coupling, Extrapolation,
@@ -45,7 +47,7 @@ __all__ = [
     "FMUFactory", "Observer", "ArrayRecorder", "CSVRecorder", "Guard", "Unstable",
     "DEFAULT_FMU_DIR", "package_versions", "read_csv",
     # also part of the API
-    "JacobiSingleTransfer", "SweepAlgorithm", "algorithm_summaries", "algorithm_spec",
+    "JacobiSingleTransfer", "RefinedStep", "SweepAlgorithm", "algorithm_summaries", "algorithm_spec",
     "make_algorithm",
     "register", "COUPLINGS", "EXTRAPOLATIONS", "Coupling", "Extrapolation", "FirstOrderHold",
     "Sweep", "ZeroOrderHold", "extrapolation_degree", "is_jump", "lagrange_weights",

@@ -65,7 +65,8 @@ class RefinedStep(Algorithm):
 
     def _refined(self, t: float, t_end: float) -> bool:
         """True when ``[t, t_end)`` meets ``[b, b + window)`` of a breakpoint ``b``."""
-        i = bisect.bisect_right(self._bps, t_end)
+        # breakpoints before the step's end (one at the end starts the next step's window)
+        i = bisect.bisect_left(self._bps, t_end - 1e-9 * max(1.0, abs(t_end)))
         return i > 0 and self._bps[i - 1] + self.window > t
 
     def step(self, t: float, h: float) -> float:
