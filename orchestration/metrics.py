@@ -34,7 +34,8 @@ stability
     its run), where ``margin`` is the larger of twice the fit's standard error and
     ``ln(growth) / T`` (``T`` the tail's length: an envelope that changes by less than the
     factor ``growth`` over the whole tail).  A tail that has decayed to below 1e-9 of the event
-    size, or that does not oscillate and stays within that factor, is stable.  (A stationary random disturbance has no quiet tail; its scenario skips the
+    size, or that does not change, is stable; a tail that does not oscillate is judged by the
+    rate of ``|dy/dt|`` instead (an open-loop step response settles away from the target).  (A stationary random disturbance has no quiet tail; its scenario skips the
     test and relies on the guard.)
 """
 from __future__ import annotations
@@ -185,8 +186,9 @@ def tail_rate(t, y, t_from: float, target: float = 0.0,
         ``rate`` and its standard error ``stderr`` [1/s], the fitted points ``n``, the tail's
         length ``span`` [s], ``method`` (``"peaks"``: least squares of the log of the
         envelope's peaks, with a prominence of at least a fifth of their height, so that
-        ripples do not count; ``"samples"``: of every sample's log, for a tail that does not
-        oscillate; the first of four or more peaks is left out) and ``last`` (the largest
+        ripples do not count, the first of four or more left out; ``"slope"``: of the log of
+        ``|dy/dt|``, for a tail that does not oscillate; None: too few points, or a tail at
+        rest) and ``last`` (the largest
         deviation in the tail's last tenth).
     """
     from scipy.signal import find_peaks
@@ -217,8 +219,13 @@ def tail_rate(t, y, t_from: float, target: float = 0.0,
     if sel.size >= 3:
         x, v, method = t[sel], np.log(full[sel]), "peaks"
     else:
-        ok = a > floor
-        x, v, method = tt[ok], np.log(np.where(ok, a, 1.0)[ok]), "samples"
+        # no oscillation: the rate of the output's *change*, which decays both for a tail
+        # that settles at the target and for one that settles elsewhere (an open-loop step)
+        dt = np.diff(tt)
+        d = np.abs(np.diff(y[keep])) / np.where(dt > 0, dt, np.inf)
+        ok = d > floor / max(out["span"], 1e-300)
+        x, v, method = (0.5 * (tt[1:] + tt[:-1]))[ok], np.log(np.where(ok, d, 1.0)[ok]), \
+            "slope"
     if x.size < 3 or x[-1] <= x[0]:
         return out
     A = np.vstack([x - x.mean(), np.ones_like(x)]).T
@@ -273,6 +280,9 @@ def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float =
         return {"stable": True, "verdict": "stable",
                 "why": "the tail has decayed to round-off", **r}
     if r["method"] is None:
+        if r["span"] > 0 and r["n"] == 0 and np.asarray(t, float).size >= 8:
+            return {"stable": True, "verdict": "stable", "why": "at rest (the tail does not "
+                    "change)", **r}
         return {"stable": None, "verdict": "undecided", "why": "too short a tail to fit", **r}
     span = max(float(r["span"]), 1e-300)
     margin = max(2.0 * float(r["stderr"]), math.log(max(growth, 1.0 + 1e-12)) / span)
@@ -284,11 +294,6 @@ def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float =
     if rate < -margin:
         return {"stable": True, "verdict": "stable",
                 "why": f"decaying tail (rate {rate:.3g}/s < -{margin:.2g}/s)", **r}
-    if r["method"] == "samples":
-        # no oscillation and an envelope that changes by less than ``growth`` over the tail:
-        # the output has come to rest (at the target or at an offset from it)
-        return {"stable": True, "verdict": "stable",
-                "why": f"at rest (no oscillation, rate {rate:.3g}/s)", **r}
     return {"stable": None, "verdict": "undecided",
             "why": f"undecided: tail rate {rate:.3g}/s within +-{margin:.2g}/s of zero over "
                    f"{span:.3g} s", **r}

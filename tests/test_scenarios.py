@@ -199,7 +199,7 @@ def test_reproduce_on_two_workers_writes_everything_and_equals_a_single_run(tmp_
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "fig13" in (out / "report.md").read_text()
     alone = runner.run("fig13", "MIMC", step=runner.reproduce_step(get("fig13")),
-                       fmu_dir=fmu_dir)
+                       algorithm=runner.REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
     for key in ("settling_time", "overshoot", "iae", "final_value"):
         assert metrics["fig13"]["MIMC"][key] == alone.metrics[key], key
     assert metrics["fig13"]["MIMC"]["reference"]["max_abs_diff"] == \
