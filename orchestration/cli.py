@@ -285,8 +285,8 @@ def _add_algorithm_options(p, coupling: bool = True, default: str = "gauss-seide
     lines = ["algorithms (--algorithm):"] + [f"  {n:{width}s}{line}" for n, line in names.items()]
     if coupling:
         p.add_argument("--coupling", choices=list(COUPLINGS),
-                       help="how the inputs are held over a step (gauss-seidel, jacobi: default "
-                            "zoh; refined-step: default linear+rates; listed below)")
+                       help="how gauss-seidel, jacobi and refined-step hold the inputs over a "
+                            "step (default zoh; listed below)")
         lines += ["", "couplings (--coupling):"] + [f"  {n:{width}s}{line}"
                                                    for n, (_, line) in COUPLINGS.items()]
     p.epilog = "\n".join(([p.epilog, ""] if p.epilog else []) + lines)
@@ -326,7 +326,7 @@ def _algorithm_spec(args, command: str) -> str:
             raise ValueError(f"--coupling {coupling} is not an option of {name} (it is of "
                              + ", ".join(n for n, c in ALGORITHMS.items()
                                          if "coupling" in algorithm_options(c)) + ")")
-        if coupling != "zoh" or name == "refined-step":
+        if coupling != "zoh":
             options["coupling"] = coupling
     spec = algorithm_spec(name, **options)
     make_algorithm(spec)  # every error before anything is loaded

@@ -34,7 +34,8 @@ class RefinedStep(Algorithm):
         The fixed-step algorithm of every (sub)step; default Gauss-Seidel (exact-delay order)
         with ``coupling``.
     coupling : Coupling, str or None
-        The coupling of the default base (default ``"linear+rates"``: a first-order hold).
+        The coupling of the default base (default the zero-order hold; ``"linear+rates"`` is
+        more accurate away from the edges and costs more, docs/performance.md).
     """
 
     name = "refined-step"
@@ -43,13 +44,13 @@ class RefinedStep(Algorithm):
 
     def __init__(self, h_fine: float = 2.5e-3, window: float = 0.03,
                  base: Union[None, str, Algorithm] = None,
-                 coupling: Union[None, str, Coupling] = "linear+rates"):
+                 coupling: Union[None, str, Coupling] = None):
         for name, v in (("h_fine", h_fine), ("window", window)):
             if not (v > 0 and math.isfinite(v)):
                 raise ValueError(f"{name} = {v!r} s must be > 0 and finite")
         self.h_fine = float(h_fine)
         self.window = float(window)
-        if base is not None and coupling != "linear+rates":
+        if base is not None and coupling is not None:
             raise ValueError("give the coupling to the base algorithm, not beside it")
         self._base = None if base is None else make_algorithm(base)
         self.coupling = coupling
