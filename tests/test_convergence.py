@@ -12,7 +12,7 @@ import pytest
 
 from orchestration import references as R
 from orchestration.bench import observed_order
-from orchestration.master import VariableStep, simulate
+from orchestration.master import GaussSeidel, VariableStep, simulate
 from orchestration.scenarios import UNIT, get
 
 OUTPUT = "output.y"
@@ -112,7 +112,8 @@ def test_variable_step_meets_its_tolerance_with_fewer_steps(fmu_dir, loop):
     assert res.provenance["algorithm_details"]["stats"]["accepted"] == algo.stats["accepted"]
     # the coarsest fixed step that is at least as accurate
     for h in (0.005, 0.002, 0.001, 0.0005):
-        fixed = _error(simulate(system, STOP, h, fmu_dir=fmu_dir, on_message=None), ref)
+        fixed = _error(simulate(system, STOP, h, fmu_dir=fmu_dir, on_message=None,
+                                algorithm=GaussSeidel(order="feedthrough")), ref)
         if fixed <= err:
             break
     else:
@@ -163,9 +164,11 @@ def test_variable_step_meets_its_tolerance_on_a_delayed_loop_with_fewer_sweeps(
     err = _error(res, ref)
     assert err <= tol * UNIT, (err, algo.stats)
     assert algo.stats["breakpoints"] == 10
-    # the coarsest fixed step (the master's default, Gauss-Seidel) that is at least as accurate
+    # the coarsest fixed step (Gauss-Seidel in the feedthrough order, the comparison of
+    # docs/performance.md 3b) that is at least as accurate
     for h in (0.004, 0.002, 0.001, 0.0005):
-        fixed = _error(simulate(system, DELAYED_STOP, h, fmu_dir=fmu_dir, on_message=None), ref)
+        fixed = _error(simulate(system, DELAYED_STOP, h, fmu_dir=fmu_dir, on_message=None,
+                                algorithm=GaussSeidel(order="feedthrough")), ref)
         if fixed <= err:
             break
     else:

@@ -432,7 +432,7 @@ def test_real_fmu_error_reaches_the_result(sum_dir):
     """y = 1e308 + 1e308 overflows: the Sum FMU refuses the step; its message reaches us."""
     system = System("bad", [Component("src", "Constant", {"c": 1.0}), Component("s", "Sum")],
                     [Connection("src.y", "s.u1", gain=1e308),
-                     Connection("src.y", "s.u2", gain=1e308)], record=["s.y"])
+                     Connection("src.y", "s.u2", gain=1e308)], record=["src.y"])
     factory = MockFactory(real=FMUFactory(sum_dir))
     result = simulate(system, 1.0, 0.1, factory=factory)
     assert result.verdict == "error" and result.partial
