@@ -25,8 +25,8 @@ LOOPS = ("fig11", "fig13", "fig14", "fig15", "fig16", "fig17")
 
 def main() -> None:
     from orchestration.master import DEFAULT_FMU_DIR, simulate
-    from orchestration.report import OUTPUT
-    from orchestration.report import agrees_with_reference, run_scenario
+    from orchestration.runner import OUTPUT, agrees_with_reference
+    from orchestration.runner import run as run_scenario
     from orchestration.scenarios import get
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -50,7 +50,7 @@ def main() -> None:
                 info = run_scenario(scn, run, None, step=args.step, algorithm=opt,
                                     fmu_dir=args.fmu_dir)
                 wall = time.perf_counter() - t0
-                m, ref = info["metrics"], info["reference"]
+                m, ref = info.metrics, info.reference_metrics
                 system = scn.system(run)
                 c0 = time.process_time()
                 simulate(system, scn.stop_time, args.step, algorithm=opt, fmu_dir=args.fmu_dir,

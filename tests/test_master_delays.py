@@ -58,15 +58,15 @@ DELAYED = [("fig14", "SP-MIMC"), ("fig15", "SP-MIMC"), ("fig17", "IMC")]
 
 @pytest.mark.parametrize("sid,run", DELAYED, ids=[f"{s}/{r}" for s, r in DELAYED])
 def test_delayed_loops_at_10_ms_agree_with_their_references(fmu_dir, sid, run):
-    from orchestration.report import run_scenario
+    from orchestration.runner import run as run_scenario
     from orchestration.scenarios import UNIT, get
 
     scn = get(sid)
     info = run_scenario(scn, run, None, step=0.01, fmu_dir=fmu_dir,
                         overrides={"plant.hysteresis": False})
-    ref = info["reference"]
+    ref = info.reference_metrics
     assert ref["max_abs_diff"] <= 0.02 * UNIT, ref["max_abs_diff_units"]
-    st, st_ref = info["metrics"]["settling_time"], ref["settling_time"]
+    st, st_ref = info.metrics["settling_time"], ref["settling_time"]
     event = scn.window(scn.primary).start
     assert st is not None and st_ref is not None
     assert abs(st - st_ref) <= max(0.01 * (st_ref - event), 0.05), (st, st_ref)
@@ -76,15 +76,15 @@ def test_delayed_loops_at_10_ms_agree_with_their_references(fmu_dir, sid, run):
 # 10 ms step cannot carry (issue 15, item 2); scenario settings (hysteresis on)
 @pytest.mark.parametrize("sid,run", [("fig15", "MIMC"), ("fig16", "MIMC")])
 def test_the_main_job_agrees_with_the_references_where_kicks_are_replayed(fmu_dir, sid, run):
-    from orchestration.report import (REPRODUCE_ALGORITHM, agrees_with_reference,
-                                      reproduce_step, run_scenario)
+    from orchestration.runner import REPRODUCE_ALGORITHM, agrees_with_reference, reproduce_step
+    from orchestration.runner import run as run_scenario
     from orchestration.scenarios import get
 
     scn = get(sid)
     h = reproduce_step(scn)
     assert h == 0.01
     info = run_scenario(scn, run, None, step=h, algorithm=REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
-    assert agrees_with_reference(scn, info) is True, info["reference"]["max_abs_diff_units"]
+    assert agrees_with_reference(scn, info) is True, info.reference_metrics["max_abs_diff_units"]
     if sid == "fig15":  # the check discriminates: held inputs are 6.6 bands off there
         held = run_scenario(scn, run, None, step=h, algorithm="gauss-seidel", fmu_dir=fmu_dir)
         assert agrees_with_reference(scn, held) is False
