@@ -17,7 +17,7 @@ from typing import Any, List, Mapping, Optional, Tuple, Union
 import numpy as np
 
 from orchestration.metrics import fmt as _f
-from orchestration.runner import OUTPUT
+from orchestration.runner import OUTPUT, agrees_with_reference
 from orchestration.scenarios import UNIT, Scenario, get
 
 __all__ = ["plot_scenario", "plot_loops", "write_report"]
@@ -113,8 +113,10 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
         label = run
         if m.get("settling_time") is not None:
             label += f" (settles {m['settling_time']:.3g} s)"
-        if not m.get("stable", True):
+        if m.get("stable") is False:
             label += " (unstable)"
+        elif m.get("stable") is None and "stable" in m:
+            label += " (undecided)"
         if RD.is_reading(scn.id, run):  # the other readings: thin, so the main runs stay clear
             ax.plot(t / scale, y / UNIT, styles[k % 4], lw=0.9, alpha=0.85,
                     label=label + " [reading]")
@@ -231,6 +233,10 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
 
     L.append("## Summary")
     L.append("")
+    L.append("A max abs(co-sim - ref) marked **outside** is above the 2 % settling band of its "
+             "event, or its settling time differs from the reference's by more than "
+             "max(1 % of the time after the event, 0.05 s).")
+    L.append("")
     L.append("| scenario | run | paper | ours (co-sim) | reference | stable | "
              "max abs(co-sim - ref) [um] |")
     L.append("|---|---|---|---|---|---|---|")
@@ -245,8 +251,9 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
             paper, ours, refc = (scn.summary or _summary)(p, m, ref)
             if reading is not None:
                 paper = f"(reading of {reading.of}) {paper}"
+            flag = "" if agrees_with_reference(scn, info) is not False else " **outside**"
             L.append(f"| {sid} | {rn} | {paper} | {ours} | {refc} | {_f(m.get('stable'))} | "
-                     f"{_f(ref.get('max_abs_diff_units'), '{:.2e}')} |")
+                     f"{_f(ref.get('max_abs_diff_units'), '{:.2e}')}{flag} |")
     L.append("")
     L += RD.readings_table(RD.readings_rows(results))
     for sid, runs in results.items():
@@ -296,19 +303,25 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
         L.append("")
     L.append("## Co-simulation notes (found while reproducing; see tests/test_scenarios.py)")
     L.append("")
-    L.append("- Gauss-Seidel and the TransportDelay: the master hands the delay its input at "
-             "t + h (the plant has already stepped) before the delay steps from t, and the "
-             "delay stores it as its sample at t, so under Gauss-Seidel the delay is one "
-             "communication step short (exact under Jacobi).  An O(h) error: one step h on delays "
-             "of 1.5-5 s, invisible in the settling times, visible as the largest pointwise "
-             "difference to the reference right after a delayed edge.")
+    L.append("- Gauss-Seidel and the TransportDelay: in the plain feedthrough order the delay "
+             "steps after the plant and stores the plant's value at t + h as its sample at t: "
+             "the delay is one communication step short, which at 10 ms moves settling times "
+             "by up to 0.25 s.  The master's Gauss-Seidel therefore steps in the exact-delay "
+             "order (every TransportDelay before the instance that feeds it, the sources last): "
+             "no delay is shortened and no edge comes early, as under Jacobi.")
     L.append("- Zero-order hold of derivative kicks: at a set-point or disturbance edge a "
              "controller with a derivative filter Tf outputs Kd/Tf times the jump; the "
              "continuous kick lasts ~Tf, the plant holds it for a whole step h.  For the M-IMC "
              "of eq. 8 (Tf = 0.1 ms) at h = 1 ms this is a transient error of a few 1e-3 of "
              "the step in the first milliseconds, growing with h; for the eq. 19 M-IMC with its "
              "second-derivative term it wrecks the run, hence Tf = 10 ms there (see the "
-             "choices).")
+             "choices).  The jagged eq. 19 curves of fig15-17 are real: the controller's "
+             "first- and second-derivative terms answer every edge and, a plant delay later, "
+             "its echo in the measured output (the plant follows the voltage within ms).  "
+             "Held over a 10 ms step such a kick is an error of about 0.1 um; the main job "
+             "therefore takes 2.5 ms substeps for 30 ms after every edge and echo "
+             "(`refined-step`), which keeps every closed-loop run within its 2 % band of the "
+             "reference.")
     L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
              "the difference, together with the co-simulation's coupling error, is the "
              "summary's last column (max abs(co-sim - ref)).  Said plainly: with the paper's "
