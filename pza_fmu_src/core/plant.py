@@ -105,6 +105,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from .paper import PLANT
+from .plant_strong import advance as _advance_general
 
 __all__ = ["PAPER_PARAMETERS", "PiezoPlant", "dynamics", "output", "check_parameters"]
 
@@ -123,6 +124,16 @@ _PIECES_MAX = 100_000
 _SERIES_TOL = 1e-17
 #: Step sizes kept in the cache before it is cleared (variable-step masters).
 _CACHE_MAX = 64
+#: the fast (weak-coupling) scheme is used while the coupling bound |dF_h/dx|/K over the coming
+#: motion stays below this; above it, and whenever b0 != 0, :mod:`.plant_strong` integrates
+KAPPA_FAST = 0.02
+#: longest piece of a communication step for the fast scheme, times the largest pole modulus
+#: (longer steps are cut into such pieces, and end early once the actuator is at rest)
+OMEGA_CHUNK = 400.0
+#: motion amplitude, relative to the response scale, below which the actuator is at rest
+_REST_TOL = 1e-14
+#: bound on the pieces of one communication step (a bound on its work)
+_CHUNKS_MAX = 4096
 
 
 def _series_table() -> Tuple[Tuple[float, int], ...]:
@@ -303,7 +314,10 @@ class PiezoPlant:
         self._p2 = 0.0
         self._s = 0.0
         self._stuck = 0.0  # 1.0 while held by the b0 (Coulomb-like) term, see the docstring
+        self._dt = 0.0  # next internal step of the general integrator (0: choose afresh)
         self.u = 0.0
+        self._gcoef = (p["T"], K, D, M, p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"])
+        self._chunk = OMEGA_CHUNK / self.omega
         self.substeps = 0  # internal sub-steps taken so far (diagnostics)
 
     # ------------------------------------------------------------------ state
@@ -337,20 +351,24 @@ class PiezoPlant:
         return p["b1"] * self._p1 + p["b0"] * self._p2 * self._s
 
     def get_state(self) -> List[float]:
-        """``[x, v, p1, p2, s, stuck, u]`` as plain floats (JSON-able, bit-exact).
+        """``[x, v, p1, p2, s, stuck, u, dt]`` as plain floats (JSON-able, bit-exact).
 
         ``s`` is the direction of the last motion (0 before any), ``stuck`` is 1.0 while the
-        b0 term holds the actuator at rest (never with b0 = 0), ``u`` the last held input.
+        b0 term holds the actuator at rest (never with b0 = 0), ``u`` the last held input,
+        ``dt`` the next internal step of the general integrator (0 when unused).
         """
-        return [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self.u]
+        return [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self.u, self._dt]
 
     def set_state(self, state: Sequence[float]) -> None:
-        if len(state) != 7:
-            raise ValueError(f"plant state must have 7 entries, got {len(state)}")
+        """Restore :meth:`get_state`'s list (a 7-entry list of an older version: ``dt`` = 0)."""
+        if len(state) not in (7, 8):
+            raise ValueError(f"plant state must have 8 entries, got {len(state)}")
         values = [float(s) for s in state]
         if not all(math.isfinite(s) for s in values):
             raise ValueError(f"plant state {state!r} is invalid: must be finite")
-        self._x, self._v, self._p1, self._p2, self._s, self._stuck, self.u = values
+        if len(values) == 7:
+            values.append(0.0)
+        self._x, self._v, self._p1, self._p2, self._s, self._stuck, self.u, self._dt = values
 
     # ------------------------------------------------------------------ discretization
     def _maps(self, delta: float) -> Tuple[float, ...]:
@@ -405,9 +423,9 @@ class PiezoPlant:
             raise ValueError(f"input u = {u!r} V is invalid: must be finite")
         if not (-math.inf < u_rate < math.inf):
             raise ValueError(f"input u_rate = {u_rate!r} V/s is invalid: must be finite")
-        plan = self._cache.get(h) or self._plan(h)
         T, K = self._coef[0], self._coef[1]
         if not self.hysteresis:
+            plan = self._cache.get(h) or self._plan(h)
             P11, P12, P21, P22 = plan[2][0]
             xe = T * u / K
             dx = self._x - xe
@@ -424,8 +442,70 @@ class PiezoPlant:
             self.u = u
             self.substeps += 1
             return
-        self._step_hysteresis(u, plan, u_rate)
+        if self._weak(u, u_rate, h):
+            if h <= self._chunk:
+                self._step_hysteresis(u, self._cache.get(h) or self._plan(h), u_rate)
+            else:
+                self._step_long(u, h, u_rate)
+        else:
+            self._step_general(u, h, u_rate)
         self.u = u + u_rate * h if u_rate != 0.0 else u
+
+    def _weak(self, u: float, u_rate: float, h: float) -> bool:
+        """Is the coupling weak over the coming step (the fast scheme accurate)?"""
+        T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
+        if b0 != 0.0:
+            return False
+        if self._stuck:
+            return False
+        p1, p2 = self._p1, self._p2
+        xe = (T * u - b1 * p1) / K
+        dx0 = self._x - xe
+        vw = self._v * inv_omega
+        A = math.sqrt(dx0 * dx0 + vw * vw) + abs(T * u_rate * h) / K
+        f2b = abs(up) + abs(a2 * p1) + a1 * abs(p2)
+        kappa = abs(b1) * (abs(p2) + 2.0 * f2b * A) / K
+        return kappa <= KAPPA_FAST
+
+    def _step_general(self, u: float, h: float, u_rate: float) -> None:
+        state = [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt]
+        x, v, p1, p2, s, stuck, dt = _advance_general(state, self._gcoef, u, u_rate, h,
+                                                      self.omega)
+        self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt = (
+            x, v, p1, p2, s, stuck, dt)
+        self.substeps += 1
+
+    def _step_long(self, u: float, h: float, u_rate: float) -> None:
+        """A step longer than the fast scheme's piece: pieces until the actuator is at rest.
+
+        Held input only reaches a rest; under a ramp every piece is integrated (bounded by
+        ``_CHUNKS_MAX``)."""
+        chunk = self._chunk
+        n = int(h // chunk)
+        rest = h - n * chunk
+        T, K = self._coef[0], self._coef[1]
+        for k in range(n + 1):
+            hk = chunk if k < n else rest
+            if not hk > 0.0:
+                break
+            if k >= _CHUNKS_MAX:
+                raise ValueError(
+                    f"communication step h = {h!r} s is too long: the actuator is not at rest "
+                    f"after {_CHUNKS_MAX * chunk!r} s (parameter 'D' = {self.params['D']!r} "
+                    "N.s/m too small?)")
+            uk = u + u_rate * k * chunk
+            if not self._weak(uk, u_rate, hk):
+                self._step_general(uk, hk, u_rate)
+            else:
+                self._step_hysteresis(uk, self._cache.get(hk) or self._plan(hk), u_rate)
+            if u_rate == 0.0 and k < n:
+                F = self._coef[4] * self._p1
+                dxe = self._x - (T * u - F) / K
+                vw = self._v * self._coef[9]
+                scale = max(abs(self._x), abs(T * u / K), 1e-12)
+                if dxe * dxe + vw * vw <= (_REST_TOL * scale) ** 2:
+                    self._v = 0.0
+                    break
 
     def _step_hysteresis(self, u: float, plan, u_rate: float = 0.0) -> None:
         T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
