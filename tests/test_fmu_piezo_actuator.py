@@ -137,3 +137,38 @@ def test_non_finite_input_is_an_fmu_error_naming_it(fmu_instance, value):
     ok = fmu_instance("PiezoActuator", "plant_after")
     run_fmu(ok, [75.0] * 3, [1e-3] * 3)
     assert math.isfinite(ok.get("x")[0])
+
+
+STRONG_PARAMS = dict(a1=1.7e5, a2=2.9e10, b1=2.2e9, b0=0.0)  # F_h ~ 0.5 K x over 30 um
+B0_PARAMS = dict(b0=3e4)  # stick-slip
+
+
+@pytest.mark.parametrize("params", [STRONG_PARAMS, B0_PARAMS], ids=["strong", "b0"])
+def test_fmu_is_its_core_where_coupling_is_strong_and_with_b0(fmu_instance, params):
+    rng = np.random.default_rng(5)
+    inputs = rng.uniform(-100, 100, 60)
+    steps = list(rng.choice([1e-5, 1e-4, 1e-3, 0.01, 0.1], 60))
+    inst = fmu_instance("PiezoActuator", "plant", **params)
+    state = inst.get_state()
+    got = run_fmu(inst, inputs, steps)
+    assert got == run_core(PiezoPlant(**params), inputs, steps)
+    # the general integrator's state (direction, stuck flag, step size) rolls back too
+    inst.set_state(state)
+    assert run_fmu(inst, inputs, steps) == got
+
+
+@pytest.mark.parametrize("params", [{}, STRONG_PARAMS, B0_PARAMS], ids=["paper", "strong", "b0"])
+@pytest.mark.parametrize("u", [0.0, 60.0], ids=["rest", "constant-input"])
+def test_a_step_of_1e12_s_returns_at_the_static_equilibrium(fmu_instance, params, u):
+    import time
+
+    inst = fmu_instance("PiezoActuator", "plant", **params)
+    run_fmu(inst, [u], [1e-3])
+    t0 = time.perf_counter()
+    x, v, F_h = run_fmu(inst, [u], [1e12], t0=1e-3)[0]
+    assert time.perf_counter() - t0 < 1.0  # milliseconds on a quiet machine
+    K, T = 119206.85, 0.0336
+    assert v == 0.0
+    assert K * x + F_h == pytest.approx(T * u, abs=1e-8 * T * 60.0)  # the rest tolerance
+    if u:  # the Dahl force holds it back from the linear T u / K
+        assert 0.0 < x <= T * u / K * (1 + 1e-9)

@@ -77,13 +77,8 @@ anything from 0.008 to 400 times :math:`1/\omega_n`.  Three ingredients make eve
    across velocity reversals when :math:`b_0 = 0` (:math:`\dot F_h = b_1 p_2 \dot x`), so the
    order holds there too; a reversal between two nodes only loses the total-variation of the
    excursion inside the sub-step, which enters at :math:`a_1\,\kappa` times that tiny excursion.
-   With :math:`b_0 \ne 0` the force jumps by :math:`2 b_0 p_2` at each reversal and the scheme
-   is only first order there.  That term is Coulomb-like friction of level :math:`b_0 p_2`:
-   at a turning point where the other forces :math:`|Tu - Kx - b_1 p_1| \le b_0 p_2` the
-   actuator sticks (v = 0, x held, :math:`F_h` the holding force) until a new input breaks it
-   loose; without this rule the sign flip at every reversal sustains a numerical chatter.
-   :math:`b_0 < 0` (anti-friction, no rest state) is rejected; a2, a1 >= 0 keep the loop
-   dissipative.
+   With :math:`b_0 \ne 0` the force jumps by :math:`2 b_0 p_2` at each reversal (a
+   Coulomb-like term of level :math:`b_0 p_2`, with stick-slip): this scheme is not used then.
 
    Sub-step size.  The local error is estimated as :math:`\kappa\, A\, (\omega\delta)^3` with
    :math:`A` the amplitude of the free motion about the current equilibrium
@@ -94,8 +89,22 @@ anything from 0.008 to 400 times :math:`1/\omega_n`.  Three ingredients make eve
    covers the whole communication step, whatever ``h``.  Dyadic sizes keep the cache small and
    the sub-step ends exactly on the communication point.
 
-The scheme was checked against ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10) on random
-piecewise-constant inputs at communication steps from 1e-4 to 0.1 s (``tests/test_plant_core.py``).
+4. *Where the coupling is not weak, and whenever b0 != 0*, :mod:`.plant_strong` integrates
+   eq. 22-25 in time with error control, velocity reversals located as events and the
+   stuck-actuator model stated there (Filippov: the actuator sticks while the other forces stay
+   within the b0 friction band).  The choice is made per communication step from the coupling
+   bound :math:`\kappa = |b_1| (|p_2| + 2 f A)/K` over the coming motion (``KAPPA_FAST``); the
+   fast scheme's error grows like :math:`\kappa` times its step error, so it is kept where it
+   is exact to far below 1e-6 of the range (the paper's parameters: :math:`\kappa \le 0.012`
+   at 100 V).
+
+5. *Long steps.*  A communication step longer than ``OMEGA_CHUNK``/omega is taken in pieces of
+   that length, and ends as soon as the actuator is at rest (motion below ``_REST_TOL`` of the
+   response scale; held input): a step of any length costs the transient, not its length.
+
+Both schemes are checked against ``scipy.integrate.solve_ivp`` (DOP853, rtol 1e-10 to 1e-11) on
+random piecewise-constant inputs at communication steps from 1e-5 to 0.1 s
+(``tests/test_plant_core.py``, ``tests/test_plant_strong.py``).
 """
 from __future__ import annotations
 
@@ -513,20 +522,7 @@ class PiezoPlant:
         x, v, p1, p2, s = self._x, self._v, self._p1, self._p2, self._s
         Tu = T * u
         Tr = T * u_rate  # slope of the force T u(t) [N/s]
-        if self._stuck:
-            # at rest, held by the b0 term: does the input break it loose?  R is linear in
-            # the ramp, so inside the band at both ends means inside all the step
-            R = Tu - K * x - b1 * p1
-            R1 = R + Tr * h
-            fc = b0 * p2
-            if -fc <= R <= fc and -fc <= R1 <= fc:
-                self.substeps += 1
-                return
-            self._stuck = 0.0
-            if not -fc <= R <= fc:
-                s = 1.0 if R > 0 else -1.0
-            else:  # breaks loose during the step: released at its start (first order)
-                s = 1.0 if R1 > 0 else -1.0
+        # (b0 = 0 and not stuck here: _weak sends those to the general integrator)
         invK = 1.0 / K
         ab0 = b0 if b0 >= 0 else -b0
         ab1 = b1 if b1 >= 0 else -b1
@@ -536,7 +532,6 @@ class PiezoPlant:
         j = J
         n = 0
         tol = RTOL
-        stuck = False
         finest = h / total
         while pos < total:
             if Tr != 0.0:
@@ -605,23 +600,11 @@ class PiezoPlant:
                         p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
                         s = 1.0 if d > 0 else -1.0
                     xa = xt
-                    if b0 != 0.0:
-                        fc = b0 * p2
-                        R = Tu - K * xt - b1 * p1
-                        if -fc <= R <= fc:  # Coulomb-like b0 term holds it: stick
-                            stuck = True
-                            break
                 d = xb - xa
                 if d != 0.0:
                     p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
                     s = 1.0 if d > 0 else -1.0
                 xa = xb
-            if stuck:
-                x = xa
-                v = 0.0
-                n += 1
-                self._stuck = 1.0
-                break
             v = vn
             x = xn
             pos += 1 << (J - j)
