@@ -23,7 +23,7 @@ __all__ = ["Entry", "ENTRIES", "CATALOGUE", "get", "models", "scripts", "model_f
            "register_event_roles", "signal_source_edges"]
 
 #: the roles a catalogue FMU plays in the paper's diagrams (instance names in docs/architecture.md)
-ROLES = ("plant", "delay", "controller", "source", "sum")
+ROLES = ("plant", "delay", "controller", "source", "sum", "compensator")
 #: what an FMU means to the master's event logic
 EVENT_ROLES = (None, "source", "transport-delay", "replay")
 
@@ -98,6 +98,8 @@ ENTRIES: Tuple[Entry, ...] = (
           model_delay="model_delay", event="replay", event_delay="model_delay"),
     Entry("SignalSource", "fmu_signal_source.py", "source", "signal_source", event="source"),
     Entry("Sum", "fmu_sum.py", "sum", "sum_block"),
+    Entry("HysteresisCompensator", "fmu_hysteresis_compensator.py", "compensator",
+          "hysteresis_compensator"),
 )
 
 #: modelName -> record

@@ -169,6 +169,6 @@ def test_a_step_of_1e12_s_returns_at_the_static_equilibrium(fmu_instance, params
     assert time.perf_counter() - t0 < 1.0  # milliseconds on a quiet machine
     K, T = 119206.85, 0.0336
     assert v == 0.0
-    assert K * x + F_h == pytest.approx(T * u, abs=1e-8 * T * 60.0)  # the rest tolerance
+    assert K * x + F_h == pytest.approx(T * u, abs=1e-7 * T * 60.0)  # the rest tolerance
     if u:  # the Dahl force holds it back from the linear T u / K
         assert 0.0 < x <= T * u / K * (1 + 1e-9)

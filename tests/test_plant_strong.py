@@ -227,7 +227,7 @@ def test_huge_step_ends_at_the_static_equilibrium_quickly(name, kw, start):
     assert elapsed < 0.5  # milliseconds when the machine is quiet; generous under load
     assert plant.v == 0.0
     # the static equilibrium: forces balance (F_h is the holding force when stuck)
-    assert p["K"] * plant.x + plant.F_h == pytest.approx(p["T"] * u, abs=1e-8 * abs(p["T"] * 60))
+    assert p["K"] * plant.x + plant.F_h == pytest.approx(p["T"] * u, abs=1e-7 * abs(p["T"] * 60))
     # and it is where the motion ends: the reference integrated for 0.5 s (long after rest)
     X, s = np.array(begin[:4]), begin[4]
     if p["b0"] == 0.0:

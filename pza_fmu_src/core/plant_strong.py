@@ -50,10 +50,10 @@ from typing import List, Tuple
 __all__ = ["advance", "StrongCouplingError", "RK_TOL", "REST_TOL"]
 
 #: local error per Runge-Kutta step, relative to the response scale
-RK_TOL = 1e-11
+RK_TOL = 1e-9
 #: motion amplitude, relative to the response scale, below which the actuator is at rest
 #: (above the noise the error control leaves, RK_TOL; its snap moves x by less than this)
-REST_TOL = 1e-9
+REST_TOL = 1e-8
 #: smallest response scale [m] (an actuator at rest at x = 0 under u = 0)
 X_FLOOR = 1e-12
 #: bound on the work of one call: Runge-Kutta steps (accepted or rejected)

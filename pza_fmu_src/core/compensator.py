@@ -1,0 +1,126 @@
+r"""Numerical core of the ``HysteresisCompensator`` FMU: inverse Dahl feedforward.
+
+A linear design (open-loop gain, PID, IMC, M-IMC) asks for the voltage ``u`` that would move
+the *linear* actuator of eq. 31, :math:`M\ddot x + D\dot x + K x = T u`.  The hysteretic
+actuator of eq. 22 obeys :math:`M\ddot x + D\dot x + K x = T u_c - F_h`; it follows the
+linear one exactly if
+
+.. math::  u_c = u + \hat F_h / T,
+
+with :math:`\hat F_h` the Dahl force along the path the linear actuator takes.  The
+compensator therefore carries its own model of the actuator: the linear part (``M``, ``D``,
+``K``, ``T``: the model it inverts against, integrated exactly like the plant's, see
+:class:`~.plant.PiezoPlant` with hysteresis off) driven by ``u``, and the Dahl law of eq. 25
+(``a1``, ``a2``, ``b1``, ``b0``, ``u_p``) driven by the model's displacement :math:`x_m`,
+advanced exactly in the x-domain along it (internal sub-steps with
+:math:`\omega h \le 1/2` so that the model's reversals are found; a reversal inside a
+sub-step is placed at the extremum of the cubic Hermite interpolant of :math:`x_m`).
+
+With the compensator's parameters equal to the plant's, the plant's x equals :math:`x_m` but
+for the hold of :math:`u_c` over each communication step; with other parameters (mismatch)
+the cancellation is partial.  The Dahl law is rate independent, so the compensation does not
+depend on the speed of the command, only on its path.
+
+:math:`\hat F_h = b_1 p_1 + b_0 p_2 \operatorname{sgn}(\dot x_m)` (0 for the sign at rest).
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Mapping, Sequence
+
+from .plant import PAPER_PARAMETERS, PiezoPlant, _dahl, _turning_point, check_parameters
+
+__all__ = ["DahlCompensator"]
+
+#: internal sub-steps per communication step: omega * delta <= this
+_OMEGA_SUB = 0.5
+#: at most this many sub-steps per communication step (bounded work)
+_SUB_MAX = 1000
+
+
+class DahlCompensator:
+    """Inverse Dahl feedforward: ``output(u) = u + F_h_model / T``.
+
+    Keyword parameters are those of :data:`~.plant.PAPER_PARAMETERS` (paper defaults): the
+    linear model ``M``, ``D``, ``K``, ``T`` and the Dahl model ``a1``, ``a2``, ``b1``, ``b0``,
+    ``u_p``.  ``T`` must be nonzero (it is divided by).
+    """
+
+    def __init__(self, **params: float):
+        unknown = set(params) - set(PAPER_PARAMETERS)
+        if unknown:
+            raise TypeError(f"unknown compensator parameter(s): {', '.join(sorted(unknown))}")
+        p = dict(PAPER_PARAMETERS)
+        p.update({k: float(v) for k, v in params.items()})
+        check_parameters(p)
+        if p["T"] == 0.0:
+            raise ValueError("parameter 'T' = 0.0 is invalid: must be nonzero (u_c = u + F_h/T)")
+        self.params: Dict[str, float] = p
+        self.model = PiezoPlant(hysteresis=False, **p)
+        self._rho = p["a1"] + math.sqrt(p["a2"])
+        self._p1 = 0.0
+        self._p2 = 0.0
+        self._s = 0.0
+        self.u = 0.0
+
+    # ------------------------------------------------------------------ outputs
+    @property
+    def F_h(self) -> float:
+        """The model's Dahl force [N]."""
+        p = self.params
+        return p["b1"] * self._p1 + p["b0"] * self._p2 * self._s
+
+    @property
+    def x_model(self) -> float:
+        """The displacement of the linear model [m] (where the actuator should be)."""
+        return self.model.x
+
+    def output(self, u: float) -> float:
+        """``u_c`` [V] for the command ``u`` [V] at the current time."""
+        return u + self.F_h / self.params["T"]
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, u: float, h: float, u_rate: float = 0.0) -> None:
+        """Advance the model by ``h`` [s] under ``u + u_rate (t - t_n)``."""
+        if not (h > 0.0 and h < math.inf):
+            raise ValueError(f"step size h = {h!r} s is invalid: must be > 0 and finite")
+        for name, value in (("u", u), ("u_rate", u_rate)):
+            if not (-math.inf < value < math.inf):
+                raise ValueError(f"input {name} = {value!r} is invalid: must be finite")
+        p = self.params
+        n = min(_SUB_MAX, max(1, int(math.ceil(h * self.model.omega / _OMEGA_SUB))))
+        delta = h / n
+        a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho
+        p1, p2, s = self._p1, self._p2, self._s
+        model = self.model
+        for k in range(n):
+            x0, v0 = model.x, model.v
+            model.step(u + u_rate * k * delta, delta, u_rate)
+            x1, v1 = model.x, model.v
+            xa = x0
+            if v0 * v1 < 0.0:
+                xt = _turning_point(x0, x1, v0 * delta, v1 * delta)
+                if xt != xa:
+                    p1, p2 = _dahl(p1, p2, xt - xa, a1, a2, up, rho)
+                    s = 1.0 if xt > xa else -1.0
+                xa = xt
+            if x1 != xa:
+                p1, p2 = _dahl(p1, p2, x1 - xa, a1, a2, up, rho)
+                s = 1.0 if x1 > xa else -1.0
+        self._p1, self._p2, self._s = p1, p2, s
+        self.u = u + u_rate * h
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> Dict[str, List[float]]:
+        """The linear model's state and the Dahl state ``[p1, p2, s]`` (JSON-able)."""
+        return {"model": self.model.get_state(), "dahl": [self._p1, self._p2, self._s],
+                "u": [self.u]}
+
+    def set_state(self, state: Mapping[str, Sequence[float]]) -> None:
+        dahl = [float(v) for v in state["dahl"]]
+        if len(dahl) != 3 or not all(math.isfinite(v) for v in dahl):
+            raise ValueError(f"compensator Dahl state {state['dahl']!r} is invalid: "
+                             "3 finite numbers expected")
+        self.model.set_state(state["model"])
+        self._p1, self._p2, self._s = dahl
+        self.u = float(state["u"][0])

@@ -1,0 +1,194 @@
+"""HysteresisCompensator: its core against independent computations, and the built FMU.
+
+References: the Dahl law of eq. 25 in its x-domain form integrated by ``solve_ivp`` along the
+model's path; python-control's zero-order-hold response of T/(M s^2 + D s + K) for the linear
+model; the linear actuator (hysteresis off) for what a compensated actuator should do.
+"""
+import json
+import math
+import xml.etree.ElementTree as ET
+import zipfile
+
+import control
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from orchestration.build import validate
+from orchestration.fmu import FMUError
+from orchestration.presets import load
+from pza_fmu_src.core.compensator import DahlCompensator
+from pza_fmu_src.core.plant import PiezoPlant
+
+M, D, K, T = 0.1828, 190.154, 119206.85, 0.0336
+REAL = load("realistic_actuator")
+
+
+def dahl_x_domain(path, a1, a2, up):
+    """(p1, p2) after the monotone pieces of ``path`` (x values), by solve_ivp in x."""
+    p = np.zeros(2)
+    for xa, xb in zip(path[:-1], path[1:]):
+        if xb == xa:
+            continue
+        s = 1.0 if xb > xa else -1.0
+        sol = solve_ivp(lambda x, q: [q[1], up - a2 * q[0] - a1 * s * q[1]], (xa, xb), p,
+                        rtol=1e-12, atol=[1e-24, 1e-18], method="DOP853")
+        p = sol.y[:, -1]
+    return p
+
+
+def test_model_force_is_the_dahl_law_along_the_model_path():
+    """A slow command up and down: the model's path is monotone in pieces; F_h_model is
+    b1 p1 of the x-domain law integrated independently along it."""
+    comp = DahlCompensator(**REAL)
+    h = 1e-3
+    u = np.concatenate([np.linspace(0, 100, 400), np.linspace(100, 30, 300)])
+    xs = [0.0]
+    for uk in u:
+        comp.step(float(uk), h)
+        xs.append(comp.x_model)
+    xs = np.array(xs)
+    # turning points of the sampled path (the model is smooth: one reversal near the top)
+    k = int(np.argmax(xs))
+    path = [0.0, xs[k], xs[-1]]
+    p1, _ = dahl_x_domain(path, REAL["a1"], REAL["a2"], REAL["u_p"])
+    assert comp.F_h == pytest.approx(REAL["b1"] * p1, rel=2e-3)
+    assert comp.output(30.0) == pytest.approx(30.0 + REAL["b1"] * p1 / REAL["T"], rel=2e-3)
+
+
+def test_linear_model_is_the_zoh_response_of_eq_31():
+    comp = DahlCompensator()
+    rng = np.random.default_rng(2)
+    u = rng.uniform(-50, 50, 200)
+    h = 1e-3
+    got = []
+    for uk in u:
+        comp.step(float(uk), h)
+        got.append(comp.x_model)
+    sysd = control.c2d(control.ss(control.tf([T], [M, D, K])), h, method="zoh")
+    ref = control.forced_response(sysd, T=np.arange(201) * h, U=np.append(u, 0.0)).outputs[1:]
+    assert np.max(np.abs(np.array(got) - ref)) <= 1e-9 * np.ptp(ref)
+
+
+def _open_loop(u, h, comp_params=None, hysteresis=True, plant_params=REAL):
+    plant = PiezoPlant(hysteresis=hysteresis, **plant_params)
+    comp = DahlCompensator(**comp_params) if comp_params is not None else None
+    xs = []
+    for uk in u:
+        uc = comp.output(uk) if comp else uk
+        if comp:
+            comp.step(uk, h)
+        plant.step(uc, h)
+        xs.append(plant.x)
+    return np.array(xs)
+
+
+@pytest.mark.parametrize("f", [1.0, 10.0], ids=["1Hz", "10Hz"])
+def test_matched_compensator_makes_the_actuator_linear(f):
+    h = 1e-3
+    t = np.arange(int(2.0 / f / h)) * h
+    u = 50.0 * (1 - np.cos(2 * np.pi * f * t))
+    lin = _open_loop(u, h, hysteresis=False)
+    raw = _open_loop(u, h)
+    comp = _open_loop(u, h, comp_params=REAL)
+    err_raw = np.sqrt(np.mean((raw - lin) ** 2))
+    err_comp = np.sqrt(np.mean((comp - lin) ** 2))
+    assert err_raw > 0.05 * np.ptp(lin)  # the hysteresis matters
+    assert err_comp <= err_raw / 10.0
+
+
+def test_mismatched_compensator_still_helps_and_less():
+    h = 1e-3
+    t = np.arange(2000) * h
+    u = 50.0 * (1 - np.cos(2 * np.pi * t))
+    lin = _open_loop(u, h, hysteresis=False)
+    errs = []
+    for m in (0.0, 0.1, 0.3):
+        p = dict(REAL, b1=REAL["b1"] * (1 - m), a1=REAL["a1"] * (1 + m), a2=REAL["a2"] * (1 + m))
+        errs.append(np.sqrt(np.mean((_open_loop(u, h, comp_params=p) - lin) ** 2)))
+    raw = np.sqrt(np.mean((_open_loop(u, h) - lin) ** 2))
+    assert errs[0] < errs[1] < errs[2] < raw
+
+
+def test_state_round_trip_is_bit_exact_through_json():
+    comp = DahlCompensator(**REAL)
+    rng = np.random.default_rng(8)
+    u = rng.uniform(0, 100, 60)
+    for uk in u[:30]:
+        comp.step(float(uk), 1e-3)
+    saved = json.loads(json.dumps(comp.get_state()))
+    first = []
+    for uk in u[30:]:
+        comp.step(float(uk), 1e-3)
+        first.append((comp.output(float(uk)), comp.x_model, comp.F_h))
+    other = DahlCompensator(**REAL)
+    other.set_state(saved)
+    second = []
+    for uk in u[30:]:
+        other.step(float(uk), 1e-3)
+        second.append((other.output(float(uk)), other.x_model, other.F_h))
+    assert first == second
+
+
+@pytest.mark.parametrize("kwargs,name", [({"T": 0.0}, "T"), ({"M": -1.0}, "M"),
+                                          ({"a1": -1.0}, "a1"), ({"b1": math.nan}, "b1")],
+                         ids=["T=0", "M<0", "a1<0", "b1=nan"])
+def test_bad_parameters_are_rejected_by_name(kwargs, name):
+    with pytest.raises(ValueError, match=rf"'{name}'"):
+        DahlCompensator(**kwargs)
+
+
+# -------------------------------------------------------------------------- the built FMU
+def test_model_description(fmu_dir, fmu_package):
+    path = fmu_dir / "HysteresisCompensator.fmu"
+    assert validate(path) == []
+    md = fmu_package("HysteresisCompensator").model_description
+    names = {v.name: v for v in md.modelVariables}
+    assert {"u", "u_rate", "u_c", "x_model", "F_h_model", "M", "D", "K", "T", "a1", "a2", "b1",
+            "b0", "u_p"} <= set(names)
+    for v in md.modelVariables:
+        assert v.description and v.unit, v.name
+    assert names["u_c"].unit == "V" and names["x_model"].unit == "m"
+    root = ET.fromstring(zipfile.ZipFile(path).read("modelDescription.xml"))
+    deps = {u.get("index"): u.get("dependencies")
+            for u in root.find("ModelStructure/Outputs").findall("Unknown")}
+    index = {v.name: str(i + 1) for i, v in enumerate(md.modelVariables)}
+    assert deps[index["u_c"]] == index["u"] and deps[index["x_model"]] == ""
+    assert md.coSimulation.canGetAndSetFMUstate and md.coSimulation.canSerializeFMUstate
+
+
+def _run(inst, u, h, t0=0.0):
+    out = []
+    for k, uk in enumerate(u):
+        inst.set(u=float(uk))
+        out.append(tuple(inst.get("u_c", "x_model", "F_h_model")))
+        assert inst.do_step(t0 + k * h, h) == 0
+    return out
+
+
+def test_fmu_is_its_core_and_rolls_back(fmu_instance):
+    rng = np.random.default_rng(3)
+    u = rng.uniform(0, 100, 50)
+    inst = fmu_instance("HysteresisCompensator", "comp", **REAL)
+    state = inst.get_state()
+    got = _run(inst, u, 1e-3)
+    core = DahlCompensator(**REAL)
+    want = []
+    for uk in u:
+        want.append((core.output(float(uk)), core.x_model, core.F_h))
+        core.step(float(uk), 1e-3)
+    assert got == want
+    data = inst.serialize_state(state)
+    inst.set_state(inst.deserialize_state(data))
+    assert _run(inst, u, 1e-3) == got
+
+
+def test_fmu_bad_parameter_names_instance_variable_value(fmu_package):
+    inst = fmu_package("HysteresisCompensator").instantiate("comp_bad")
+    try:
+        with pytest.raises(FMUError) as info:
+            inst.initialize(parameters={"T": 0.0})
+    finally:
+        inst.close()
+    text = str(info.value)
+    assert "comp_bad" in text and "'T'" in text and "0.0" in text
