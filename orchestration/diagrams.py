@@ -219,3 +219,32 @@ def open_loop(u: Mapping[str, object], *, plant: Optional[Mapping[str, object]] 
     return System(name, comps, cons, record=["reference.y", "plant.x", "plant.v", "plant.F_h",
                                              "output.y"],
                   description=description or "open-loop plant driven by a voltage (Fig. 7)")
+
+
+# ---------------------------------------------------------------------- hysteresis compensation
+def with_compensator(system: System, parameters: Optional[Mapping[str, object]] = None,
+                     name: str = "compensator") -> System:
+    """``system`` with a HysteresisCompensator between whatever drives ``plant.u`` and the
+    plant: ``X -> plant.u`` becomes ``X -> compensator.u``, ``compensator.u_c -> plant.u``.
+
+    ``parameters``: the compensator's (its Dahl and linear model; the plant's, for a matched
+    model).  The compensator's ``u_c``, ``x_model`` and ``F_h_model`` are recorded."""
+    comps = list(system.components) + [Component(name, "HysteresisCompensator",
+                                                 dict(parameters or {}))]
+    cons = []
+    found = False
+    for c in system.connections:
+        if c.dst == "plant.u":
+            cons.append(Connection(c.src, f"{name}.u", c.gain, c.offset))
+            cons.append(Connection(f"{name}.u_c", "plant.u"))
+            found = True
+        else:
+            cons.append(c)
+    if not found:
+        raise ValueError(f"system {system.name!r}: nothing drives plant.u, no place for a "
+                         "compensator")
+    record = list(system.record) + [f"{name}.u_c", f"{name}.x_model", f"{name}.F_h_model"]
+    if "plant.F_h" not in record:
+        record.append("plant.F_h")
+    return System(system.name, comps, cons, record=record,
+                  description=system.description + "; HysteresisCompensator before the plant")

@@ -82,6 +82,8 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
     pathlib.Path
         The PNG.
     """
+    if scn.plot_fn is not None and data is None:  # a scenario's own plot (issue 14)
+        return scn.plot_fn(scn, runs, out_dir)
     if scn.plot == "loops" and data is None:
         return plot_loops(scn, runs, out_dir)
     import matplotlib

@@ -193,6 +193,8 @@ def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h
         ref = R.reference(system, stop, h_ref)
     except (ValueError, NotImplementedError) as exc:  # a diagram the reference cannot do
         return None, {"error": str(exc)}
+    except KeyError as exc:  # a catalogue FMU with no linear model (HysteresisCompensator)
+        return None, {"error": f"no linear reference model for {exc.args[0]!r}"}
     yr = ref[OUTPUT]
     bad = first_nonfinite(ref.time, {OUTPUT: yr})
     if bad is not None:  # never measured, never written: the run's report says error
@@ -278,6 +280,12 @@ def run(scenario: Union[str, Scenario], run_name: str,
     t = res.time
     y = res.get(OUTPUT)
     met = measure(scn, t, y, res.verdict)
+    if scn.run_metrics is not None:  # a scenario's own metrics (hysteresis, compensation)
+        def again(values):
+            return simulate(system.with_parameters(values), stop, h, algorithm=algorithm,
+                            fmu_dir=fmu_dir or DEFAULT_FMU_DIR, factory=factory,
+                            extrapolation=extrapolation, input_rates=input_rates)
+        met.update(scn.run_metrics(run_name, system, res, again))
     met["wall_time_s"] = wall
     met["step"] = h
     met["algorithm"] = res.provenance.get("algorithm")
@@ -407,7 +415,7 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fmu_dir = str(fmu_dir or DEFAULT_FMU_DIR)
-    ids = list(scenarios or SCENARIOS)
+    ids = list(scenarios or [sid for sid, scn in SCENARIOS.items() if scn.in_reproduce])
     tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir)
              for sid in ids for r in get(sid).run_names]
 

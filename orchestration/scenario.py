@@ -78,6 +78,14 @@ class Scenario:
     plot: str = "output"            # "output": y against time; "loops": x against u
     time_unit: Tuple[float, str] = (1.0, "s")  # the plot's time axis: seconds per unit, name
     ylabel: str = "measured output y [um]"
+    #: ``run_metrics(run, system, result, again)`` -> dict: metrics of a run that need the
+    #: co-simulation result itself; ``again(overrides)`` co-simulates the same system with
+    #: other parameters (issue 14: the run with hysteresis off)
+    run_metrics: Optional[Callable] = None
+    #: ``plot_fn(scenario, runs, out_dir)`` -> PNG path: a plot of the scenario's own
+    plot_fn: Optional[Callable] = None
+    #: part of ``reproduce``'s default set
+    in_reproduce: bool = True
 
     def run(self, name: str) -> Run:
         for r in self.runs:
