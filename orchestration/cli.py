@@ -189,8 +189,13 @@ def _cmd_run(args) -> int:
                 scn.stop_time if args.stop is None else args.stop,
                 step_name="--step" if args.step is not None else f"the step of {scn.id}",
                 stop_name="--stop" if args.stop is not None else f"the stop time of {scn.id}")
-    overrides = _load_plant_params(args.params)
-    overrides.update(_parse_set(args.set))  # --set wins over --params
+    overrides = {}
+    if getattr(args, "preset", None):  # a named parameter set shipped with the package
+        from orchestration import presets as _presets
+
+        overrides.update(_load_plant_params(_presets.path(args.preset)))
+    overrides.update(_load_plant_params(args.params))
+    overrides.update(_parse_set(args.set))  # --set wins over --params and --preset
     out = check_out_dir(args.out)
     from orchestration.master import check_system
 
@@ -290,6 +295,10 @@ def _add_scenario_commands(sub) -> None:
     p.add_argument("--params", metavar="PARAMS.json",
                    help="plant parameters from `pza-cosim identify` (keyed by PiezoActuator "
                         "parameter names; --set overrides them)")
+    p.add_argument("--preset", metavar="NAME",
+                   help="plant parameters of a preset shipped with the package (e.g. "
+                        "realistic_actuator: a 30 um stack with 12 %% hysteresis, see "
+                        "orchestration/presets); --params and --set override it")
     p.add_argument("--algorithm", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
     p.add_argument("--extrapolation", choices=("linear", "quadratic"),
                    help="extrapolate the inputs over each step instead of holding them "

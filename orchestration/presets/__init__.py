@@ -270,5 +270,52 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
     return result
 
 
+def plot_realistic_loop(out: Path) -> Path:
+    """``docs/realistic_actuator_loop.png``: the synthetic measured loop, the fitted quasi-static
+    Dahl loop, and the PiezoActuator core with the preset on a 1 Hz sine (last period)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pza_fmu_src.core.plant import PiezoPlant
+
+    u = drive(2, 200)
+    last = slice(len(u) // 2, None)
+    x_meas = bouc_wen_loop(u, **BOUC_WEN)
+    p = load("realistic_actuator")
+    x_fit = quasi_static_x(u, p)
+    off = float(np.mean(x_fit[last] - x_meas[last]))
+    plant = PiezoPlant(**p)
+    h, f = 1e-3, 1.0
+    n = int(round(2.0 / f / h))
+    ud = 50.0 * (1.0 - np.cos(2.0 * np.pi * f * h * np.arange(n)))
+    xd = []
+    for uk in ud:
+        plant.step(float(uk), h)
+        xd.append(plant.x)
+    xd = np.array(xd[n // 2:])
+    fig, ax = plt.subplots(figsize=(6.5, 5), dpi=110)
+    ax.plot(u[last], x_meas[last] * 1e6, lw=2.2, color="0.6",
+            label=f"synthetic measured loop (Bouc-Wen), width "
+                  f"{hysteresis_width(u[last], x_meas[last]):.1%}")
+    ax.plot(u[last], (x_fit[last] - off) * 1e6, "--", lw=1.3,
+            label=f"eq. 22-25 fitted, quasi-static, width "
+                  f"{hysteresis_width(u[last], x_fit[last]):.1%} (shifted {-off * 1e6:+.2f} um)")
+    ax.plot(ud[n // 2:], (xd - off) * 1e6, ":", lw=1.3,
+            label=f"PiezoActuator core, 1 Hz sine, width {hysteresis_width(ud[n // 2:], xd):.1%}")
+    ax.set_xlabel("voltage u [V]")
+    ax.set_ylabel("displacement x [um]")
+    ax.set_title("realistic_actuator preset: the loop it was identified from", fontsize=10)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
 if __name__ == "__main__":  # pragma: no cover - the recipe
     print(json.dumps(make_realistic(), indent=2, default=str))
+    print(plot_realistic_loop(Path(__file__).resolve().parents[2] / "docs"
+                              / "realistic_actuator_loop.png"))
