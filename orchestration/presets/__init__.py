@@ -21,6 +21,20 @@ measured loop*, and says so in its ``_meta``:
 3. :func:`make_realistic` does both and writes the JSON; ``python -m orchestration.presets``
    re-makes it and prints the fit.
 
+What eq. 25 can and cannot do (found while making this preset).  Along a monotone piece the
+x-domain law relaxes ``(p1, p2)`` towards its fixed point ``(u_p/a2, 0)`` *in both
+directions*, and ``p1`` is the integral of ``p2`` over x.  Hence eq. 22-25 has no steady
+hysteresis loop: with ``a2 > 0`` the loop of a repeated cycle fades as the state reaches the
+fixed point (then ``F_h = b1 u_p/a2`` whatever the direction), and with small ``a2`` ``p1``
+ratchets by about ``2 (u_p/a1)`` times the travel per cycle, so x creeps.  The fit keeps
+``a2`` small and ``a1`` large (a Dahl length ``1/a1`` of 0.3 um): its 12 % loop is mostly
+that creep within one period, a few um per period (``_meta.creep_per_period_m``), and the
+creep goes on for thousands of periods (until ``b1 p1 -> b1 u_p/a2``).  The preset is
+therefore realistic in its loop width over the first periods from rest, not as a stack
+cycled for long; a steady loop needs another reading of eq. 23-25 (e.g. the force on the
+classic Dahl variable ``p2``), which is not the paper's.  ``b1 < 0``: with the paper's sign
+(``b1 > 0``) eq. 25's loop turns clockwise in the (u, x) plane, against a stack's.
+
 Use: ``pza-cosim run SCENARIO --params <path of the JSON>`` or ``--preset realistic_actuator``;
 from Python :func:`load` gives the parameters keyed by PiezoActuator names.
 """
@@ -249,6 +263,8 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
         "measured_ptp_um": float(np.ptp(x_meas[last]) * 1e6),
         "fitted_ptp_um": float(np.ptp(x_fit[last]) * 1e6),
     }
+    ten = quasi_static_x(drive(10, 100), p)
+    result["creep_per_period_m"] = float((ten[-101:].min() - ten[100:201].min()) / 9.0)
     if write:
         meta = {
             "what": "a 30 um piezo stack with about 12 % hysteresis in the Dahl model of "
@@ -261,6 +277,10 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
                       "measurement of a real actuator",
             "fit_rms_residual": result["fit"]["rms_residual"],
             "fit_offset_m": result["fit"]["offset_m"],
+            "creep_per_period_m": result["creep_per_period_m"],
+            "caveat": "eq. 25 has no steady loop: this preset's x creeps by creep_per_period_m "
+                      "per 0-100 V period (p1 ratchets towards u_p/a2); realistic for the "
+                      "first periods from rest (orchestration/presets/__init__.py)",
             "measured_width": result["measured_width"], "fitted_width": result["fitted_width"],
             "remake": "python -m orchestration.presets",
         }
@@ -313,9 +333,3 @@ def plot_realistic_loop(out: Path) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
-
-
-if __name__ == "__main__":  # pragma: no cover - the recipe
-    print(json.dumps(make_realistic(), indent=2, default=str))
-    print(plot_realistic_loop(Path(__file__).resolve().parents[2] / "docs"
-                              / "realistic_actuator_loop.png"))
