@@ -36,6 +36,10 @@ def test_every_run_is_a_valid_diagram_of_catalogue_fmus(sid, fmu_package):
         if "controller" in names or sid.startswith("fig") and run != "open-loop":
             assert {"reference", "disturbance", "controller"} <= names
             pairs = {(c.src, c.dst) for c in system.connections}
+            if "compensator" in names:  # a HysteresisCompensator between controller and plant
+                assert {("controller.u", "compensator.u"),
+                        ("compensator.u_c", "plant.u")} <= pairs
+                pairs |= {("controller.u", "plant.u")}
             assert {("reference.y", "controller.r"), ("output.y", "controller.y"),
                     ("controller.u", "plant.u"), ("disturbance.y", "output.u2")} <= pairs
 
