@@ -4,8 +4,11 @@
 + u_p``, ``F_h = b1 p1 + b0 p2 sgn(dx)``; the voltage ``u`` is held over each communication step,
 or ramps as ``u + u_rate (t - t_n)`` when the host sets ``u_rate`` (first-order hold, standing in
 for fmi2SetRealInputDerivatives, which pythonfmu 0.7.0 does not implement).
-The numerics (exact linear part, x-domain Dahl, adaptive internal sub-steps; correct at any
-communication step) are in :mod:`pza_fmu_src.core.plant`.  No output depends directly on ``u``.
+The numerics (exact linear part, x-domain Dahl, adaptive internal sub-steps where the Dahl
+force is weak; an error-controlled integrator with located velocity reversals and a stated
+stick-slip model where it is strong or b0 != 0; correct at any communication step, a long step
+ends once the actuator is at rest) are in :mod:`pza_fmu_src.core.plant` and
+:mod:`pza_fmu_src.core.plant_strong`.  No output depends directly on ``u``.
 """
 from .core.paper import PLANT as P
 from .core.plant import PiezoPlant
