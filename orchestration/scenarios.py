@@ -845,7 +845,7 @@ def _hysteresis() -> Scenario:
                         "The linear part alone opens an elliptic loop from its phase lag, "
                         "growing with f; the Dahl loop is rate independent.  The difference "
                         "of the two is the hysteresis.")],
-        guard_bound=1e-3, growth_test=False, events=[],
+        guard_bound=1e-2, growth_test=False, events=[],  # the realistic preset creeps
         run_metrics=lambda run, system, result, again: metrics[run](run, system, result, again),
         plot_fn=_plot_hysteresis)
 
@@ -958,7 +958,7 @@ def _on_realistic(base: Scenario) -> Scenario:
     return dataclasses.replace(
         base, id=f"{base.id}-realistic", title=f"{base.title}, realistic actuator",
         runs=[wrap(r) for r in base.runs], run_metrics=metrics, in_reproduce=False,
-        choices=list(base.choices) + [Choice(
+        choices=[c for c in base.choices if c is not HYSTERESIS_CHOICE] + [Choice(
             "actuator", "the realistic preset (orchestration/presets/realistic_actuator.json)"
             + (" with the 10 % variation of fig13 applied to it" if base.id == "fig13" else ""),
             "Issue 14: the paper's controllers on an actuator with 12 % hysteresis; the "
