@@ -63,4 +63,7 @@ class HysteresisCompensator(PzaSlave):
         return self._core.F_h
 
     def step(self, t: float, h: float) -> None:
-        self._core.step(self.now("u"), h, self.u_rate)
+        try:
+            self._core.step(self.now("u"), h, self.u_rate)
+        except ValueError as exc:  # a motion the Dahl model cannot follow (overflow)
+            self.fail(f"{exc}; {self._values_text()}")

@@ -67,5 +67,5 @@ class PiezoActuator(PzaSlave):
     def step(self, t: float, h: float) -> None:
         try:
             self._core.step(self.now("u"), h, self.u_rate)
-        except ValueError as exc:  # a rule only the motion reveals (too stiff a Dahl law)
-            self.fail(str(exc))
+        except ValueError as exc:  # a rule only the motion reveals (overflow, no rest)
+            self.fail(f"{exc}; {self._values_text()}")

@@ -40,7 +40,8 @@ INT_BAD = [("neg", -1), ("zero", 0), ("int32max", 2**31 - 1), ("int32min", -2**3
 
 #: a typical value of each input while the bad case runs (so that gains multiply something)
 TYPICAL_INPUT = {"PiezoActuator": {"u": 10.0, "u_rate": 100.0},
-                 "Sum": {"u1": 1.0, "u2": -2.0, "u3": 0.5}, "TransportDelay": {"u": 1e-6}}
+                 "Sum": {"u1": 1.0, "u2": -2.0, "u3": 0.5}, "TransportDelay": {"u": 1e-6},
+                 "HysteresisCompensator": {"u": 10.0, "u_rate": 100.0}}
 _CONTROLLER_INPUTS = {"r": 1e-6, "y": 2e-7, "r_rate": 1e-6, "y_rate": -2e-6}
 
 #: rules that involve several parameters (the models' own documentation)

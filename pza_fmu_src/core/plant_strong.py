@@ -200,8 +200,15 @@ def advance(state: List[float], coef, u: float, u_rate: float, h: float,
         e = max(abs(err[0]) / sc, abs(err[1]) / (rate * sc),
                 abs(b1 * err[2] + b0 * s * err[3]) * invK / sc, ab1 * abs(err[3]) * invK)
         e /= RK_TOL
-        if not e <= 1.0:  # (also catches NaN)
-            dt *= max(0.2, 0.9 * e ** -0.2) if e == e else 0.2
+        if not math.isfinite(e):
+            raise StrongCouplingError(
+                f"the plant's motion overflowed (state {new!r}) under input 'u' = {u!r} V, "
+                f"'u_rate' = {u_rate!r} V/s with parameters "
+                + ", ".join(f"'{n}' = {v!r}" for n, v in zip(
+                    ("T", "K", "D", "M", "a1", "a2", "b1", "b0", "u_p"), coef))
+                + ": it is no longer finite")
+        if not e <= 1.0:
+            dt *= max(0.2, 0.9 * e ** -0.2)
             continue
         x1, v1, q1, q2 = new
         if v1 * s < 0.0:
