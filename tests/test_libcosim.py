@@ -226,7 +226,7 @@ START = {"PiezoActuator": {"u": 75.0}, "TransportDelay": {"u": 1.0, "delay": 0.2
          "PIDController": {"r": 1e-6, "Ki": 1e3}, "IMCController": {"r": 1e-6},
          "MIMCController": {"r": 1e-6}, "SmithPredictorMIMC": {"r": 1e-6},
          "SignalSource": {"amplitude": 2.0, "start_time": 0.25},
-         "Sum": {"u1": 1.0, "u2": 2.0}}
+         "Sum": {"u1": 1.0, "u2": 2.0}, "HysteresisCompensator": {"u": 50.0}}
 SINGLE_STOP = 0.5
 #: what glibc prints when it aborts a process over a damaged heap
 _GLIBC_HEAP_ABORTS = {"corrupted double-linked list", "free(): invalid pointer",
