@@ -965,6 +965,46 @@ def _on_realistic(base: Scenario) -> Scenario:
             "controllers keep the paper's model (eq. 9).")])
 
 
+def _hysteresis_summary(p, m, ref) -> Tuple[str, str, str]:
+    return ("(no loop shown)", f"width {fmt(m.get('hysteresis_width'), '{:.4f}')}, phase lag "
+            f"{fmt(m.get('phase_lag_width'), '{:.4f}')}", "-")
+
+
+def _hysteresis_explain(m, facts) -> List[str]:
+    L = []
+    for rn, mm in m.items():
+        w, lag = mm.get("hysteresis_width"), mm.get("phase_lag_width")
+        if w is None or lag is None:
+            continue
+        L.append(f"- {rn}: loop width {w:.2%} of the travel; the linear part alone (phase lag, "
+                 f"hysteresis off) {lag:.2%}: hysteresis about {max(w - lag, 0):.2%} (the two "
+                 "widths add only roughly).")
+    L.append("- Slow sines separate the two: the phase-lag loop grows with f, the Dahl loop does "
+             "not.  With the paper's parameters the loop is phase lag alone.  The realistic "
+             "preset creeps a few um per period (eq. 25 has no steady loop; docs/hysteresis.md).")
+    return L
+
+
+def _compensation_summary(p, m, ref) -> Tuple[str, str, str]:
+    return ("-", "hysteresis error RMS "
+            f"{fmt((m.get('hysteresis_error_rms') or 0) / UNIT, '{:.3g}')} um", "-")
+
+
+def _compensation_explain(m, facts) -> List[str]:
+    base = {rn: mm.get("hysteresis_error_rms") for rn, mm in m.items()}
+    L = []
+    for rn, e in base.items():
+        ref_run = rn.split("+")[0]
+        if "+" in rn and e and base.get(ref_run):
+            L.append(f"- {rn}: hysteresis error RMS {e / UNIT:.3g} um, {base[ref_run] / e:.3g} "
+                     f"times less than {ref_run} ({base[ref_run] / UNIT:.3g} um).")
+    return L
+
+
 SCENARIOS.update({s.id: s for s in (_hysteresis(), _compensation())})
+SCENARIOS["hysteresis"].summary = _hysteresis_summary
+SCENARIOS["hysteresis"].explain = _hysteresis_explain
+SCENARIOS["compensation"].summary = _compensation_summary
+SCENARIOS["compensation"].explain = _compensation_explain
 SCENARIOS.update({s.id: s for s in (_on_realistic(SCENARIOS[i]) for i in ("fig11", "fig13",
                                                                             "fig17"))})
