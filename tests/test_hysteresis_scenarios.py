@@ -91,22 +91,22 @@ def test_cli_run_with_the_preset(tmp_path, fmu_dir):
 
 
 def test_hysteresis_scenario_metrics_and_plot(tmp_path, fmu_dir):
-    from orchestration import report
+    from orchestration import report, runner
 
     scn = get("hysteresis")
     assert scn.run_names == [f"{p}-{f:g}Hz" for p in ("paper", "realistic")
                              for f in (0.1, 1.0, 10.0)]
     runs = {}
     for name in ("paper-10Hz", "realistic-10Hz"):
-        runs[name] = report.run_scenario(scn, name, tmp_path, stop=0.3, fmu_dir=fmu_dir,
+        runs[name] = runner.run(scn, name, tmp_path, stop=0.3, fmu_dir=fmu_dir,
                                          with_reference=False)
-    m = {k: v["metrics"] for k, v in runs.items()}
+    m = {k: v.metrics for k, v in runs.items()}
     # the paper's Dahl force is invisible: the loop is the linear part's phase lag
     assert m["paper-10Hz"]["hysteresis_width"] == pytest.approx(
         m["paper-10Hz"]["phase_lag_width"], abs=1e-3)
     assert m["realistic-10Hz"]["hysteresis_width"] > m["realistic-10Hz"]["phase_lag_width"] + 0.05
     import csv
-    rows = list(csv.DictReader(open(runs["realistic-10Hz"]["csv"])))
+    rows = list(csv.DictReader(open(runs["realistic-10Hz"].csv)))
     t = np.array([float(r["time"]) for r in rows])
     keep = t >= t[-1] - 0.1 + 1e-9
     u = np.array([float(r["reference.y"]) for r in rows])[keep]
@@ -118,12 +118,12 @@ def test_hysteresis_scenario_metrics_and_plot(tmp_path, fmu_dir):
 
 
 def test_compensation_cuts_the_hysteresis_error_tenfold(tmp_path, fmu_dir):
-    from orchestration import report
+    from orchestration import runner
 
     scn = get("compensation")
     assert {"open-loop", "open-loop+comp", "MIMC", "MIMC+comp"} <= set(scn.run_names)
-    got = {name: report.run_scenario(scn, name, None, stop=2.0, fmu_dir=fmu_dir,
-                                     with_reference=False)["metrics"]["hysteresis_error_rms"]
+    got = {name: runner.run(scn, name, None, stop=2.0, fmu_dir=fmu_dir,
+                                     with_reference=False).metrics["hysteresis_error_rms"]
            for name in ("open-loop", "open-loop+comp", "open-loop+comp-30%")}
     assert got["open-loop"] > 1e-7  # a tenth of a micrometre (of a 2 um travel so far)
     assert got["open-loop+comp"] <= got["open-loop"] / 10
