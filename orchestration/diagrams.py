@@ -229,7 +229,9 @@ def with_compensator(system: System, parameters: Optional[Mapping[str, object]] 
 
     ``parameters``: the compensator's (its Dahl and linear model; the plant's, for a matched
     model).  The compensator's ``u_c``, ``x_model`` and ``F_h_model`` are recorded."""
-    comps = list(system.components) + [Component(name, "HysteresisCompensator",
+    from orchestration import catalogue
+
+    comps = list(system.components) + [Component(name, catalogue.model_for_role("compensator"),
                                                  dict(parameters or {}))]
     cons = []
     found = False

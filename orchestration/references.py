@@ -67,6 +67,7 @@ DEFAULTS: Dict[str, Dict[str, float]] = {
     "SignalSource": dict(waveform=1, amplitude=1.0, offset=0.0, start_time=0.0, width=1.0,
                          frequency=1.0, phase=0.0, noise_power=0.1, sample_time=0.1, seed=23341),
     "Sum": dict(k1=1.0, k2=1.0, k3=0.0),
+    "HysteresisCompensator": dict(M=0.1828, D=190.154, K=119206.85, T=0.0336),
 }
 
 
@@ -292,6 +293,17 @@ def piezo_actuator(p: Mapping[str, float]) -> Lti:
     C = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
     return Lti(A, B, C, np.zeros((3, 1)), ["u"], ["x", "v", "F_h"],
                x0=np.array([p["x0"], p["v0"]]))
+
+
+def hysteresis_compensator(p: Mapping[str, float]) -> Lti:
+    """HysteresisCompensator without hysteresis: ``u_c = u``, ``x_model`` the linear model
+    T/(M s^2 + D s + K) of ``u``, ``F_h_model = 0`` (the references are linear)."""
+    M, Dm, Kk, T = p["M"], p["D"], p["K"], p["T"]
+    A = np.array([[0.0, 1.0], [-Kk / M, -Dm / M]])
+    B = np.array([[0.0], [T / M]])
+    C = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+    Dd = np.array([[1.0], [0.0], [0.0]])
+    return Lti(A, B, C, Dd, ["u"], ["u_c", "x_model", "F_h_model"])
 
 
 def sum_block(p: Mapping[str, float]) -> Lti:

@@ -992,7 +992,9 @@ def _compensation_summary(p, m, ref) -> Tuple[str, str, str]:
 
 def _compensation_explain(m, facts) -> List[str]:
     base = {rn: mm.get("hysteresis_error_rms") for rn, mm in m.items()}
-    L = []
+    L = ["- The compensator adds F_h/T of its own model along its linear model's path; with a "
+         "matched model the plant follows the linear design but for the hold of u_c over a "
+         "step (docs/hysteresis.md)."]
     for rn, e in base.items():
         ref_run = rn.split("+")[0]
         if "+" in rn and e and base.get(ref_run):
