@@ -702,7 +702,8 @@ def _sine() -> Scenario:
     runs = [Run(f"{f:g}Hz-{vpp:g}Vpp", build(f, vpp), f"u = {vpp / 2:g} V (1 - cos 2 pi {f:g} t)")
             for f, vpp in paper.SINE_TESTS]
     return Scenario(
-        id="sine", title="Sinusoidal identification tests: the hysteresis loop x(u)",
+        id="sine", title="Sinusoidal identification tests: x(u), a phase-lag loop of the linear "
+                         "dynamics (the paper's Dahl force is too weak to show; see 'hysteresis')",
         paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=1e-4,
         runs=runs, windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
         primary="sine", paper_numbers={},
@@ -757,6 +758,12 @@ def get(scenario_id: str) -> Scenario:
         raise KeyError(f"unknown scenario {scenario_id!r}; the scenarios are "
                        f"{', '.join(SCENARIOS)}") from None
 
+
+# ====================================================================== beyond the paper
+# hysteresis, compensation and the realistic-actuator copies (orchestration/hysteresis_scenarios.py)
+from orchestration import hysteresis_scenarios as _hysteresis  # noqa: E402
+
+_hysteresis.add_to(SCENARIOS)
 
 # ====================================================================== reading runs
 # the other defensible readings of the paper (orchestration/readings.py), after the main runs
