@@ -36,6 +36,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from .lti import LTI, Realization
+from .pade import MAX_PADE_ORDER, pade_coefficients
 from .paper import ALPHA, K_MODEL, TAU_PROD, TAU_SUM
 
 __all__ = ["mimc_gains", "pid_realization", "imc_realization", "pade_coefficients",
@@ -45,11 +46,6 @@ __all__ = ["mimc_gains", "pid_realization", "imc_realization", "pade_coefficient
 NO_LIMIT = 1e30
 
 _GRID = 4294967296.0  # 2**32: piece lengths of the delayed model are multiples of h / 2**32
-
-#: the highest Pade order a model delay may have (beyond it the coefficients span more than
-#: 1e30 for the delays of the paper and the realization is ill-conditioned)
-MAX_PADE_ORDER = 10
-
 
 def _bad(name: str, value, unit: str, reason: str) -> ValueError:
     unit = f" {unit}" if unit else ""
@@ -92,41 +88,6 @@ def _check_delay_model(name: str, delay: float, delay_model: int) -> None:
 
 
 # ----------------------------------------------------------------------------------- design
-def pade_coefficients(delay: float, order: int) -> Tuple[List[float], List[float]]:
-    r"""Numerator and denominator (highest power first) of the ``order``-th Pade approximation
-    of ``exp(-delay s)``.
-
-    Written out here because an FMU may not import python-control (``control.pade`` gives the
-    same polynomials; the tests compare them).  The [N/N] Pade approximant of ``exp(-x)`` is
-    ``P_N(-x)/P_N(x)`` with
-
-    .. math::
-
-        P_N(x) = \sum_{j=0}^{N} c_j x^j, \qquad
-        c_j = \frac{(2N - j)!\,N!}{(2N)!\,j!\,(N - j)!}
-
-    (Baker & Graves-Morris, *Pade Approximants*, 2nd ed., 1996, sec. 1.2), and ``x = delay s``.
-    ``order`` = 1 is the paper's eq. 12, ``(1 - 0.5 dT s)/(1 + 0.5 dT s)``.  ``delay`` = 0 gives
-    ``1/1``.  The polynomials are scaled so that the denominator's leading coefficient is 1, as
-    ``control.pade`` returns them.
-    """
-    _finite(delay=delay)
-    if delay < 0.0:
-        raise _bad("delay", delay, "s", "must be >= 0")
-    if int(order) != order or not 1 <= order <= MAX_PADE_ORDER:
-        raise _bad("delay_model", order, "", f"Pade order must be an integer from 1 to "
-                   f"{MAX_PADE_ORDER}")
-    n = int(order)
-    if delay == 0.0:
-        return [1.0], [1.0]
-    c = [math.factorial(2 * n - j) * math.factorial(n)
-         / (math.factorial(2 * n) * math.factorial(j) * math.factorial(n - j)) for j in range(n + 1)]
-    num = [c[j] * (-delay) ** j for j in range(n, -1, -1)]
-    den = [c[j] * delay ** j for j in range(n, -1, -1)]
-    lead = den[0]
-    return [v / lead for v in num], [v / lead for v in den]
-
-
 def _delayed_model_realization(k: float, tau_prod: float, tau_sum: float, delay: float,
                                order: int) -> Realization:
     """``k/(tau_prod s^2 + tau_sum s + 1)`` times the Pade approximation of ``exp(-delay s)``
