@@ -404,6 +404,7 @@ def _add_scenario_commands(sub) -> None:
                    help="plant parameters of a preset shipped with the package (e.g. "
                         "realistic_actuator: a 30 um stack with 12 %% hysteresis, see "
                         "orchestration/presets); --params and --set override it")
+    _add_algorithm_options(p)
     p.add_argument("--extrapolation", choices=("linear", "quadratic"),
                    help="extrapolate the inputs over each step instead of holding them "
                         "(docs/performance.md)")
