@@ -340,6 +340,7 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
         L.append(f"| {name} | {_f(d.get('delay'))} | {_f(d.get('crossover'), '{:.4f}')} | "
                  f"{_f(d.get('phase_margin_deg'), '{:.2f}')} | {_f(d.get('critical_delay'), '{:.3f}')} |")
     L.append("")
-    path = out_dir / "report.md"
-    path.write_text("\n".join(L) + "\n", encoding="utf-8")
+    from orchestration.output import atomic_write_text
+
+    path = atomic_write_text(out_dir / "report.md", "\n".join(L) + "\n")
     return path

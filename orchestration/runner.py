@@ -27,7 +27,8 @@ import numpy as np
 from orchestration import interrupts
 from orchestration import metrics as M
 from orchestration import references as R
-from orchestration.output import RunError, RunFiles, atomic_path, check_finite, first_nonfinite
+from orchestration.output import (RunError, RunFiles, atomic_path, atomic_write_text,
+                                  check_finite, first_nonfinite)
 from orchestration.scenarios import SCENARIOS, UNIT, Scenario, get
 
 __all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "reproduce",
@@ -531,9 +532,10 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             reading = RD.reading_of(sid, rn)
             if reading is not None:  # a reading run: which paper run it is another reading of
                 metrics[sid][rn]["reading"] = {"of": reading.of, "what": reading.what}
-    (out_dir / "metrics.json").write_text(json.dumps(clean(metrics), indent=2) + "\n")
-    (out_dir / "readings.json").write_text(
-        json.dumps(clean(RD.readings_rows(results)), indent=2) + "\n")
+    # atomic: a failed or killed reproduce never leaves a half-written summary
+    atomic_write_text(out_dir / "metrics.json", json.dumps(clean(metrics), indent=2) + "\n")
+    atomic_write_text(out_dir / "readings.json",
+                      json.dumps(clean(RD.readings_rows(results)), indent=2) + "\n")
     total = time.perf_counter() - t0
     write_report(out_dir, results, facts, {"simulation_wall_s": sim_wall, "total_wall_s": total,
                                            "workers": workers, "cpus": os.cpu_count(),
