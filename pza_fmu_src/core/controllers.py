@@ -319,9 +319,9 @@ class MIMCCore(PIDCore):
     Caution for co-simulation: the output at a communication point, ``C x + D e`` with
     ``D = Kp + Kd/Tf + Kdd/Tf^2``, is held by the plant over the whole step.  With
     ``design_delay`` > 0 and ``Tf`` = 1e-4 s, ``k D`` is about 50, and the sampled loop with
-    the matched (delay-free) plant is unstable for steps >= 1 ms (spectral radius 12 at 1 ms,
-    57 at 10 ms); ``Tf`` = 1e-2 s keeps it stable at every step up to 0.5 s.  ``design_delay``
-    = 0 is stable at every step with ``Tf`` = 1e-4 s.
+    the matched (delay-free) plant is unstable for steps >= 1 ms (docs/performance.md);
+    ``Tf`` = 1e-2 s keeps it stable at every step up to 0.5 s.  ``design_delay`` = 0 is stable
+    at every step with ``Tf`` = 1e-4 s.
     """
 
     def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
