@@ -6,11 +6,10 @@ JOBS.json as for run_ssp_libcosim.py.  The archives name every component's param
 "parameters", which ecos applies to the whole system when asked to.  Prints a JSON list with,
 per job, {"time": [...], "<instance.variable>": [...], "wall": seconds} (after init, then after every step).
 """
-import json
-import sys
-import time
 
 from ecospy import EcosSimulation
+
+from _jobs import main
 
 
 def run(path, stop, step, names):
@@ -33,11 +32,5 @@ def run(path, stop, step, names):
     return out
 
 
-with open(sys.argv[1]) as f:
-    jobs = json.load(f)
-results = []
-for j in jobs:
-    t0 = time.perf_counter()
-    results.append(run(j["ssp"], j["stop"], j["step"], j["names"]))
-    results[-1]["wall"] = time.perf_counter() - t0
-print(json.dumps(results))
+if __name__ == "__main__":
+    main(run)

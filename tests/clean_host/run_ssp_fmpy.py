@@ -12,10 +12,7 @@ the step to the inputs of the next (in initialization mode, the transfers are re
 component so that start values reach the end of every chain).  Prints a JSON list with, per
 job, {"time": [...], "<instance.variable>": [...], "wall": seconds}.
 """
-import json
 import shutil
-import sys
-import time
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -23,6 +20,8 @@ from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+
+from _jobs import main
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
@@ -103,11 +102,5 @@ def run(path, stop, step, names):
     return out
 
 
-with open(sys.argv[1]) as f:
-    jobs = json.load(f)
-results = []
-for j in jobs:
-    t0 = time.perf_counter()
-    results.append(run(j["ssp"], j["stop"], j["step"], j["names"]))
-    results[-1]["wall"] = time.perf_counter() - t0
-print(json.dumps(results))
+if __name__ == "__main__":
+    main(run)

@@ -6,14 +6,14 @@ JOBS.json: [{"ssp": path, "stop": s, "step": s, "names": ["instance.variable", .
 all run one after the other in this process.  Prints a JSON list with, per job,
 {"time": [...], "<instance.variable>": [...], "wall": seconds} (the samples at every step).
 """
-import json
 import sys
-import time
 
 from libcosimpy.CosimEnums import CosimVariableType
 from libcosimpy.CosimExecution import CosimExecution
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
+
+from _jobs import main
 
 
 def run(path, stop, step, names):
@@ -41,11 +41,6 @@ def run(path, stop, step, names):
 
 
 log_output_level(CosimLogLevel.ERROR)
-with open(sys.argv[1]) as f:
-    jobs = json.load(f)
-results = []
-for j in jobs:
-    t0 = time.perf_counter()
-    results.append(run(j["ssp"], j["stop"], j["step"], j["names"]))
-    results[-1]["wall"] = time.perf_counter() - t0
-print(json.dumps(results))
+
+if __name__ == "__main__":
+    main(run)
