@@ -375,8 +375,7 @@ def _algorithm_spec(args, command: str) -> str:
             raise ValueError(f"--coupling {coupling} is not an option of {name} (it is of "
                              + ", ".join(n for n, c in ALGORITHMS.items()
                                          if "coupling" in algorithm_options(c)) + ")")
-        if coupling != "zoh":
-            options["coupling"] = coupling
+        options["coupling"] = coupling  # an explicit zoh too: it overrides a scenario's
     spec = algorithm_spec(name, **options)
     make_algorithm(spec)  # every error before anything is loaded
     return spec

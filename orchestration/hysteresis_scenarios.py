@@ -13,7 +13,7 @@ from typing import Callable, Dict, List, Optional, Tuple
 from orchestration import diagrams as dg
 from orchestration.metrics import EventWindow, fmt
 from orchestration.scenario import Choice, Run, Scenario
-from orchestration.scenarios import HYSTERESIS_CHOICE, PLANT_VARIATION, UNIT
+from orchestration.scenarios import HYSTERESIS_CHOICE, PLANT_VARIATION, SINE_COUPLING, UNIT
 from orchestration.system import System
 
 def realistic_plant() -> Dict[str, float]:
@@ -83,12 +83,15 @@ def _plot_hysteresis(scn, runs, out_dir):
 
 
 HYSTERESIS_FREQUENCIES = (0.1, 1.0, 10.0)
+#: periods of each sine from rest (the loop is the last one's) and communication steps in one
+PERIODS = 2
+STEPS_PER_PERIOD = 1000
 
 
 def _hysteresis() -> Scenario:
     import math
 
-    stop = 20.0
+    stop = PERIODS / min(HYSTERESIS_FREQUENCIES)
     sets = (("paper", lambda: {}), ("realistic", realistic_plant))
 
     def build(f: float, params: Callable[[], Dict[str, float]], label: str):
@@ -106,19 +109,27 @@ def _hysteresis() -> Scenario:
     for label, params in sets:
         for f in HYSTERESIS_FREQUENCIES:
             runs.append(Run(f"{label}-{f:g}Hz", build(f, params, label),
-                            f"u = 50 (1 - cos 2 pi {f:g} t) V, {label} parameters"))
+                            f"u = 50 (1 - cos 2 pi {f:g} t) V, {label} parameters",
+                            stop_time=PERIODS / f, step=1.0 / (STEPS_PER_PERIOD * f)))
     metrics = {r.name: _hysteresis_metrics(float(r.name.split("-")[-1].rstrip("Hz")))
                for r in runs}
     return Scenario(
         id="hysteresis", title="Hysteresis loops x(u) and F_h(x): 0.1, 1, 10 Hz sines from rest",
         paper="section 4, Fig. 8 (beyond the paper: it shows no loop)", stop_time=stop,
-        step=1e-3, runs=runs, windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
+        step=1.0 / (STEPS_PER_PERIOD * min(HYSTERESIS_FREQUENCIES)), runs=runs,
+        coupling="linear+rates",
+        windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
         primary="sine", paper_numbers={},
         paper_claim="The paper models the hysteresis by eq. 22-25 but shows no loop.",
         choices=[Choice("drive", "u = 50 (1 - cos 2 pi f t) V, f = 0.1, 1, 10 Hz, from rest, "
-                        "20 s at 1 ms; loops of the last period",
+                        f"{PERIODS} periods of each at {STEPS_PER_PERIOD} steps per period; "
+                        "loops of the last period",
                         "A stack is driven unipolar over its 0-100 V range; the slowest sine "
-                        "is quasi-static, so its loop is hysteresis alone."),
+                        "is quasi-static, so its loop is hysteresis alone.  The Dahl model is "
+                        "rate independent: its loop depends on the periods driven, not on the "
+                        "seconds, so every frequency gets the same number of periods (the "
+                        "realistic preset creeps a few um per period, docs/hysteresis.md)."),
+                 SINE_COUPLING,
                  Choice("metric", "hysteresis_width: largest width of x(u) at equal u on the "
                         "last period / peak-to-peak x; phase_lag_width: the same with "
                         "hysteresis off (the linear dynamics' share)",
@@ -193,7 +204,8 @@ def _compensation() -> Scenario:
     runs += [Run(f"MIMC+comp-{int(m * 100)}%", mimc(m)) for m in MISMATCH]
     return Scenario(
         id="compensation", title="Inverse Dahl feedforward on the realistic actuator",
-        paper="beyond the paper", stop_time=stop, step=1e-3, runs=runs,
+        paper="beyond the paper", stop_time=stop, step=0.01, runs=runs,
+        coupling="linear+rates",
         windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)], primary="sine",
         paper_numbers={},
         paper_claim="The paper compensates nothing; hysteresis is left to the feedback.",
@@ -206,7 +218,12 @@ def _compensation() -> Scenario:
                         "plant.x of the same diagram with hysteresis off and the compensator "
                         "passing u through",
                         "The part of the error that hysteresis causes, whatever the design's "
-                        "own tracking error.")],
+                        "own tracking error."),
+                 Choice("step", "20 s (two periods) at 10 ms", "With the first-order hold the "
+                        "open-loop and M-IMC errors agree with 0.1 ms to 2e-4 um; the matched "
+                        "compensator's residual (3e-5 um) is the hold's, falling as h^2 "
+                        "(1e-7 um at 1 ms, docs/hysteresis.md)."),
+                 SINE_COUPLING],
         guard_bound=1e-3, growth_test=False, events=[],
         run_metrics=_compensation_metrics)
 
@@ -273,8 +290,9 @@ def _compensation_summary(p, m, ref) -> Tuple[str, str, str]:
 def _compensation_explain(m, facts) -> List[str]:
     base = {rn: mm.get("hysteresis_error_rms") for rn, mm in m.items()}
     L = ["- The compensator adds F_h/T of its own model along its linear model's path; with a "
-         "matched model the plant follows the linear design but for the hold of u_c over a "
-         "step (docs/hysteresis.md)."]
+         "matched model the plant follows the linear design but for the first-order hold of "
+         "u_c between the communication points, whose residual falls as h^2 "
+         "(docs/hysteresis.md): the matched cut measures the step, not the compensator."]
     for rn, e in base.items():
         ref_run = rn.split("+")[0]
         if "+" in rn and e and base.get(ref_run):

@@ -173,6 +173,25 @@ def _plot_attenuation(ax, runs: Mapping[str, Any]) -> None:
 
 
 # ====================================================================== report
+def _times_text(scn: Scenario, runs: Mapping[str, Any]) -> str:
+    """The stop time(s), communication step(s) and coupling of a scenario's runs."""
+    stops = {rn: scn.stop_of(rn) for rn in runs}
+    used = {rn: info.metrics.get("step") for rn, info in runs.items()}
+    own = {rn: scn.step_of(rn) for rn in runs}
+    if len(set(stops.values())) > 1 or len(set(own.values())) > 1:  # runs of their own
+        per = "; ".join(f"{rn} {stops[rn]:g} s at {used[rn] or own[rn]:g} s" for rn in runs)
+        text = f"Stop times and communication steps: {per}"
+    else:
+        steps = sorted(set(used.values()) - {None})
+        step_text = ", ".join(f"{h:g} s" for h in steps) or f"{scn.step:g} s"
+        if steps and steps != [scn.step]:
+            step_text += f" (the scenario's own step is {scn.step:g} s)"
+        text = f"Stop time {scn.stop_time:g} s, communication step {step_text}"
+    if scn.coupling:
+        text += f", coupling {scn.coupling} unless another is chosen"
+    return text + f", metric window of the summary: '{scn.primary}'."
+
+
 def _summary(p: Mapping[str, Any], m: Mapping[str, Any],
              ref: Mapping[str, Any]) -> Tuple[str, str, str]:
     """The summary cells of a run whose scenario has no ``summary`` of its own: the paper's
@@ -266,12 +285,7 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
         L.append("")
         L.append(f"![{sid}]({sid}.png)")
         L.append("")
-        used = sorted({info.metrics.get("step") for info in runs.values()} - {None})
-        step_text = ", ".join(f"{h:g} s" for h in used) or f"{scn.step:g} s"
-        if used and used != [scn.step]:
-            step_text += f" (the scenario's own step is {scn.step:g} s)"
-        L.append(f"Stop time {scn.stop_time:g} s, communication step {step_text}, metric "
-                 f"window of the summary: '{scn.primary}'.")
+        L.append(_times_text(scn, runs))
         L.append("")
         L.append("| run | window | settling [s] | overshoot [%] | IAE [um s] | final [um] | "
                  "reference settling [s] | wall [s] |")

@@ -187,11 +187,49 @@ class RunResult:
         return dataclasses.replace(self, result=None, reference=None)
 
 
-def _reference_step(system, scn: Scenario, h_run: Optional[float] = None) -> float:
-    """1 ms (or the scenario's step if finer); the run's own step for a diagram without a
-    delay, whose reference is then exact on the run's grid already (exact discretization,
-    sources' edges on the grid) and needs no finer one."""
-    h = min(scn.step, 1e-3)
+def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = None,
+                       input_rates: bool = False):
+    """``algorithm`` with the scenario's :attr:`~orchestration.scenario.Scenario.coupling`
+    when the scenario has one and none was chosen (an algorithm given by name, without a
+    ``coupling`` option, ``extrapolation`` or ``input_rates``), and the algorithm takes one.
+
+    Parameters
+    ----------
+    scn : Scenario
+    algorithm : str or Algorithm
+        A spec (``"refined-step"``, ``"gauss-seidel:coupling=zoh"``) or an object (returned
+        as it is).
+    extrapolation, input_rates
+        As given to :func:`run`; either means a coupling was chosen.
+
+    Returns
+    -------
+    str or Algorithm
+    """
+    if scn.coupling is None or extrapolation is not None or input_rates or \
+            not isinstance(algorithm, str):
+        return algorithm
+    from orchestration.master import ALGORITHMS
+    from orchestration.master.algorithms.base import algorithm_options, parse_options
+
+    name, _, opts = algorithm.partition(":")
+    key = name.strip().lower().replace("_", "-")
+    cls = ALGORITHMS.get(key)
+    if cls is None or "coupling" not in algorithm_options(cls):
+        return algorithm  # an unknown name fails in simulate, naming the known ones
+    if opts.strip() and ("coupling" in parse_options(opts, f"algorithm {algorithm!r}")
+                         or "base" in parse_options(opts, f"algorithm {algorithm!r}")):
+        return algorithm
+    return f"{algorithm},coupling={scn.coupling}" if opts.strip() else \
+        f"{name}:coupling={scn.coupling}"
+
+
+def _reference_step(system, scn: Scenario, h_run: Optional[float] = None,
+                    own: Optional[float] = None) -> float:
+    """1 ms (or the run's own step ``own``, default the scenario's, if finer); the run's
+    step ``h_run`` for a diagram without a delay, whose reference is then exact on the run's
+    grid already (exact discretization, sources' edges on the grid) and needs no finer one."""
+    h = min(scn.step if own is None else own, 1e-3)
     if h_run is not None and h_run > h:
         try:
             if not R.system_lti(system).delays:
@@ -202,10 +240,12 @@ def _reference_step(system, scn: Scenario, h_run: Optional[float] = None) -> flo
 
 
 def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float,
-             label: Optional[str] = None, band: Optional[float] = None):
-    """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``."""
+             label: Optional[str] = None, band: Optional[float] = None,
+             own: Optional[float] = None):
+    """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``
+    (``own``: the run's own step, see :func:`_reference_step`)."""
     t1 = time.perf_counter()
-    h_ref = _reference_step(system, scn, h)
+    h_ref = _reference_step(system, scn, h, own)
     try:
         ref = R.reference(system, stop, h_ref)
     except (ValueError, NotImplementedError) as exc:  # a diagram the reference cannot do
@@ -272,8 +312,10 @@ def run(scenario: Union[str, Scenario], run_name: str,
 
     scn = get(scenario) if isinstance(scenario, str) else scenario
     system = scn.system(run_name, overrides)
-    h = float(scn.step if step is None else step)  # 0 is an error of simulate, not a default
-    stop = float(scn.stop_time if stop is None else stop)
+    # 0 is an error of simulate, not a default
+    h = float(scn.step_of(run_name) if step is None else step)
+    stop = float(scn.stop_of(run_name) if stop is None else stop)
+    algorithm = scenario_algorithm(scn, algorithm, extrapolation, input_rates)
     csv_path = files = res = None
     if out_dir is not None:  # atomic: streamed to <stem>.partial.csv, renamed when finished
         out_dir = Path(out_dir)
@@ -308,7 +350,8 @@ def run(scenario: Union[str, Scenario], run_name: str,
     met["algorithm"] = res.provenance.get("algorithm")
     ref, ref_info, ref_csv = None, {}, None
     if with_reference:
-        ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}", band)
+        ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}", band,
+                                 scn.step_of(run_name))
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
             with atomic_path(ref_csv) as tmp:
@@ -379,16 +422,19 @@ def agrees_with_reference(scn: Scenario, info: "RunResult") -> Optional[bool]:
     return True
 
 
-def reproduce_step(scn: Scenario, step: Union[None, float, str] = None) -> float:
-    """The communication step ``reproduce`` uses for a scenario.
+def reproduce_step(scn: Scenario, step: Union[None, float, str] = None,
+                   run: Optional[str] = None) -> float:
+    """The communication step ``reproduce`` uses for a scenario (or one of its runs).
 
     Parameters
     ----------
     scn : Scenario
     step : float, ``"scenario"`` or None
-        A number for every scenario, ``"scenario"`` for the scenario's own step, None for
-        :data:`REPRODUCE_STEP` on the closed loops (:data:`REPRODUCE_FAST`) and the scenario's
-        own step on the others.
+        A number for every scenario, ``"scenario"`` for the scenario's (run's) own step, None
+        for :data:`REPRODUCE_STEP` on the closed loops (:data:`REPRODUCE_FAST`) and the
+        scenario's (run's) own step on the others.
+    run : str, optional
+        A run with a step of its own (:attr:`~orchestration.scenario.Run.step`).
 
     Returns
     -------
@@ -397,9 +443,10 @@ def reproduce_step(scn: Scenario, step: Union[None, float, str] = None) -> float
     """
     if isinstance(step, (int, float)):
         return float(step)
+    own = scn.step if run is None else scn.step_of(run)
     if step == "scenario" or scn.id not in REPRODUCE_FAST:
-        return scn.step
-    return max(scn.step, REPRODUCE_STEP)
+        return own
+    return max(own, REPRODUCE_STEP)
 
 
 def _task(args) -> RunResult:
@@ -464,13 +511,14 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
     ids = list(scenarios or [sid for sid, scn in SCENARIOS.items() if scn.in_reproduce])
     if band is not None:
         _banded(get(ids[0]), band)  # a bad band fails here, before any run
-    tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step), algorithm, fmu_dir, band)
-             for sid in ids for r in get(sid).run_names]
+    tasks = [(sid, r, str(out_dir), reproduce_step(get(sid), step, r), algorithm, fmu_dir,
+              band) for sid in ids for r in get(sid).run_names]
 
     def cost(a) -> float:  # rough seconds: co-simulation steps and reference steps
         scn = get(a[0])
-        h_ref = _reference_step(scn.system(a[1]), scn, a[3])
-        return scn.stop_time * (90e-6 / a[3] + 12e-6 / h_ref)
+        h_ref = _reference_step(scn.system(a[1]), scn, a[3], scn.step_of(a[1]))
+        again = 2.0 if scn.run_metrics is not None else 1.0  # the run with hysteresis off
+        return scn.stop_of(a[1]) * (again * 90e-6 / a[3] + 12e-6 / h_ref)
 
     tasks.sort(key=lambda a: -cost(a))  # longest first: the two workers end together
     t0 = time.perf_counter()

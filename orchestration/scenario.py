@@ -33,12 +33,15 @@ class Choice:
 
 @dataclass(frozen=True)
 class Run:
-    """One run of a scenario: a name (as in the scenario table of the README) and the function
-    that makes its diagram."""
+    """One run of a scenario: a name (as in the scenario table of the README), the function
+    that makes its diagram, and its own stop time and step where they differ from the
+    scenario's (the hysteresis loops: two periods of each frequency)."""
 
     name: str
     build: Callable[[], System]
     note: str = ""
+    stop_time: Optional[float] = None  # [s], None: the scenario's
+    step: Optional[float] = None       # [s], None: the scenario's
 
 
 @dataclass
@@ -86,6 +89,11 @@ class Scenario:
     plot_fn: Optional[Callable] = None
     #: part of ``reproduce``'s default set
     in_reproduce: bool = True
+    #: the coupling of the runs when none is chosen (a name of
+    #: :data:`orchestration.master.COUPLINGS`; None: the algorithm's default, the zero-order
+    #: hold): ``"linear+rates"`` for the open-loop sines, whose input the first-order hold
+    #: follows to O(h^2) where the hold lags it by h/2
+    coupling: Optional[str] = None
 
     def run(self, name: str) -> Run:
         for r in self.runs:
@@ -97,6 +105,16 @@ class Scenario:
     @property
     def run_names(self) -> List[str]:
         return [r.name for r in self.runs]
+
+    def stop_of(self, run: str) -> float:
+        """The stop time of ``run`` [s]: its own, else the scenario's."""
+        r = self.run(run)
+        return float(self.stop_time if r.stop_time is None else r.stop_time)
+
+    def step_of(self, run: str) -> float:
+        """The communication step of ``run`` [s]: its own, else the scenario's."""
+        r = self.run(run)
+        return float(self.step if r.step is None else r.step)
 
     def system(self, run: str, overrides: Optional[Mapping[str, object]] = None) -> System:
         sys_ = self.run(run).build()

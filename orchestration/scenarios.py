@@ -685,6 +685,15 @@ def _fig17_explain(m, facts) -> List[str]:
         _tf_line("fig17", facts)]
 
 
+#: the coupling of the open-loop sines (sine, hysteresis, compensation)
+SINE_COUPLING = Choice(
+    "coupling", "first-order hold (linear+rates): the plant integrates u linearly "
+    "interpolated between the communication points, exactly",
+    "A hold lags the sine by half a step: at 10 Hz and 1 ms that is 0.031 rad, which opened "
+    "the x(u) loop by 0.03 of the travel on its own; the first-order hold follows the sine to "
+    "O((2 pi f h)^2) (docs/performance.md, 'open-loop sines').")
+
+
 def _sine() -> Scenario:
     """The sinusoidal identification tests of section 4 (1 and 10 Hz, 10 and 50 V peak to
     peak), open loop: the plot is the hysteresis loop x against u."""
@@ -704,7 +713,8 @@ def _sine() -> Scenario:
     return Scenario(
         id="sine", title="Sinusoidal identification tests: x(u), a phase-lag loop of the linear "
                          "dynamics (the paper's Dahl force is too weak to show; see 'hysteresis')",
-        paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=1e-4,
+        paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=5e-4,
+        coupling="linear+rates",
         runs=runs, windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
         primary="sine", paper_numbers={},
         paper_claim="The paper identifies M, D, K, T of eq. 31 from 1 Hz and 10 Hz sines of "
@@ -712,8 +722,9 @@ def _sine() -> Scenario:
                     "compare.",
         choices=[HYSTERESIS_CHOICE,
                  Choice("sine form", "u = Vpp/2 (1 - cos 2 pi f t) from t = 0, 2 s recorded "
-                        "at 0.1 ms", "A piezo is driven unipolar from rest; the paper gives "
-                        "only the frequencies and the peak-to-peak amplitudes.")],
+                        "at 0.5 ms", "A piezo is driven unipolar from rest; the paper gives "
+                        "only the frequencies and the peak-to-peak amplitudes."),
+                 SINE_COUPLING],
         guard_bound=1e-3, growth_test=False, events=[], extra_metrics=_sine_travel,
         summary=_sine_summary, plot="loops")
 

@@ -128,3 +128,21 @@ def test_compensation_cuts_the_hysteresis_error_tenfold(tmp_path, fmu_dir):
     assert got["open-loop"] > 1e-7  # a tenth of a micrometre (of a 2 um travel so far)
     assert got["open-loop+comp"] <= got["open-loop"] / 10
     assert got["open-loop+comp"] < got["open-loop+comp-30%"] < got["open-loop"]
+
+
+
+@pytest.mark.parametrize("run, f", [("paper-1Hz", 1.0), ("paper-10Hz", 10.0)])
+def test_phase_lag_width_is_the_sine_of_the_linear_phase(run, f, fmu_dir):
+    """With hysteresis off the x(u) loop of a sine is an ellipse whose width at equal u is
+    sin(phi) of the travel, phi the phase lag of eq. 31 at f (python-control, the paper's
+    M, D, K, T); the scenario's own step and coupling (first-order hold, 1000 steps a period,
+    two periods) give it to 1e-3 (a hold at 1 ms added 2 pi f h / 2 = 0.031 at 10 Hz)."""
+    import control
+
+    from orchestration import runner
+
+    g = control.tf([0.0336], [0.1828, 190.154, 119206.85])  # eq. 31
+    phi = -float(np.angle(control.evalfr(g, 2j * math.pi * f)))
+    m = runner.run("hysteresis", run, None, fmu_dir=fmu_dir, with_reference=False).metrics
+    assert m["phase_lag_width"] == pytest.approx(math.sin(phi), abs=1e-3)
+    assert m["hysteresis_width"] == pytest.approx(math.sin(phi), abs=1e-3)

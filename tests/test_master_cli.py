@@ -31,7 +31,8 @@ def _args(*argv):
     (("--algorithm", "variable-step", "--tolerance", "1e-3"), "variable-step:tolerance=0.001"),
     (("--algorithm", "jacobi", "--coupling", "linear+rates"), "jacobi:coupling=linear+rates"),
     (("--extrapolation", "linear", "--input-rates"), "gauss-seidel:coupling=linear+rates"),
-    (("--coupling", "zoh"), "gauss-seidel"),
+    # an explicit zoh stays in the spec: it overrides a scenario's own coupling
+    (("--coupling", "zoh"), "gauss-seidel:coupling=zoh"),
 ])
 def test_the_options_make_a_spec_of_the_registry(argv, spec):
     assert cli._algorithm_spec(_args(*argv), "run") == spec

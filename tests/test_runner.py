@@ -92,3 +92,29 @@ def test_reproduce_in_one_process_writes_metrics_report_and_plot(fmu_dir, tmp_pa
     report = (tmp_path / "report.md").read_text()
     assert "## fig7" in report and "21.1 um" in report
     assert (tmp_path / "fig7.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_scenario_coupling_applies_only_when_none_is_chosen():
+    from orchestration.runner import scenario_algorithm
+    from orchestration.scenarios import get
+
+    sine, fig11 = get("sine"), get("fig11")
+    assert sine.coupling == "linear+rates" and fig11.coupling is None
+    assert scenario_algorithm(sine, "refined-step") == "refined-step:coupling=linear+rates"
+    assert scenario_algorithm(sine, "gauss-seidel:order=feedthrough") == \
+        "gauss-seidel:order=feedthrough,coupling=linear+rates"
+    for chosen in ("gauss-seidel:coupling=zoh", "jacobi:coupling=linear"):
+        assert scenario_algorithm(sine, chosen) == chosen
+    assert scenario_algorithm(sine, "refined-step", extrapolation="linear") == "refined-step"
+    assert scenario_algorithm(sine, "variable-step") == "variable-step"  # takes no coupling
+    assert scenario_algorithm(fig11, "refined-step") == "refined-step"
+
+
+def test_runs_of_their_own_length_and_step():
+    from orchestration.scenarios import get
+
+    scn = get("hysteresis")
+    assert scn.stop_of("paper-10Hz") == pytest.approx(0.2)
+    assert scn.step_of("paper-10Hz") == pytest.approx(1e-4)
+    assert scn.stop_of("realistic-0.1Hz") == pytest.approx(20.0)
+    assert get("fig11").stop_of("MIMC") == get("fig11").stop_time
