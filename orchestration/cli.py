@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-from orchestration import interrupts
+from orchestration import interrupts, threads
 from orchestration import build as _build
 from orchestration.fmu import FMUError
 from orchestration.limits import LimitError, check_times
@@ -420,8 +420,9 @@ def _add_scenario_commands(sub) -> None:
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--step", type=_reproduce_step,
                    help="communication step [s] of every scenario, or 'scenario' for each "
-                        "scenario's own (1 ms for the closed loops); default 0.01 s for the "
-                        "closed loops, 10 us for fig7 (see docs/performance.md)")
+                        "scenario's own (1 ms for the closed loops); default 20 ms for "
+                        "fig11, fig13, fig17 and 10 ms for the other closed loops, the "
+                        "scenario's own step for the rest (see docs/performance.md)")
     _add_algorithm_options(p, default="refined-step")
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.add_argument("--band", type=_band, default=None, metavar="PERCENT", help=_BAND_HELP)
@@ -663,6 +664,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser.parse_args(argv)
     prefix = f"pza-cosim {args.command}"
     interrupts.install()
+    threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

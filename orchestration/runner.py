@@ -24,7 +24,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from orchestration import interrupts
+from orchestration import threads
 from orchestration import metrics as M
 from orchestration import references as R
 from orchestration.output import (RunError, RunFiles, atomic_path, atomic_write_text,
@@ -32,7 +32,7 @@ from orchestration.output import (RunError, RunFiles, atomic_path, atomic_write_
 from orchestration.scenarios import SCENARIOS, UNIT, Scenario, get
 
 __all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "reproduce",
-           "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_FAST", "REPRODUCE_ALGORITHM",
+           "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_STEPS", "REPRODUCE_FAST", "REPRODUCE_ALGORITHM",
            "agrees_with_reference"]
 
 #: the variable the paper plots and the metrics are measured on
@@ -390,15 +390,23 @@ def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
 
 
 # ====================================================================== reproduce
-#: the communication step of ``reproduce`` for the closed loops [s]: docs/performance.md gives
-#: its error against the monolithic references next to 1 ms (the scenarios' own step, kept by
-#: ``reproduce --step scenario``); fig7 (the plant alone, a 10 ms period) keeps its 10 us
-REPRODUCE_STEP = 0.01
-#: the algorithm of the main job: 10 ms steps, refined to 2.5 ms for 30 ms after every edge
+#: the communication step of ``reproduce`` for each closed loop [s]: the largest of 10 and
+#: 20 ms at which every run of the scenario agrees with its monolithic reference with a
+#: margin (max |co-sim - ref| at most 0.6 of the 2 % band, settling time at most 0.6 of its
+#: limit; ``benchmarks/bench_main_job.py``, docs/performance.md).  fig14, fig15 and fig16
+#: keep 10 ms: at 20 ms the settling time of fig14/SP-MIMC moves by 1.7 times its limit and
+#: fig16/MIMC's, which grazes the band, by 5 times; fig12's noise edges every 0.1 s.
+#: ``reproduce --step scenario`` keeps the scenarios' 1 ms; fig7 (the plant alone, a 10 ms
+#: period) its 10 us
+REPRODUCE_STEPS = {"fig11": 0.02, "fig12": 0.01, "fig13": 0.02, "fig14": 0.01, "fig15": 0.01,
+                   "fig16": 0.01, "fig17": 0.02}
+#: the finest of them
+REPRODUCE_STEP = min(REPRODUCE_STEPS.values())
+#: the algorithm of the main job: fixed steps, refined to 2.5 ms for 30 ms after every edge
 #: and its echoes through the delays, where the derivative kicks are (docs/performance.md)
 REPRODUCE_ALGORITHM = "refined-step"
-#: the closed-loop scenarios that ``reproduce`` runs at :data:`REPRODUCE_STEP`
-REPRODUCE_FAST = ("fig11", "fig12", "fig13", "fig14", "fig15", "fig16", "fig17")
+#: the closed-loop scenarios that ``reproduce`` runs at :data:`REPRODUCE_STEPS`
+REPRODUCE_FAST = tuple(REPRODUCE_STEPS)
 
 
 def agrees_with_reference(scn: Scenario, info: "RunResult") -> Optional[bool]:
@@ -431,8 +439,8 @@ def reproduce_step(scn: Scenario, step: Union[None, float, str] = None,
     scn : Scenario
     step : float, ``"scenario"`` or None
         A number for every scenario, ``"scenario"`` for the scenario's (run's) own step, None
-        for :data:`REPRODUCE_STEP` on the closed loops (:data:`REPRODUCE_FAST`) and the
-        scenario's (run's) own step on the others.
+        for :data:`REPRODUCE_STEPS` on the closed loops and the scenario's (run's) own step on
+        the others.
     run : str, optional
         A run with a step of its own (:attr:`~orchestration.scenario.Run.step`).
 
@@ -444,9 +452,9 @@ def reproduce_step(scn: Scenario, step: Union[None, float, str] = None,
     if isinstance(step, (int, float)):
         return float(step)
     own = scn.step if run is None else scn.step_of(run)
-    if step == "scenario" or scn.id not in REPRODUCE_FAST:
+    if step == "scenario" or scn.id not in REPRODUCE_STEPS:
         return own
-    return max(own, REPRODUCE_STEP)
+    return max(own, REPRODUCE_STEPS[scn.id])
 
 
 def _task(args) -> RunResult:
@@ -532,13 +540,14 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             bar = None
     facts = None
     if workers <= 1:
-        for a in tasks:
-            r = _task(a)
-            results[r.scenario][r.run] = r
-            if bar:
-                bar.update(1)
+        with threads.blas_threads(1):
+            for a in tasks:
+                r = _task(a)
+                results[r.scenario][r.run] = r
+                if bar:
+                    bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=interrupts.install) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=threads.worker_init) as pool:
             # the analyses (references only) run beside the co-simulations, first
             facts_future = pool.submit(analysis, ids)
             futures = {pool.submit(_task, a): a for a in tasks}

@@ -88,3 +88,28 @@ def test_the_main_job_agrees_with_the_references_where_kicks_are_replayed(fmu_di
     if sid == "fig15":  # the check discriminates: held inputs are 6.6 bands off there
         held = run_scenario(scn, run, None, step=h, algorithm="gauss-seidel", fmu_dir=fmu_dir)
         assert agrees_with_reference(scn, held) is False
+
+
+def _main_job_runs():
+    from orchestration.runner import REPRODUCE_STEPS
+    from orchestration.scenarios import get
+
+    return [(sid, run) for sid in REPRODUCE_STEPS if sid != "fig12"  # noise: no band
+            for run in get(sid).run_names]
+
+
+# issue 15, item 2: every closed-loop run with the main job's own settings (reproduce's step
+# of its scenario, its algorithm, hysteresis on as in the scenarios) within the 2 % band of
+# its reference, its settling time within max(1 % of the time after the event, 0.05 s)
+@pytest.mark.parametrize("sid,run", _main_job_runs())
+def test_every_closed_loop_run_of_the_main_job_agrees_with_its_reference(fmu_dir, sid, run):
+    from orchestration.runner import REPRODUCE_ALGORITHM, agrees_with_reference, reproduce_step
+    from orchestration.runner import run as run_scenario
+    from orchestration.scenarios import get
+
+    scn = get(sid)
+    info = run_scenario(scn, run, None, step=reproduce_step(scn, None, run),
+                        algorithm=REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
+    m, ref = info.metrics, info.reference_metrics
+    assert agrees_with_reference(scn, info) is True, (
+        ref["max_abs_diff_units"], m["settling_time"], ref.get("settling_time"))

@@ -167,7 +167,9 @@ class _Executor:
         elif workers > 1:
             from concurrent.futures import ProcessPoolExecutor
 
-            self.pool = ProcessPoolExecutor(max_workers=workers)
+            from orchestration.threads import worker_init
+
+            self.pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_init)
             self.description = f"{workers} local worker processes"
         else:
             self.description = "in this process"
