@@ -204,7 +204,7 @@ def _compensation() -> Scenario:
     runs += [Run(f"MIMC+comp-{int(m * 100)}%", mimc(m)) for m in MISMATCH]
     return Scenario(
         id="compensation", title="Inverse Dahl feedforward on the realistic actuator",
-        paper="beyond the paper", stop_time=stop, step=0.01, runs=runs,
+        paper="beyond the paper", stop_time=stop, step=0.02, runs=runs,
         coupling="linear+rates",
         windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)], primary="sine",
         paper_numbers={},
@@ -219,10 +219,10 @@ def _compensation() -> Scenario:
                         "passing u through",
                         "The part of the error that hysteresis causes, whatever the design's "
                         "own tracking error."),
-                 Choice("step", "20 s (two periods) at 10 ms", "With the first-order hold the "
-                        "open-loop and M-IMC errors agree with 0.1 ms to 2e-4 um; the matched "
-                        "compensator's residual (3e-5 um) is the hold's, falling as h^2 "
-                        "(1e-7 um at 1 ms, docs/hysteresis.md)."),
+                 Choice("step", "20 s (two periods) at 20 ms", "With the first-order hold the "
+                        "open-loop and M-IMC errors agree with 0.1 ms to 3e-3 um (6e-4 of "
+                        "them); the matched compensator's residual (1.2e-4 um) is the hold's, "
+                        "falling as h^2 (1.2e-7 um at 1 ms, docs/hysteresis.md)."),
                  SINE_COUPLING],
         guard_bound=1e-3, growth_test=False, events=[],
         run_metrics=_compensation_metrics)

@@ -52,6 +52,7 @@ __all__ = [
     "DEFAULTS", "Lti", "ReferenceResult", "reference", "signal_value", "signal_values",
     "mimc_gains_paper",
     "plant_tf", "loop_at_delay", "delay_margin", "mimc_unit_step", "pade_delay_tf",
+           "pade_coefficients",
 ]
 
 #: Parameter defaults of the catalogue (the paper's values, typed from the paper: not imported
@@ -269,11 +270,27 @@ def _model_lti(k, tau_prod, tau_sum, inp="u", out="y") -> Lti:
     return Lti(A, B, np.array([[1.0, 0.0]]), np.zeros((1, 1)), [inp], [out])
 
 
-def _pade_model_lti(k, tau_prod, tau_sum, theta, order, inp, out) -> Lti:
-    """``k/(tau_p s^2 + tau_s s + 1)`` times ``control.pade(theta, order)`` (strictly proper)."""
-    import control
+def pade_coefficients(theta: float, order: int) -> Tuple[np.ndarray, np.ndarray]:
+    """The diagonal Pade approximation of ``e^{-theta s}`` as ``(num, den)``, descending
+    powers of s, from the closed form c_k = (2n - k)! n! / ((2n)! k! (n - k)!):
+    num = sum c_k (-theta s)^k, den = sum c_k (theta s)^k.  Written here from the formula
+    (not python-control's ``pade``, whose import costs a worker 1.6 s, nor the FMUs'
+    ``core/pade.py``); the tests compare the three."""
+    if int(order) != order or order < 1:
+        raise ValueError(f"Pade order {order!r} must be an integer >= 1")
+    n = int(order)
+    c = [math.factorial(2 * n - k) * math.factorial(n)
+         / (math.factorial(2 * n) * math.factorial(k) * math.factorial(n - k))
+         for k in range(n + 1)]
+    num = np.array([c[k] * (-theta) ** k for k in range(n, -1, -1)])
+    den = np.array([c[k] * theta ** k for k in range(n, -1, -1)])
+    return num, den
 
-    num, den = control.pade(theta, order)
+
+def _pade_model_lti(k, tau_prod, tau_sum, theta, order, inp, out) -> Lti:
+    """``k/(tau_p s^2 + tau_s s + 1)`` times the Pade approximation of ``e^{-theta s}``
+    (:func:`pade_coefficients`; strictly proper)."""
+    num, den = pade_coefficients(theta, order)
     return _tf_lti(np.polymul([k], num), np.polymul([tau_prod, tau_sum, 1.0], den), inp, out)
 
 
@@ -609,9 +626,34 @@ def reference(system, stop_time: float, h: float = 1e-3, record: Optional[Sequen
     # the input term of every step, x[n+1] = Phi x[n] + W[n]
     W = VR[:-1] @ G0.T + (VL[1:] - VR[:-1]) @ G1.T
 
+    # the recursion x[n+1] = Phi x[n] + W[n] in blocks of L steps: every block's own part
+    # (zero start) for all blocks at once (L vectorized steps), then the blocks' starts one
+    # after the other (one product with Phi^L each), then every state as Phi^j start + own
+    # part.  Hand-written because scipy.signal.dlsim makes the per-step Python loop this
+    # replaces (with an extra input product per step); L + N/L Python steps instead of N,
+    # the same states to rounding (tests/test_references.py).
+    L = 32
+    powers = np.empty((L + 1, nx, nx))
+    powers[0] = np.eye(nx)
+    for j in range(1, L + 1):
+        powers[j] = Phi @ powers[j - 1]
+
     def recur(n0: int, n1: int) -> None:
-        # Hand-written because scipy.signal.dlsim makes the same Python loop with an extra
-        # input product per step; the input terms W were formed for the whole block at once.
+        nb = (n1 - n0) // L if nx else 0
+        if nb >= 2:
+            Wb = W[n0:n0 + nb * L].reshape(nb, L, nx)
+            own = np.zeros((nb, L + 1, nx))
+            for j in range(1, L + 1):
+                own[:, j] = own[:, j - 1] @ Phi.T + Wb[:, j - 1]
+            starts = np.empty((nb, nx))
+            x = X[n0]
+            PL = powers[L]
+            for b in range(nb):
+                starts[b] = x
+                x = PL @ x + own[b, L]
+            X[n0 + 1:n0 + 1 + nb * L] = (np.einsum("jik,bk->bji", powers[1:], starts)
+                                         + own[:, 1:]).reshape(nb * L, nx)
+            n0 += nb * L
         x = X[n0]
         for n in range(n0, n1):
             x = Phi @ x + W[n]
@@ -690,8 +732,11 @@ def loop_at_delay(system, delay_instance: str = "delay"):
     I = np.eye(lti.nx)
 
     def P(omega):
-        omega = np.atleast_1d(omega)
-        return np.array([c @ np.linalg.solve(1j * wk * I - A, b) + d for wk in omega])
+        # one batched solve of (j omega_k I - A) x_k = b for every frequency at once
+        omega = np.atleast_1d(np.asarray(omega, dtype=float))
+        M = 1j * omega[:, None, None] * I - A
+        x = np.linalg.solve(M, np.broadcast_to(b.astype(complex), (omega.size, b.size))[..., None])
+        return x[..., 0] @ c + d
 
     return P, theta
 

@@ -713,7 +713,7 @@ def _sine() -> Scenario:
     return Scenario(
         id="sine", title="Sinusoidal identification tests: x(u), a phase-lag loop of the linear "
                          "dynamics (the paper's Dahl force is too weak to show; see 'hysteresis')",
-        paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=5e-4,
+        paper="section 4, eq. 31 (the experiments behind it)", stop_time=stop, step=1e-3,
         coupling="linear+rates",
         runs=runs, windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
         primary="sine", paper_numbers={},
@@ -722,7 +722,7 @@ def _sine() -> Scenario:
                     "compare.",
         choices=[HYSTERESIS_CHOICE,
                  Choice("sine form", "u = Vpp/2 (1 - cos 2 pi f t) from t = 0, 2 s recorded "
-                        "at 0.5 ms", "A piezo is driven unipolar from rest; the paper gives "
+                        "at 1 ms", "A piezo is driven unipolar from rest; the paper gives "
                         "only the frequencies and the peak-to-peak amplitudes."),
                  SINE_COUPLING],
         guard_bound=1e-3, growth_test=False, events=[], extra_metrics=_sine_travel,

@@ -333,6 +333,11 @@ class PzaSlave(Fmi2Slave):
                                        if self._specs[v.name].causality in ("parameter", "input")
                                        and self._specs[v.name].type == t)
                           for t in ("Real", "Integer", "Boolean")}
+        # the getter and setter of every Real variable by value reference: fmi2GetReal and
+        # fmi2SetReal call them straight (pythonfmu's loop checks each variable's type)
+        self._real_get = {vr: v.getter for vr, v in self.vars.items()
+                          if self._specs[v.name].type == "Real"}
+        self._real_set = {vr: self.vars[vr].setter for vr in self._settable["Real"]}
         # (name, reader) of every Real output, for the finite check after each step
         self._real_outputs = [
             (v.name, getattr(self, v.getter) if v.getter else
@@ -479,7 +484,9 @@ class PzaSlave(Fmi2Slave):
     def set_real(self, vrs, values):
         if self._phase == "terminated" or not self._settable["Real"].issuperset(vrs):
             self._check_set("Real", vrs)  # refuses, naming the variable and why
-        return Fmi2Slave.set_real(self, vrs, values)
+        setters = self._real_set
+        for vr, value in zip(vrs, values):
+            setters[vr](value)
 
     def set_integer(self, vrs, values):
         if self._phase == "terminated" or not self._settable["Integer"].issuperset(vrs):
@@ -503,9 +510,11 @@ class PzaSlave(Fmi2Slave):
             self._stale = False
 
     def get_real(self, vrs):
-        self._fresh()
+        if self._stale and not self._ready:
+            self._fresh()
+        getters = self._real_get
         try:
-            return super().get_real(vrs)
+            return [float(getters[vr]()) for vr in vrs]
         except (KeyError, TypeError):
             self._check_get("Real", vrs)
             raise

@@ -365,3 +365,17 @@ def test_new_parameters_are_checked_and_named(make, name, value):
     with pytest.raises(ValueError) as info:
         make()
     assert f"'{name}' = {value}" in str(info.value)
+
+
+@pytest.mark.parametrize("order", range(1, MAX_PADE_ORDER + 1))
+@pytest.mark.parametrize("theta", [0.01, 1.5, 5.0])
+def test_the_references_closed_form_pade_is_control_pade(theta, order):
+    """The references' own Pade (the closed form, written apart from the FMUs' table) is
+    python-control's as a transfer function (both normalized by the denominator's leading
+    coefficient)."""
+    from orchestration.references import pade_coefficients as closed_form
+
+    num, den = closed_form(theta, order)
+    rnum, rden = control.pade(theta, order)
+    assert np.allclose(num / den[0], np.asarray(rnum) / rden[0], rtol=1e-12, atol=0)
+    assert np.allclose(den / den[0], np.asarray(rden) / rden[0], rtol=1e-12, atol=0)
