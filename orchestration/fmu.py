@@ -24,6 +24,10 @@ INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 __all__ = ["FMUError", "FMUFileError", "FMUInstance", "FMUPackage", "LogMessage"]
 
 _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+#: the calls that change no output (the others advance FMUInstance.generation)
+_READ_ONLY_CALLS = ("fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString",
+                    "fmi2GetFMUstate", "fmi2FreeFMUstate", "fmi2SerializeFMUstate",
+                    "fmi2DeSerializeFMUstate")
 
 
 #: pythonfmu 0.7.0's own text for an exception that left a callback; the reason is the message
@@ -202,6 +206,11 @@ class FMUInstance:
         self._initialized = False
         self._sys_path_entry: Optional[str] = None
         self._vr_cache: Dict[str, Tuple[str, int]] = {}
+        #: counts the calls that may change the instance's outputs (every call but the
+        #: fmi2Get* ones, fmi2GetFMUstate and state (de)serialization); a Real output read at
+        #: the current generation is still the output's value (:meth:`cached_real_reader`)
+        self.generation = 0
+        self._seen: Dict[int, Tuple[int, float]] = {}
         self._instantiate()
 
     # ---------------------------------------------------------------- plumbing
@@ -254,6 +263,8 @@ class FMUInstance:
         return [f"[{m.status}] {m.message}" for m in self.messages[-n:]]
 
     def _call(self, call: str, fn, *args):
+        if not call.startswith(_READ_ONLY_CALLS):
+            self.generation += 1
         try:
             return fn(*args)
         except FMICallException as exc:
@@ -333,12 +344,44 @@ class FMUInstance:
         fn = self._slave.dll.fmi2GetReal
         component = self._slave.component
 
+        seen = self._seen
+        pairs = list(enumerate(vrs))
+
         def read() -> List[float]:
             status = fn(component, c_vrs, n, values)
             if status > 1:
                 raise FMUError(self.name, "fmi2GetReal", _STATUS.get(status, str(status)),
                                self._log_tail())
-            return values[:]
+            out = values[:]
+            g = self.generation
+            for k, vr in pairs:
+                seen[vr] = (g, out[k])
+            return out
+        return read
+
+    def cached_real_reader(self, vrs: Sequence[int]) -> Callable[[], List[float]]:
+        """``read()`` -> the values of ``vrs``, taken from the last fmi2GetReal of each when
+        nothing that may change an output was called on the instance since (no fmi2DoStep,
+        no fmi2Set*, no fmi2SetFMUstate: :attr:`generation`), else one fmi2GetReal.
+
+        A master reads every output it passes along a connection after the instance stepped
+        or received inputs; recording the same outputs at the communication point then costs
+        no second call (reading has no side effect in FMI, and an output only changes
+        through calls on its own instance).
+        """
+        vrs = list(vrs)
+        fresh = self.real_reader(vrs)
+        seen = self._seen
+
+        def read() -> List[float]:
+            g = self.generation
+            out = []
+            for vr in vrs:
+                e = seen.get(vr)
+                if e is None or e[0] != g:
+                    return fresh()
+                out.append(e[1])
+            return out
         return read
 
     def real_writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
@@ -353,6 +396,7 @@ class FMUInstance:
 
         def write(vals: Sequence[float]) -> None:
             values[:] = vals
+            self.generation += 1
             status = fn(component, c_vrs, n, values)
             if status > 1:
                 raise FMUError(self.name, "fmi2SetReal", _STATUS.get(status, str(status)),
@@ -366,6 +410,7 @@ class FMUInstance:
         component = self._slave.component
 
         def step(t: float, h: float) -> int:
+            self.generation += 1
             status = fn(component, t, h, 1)
             if status > 2 and status != 5:
                 raise FMUError(self.name, f"fmi2DoStep(t={t!r}, h={h!r})",
@@ -393,6 +438,7 @@ class FMUInstance:
 
     def do_step(self, t: float, h: float) -> int:
         """fmi2DoStep; returns the FMI status (0 ok, 2 discard); raises on error or fatal."""
+        self.generation += 1
         try:
             return self._slave.fmi2DoStep(self._slave.component, t, h, True)
         except FMICallException as exc:

@@ -34,3 +34,34 @@ def test_sum_rejects_non_finite_gain_at_initialization(fmu_package):
             inst.initialize(parameters={"k3": math.nan})
     finally:
         inst.close()
+
+
+def test_cached_reader_never_returns_a_value_a_later_call_changed(fmu_instance, monkeypatch):
+    """The recorder's cached fmi2GetReal (FMUInstance.cached_real_reader): the value of the
+    last read while nothing was called since, a fresh read after any call that may change an
+    output (a set of a feedthrough input, a step, a state restored)."""
+    s = fmu_instance("Sum", "output", k1=1.0, k2=1.0)
+    _, vr_y = s.vr("y")
+    _, vr_u1 = s.vr("u1")
+    calls = []
+    read = s.real_reader([vr_y])
+    cached = s.cached_real_reader([vr_y])
+    write = s.real_writer([vr_u1])
+    fn = s._slave.dll.fmi2GetReal
+    monkeypatch.setattr(s._slave.dll, "fmi2GetReal",
+                        lambda *a: (calls.append(1), fn(*a))[1])
+    s2 = s.cached_real_reader([vr_y])  # binds the counting function
+    write([1.0])
+    assert s2() == [1.0] and len(calls) == 1          # nothing read yet at this generation
+    assert s2() == [1.0] and len(calls) == 1          # the same generation: no call
+    write([2.5])                                      # feedthrough u1 -> y
+    assert s2() == [2.5] and len(calls) == 2
+    state = s.get_state()                             # read-only: still cached
+    assert s2() == [2.5] and len(calls) == 2
+    write([4.0])
+    s.set_state(state)                                # back to u1 = 2.5
+    assert s2() == [2.5] and len(calls) == 3
+    s.free_state(state)
+    assert s.do_step(0.0, 0.1) == 0
+    assert s2() == [2.5] and len(calls) == 4
+    assert read() == cached() == [2.5]

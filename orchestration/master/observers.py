@@ -167,7 +167,9 @@ class Guard(Observer):
 
 
 class Sampler:
-    """Reads the observed variables at a communication point, grouped per instance."""
+    """Reads the observed variables at a communication point, grouped per instance: a Real
+    group through the instance's :meth:`~orchestration.fmu.FMUInstance.cached_real_reader`
+    when it has one (the values the last transfers read, when nothing changed them since)."""
 
     def __init__(self, execution: Execution, names: Sequence[str]):
         self.names = list(names)
@@ -183,7 +185,10 @@ class Sampler:
         for (inst, real), items in groups.items():
             slave = execution.slaves[inst]
             if real:
-                self.reads.append(real_reader(slave, [execution.vr(inst, n) for _, n in items]))
+                vrs = [execution.vr(inst, n) for _, n in items]
+                cached = getattr(slave, "cached_real_reader", None)
+                self.reads.append(cached(vrs) if cached is not None else
+                                  real_reader(slave, vrs))
             else:
                 self.reads.append(typed_reader(slave, [n for _, n in items]))
             order.extend(j for j, _ in items)
