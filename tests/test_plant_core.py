@@ -78,13 +78,16 @@ def test_core_matches_solve_ivp_on_random_inputs(h, n, hold, hysteresis):
     ref = reference(inputs, h, hysteresis)
     got = simulate(inputs, h, hysteresis=hysteresis)
     span = np.ptp(ref[:, 0])
-    assert np.max(np.abs(got[:, 0] - ref[:, 0])) <= 1e-6 * span
+    # 2e-7: the fast scheme's error estimate (plant.RTOL = 1e-6) leaves at most 4.6e-8 here;
+    # at RTOL = 1e-2 it is 8.6e-7 (h = 1 ms), so the bound tells a loose tolerance apart
+    assert np.max(np.abs(got[:, 0] - ref[:, 0])) <= 2e-7 * span
     # velocity on its natural scale omega_n * span (at h >= 10 ms the samples are near rest)
     assert np.max(np.abs(got[:, 1] - ref[:, 1])) <= 1e-6 * math.sqrt(K / M) * span
     F_ref = B1 * ref[:, 2] if hysteresis else np.zeros(len(ref))
     if hysteresis:
-        # the force itself (an output of the FMU), not only its effect on x
-        assert np.max(np.abs(got[:, 2] - F_ref)) <= 1e-5 * np.ptp(F_ref)
+        # the force itself (an output of the FMU), not only its effect on x (at most 1.3e-7
+        # at RTOL = 1e-6, 7.9e-6 at RTOL = 1e-2)
+        assert np.max(np.abs(got[:, 2] - F_ref)) <= 1e-6 * np.ptp(F_ref)
         # the hysteresis is really there: it moves x by more than the tolerance
         lin = reference(inputs, h, hysteresis=False)
         assert np.max(np.abs(lin[:, 0] - ref[:, 0])) > 100e-6 * span
