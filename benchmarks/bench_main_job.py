@@ -1,7 +1,8 @@
 """The main job's algorithm options side by side (issue 15, item 2).
 
-For every closed-loop run of ``reproduce`` (fig11-fig17) at the main job's 10 ms step, with
-hysteresis as in the scenarios: the co-simulation's wall time and whether it agrees with its
+For every closed-loop run of ``reproduce`` (fig11-fig17) at the main job's step of its scenario
+(``runner.REPRODUCE_STEPS``: 20 ms for fig11, fig13, fig17, 10 ms for the others; ``--step``
+for one step everywhere), with hysteresis as in the scenarios: the co-simulation's wall time and whether it agrees with its
 monolithic reference (max |co-sim - ref| within the 2 % settling band of the event, settling
 time within max(1 % of the time after the event, 0.05 s)).  The options are run one after
 the other for each run, so that the machine's load falls on all of them alike; the cost is the
@@ -9,7 +10,7 @@ CPU time of the co-simulation alone (``time.process_time``, a second run without
 which the other processes of a shared machine change less than the wall time.
 
     PYTHONPATH=. python3 benchmarks/bench_main_job.py [--fmu-dir fmus] [--out FILE.json]
-        [--options "gauss-seidel;gauss-seidel:coupling=linear+rates;refined-step"]
+        [--options "gauss-seidel;gauss-seidel:coupling=linear+rates;refined-step"] [--step H]
 """
 from __future__ import annotations
 
@@ -25,17 +26,20 @@ LOOPS = ("fig11", "fig13", "fig14", "fig15", "fig16", "fig17")
 
 def main() -> None:
     from orchestration.master import DEFAULT_FMU_DIR, simulate
-    from orchestration.runner import OUTPUT, agrees_with_reference
+    from orchestration.runner import OUTPUT, agrees_with_reference, reproduce_step
     from orchestration.runner import run as run_scenario
+    from orchestration.threads import limit_blas_threads
     from orchestration.scenarios import get
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     ap.add_argument("--out", help="write the figures as JSON")
     ap.add_argument("--options", default=";".join(OPTIONS))
-    ap.add_argument("--step", type=float, default=0.01)
+    ap.add_argument("--step", type=float, default=None,
+                    help="one communication step for every run (default: reproduce's)")
     args = ap.parse_args()
     options = args.options.split(";")
+    limit_blas_threads()  # as reproduce's workers
     out = {"step": args.step, "options": options, "loadavg_start": os.getloadavg(),
            "runs": {}}
     totals = {o: {"sim_cpu_s": 0.0, "sim_wall_s": 0.0, "outside": [],
@@ -44,16 +48,17 @@ def main() -> None:
     for sid in LOOPS:
         scn = get(sid)
         for run in scn.run_names:
-            row = {}
+            h = reproduce_step(scn, args.step, run)
+            row = {"step": h}
             for opt in options:
                 t0 = time.perf_counter()
-                info = run_scenario(scn, run, None, step=args.step, algorithm=opt,
+                info = run_scenario(scn, run, None, step=h, algorithm=opt,
                                     fmu_dir=args.fmu_dir)
                 wall = time.perf_counter() - t0
                 m, ref = info.metrics, info.reference_metrics
                 system = scn.system(run)
                 c0 = time.process_time()
-                simulate(system, scn.stop_time, args.step, algorithm=opt, fmu_dir=args.fmu_dir,
+                simulate(system, scn.stop_time, h, algorithm=opt, fmu_dir=args.fmu_dir,
                          guard={OUTPUT: scn.guard_bound}, on_message=None)
                 cpu = time.process_time() - c0
                 band = m["windows"][scn.primary]["band"]
