@@ -188,7 +188,10 @@ def _cmd_list(args) -> int:
         print(f"{scn.id:6s} {scn.title}  [{scn.paper}; stop {scn.stop_time:g} s, "
               f"step {scn.step:g} s]")
         for run in scn.runs:
-            print(f"         {run.name}")
+            own = ""
+            if run.stop_time is not None or run.step is not None:
+                own = f"  [stop {scn.stop_of(run.name):g} s, step {scn.step_of(run.name):g} s]"
+            print(f"         {run.name}{own}")
     return 0
 
 
@@ -526,12 +529,16 @@ def _cmd_export_ssp(args) -> int:
     if run is None:
         raise KeyError(f"scenario {scenario.id} has several runs; choose one with --run "
                        f"({', '.join(scenario.run_names)})")
+    from orchestration.runner import scenario_algorithm
+
     system = scenario.system(run)
-    step, stop = check_times(args.step if args.step is not None else scenario.step,
-                             args.stop if args.stop is not None else scenario.stop_time)
+    step, stop = check_times(args.step if args.step is not None else scenario.step_of(run),
+                             args.stop if args.stop is not None else scenario.stop_of(run))
     out = check_out_file(args.output)
+    # the run's own step and stop time, and the scenario's coupling unless one is chosen
     path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=args.fmu_dir,
-                           algorithm=_algorithm_spec(args, "export-ssp"))
+                           algorithm=scenario_algorithm(scenario,
+                                                        _algorithm_spec(args, "export-ssp")))
     print(f"exported {system.name} -> {path}")
     return 0
 

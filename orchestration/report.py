@@ -335,7 +335,8 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "first- and second-derivative terms answer every edge and, a plant delay later, "
              "its echo in the measured output (the plant follows the voltage within ms).  "
              "Held over a 10 ms step such a kick is an error of about 0.1 um; the main job "
-             "therefore takes 2.5 ms substeps for 30 ms after every edge and echo "
+             "(steps of 10 or 20 ms) therefore takes 2.5 ms substeps for 30 ms after every "
+             "edge and echo "
              "(`refined-step`), which keeps every closed-loop run within its 2 % band of the "
              "reference.")
     L.append("- Hysteresis: the scenario runs have the Dahl force on, the references are linear; "
