@@ -691,7 +691,7 @@ SINE_COUPLING = Choice(
     "interpolated between the communication points, exactly",
     "A hold lags the sine by half a step: at 10 Hz and 1 ms that is 0.031 rad, which opened "
     "the x(u) loop by 0.03 of the travel on its own; the first-order hold follows the sine to "
-    "O((2 pi f h)^2) (docs/performance.md, 'open-loop sines').")
+    "O((2 pi f h)^2) (docs/performance.md, section 5b).")
 
 
 def _sine() -> Scenario:
