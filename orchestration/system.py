@@ -172,13 +172,22 @@ class System:
     def with_parameters(self, values: Mapping[str, ParameterValue]) -> "System":
         """A copy with ``{"instance.param": value}`` set (the command line's ``--set``).
 
-        An unknown instance is an error here; an unknown parameter of a known instance is
-        found by :meth:`check`, which knows the FMU's variables.
+        An unknown instance is an error here, and so is an input that a connection feeds (the
+        connection would overwrite the value at every communication point, initialization
+        included: the value would be silently lost); an unknown parameter of a known instance
+        is found by :meth:`check`, which knows the FMU's variables.
         """
         new = copy.deepcopy(self)
+        fed = {c.dst: c.src for c in self.connections}
         for qualified, value in values.items():
             instance, param = split_name(qualified, "parameter")
-            new.component(instance).parameters[param] = value
+            comp = new.component(instance)
+            if f"{instance}.{param}" in fed:
+                raise SystemDescriptionError(
+                    f"system '{self.name}': {instance}.{param} = {value!r} cannot be set: it is "
+                    f"an input connected from {fed[f'{instance}.{param}']}, which sets it at "
+                    "every communication point; set a parameter (of the source, for instance)")
+            comp.parameters[param] = value
         return new
 
     def to_dict(self) -> Dict[str, Any]:

@@ -257,3 +257,19 @@ def test_sum_fmu_description(sum_md):
     bad = System("bad", [Component("s1", "Sum", {"k4": 1.0})], [])
     with pytest.raises(SystemDescriptionError, match="no variable 'k4'"):
         bad.check({"Sum": sum_md})
+
+
+def test_setting_a_connected_input_is_an_error_naming_its_source():
+    """A value --set on an input that a connection feeds would be overwritten at every
+    communication point: refused, naming the input, the value and the connection."""
+    from orchestration.scenarios import get
+    from orchestration.system import SystemDescriptionError
+
+    scn = get("fig11")
+    with pytest.raises(SystemDescriptionError) as info:
+        scn.system("MIMC", {"plant.u": 5.0})
+    text = str(info.value)
+    assert "plant.u = 5.0" in text and "controller.u" in text
+    # a parameter, or an input no connection feeds, is set as before
+    s = scn.system("MIMC", {"plant.hysteresis": False, "output.u3": 0.5})
+    assert s.component("output").parameters["u3"] == 0.5
