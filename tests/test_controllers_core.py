@@ -450,3 +450,27 @@ def test_lti_first_order_step_is_exact():
     lti = LTI.from_tf([1.0], [1.0, 1.0])
     lti.advance([1.0], 1.0)
     assert lti.x[0] == pytest.approx(1.0 - math.exp(-1.0), rel=1e-14)
+
+
+def test_tf2ss_is_scipys_bit_for_bit():
+    """core.lti.tf2ss (written out to spare every FMU host scipy.signal's import) returns
+    exactly what scipy.signal.tf2ss does, near-zero leading numerator terms included."""
+    from scipy.signal import tf2ss as scipy_tf2ss
+
+    from pza_fmu_src.core.lti import tf2ss
+
+    rng = np.random.default_rng(7)
+    cases = [([1.0], [1.0, 2.0]), ([3.0, 0.0], [1.0, 5.0]), ([2.0, 1.0, 0.5], [4.0, 3.0, 2.0]),
+             ([1e-15, 2.0, 1.0], [1.0, 3.0, 2.0]), ([5e-15, 3e-15, 1.0], [2.0, 1.0, 7.0])]
+    for n in range(1, 8):
+        for m in range(0, n + 1):
+            cases.append((rng.normal(size=m + 1) * 10.0 ** rng.uniform(-8, 8, m + 1),
+                          rng.normal(size=n + 1) * 10.0 ** rng.uniform(-8, 8, n + 1)))
+    import warnings
+    for num, den in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # scipy's BadCoefficients on the tiny leads
+            want = scipy_tf2ss(num, den)
+        got = tf2ss(np.asarray(num, float), np.asarray(den, float))
+        for w, g in zip(want, got):
+            assert w.shape == g.shape and np.array_equal(w, g), (num, den)

@@ -61,6 +61,32 @@ def quantize_step(h: float) -> float:
     return float(f"{h:.11e}")
 
 
+def tf2ss(num: np.ndarray, den: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                     np.ndarray]:
+    """The controller canonical form of ``num(s)/den(s)``, SISO, ``den`` of degree >= 1: the
+    matrices :func:`scipy.signal.tf2ss` returns, the same operations in the same order
+    (tests/test_controllers_core.py compares them bit for bit).  Written out because importing
+    scipy.signal costs a process about 1 s, and every host that loads a controller FMU paid it
+    (the build too: the model description's start values build the core).
+
+    As scipy's ``normalize``: both divided by ``den[0]``, then the numerator's leading
+    coefficients that are zero to 1e-14 dropped (at least one kept).
+    """
+    num = np.asarray(num, dtype=float) / den[0]
+    den = np.asarray(den, dtype=float) / den[0]
+    lead = 0
+    while lead < num.size - 1 and abs(num[lead]) <= 1e-14:
+        lead += 1
+    num = num[lead:]
+    n = den.size
+    num = np.concatenate([np.zeros(n - num.size), num])
+    A = np.vstack([-den[1:][None, :], np.eye(n - 2, n - 1)])
+    B = np.eye(n - 1, 1)
+    C = (num[1:] - np.outer(num[:1], den[1:])[0])[None, :]
+    D = np.array([[num[0]]])
+    return A, B, C, D
+
+
 class Realization:
     """A continuous-time state-space realization ``(A, B, C, D)`` with a ZOH discretization cache.
 
@@ -99,11 +125,9 @@ class Realization:
     def from_tf(cls, num: Sequence[float], den: Sequence[float], **kw) -> "Realization":
         """SISO realization of ``num(s)/den(s)`` (coefficients, highest power first).
 
-        Uses :func:`scipy.signal.tf2ss` (controller canonical form); ``den`` must have degree
-        >= that of ``num`` (a proper transfer function).
+        The controller canonical form of :func:`scipy.signal.tf2ss` (:func:`tf2ss`); ``den``
+        must have degree >= that of ``num`` (a proper transfer function).
         """
-        from scipy.signal import tf2ss
-
         num = np.trim_zeros(np.atleast_1d(np.asarray(num, dtype=float)), "f")
         den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
         if den.size == 0:
