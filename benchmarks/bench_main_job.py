@@ -1,8 +1,9 @@
 """The main job's algorithm options side by side (issue 15, item 2).
 
-For every closed-loop run of ``reproduce`` (fig11-fig17) at the main job's step of its scenario
-(``runner.REPRODUCE_STEPS``: 20 ms for fig11, fig13, fig17, 10 ms for the others; ``--step``
-for one step everywhere), with hysteresis as in the scenarios: the co-simulation's wall time and whether it agrees with its
+For every closed-loop run of ``reproduce`` (fig11-fig17) at the main job's step of its run
+(``runner.REPRODUCE_STEPS``: 20 ms for fig11, fig13, fig17, 12.5 ms for fig14-fig16 but
+fig14/SP-MIMC, 10 ms for it and fig12; ``--step`` for one step everywhere), with hysteresis as
+in the scenarios: the co-simulation's wall time and whether it agrees with its
 monolithic reference (max |co-sim - ref| within the 2 % settling band of the event, settling
 time within max(1 % of the time after the event, 0.05 s)).  The options are run one after
 the other for each run, so that the machine's load falls on all of them alike; the cost is the

@@ -178,7 +178,8 @@ def _times_text(scn: Scenario, runs: Mapping[str, Any]) -> str:
     stops = {rn: scn.stop_of(rn) for rn in runs}
     used = {rn: info.metrics.get("step") for rn, info in runs.items()}
     own = {rn: scn.step_of(rn) for rn in runs}
-    if len(set(stops.values())) > 1 or len(set(own.values())) > 1:  # runs of their own
+    if len(set(stops.values())) > 1 or len(set(own.values())) > 1 or \
+            len(set(used.values())) > 1:  # runs of their own
         per = "; ".join(f"{rn} {stops[rn]:g} s at {used[rn] or own[rn]:g} s" for rn in runs)
         text = f"Stop times and communication steps: {per}"
     else:

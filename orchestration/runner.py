@@ -399,18 +399,21 @@ def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
 
 
 # ====================================================================== reproduce
-#: the communication step of ``reproduce`` for each closed loop [s]: the largest of 10 and
-#: 20 ms at which every run of the scenario agrees with its monolithic reference with a
-#: margin (max |co-sim - ref| at most 0.6 of the 2 % band, settling time at most 0.6 of its
-#: limit; ``benchmarks/bench_main_job.py``, docs/performance.md).  fig14, fig15 and fig16
-#: keep 10 ms: at 20 ms the settling time of fig14/SP-MIMC moves by 1.7 times its limit and
-#: fig16/MIMC's, which grazes the band, by 5 times; fig12's noise edges every 0.1 s.
-#: ``reproduce --step scenario`` keeps the scenarios' 1 ms; fig7 (the plant alone, a 10 ms
-#: period) its 10 us
-REPRODUCE_STEPS = {"fig11": 0.02, "fig12": 0.01, "fig13": 0.02, "fig14": 0.01, "fig15": 0.01,
-                   "fig16": 0.01, "fig17": 0.02}
+#: the communication step of ``reproduce`` for each closed loop [s] (a number, or per run
+#: with ``"*"`` for the others): the largest of 20, 12.5 and 10 ms at which the run agrees
+#: with its monolithic reference with a margin (max |co-sim - ref| at most 0.6 of the 2 %
+#: band, settling time at most 0.6 of its limit; ``benchmarks/bench_main_job.py``,
+#: docs/performance.md section 5b).  fig14/SP-MIMC keeps 10 ms: its settling time moves by
+#: 1.06 times its limit at 12.5 ms and 1.7 times at 20 ms; at 20 ms fig16/MIMC's, which grazes
+#: the band, moves by 5 times; fig12's noise has edges every 0.1 s.  The steps divide every
+#: event time and delay of their scenarios.  ``reproduce --step scenario`` keeps the
+#: scenarios' 1 ms; fig7 (the plant alone, a 10 ms period) its 10 us
+REPRODUCE_STEPS: Dict[str, Union[float, Dict[str, float]]] = {
+    "fig11": 0.02, "fig12": 0.01, "fig13": 0.02, "fig14": {"*": 0.0125, "SP-MIMC": 0.01},
+    "fig15": 0.0125, "fig16": 0.0125, "fig17": 0.02}
 #: the finest of them
-REPRODUCE_STEP = min(REPRODUCE_STEPS.values())
+REPRODUCE_STEP = min(min(v.values()) if isinstance(v, dict) else v
+                     for v in REPRODUCE_STEPS.values())
 #: the algorithm of the main job: fixed steps, refined to 2.5 ms for 30 ms after every edge
 #: and its echoes through the delays, where the derivative kicks are (docs/performance.md)
 REPRODUCE_ALGORITHM = "refined-step"
@@ -463,7 +466,10 @@ def reproduce_step(scn: Scenario, step: Union[None, float, str] = None,
     own = scn.step if run is None else scn.step_of(run)
     if step == "scenario" or scn.id not in REPRODUCE_STEPS:
         return own
-    return max(own, REPRODUCE_STEPS[scn.id])
+    h = REPRODUCE_STEPS[scn.id]
+    if isinstance(h, dict):
+        h = h.get(run, h["*"]) if run is not None else min(h.values())
+    return max(own, h)
 
 
 def _task(args) -> RunResult:

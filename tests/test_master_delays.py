@@ -81,8 +81,8 @@ def test_the_main_job_agrees_with_the_references_where_kicks_are_replayed(fmu_di
     from orchestration.scenarios import get
 
     scn = get(sid)
-    h = reproduce_step(scn)
-    assert h == 0.01
+    h = reproduce_step(scn, None, run)
+    assert h >= 0.01  # the main job's own step, not a finer one
     info = run_scenario(scn, run, None, step=h, algorithm=REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
     assert agrees_with_reference(scn, info) is True, info.reference_metrics["max_abs_diff_units"]
     if sid == "fig15":  # the check discriminates: held inputs are 6.6 bands off there
