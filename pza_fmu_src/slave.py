@@ -74,14 +74,10 @@ UNITS: Dict[str, Dict[str, int]] = {
 }
 
 def _guarded(method):
-    """Let an exception leave a pythonfmu callback without corrupting the host.
-
-    pythonfmu 0.7.0 turns an exception in a callback into fmi2Fatal, and on the way releases its
-    references to the slave instance, its class and its log queue -- which its destructor
-    (fmi2FreeInstance) releases once more.  That double release frees live objects and crashes
-    the host later (seen as a segmentation fault at exit).  Taking one extra reference to each of
-    the three for every exception that escapes balances the books exactly.
-    """
+    """Let an exception leave a pythonfmu callback without corrupting the host: one extra
+    reference to the instance, its class and its log queue per escaping exception balances
+    pythonfmu 0.7.0's double release (docs/pythonfmu-workarounds.md, "An exception becomes
+    fmi2Fatal, and its references are released twice")."""
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
         try:
