@@ -220,9 +220,10 @@ def _compensation() -> Scenario:
                         "The part of the error that hysteresis causes, whatever the design's "
                         "own tracking error."),
                  Choice("step", "20 s (two periods) at 20 ms", "With the first-order hold the "
-                        "open-loop and M-IMC errors agree with 0.1 ms to 3e-3 um (6e-4 of "
-                        "them); the matched compensator's residual (1.2e-4 um) is the hold's, "
-                        "falling as h^2 (1.2e-7 um at 1 ms, docs/hysteresis.md)."),
+                        "errors with and without compensator agree with those of a 0.1 ms run "
+                        "to a small fraction of themselves; the matched compensator's residual "
+                        "is the hold's and falls as h^2 (docs/hysteresis.md, section 4, has "
+                        "the figures)."),
                  SINE_COUPLING],
         guard_bound=1e-3, growth_test=False, events=[],
         run_metrics=_compensation_metrics)

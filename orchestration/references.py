@@ -274,8 +274,8 @@ def pade_coefficients(theta: float, order: int) -> Tuple[np.ndarray, np.ndarray]
     """The diagonal Pade approximation of ``e^{-theta s}`` as ``(num, den)``, descending
     powers of s, from the closed form c_k = (2n - k)! n! / ((2n)! k! (n - k)!):
     num = sum c_k (-theta s)^k, den = sum c_k (theta s)^k.  Written here from the formula
-    (not python-control's ``pade``, whose import costs a worker 1.6 s, nor the FMUs'
-    ``core/pade.py``); the tests compare the three."""
+    (neither python-control's ``pade``, whose import is slow, nor the FMUs' ``core/pade.py``);
+    the tests compare the three."""
     if int(order) != order or order < 1:
         raise ValueError(f"Pade order {order!r} must be an integer >= 1")
     n = int(order)

@@ -226,8 +226,8 @@ def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = 
 
 def write_columns(path, names: Sequence[str], *columns: np.ndarray) -> None:
     """A CSV of float columns under the header ``names``, each value as ``repr`` writes it (the
-    shortest text that reads back to the same double, as the co-simulation's CSVs): written
-    at once, 1.5x faster than ``np.savetxt``, which formats row by row."""
+    shortest text that reads back to the same double, as the co-simulation's CSVs), joined at
+    once (``np.savetxt`` formats row by row, which is slower)."""
     rows = zip(*(np.asarray(c, dtype=float).tolist() for c in columns))
     text = "\n".join(",".join(map(repr, row)) for row in rows)
     with open(path, "w") as f:
@@ -403,10 +403,8 @@ def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
 #: with ``"*"`` for the others): the largest of 20, 12.5 and 10 ms at which the run agrees
 #: with its monolithic reference with a margin (max |co-sim - ref| at most 0.6 of the 2 %
 #: band, settling time at most 0.6 of its limit; ``benchmarks/bench_main_job.py``,
-#: docs/performance.md section 5b).  fig14/SP-MIMC keeps 10 ms: its settling time moves by
-#: 1.06 times its limit at 12.5 ms and 1.7 times at 20 ms; at 20 ms fig16/MIMC's, which grazes
-#: the band, moves by 5 times; fig12's noise has edges every 0.1 s.  The steps divide every
-#: event time and delay of their scenarios.  ``reproduce --step scenario`` keeps the
+#: docs/performance.md section 5b, which also says why fig14/SP-MIMC and fig12 keep 10 ms).
+#: The steps divide every event time and delay of their scenarios.  ``reproduce --step scenario`` keeps the
 #: scenarios' 1 ms; fig7 (the plant alone, a 10 ms period) its 10 us
 REPRODUCE_STEPS: Dict[str, Union[float, Dict[str, float]]] = {
     "fig11": 0.02, "fig12": 0.01, "fig13": 0.02, "fig14": {"*": 0.0125, "SP-MIMC": 0.01},

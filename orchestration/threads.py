@@ -4,8 +4,7 @@ numpy's OpenBLAS starts a thread per core and lets the threads spin after each t
 The references' block products (:mod:`orchestration.references`) are large enough to be
 threaded, and the FMUs (which run in the same process) make many small numpy calls in between:
 with two worker processes on two cores the spinning threads took the cores from the other
-worker.  ``reproduce`` on 2 cores went from 28.1 s to 20.3 s (user time 58.7 s -> 40.7 s) with
-one thread per process (docs/performance.md, section 4).  :mod:`threadpoolctl` sets the limit
+worker (docs/performance.md, section 5b, has the figures).  :mod:`threadpoolctl` sets the limit
 at run time, after numpy is loaded, in the CLI's own process and in every worker; a program
 that calls :func:`orchestration.runner.reproduce` with ``workers=1`` gets the limit for the
 duration of the call only.

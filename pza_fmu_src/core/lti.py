@@ -66,8 +66,8 @@ def tf2ss(num: np.ndarray, den: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.
     """The controller canonical form of ``num(s)/den(s)``, SISO, ``den`` of degree >= 1: the
     matrices :func:`scipy.signal.tf2ss` returns, the same operations in the same order
     (tests/test_controllers_core.py compares them bit for bit).  Written out because importing
-    scipy.signal costs a process about 1 s, and every host that loads a controller FMU paid it
-    (the build too: the model description's start values build the core).
+    scipy.signal is slow and every host that loads a controller FMU paid it (the build too:
+    the model description's start values build the core; docs/performance.md, section 5b).
 
     As scipy's ``normalize``: both divided by ``den[0]``, then the numerator's leading
     coefficients that are zero to 1e-14 dropped (at least one kept).

@@ -122,10 +122,9 @@ __all__ = ["PAPER_PARAMETERS", "PiezoPlant", "dynamics", "output", "check_parame
 PAPER_PARAMETERS: Dict[str, float] = dict(PLANT)
 
 #: Local error target of the coupling, relative to the response scale, per sub-step.  The
-#: estimate (kappa A (omega delta)^3) is pessimistic by orders: against solve_ivp the fast
-#: scheme's x is within 5e-8 of its range at 1e-6 as at 1e-8 (tests/test_plant_core.py), and
-#: on fig14/IMC's 100 s at 10 ms within 1.6e-10 of the 1e-8 answer with 3.3x fewer sub-steps
-#: (1e-8 until 2026-12-15; docs/performance.md)
+#: estimate (kappa A (omega delta)^3) is pessimistic by orders, so the target is looser than
+#: the accuracy it gives (tests/test_plant_core.py bounds the error against solve_ivp;
+#: docs/performance.md section 5b compares it with the former 1e-8)
 RTOL = 1e-6
 #: Finest sub-step: omega * delta_min <= this (omega = largest pole modulus).
 OMEGA_DELTA_MIN = 0.6
