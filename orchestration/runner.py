@@ -209,19 +209,18 @@ def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = 
     if scn.coupling is None or extrapolation is not None or input_rates or \
             not isinstance(algorithm, str):
         return algorithm
-    from orchestration.master import ALGORITHMS
+    from orchestration.master import make_algorithm
     from orchestration.master.algorithms.base import algorithm_options, parse_options
 
+    try:  # the registry's own reading of the name (aliases, case, "_" for "-")
+        cls = type(make_algorithm(algorithm))
+    except ValueError:
+        return algorithm  # an unknown name or option fails in simulate, naming the known ones
     name, _, opts = algorithm.partition(":")
-    key = name.strip().lower().replace("_", "-")
-    cls = ALGORITHMS.get(key)
-    if cls is None or "coupling" not in algorithm_options(cls):
-        return algorithm  # an unknown name fails in simulate, naming the known ones
-    if opts.strip() and ("coupling" in parse_options(opts, f"algorithm {algorithm!r}")
-                         or "base" in parse_options(opts, f"algorithm {algorithm!r}")):
+    chosen = parse_options(opts, f"algorithm {algorithm!r}") if opts.strip() else {}
+    if "coupling" not in algorithm_options(cls) or "coupling" in chosen or "base" in chosen:
         return algorithm
-    return f"{algorithm},coupling={scn.coupling}" if opts.strip() else \
-        f"{name}:coupling={scn.coupling}"
+    return f"{name}:" + ",".join(filter(None, (opts.strip(), f"coupling={scn.coupling}")))
 
 
 def write_columns(path, names: Sequence[str], *columns: np.ndarray) -> None:
