@@ -16,8 +16,8 @@ import time
 from pathlib import Path
 from typing import Callable, Dict, Mapping, Sequence
 
-from orchestration.build import build_fmu
-from orchestration.fmu import FMUPackage
+from orchestration.components.build import build_fmu
+from orchestration.engine.fmu import FMUPackage
 
 H = 1e-3
 BUDGET_US = 20.0

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestration.build import build_fmu
-from orchestration.fmu import FMUPackage
+from orchestration.components.build import build_fmu
+from orchestration.engine.fmu import FMUPackage
 from pza_fmu_src.core.plant import PiezoPlant
 
 BUDGET_US = {(1e-3, True): 100.0, (1e-3, False): 30.0}

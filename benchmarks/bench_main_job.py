@@ -1,7 +1,7 @@
 """The main job's algorithm options side by side (issue 15, item 2).
 
 For every closed-loop run of ``reproduce`` (fig11-fig17) at the main job's step of its run
-(``runner.REPRODUCE_STEPS``: 20 ms for fig11, fig13, fig17, 12.5 ms for fig14-fig16 but
+(``reproduce.REPRODUCE_STEPS``: 20 ms for fig11, fig13, fig17, 12.5 ms for fig14-fig16 but
 fig14/SP-MIMC, 10 ms for it and fig12; ``--step`` for one step everywhere), with hysteresis as
 in the scenarios: the co-simulation's wall time and whether it agrees with its
 monolithic reference (max |co-sim - ref| within the 2 % settling band of the event, settling
@@ -26,11 +26,12 @@ LOOPS = ("fig11", "fig13", "fig14", "fig15", "fig16", "fig17")
 
 
 def main() -> None:
-    from orchestration.master import DEFAULT_FMU_DIR, simulate
-    from orchestration.runner import OUTPUT, agrees_with_reference, reproduce_step
-    from orchestration.runner import run as run_scenario
-    from orchestration.threads import limit_blas_threads
-    from orchestration.scenarios import get
+    from orchestration.engine.master import DEFAULT_FMU_DIR, simulate
+    from orchestration.tools.reproduce import reproduce_step
+    from orchestration.tools.runner import OUTPUT, agrees_with_reference
+    from orchestration.tools.runner import run as run_scenario
+    from orchestration.util.threads import limit_blas_threads
+    from orchestration.paper.scenarios import get
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))

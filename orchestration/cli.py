@@ -12,13 +12,37 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-from orchestration import interrupts, threads
-from orchestration import build as _build
-from orchestration.fmu import FMUError
-from orchestration.limits import LimitError, check_times
-from orchestration.output import (FolderLock, OutputError, RunError,
+from orchestration.util import interrupts, threads
+from orchestration.components import build as _build
+from orchestration.engine.fmu import FMUError
+from orchestration.util.limits import LimitError, check_times
+from orchestration.util.output import (FolderLock, OutputError, RunError,
                                   atomic_write_text, check_out_dir, check_out_file)
-from orchestration.system import SystemDescriptionError
+from orchestration.engine.system import SystemDescriptionError
+from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
+from orchestration.identification import step_readings as _ir
+from orchestration.identification import fit as _identify
+from orchestration.paper.scenarios import SCENARIOS
+from orchestration.tools import report as _report
+from orchestration.tools import reproduce as _reproduce
+from orchestration.tools import runner as _runner
+from orchestration.paper.scenarios import get
+from orchestration.engine.master import check_system
+from orchestration.engine.master import COUPLINGS
+from orchestration.engine.master import algorithm_summaries
+from orchestration.engine.master import ALGORITHMS
+from orchestration.engine.master import algorithm_spec
+from orchestration.engine.master import make_algorithm
+from orchestration.engine.master.algorithms.base import algorithm_options
+from orchestration.engine.master import DEFAULT_FMU_DIR
+from orchestration.tools import sweep as _sweep
+from orchestration.paper import scenarios as _scenarios
+from orchestration.engine import ssp as _ssp
+from orchestration.tools.runner import scenario_algorithm
+from orchestration.tools import bench as _bench
+from orchestration.tools.check import add_command as _add_check_command
+from orchestration.engine import ssp as _ssp
+from orchestration.paper import presets as _presets
 
 
 def _cmd_build(args) -> int:
@@ -67,7 +91,6 @@ def _cmd_validate(args) -> int:
 def _cmd_identify_readings(args) -> int:
     """``identify readings``: eq. 26-28 from the readings of a step response (t1, t2, H1, H2,
     Hs, step, S0), as the paper's eq. 27-28; bad readings exit 2."""
-    from orchestration import identify_readings as _ir
 
     missing = [f"--{n}" for n in ("t1", "t2", "H1", "H2", "Hs", "step")
                if getattr(args, n) is None]
@@ -89,8 +112,6 @@ def _cmd_identify_readings(args) -> int:
 
 def _cmd_identify(args) -> int:
     """``identify step|sine|readings``: the paper's section 4 identification; bad data exit 2."""
-    import json
-    from orchestration import identify as _identify
 
     if args.method == "readings":
         return _cmd_identify_readings(args)
@@ -125,7 +146,7 @@ def _cmd_identify(args) -> int:
         return 2
     payload = result.to_json()
     payload["_meta"]["data"] = [str(d) for d in args.data]
-    atomic_write_text(out, json.dumps(payload, indent=2) + "\n")
+    write_params(out, payload)
     print(", ".join(f"{k}={v:.6g}" for k, v in result.parameters().items()) + f" -> {out}")
     return 0
 
@@ -154,35 +175,16 @@ def _parse_set(items) -> dict:
 
 
 def _load_plant_params(path) -> dict:
-    """PARAMS.json of ``identify`` -> ``{"plant.M": ..., ...}`` (its ``_meta`` entry is skipped)."""
-    import json
-    import math
-
+    """``--params PARAMS.json`` -> ``{"plant.M": ..., ...}`` (no file: nothing)."""
     if path is None:
         return {}
     try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ValueError(f"--params {path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"--params {path}: not a JSON file ({exc})") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"--params {path}: expected an object keyed by PiezoActuator parameter "
-                         f"names, got {type(data).__name__}")
-    out = {}
-    for name, value in data.items():
-        if name.startswith("_"):
-            continue  # _meta: how the parameters were identified
-        if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                or not math.isfinite(value):
-            raise ValueError(f"--params {path}: parameter {name!r} = {value!r} is not a finite "
-                             "number")
-        out[f"plant.{name}"] = float(value)
-    return out
+        return as_overrides(read_params(path))
+    except ParamsError as exc:
+        raise ValueError(f"--params {exc}") from None
 
 
 def _cmd_list(args) -> int:
-    from orchestration.scenarios import SCENARIOS
 
     for scn in SCENARIOS.values():
         print(f"{scn.id:6s} {scn.title}  [{scn.paper}; stop {scn.stop_time:g} s, "
@@ -197,18 +199,14 @@ def _cmd_list(args) -> int:
 
 def _cmd_run(args) -> int:
     """``run SCENARIO`` (or ``run FILE.ssp``): every argument checked before an FMU is loaded;
-    each run's files renamed into place when it finishes (:mod:`orchestration.output`); exit 1
+    each run's files renamed into place when it finishes (:mod:`orchestration.util.output`); exit 1
     when a run ended in an error (its output stays partial), 2 on bad input."""
     import json
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
-        from orchestration import ssp as _ssp
 
         check_times(args.step, args.stop)
         return _ssp.run_ssp_command(args)
-    from orchestration import report as _report
-    from orchestration import runner as _runner
-    from orchestration.scenarios import get
 
     algorithm = _algorithm_spec(args, "run")
     scn = get(args.scenario)
@@ -222,13 +220,11 @@ def _cmd_run(args) -> int:
                 stop_name="--stop" if args.stop is not None else f"the stop time of {scn.id}")
     overrides = {}
     if getattr(args, "preset", None):  # a named parameter set shipped with the package
-        from orchestration import presets as _presets
 
         overrides.update(_load_plant_params(_presets.path(args.preset)))
     overrides.update(_load_plant_params(args.params))
     overrides.update(_parse_set(args.set))  # --set wins over --params and --preset
     out = check_out_dir(args.out)
-    from orchestration.master import check_system
 
     for name in runs:  # a bad --set fails here, before any instance or output
         check_system(scn.system(name, overrides), args.fmu_dir)
@@ -279,8 +275,6 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from orchestration import runner as _runner
-    from orchestration.scenarios import get
 
     for sid in args.scenarios or ():
         get(sid)  # KeyError naming the scenarios, before anything runs
@@ -291,7 +285,7 @@ def _cmd_reproduce(args) -> int:
     algorithm = _algorithm_spec(args, "reproduce")
     out = check_out_dir(args.out)
     with FolderLock(out):
-        done = _runner.reproduce(out, workers=args.workers, fmu_dir=args.fmu_dir,
+        done = _reproduce.reproduce(out, workers=args.workers, fmu_dir=args.fmu_dir,
                                  scenarios=args.scenarios or None, step=args.step,
                                  algorithm=algorithm, band=args.band)
     print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "
@@ -325,7 +319,6 @@ _BAND_HELP = ("settling band in percent of the event size (default 2, as the pap
 
 def _add_algorithm_options(p, coupling: bool = True, default: str = "gauss-seidel") -> None:
     """``--algorithm`` from the master's registry, ``--tolerance`` and the coupling options."""
-    from orchestration.master import COUPLINGS, algorithm_summaries
 
     names = algorithm_summaries()
     p.add_argument("--algorithm", default=default, choices=list(names),
@@ -350,8 +343,6 @@ def _algorithm_spec(args, command: str) -> str:
     is a ValueError naming the options."""
     import math
 
-    from orchestration.master import ALGORITHMS, algorithm_spec, make_algorithm
-    from orchestration.master.algorithms.base import algorithm_options
 
     name = args.algorithm
     coupling = getattr(args, "coupling", None)
@@ -386,7 +377,6 @@ def _algorithm_spec(args, command: str) -> str:
 
 def _add_scenario_commands(sub) -> None:
     """The subcommands of the paper's section 5: list, run, reproduce."""
-    from orchestration.master import DEFAULT_FMU_DIR
 
     p = sub.add_parser("list", help="list the scenarios (paper section 5) and their runs")
     p.set_defaults(func=_cmd_list)
@@ -435,7 +425,6 @@ def _add_scenario_commands(sub) -> None:
 
 def _cmd_sweep(args) -> int:
     """``sweep``: a parameter sweep of one scenario run on Dask; DIR/sweep.csv, resumable."""
-    from orchestration import sweep as _sweep
 
     check_times(args.step, args.stop)
     grids = [_sweep.parse_grid(g) for g in args.grid or []]
@@ -481,7 +470,6 @@ def _cmd_sweep(args) -> int:
 
 
 def _add_sweep_command(sub) -> None:
-    from orchestration.master import DEFAULT_FMU_DIR
 
     p = sub.add_parser("sweep", help="parameter sweep / stability map of one scenario run on "
                                      "Dask (DIR/sweep.csv, resumed on rerun)")
@@ -521,15 +509,12 @@ def _add_sweep_command(sub) -> None:
 
 def _cmd_export_ssp(args) -> int:
     """``export-ssp SCENARIO --run NAME -o FILE.ssp``: one run's diagram as an SSP 1.0 archive."""
-    from orchestration import scenarios as _scenarios
-    from orchestration import ssp as _ssp
 
     scenario = _scenarios.get(args.scenario)
     run = args.run or (scenario.run_names[0] if len(scenario.run_names) == 1 else None)
     if run is None:
         raise KeyError(f"scenario {scenario.id} has several runs; choose one with --run "
                        f"({', '.join(scenario.run_names)})")
-    from orchestration.runner import scenario_algorithm
 
     system = scenario.system(run)
     step, stop = check_times(args.step if args.step is not None else scenario.step_of(run),
@@ -545,7 +530,6 @@ def _cmd_export_ssp(args) -> int:
 
 def _cmd_bench(args) -> int:
     """``bench``: master vs bare fmpy loop, vs libcosim, vs the references, per-FMU costs."""
-    from orchestration import bench as _bench
 
     if args.out:
         check_out_file(args.out, "--out")
@@ -559,7 +543,6 @@ def _cmd_bench(args) -> int:
 
 
 def _add_bench_command(sub) -> None:
-    from orchestration.master import DEFAULT_FMU_DIR
 
     p = sub.add_parser("bench", help="the benchmarks side by side with their references "
                                      "(bare fmpy loop, libcosim, monolithic references, per FMU)")
@@ -629,9 +612,8 @@ def make_parser() -> argparse.ArgumentParser:
     _add_scenario_commands(sub)
     _add_sweep_command(sub)
     _add_bench_command(sub)
-    from orchestration.check import add_command as _add_check_command
 
-    _add_check_command(sub)  # pza-cosim check SPEC.toml (orchestration/check/)
+    _add_check_command(sub)  # pza-cosim check SPEC.toml (orchestration/tools/check/)
     p = sub.add_parser("export-ssp", help="a scenario run's block diagram as an SSP 1.0 archive "
                                           "(FMUs included)")
     p.add_argument("scenario", help="scenario id (pza-cosim list)")

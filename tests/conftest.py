@@ -10,8 +10,8 @@ from hypothesis import settings
 settings.register_profile("repeatable", derandomize=True, deadline=None)
 settings.load_profile("repeatable")
 
-from orchestration.build import available_models, build_fmu
-from orchestration.fmu import FMUPackage
+from orchestration.components.build import available_models, build_fmu
+from orchestration.engine.fmu import FMUPackage
 
 
 @pytest.fixture(scope="session")

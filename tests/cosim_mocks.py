@@ -2,7 +2,7 @@
 
 The model descriptions are real fmpy ``ModelDescription`` objects (the attributes the system
 checks and the master read); the slaves implement what the master calls on an
-:class:`orchestration.fmu.FMUInstance`: ``vr``, ``set_values``, ``get``, ``get_real``,
+:class:`orchestration.engine.fmu.FMUInstance`: ``vr``, ``set_values``, ``get``, ``get_real``,
 ``set_real``, ``enter_initialization_mode``, ``exit_initialization_mode``, ``initialize``,
 ``do_step``, ``close`` and ``messages``.  Every FMI-like call is appended to a shared event log,
 so tests can check the order of the calls.
@@ -13,7 +13,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from fmpy.model_description import ModelDescription, ModelVariable, Unknown
 
-from orchestration.fmu import FMUError, LogMessage
+from orchestration.engine.fmu import FMUError, LogMessage
 
 
 def make_md(model: str, inputs: Dict[str, Tuple[float, Optional[str]]] = None,
@@ -279,9 +279,9 @@ MOCKS = {cls.md.modelName: cls
 
 
 class MockFactory:
-    """The factory hook of :class:`orchestration.master.Execution`, making mock slaves.
+    """The factory hook of :class:`orchestration.engine.master.Execution`, making mock slaves.
 
-    ``real`` maps model names to an :class:`orchestration.master.FMUFactory` for components that
+    ``real`` maps model names to an :class:`orchestration.engine.master.FMUFactory` for components that
     are real FMUs (mixed diagrams)."""
 
     def __init__(self, real=None, log_calls: bool = True):

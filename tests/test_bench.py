@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestration import bench
-from orchestration.master import simulate
-from orchestration.scenarios import get
+from orchestration.tools import bench
+from orchestration.engine.master import simulate
+from orchestration.paper.scenarios import get
 
 COLS = ["reference.y", "disturbance.y", "controller.u", "plant.x", "output.y"]
 

@@ -8,8 +8,12 @@ from types import SimpleNamespace
 import pytest
 from fmpy import read_model_description
 
-from orchestration import build, catalogue, diagrams, references, sweep
-from orchestration.system import Component, System
+from orchestration.components import build, catalogue
+
+from orchestration.paper import diagrams, references
+
+from orchestration.tools import sweep
+from orchestration.engine.system import Component, System
 from pza_fmu_src.core import paper
 
 MODELS = catalogue.models()
@@ -138,10 +142,10 @@ def test_signal_source_edges_from_the_documented_waveforms():
 
 
 def test_the_master_gets_its_event_roles_from_the_records():
-    """orchestration.event_roles registers the records' roles with the engine, which names no
+    """orchestration.components.event_roles registers the records' roles with the engine, which names no
     FMU: its breakpoints follow the SignalSources, its delays the TransportDelay and the Smith
     predictor, not the M-IMC's design delay (the delay its *design* assumes replays nothing)."""
-    from orchestration.master import events
+    from orchestration.engine.master import events
 
     assert events.ROLES.delays == {"TransportDelay": "delay", "SmithPredictorMIMC": "model_delay"}
     assert events.ROLES.sampling == {"TransportDelay"}
@@ -188,5 +192,5 @@ def test_only_the_catalogue_and_the_references_know_the_fmus_by_name():
     found = {str(path.relative_to(folder)): _model_names_in_code(path)
              for path in sorted(folder.rglob("*.py")) if path.name not in MAY_NAME_MODELS}
     assert {name: models for name, models in found.items() if models} == {}
-    assert _model_names_in_code(folder / "catalogue.py") == sorted(catalogue.CATALOGUE)
+    assert _model_names_in_code(folder / "components" / "catalogue.py") == sorted(catalogue.CATALOGUE)
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestration import check
-from orchestration.check import KeyLines, SpecError, load_spec
+from orchestration.tools import check
+from orchestration.tools.check import KeyLines, SpecError, load_spec
 from orchestration.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -342,7 +342,8 @@ def test_the_ci_configurations_run_both_checks(name):
 def test_an_ssp_system(tmp_path, fmu_dir, capsys):
     """An SSP archive (here exported by us) with windows of its own; its monolithic reference
     is found from the archive's components."""
-    from orchestration import scenarios, ssp
+    from orchestration.paper import scenarios
+    from orchestration.engine import ssp
 
     ssp.export_ssp(scenarios.get("fig11").system("MIMC"), tmp_path / "loop.ssp", step=0.01,
                    stop_time=60.0, fmu_dir=fmu_dir)
@@ -381,16 +382,22 @@ def test_an_ssp_system(tmp_path, fmu_dir, capsys):
     assert "bound >= -1e-06 m, <= 0 m" in out  # the signal's unit from the FMU
 
 
-def test_the_package_is_installed_with_its_subpackage():
+def test_the_package_is_installed_with_its_subpackages():
+    """Every folder of the source that is a package is found by the build's package search."""
     import tomllib
 
-    packages = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
-        "packages"]
-    assert "orchestration.check" in packages
+    from setuptools import find_packages
+
+    include = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"]["find"]["include"]
+    found = set(find_packages(str(ROOT), include=include))
+    every = {".".join(p.parent.relative_to(ROOT).parts) for top in ("orchestration", "pza_fmu_src")
+             for p in (ROOT / top).rglob("__init__.py")}
+    assert "orchestration.tools.check" in found and every <= found, sorted(every - found)
 
 
 def test_the_json_schema_knows_every_key_and_accepts_the_example():
-    from orchestration.check import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTEM_KEYS, _TOP_KEYS,
+    from orchestration.tools.check import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTEM_KEYS, _TOP_KEYS,
                                      _WINDOW_KEYS, spec_schema)
     import tomllib
 

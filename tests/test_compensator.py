@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from orchestration.build import validate
-from orchestration.fmu import FMUError
-from orchestration.presets import load
+from orchestration.components.build import validate
+from orchestration.engine.fmu import FMUError
+from orchestration.paper.presets import load
 from pza_fmu_src.core.compensator import DahlCompensator
 from pza_fmu_src.core.plant import PiezoPlant
 

@@ -1,6 +1,6 @@
 """Convergence of the co-simulation to the monolithic reference, and the better masters.
 
-The reference (:mod:`orchestration.references`) is an independent linear model of the same
+The reference (:mod:`orchestration.paper.references`) is an independent linear model of the same
 diagram, integrated exactly; the plant's hysteresis is off so that both integrate the same
 equations.  Errors are the largest |output.y - reference| over the communication points.
 Nothing here measures time.
@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestration import references as R
-from orchestration.bench import observed_order
-from orchestration.master import GaussSeidel, VariableStep, simulate
-from orchestration.scenarios import UNIT, get
+from orchestration.paper import references as R
+from orchestration.tools.bench import observed_order
+from orchestration.engine.master import GaussSeidel, VariableStep, simulate
+from orchestration.paper.scenarios import UNIT, get
 
 OUTPUT = "output.y"
 STOP = 25.0  # the fig11 pulse starts at 20 s: quiet, an edge, then 5 s of recovery
@@ -135,7 +135,7 @@ def delayed_loop():
 
 
 def test_breakpoints_are_the_edges_and_their_echoes_through_the_delays(fmu_dir, delayed_loop):
-    from orchestration.master import Execution, FMUFactory, breakpoints, exact_delay_order
+    from orchestration.engine.master import Execution, FMUFactory, breakpoints, exact_delay_order
 
     system, _ = delayed_loop
     with Execution(system, FMUFactory(fmu_dir), stop_time=DELAYED_STOP, on_message=None) as ex:
@@ -155,7 +155,7 @@ def test_variable_step_meets_its_tolerance_on_a_delayed_loop_with_fewer_sweeps(
         fmu_dir, delayed_loop):
     """The delay replays 1.5 s later what the loop did; the sources' edges and their replays
     are breakpoints.  The tolerance is an error per um of response (``loop_scales``)."""
-    from orchestration.bench import loop_scales
+    from orchestration.tools.bench import loop_scales
 
     system, ref = delayed_loop
     tol = 1e-3
@@ -177,7 +177,7 @@ def test_variable_step_meets_its_tolerance_on_a_delayed_loop_with_fewer_sweeps(
 
 
 def test_variable_step_rejects_scales_of_unknown_outputs(fmu_dir, delayed_loop):
-    from orchestration.system import SystemDescriptionError
+    from orchestration.engine.system import SystemDescriptionError
 
     with pytest.raises(SystemDescriptionError, match="plant.v"):
         simulate(delayed_loop[0], 0.2, 0.1, fmu_dir=fmu_dir, on_message=None,

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from orchestration import build, cli, docs
+from orchestration.components import build, docs
+
+from orchestration import cli
 
 MODELS = build.available_models()
 GENERIC = "unit as connected"  # generic signal ports carry the unit of what they are wired to
@@ -115,4 +117,4 @@ def test_state_round_trip_is_bit_exact(fmu_package, model):
 
 def test_variable_table_in_docs_is_current(fmu_dir):
     assert docs.DOC.read_text() == docs.generate(fmu_dir), \
-        "docs/fmu-variables.md is stale: run `python -m orchestration.docs`"
+        "docs/fmu-variables.md is stale: run `python -m orchestration.components.docs`"

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from orchestration.build import validate
-from orchestration.fmu import FMUError
+from orchestration.components.build import validate
+from orchestration.engine.fmu import FMUError
 from pza_fmu_src.core.controllers import IMCCore, MIMCCore, PIDCore, SmithPredictorCore
 
 K, TP, TS, ALPHA = 2.8186e-7, 1.5334e-6, 1.5951e-3, 2.0

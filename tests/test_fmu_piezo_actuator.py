@@ -7,8 +7,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from orchestration.build import validate
-from orchestration.fmu import FMUError
+from orchestration.components.build import validate
+from orchestration.engine.fmu import FMUError
 from pza_fmu_src.core.plant import PiezoPlant
 
 OUTPUTS = ("x", "v", "F_h")

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from orchestration.build import validate
-from orchestration.fmu import FMUError
+from orchestration.components.build import validate
+from orchestration.engine.fmu import FMUError
 from pza_fmu_src.core.delay import TransportDelayCore
 from pza_fmu_src.core.signals import SignalSourceCore, Waveform
 

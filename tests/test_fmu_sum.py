@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from orchestration.fmu import FMUError
+from orchestration.engine.fmu import FMUError
 
 
 def test_sum_is_signed_weighted_sum(fmu_instance):

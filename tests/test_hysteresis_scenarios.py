@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestration import presets
-from orchestration.scenarios import get
+from orchestration.paper import presets
+from orchestration.paper.scenarios import get
 from pza_fmu_src.core.plant import PiezoPlant
 
 
@@ -41,7 +41,7 @@ def test_preset_ships_in_the_package_with_its_source():
         presets.path("no_such_preset")
     # package data of a non-editable install
     text = (Path(__file__).resolve().parent.parent / "pyproject.toml").read_text()
-    assert '"orchestration.presets" = ["*.json"]' in text
+    assert '"orchestration.paper.presets" = ["*.json"]' in text
 
 
 def test_realistic_actuator_is_a_30um_stack_with_10_to_15_percent_hysteresis():
@@ -91,7 +91,7 @@ def test_cli_run_with_the_preset(tmp_path, fmu_dir):
 
 
 def test_hysteresis_scenario_metrics_and_plot(tmp_path, fmu_dir):
-    from orchestration import report, runner
+    from orchestration.tools import report, runner
 
     scn = get("hysteresis")
     assert scn.run_names == [f"{p}-{f:g}Hz" for p in ("paper", "realistic")
@@ -118,7 +118,7 @@ def test_hysteresis_scenario_metrics_and_plot(tmp_path, fmu_dir):
 
 
 def test_compensation_cuts_the_hysteresis_error_tenfold(tmp_path, fmu_dir):
-    from orchestration import runner
+    from orchestration.tools import runner
 
     scn = get("compensation")
     assert {"open-loop", "open-loop+comp", "MIMC", "MIMC+comp"} <= set(scn.run_names)
@@ -139,7 +139,7 @@ def test_phase_lag_width_is_the_sine_of_the_linear_phase(run, f, fmu_dir):
     two periods) give it to 1e-3 (a hold at 1 ms added 2 pi f h / 2 = 0.031 at 10 Hz)."""
     import control
 
-    from orchestration import runner
+    from orchestration.tools import runner
 
     g = control.tf([0.0336], [0.1828, 190.154, 119206.85])  # eq. 31
     phi = -float(np.angle(control.evalfr(g, 2j * math.pi * f)))

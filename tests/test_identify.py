@@ -16,8 +16,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from orchestration import cli
-from orchestration import experiments as ex
-from orchestration.identify import (IdentificationError, Record, dahl_from_readings,
+from orchestration.components.params import as_overrides, read_params
+from orchestration.identification import experiments as ex
+from orchestration.identification.fit import (IdentificationError, Record, dahl_from_readings,
                                     identify_linear, identify_step, read_record,
                                     simulate_linear, write_record)
 
@@ -437,7 +438,7 @@ class TestCommandLine:
             4 * math.pi ** 2 / 0.006 ** 2 + a1 ** 2 / 4, rel=1e-12)
         assert json.loads(exact.read_text())["a2"] == pytest.approx(1099971.19, abs=0.01)
         # the readings are PiezoActuator parameters: --params of `run` accepts the file
-        assert cli._load_plant_params(out) == {f"plant.{k}": p[k] for k in ("a1", "a2", "b1",
+        assert as_overrides(read_params(out)) == {f"plant.{k}": p[k] for k in ("a1", "a2", "b1",
                                                                               "b0")}
 
     @pytest.mark.parametrize("extra, what", [

@@ -19,8 +19,8 @@ import pytest
 import scipy.signal
 from scipy.integrate import solve_ivp
 
-from orchestration.fmu import FMUError
-from orchestration.system import Component, Connection, System
+from orchestration.engine.fmu import FMUError
+from orchestration.engine.system import Component, Connection, System
 from pza_fmu_src.core.controllers import SmithPredictorCore
 
 K, TP, TS, ALPHA = 2.8186e-7, 1.5334e-6, 1.5951e-3, 2.0

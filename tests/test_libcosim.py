@@ -25,7 +25,7 @@ and outputs are consistent at ``t_n``.  Consequences:
 * **time grid**: libcosim's time is integer nanoseconds, ``t_n = n * 10_000_000 ns``; ours is
   ``start + n*h``; samples are compared by step index, and the time points agree.
 
-Aligned, i.e. our master (same FMUs, same :class:`~orchestration.master.Execution`) stepping
+Aligned, i.e. our master (same FMUs, same :class:`~orchestration.engine.master.Execution`) stepping
 with libcosim's transfer convention (the master's ``jacobi-single-transfer`` algorithm, a Jacobi that sets
 the inputs once from the outputs read right after the previous step), libcosim reproduces our
 run to 1e-9 of every signal's range (measured: <= 3e-15).  Against our standard Jacobi and
@@ -68,11 +68,11 @@ from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
 from fmpy import read_model_description  # noqa: E402
 
-from orchestration import scenarios as sc  # noqa: E402
-from orchestration.build import available_models  # noqa: E402
-from orchestration.master import simulate  # noqa: E402
-from orchestration.ssp import export_ssp  # noqa: E402
-from orchestration.system import output_dependencies  # noqa: E402
+from orchestration.paper import scenarios as sc  # noqa: E402
+from orchestration.components.build import available_models  # noqa: E402
+from orchestration.engine.master import simulate  # noqa: E402
+from orchestration.engine.ssp import export_ssp  # noqa: E402
+from orchestration.engine.system import output_dependencies  # noqa: E402
 
 log_output_level(CosimLogLevel.ERROR)
 

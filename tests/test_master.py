@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from cosim_mocks import MockFactory
-from orchestration.build import build_fmu
-from orchestration.fmu import FMUError
-from orchestration.master import CSVRecorder, FMUFactory, check_system, GaussSeidel, read_csv, simulate
-from orchestration.system import Component, Connection, System, SystemDescriptionError
+from orchestration.components.build import build_fmu
+from orchestration.engine.fmu import FMUError
+from orchestration.engine.master import CSVRecorder, FMUFactory, check_system, GaussSeidel, read_csv, simulate
+from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
 
 ALGORITHMS = ["gauss-seidel", "jacobi"]
 

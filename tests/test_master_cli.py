@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from orchestration import cli
-from orchestration.master import ALGORITHMS, COUPLINGS, make_algorithm
+from orchestration.engine.master import ALGORITHMS, COUPLINGS, make_algorithm
 
 
 @pytest.mark.parametrize("command", ["run", "reproduce", "sweep", "bench", "export-ssp"])
@@ -72,7 +72,7 @@ def test_run_refuses_a_bad_tolerance_before_loading(tmp_path, capsys):
 
 
 def test_export_ssp_annotates_the_algorithm(fmu_dir, tmp_path):
-    from orchestration.ssp import load_ssp
+    from orchestration.engine.ssp import load_ssp
 
     path = tmp_path / "fig17.ssp"
     rc = cli.main(["export-ssp", "fig17", "--run", "IMC", "-o", str(path),

@@ -2,7 +2,7 @@
 
 References: the analytic delayed sine ``A sin(2 pi f (t - d))`` (a TransportDelay interpolates
 its input linearly between samples: error at most ``A (2 pi f h)^2 / 8``), and the monolithic
-references of :mod:`orchestration.references` (exact delays) for the paper's delayed loops.
+references of :mod:`orchestration.paper.references` (exact delays) for the paper's delayed loops.
 """
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from orchestration.master import GaussSeidel, simulate
-from orchestration.system import Component, Connection, System
+from orchestration.engine.master import GaussSeidel, simulate
+from orchestration.engine.system import Component, Connection, System
 
 A, F, D, H = 1.0, 0.5, 0.3, 0.01
 
@@ -58,8 +58,8 @@ DELAYED = [("fig14", "SP-MIMC"), ("fig15", "SP-MIMC"), ("fig17", "IMC")]
 
 @pytest.mark.parametrize("sid,run", DELAYED, ids=[f"{s}/{r}" for s, r in DELAYED])
 def test_delayed_loops_at_10_ms_agree_with_their_references(fmu_dir, sid, run):
-    from orchestration.runner import run as run_scenario
-    from orchestration.scenarios import UNIT, get
+    from orchestration.tools.runner import run as run_scenario
+    from orchestration.paper.scenarios import UNIT, get
 
     scn = get(sid)
     info = run_scenario(scn, run, None, step=0.01, fmu_dir=fmu_dir,
@@ -76,9 +76,10 @@ def test_delayed_loops_at_10_ms_agree_with_their_references(fmu_dir, sid, run):
 # 10 ms step cannot carry (issue 15, item 2); scenario settings (hysteresis on)
 @pytest.mark.parametrize("sid,run", [("fig15", "MIMC"), ("fig16", "MIMC")])
 def test_the_main_job_agrees_with_the_references_where_kicks_are_replayed(fmu_dir, sid, run):
-    from orchestration.runner import REPRODUCE_ALGORITHM, agrees_with_reference, reproduce_step
-    from orchestration.runner import run as run_scenario
-    from orchestration.scenarios import get
+    from orchestration.tools.reproduce import REPRODUCE_ALGORITHM, reproduce_step
+    from orchestration.tools.runner import agrees_with_reference
+    from orchestration.tools.runner import run as run_scenario
+    from orchestration.paper.scenarios import get
 
     scn = get(sid)
     h = reproduce_step(scn, None, run)
@@ -91,8 +92,8 @@ def test_the_main_job_agrees_with_the_references_where_kicks_are_replayed(fmu_di
 
 
 def _main_job_runs():
-    from orchestration.runner import REPRODUCE_STEPS
-    from orchestration.scenarios import get
+    from orchestration.tools.reproduce import REPRODUCE_STEPS
+    from orchestration.paper.scenarios import get
 
     return [(sid, run) for sid in REPRODUCE_STEPS if sid != "fig12"  # noise: no band
             for run in get(sid).run_names]
@@ -103,9 +104,10 @@ def _main_job_runs():
 # its reference, its settling time within max(1 % of the time after the event, 0.05 s)
 @pytest.mark.parametrize("sid,run", _main_job_runs())
 def test_every_closed_loop_run_of_the_main_job_agrees_with_its_reference(fmu_dir, sid, run):
-    from orchestration.runner import REPRODUCE_ALGORITHM, agrees_with_reference, reproduce_step
-    from orchestration.runner import run as run_scenario
-    from orchestration.scenarios import get
+    from orchestration.tools.reproduce import REPRODUCE_ALGORITHM, reproduce_step
+    from orchestration.tools.runner import agrees_with_reference
+    from orchestration.tools.runner import run as run_scenario
+    from orchestration.paper.scenarios import get
 
     scn = get(sid)
     info = run_scenario(scn, run, None, step=reproduce_step(scn, None, run),

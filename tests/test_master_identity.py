@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestration.master import GaussSeidel, VariableStep, simulate
-from orchestration.scenarios import get
+from orchestration.engine.master import GaussSeidel, VariableStep, simulate
+from orchestration.paper.scenarios import get
 
 FIXTURE = Path(__file__).parent / "data" / "master_identity.json"
 

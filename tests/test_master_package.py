@@ -7,11 +7,11 @@ import math
 import pytest
 
 from cosim_mocks import MockFactory
-from orchestration.master import (ALGORITHMS, COUPLINGS, ROLES, Algorithm, EventRoles,
+from orchestration.engine.master import (ALGORITHMS, COUPLINGS, ROLES, Algorithm, EventRoles,
                                   Execution, GaussSeidel, Jacobi, algorithm_summaries,
                                   breakpoints, exact_delay_order, is_jump, make_algorithm,
                                   make_coupling, simulate)
-from orchestration.system import Component, Connection, System
+from orchestration.engine.system import Component, Connection, System
 
 
 def decay_loop(k=2.0, x0=1.0):
@@ -126,7 +126,7 @@ def test_event_roles_are_injected_not_known_by_name():
 
 
 def test_the_projects_fmus_fill_the_roles():
-    """The application (orchestration.event_roles), not the engine, names the FMUs."""
+    """The application (orchestration.components.event_roles), not the engine, names the FMUs."""
     assert ROLES.delays == {"TransportDelay": "delay", "SmithPredictorMIMC": "model_delay"}
     assert ROLES.samples_input("TransportDelay") and not ROLES.samples_input("SmithPredictorMIMC")
     assert set(ROLES.sources) == {"SignalSource"}
@@ -146,7 +146,7 @@ def test_a_step_longer_than_the_run_is_an_error():
 
 
 def test_too_many_steps_are_refused_before_anything_is_loaded(tmp_path):
-    from orchestration.master.run import MAX_STEPS
+    from orchestration.engine.master.run import MAX_STEPS
 
     with pytest.raises(ValueError, match=r"step = 1e-12 s to stop time 1.0 s is 1e\+12 steps, "
                                          r"more than the limit of 10,000,000"):
@@ -172,7 +172,7 @@ def test_a_recorded_nan_makes_the_run_an_error_naming_it():
 
 
 def test_variable_step_refuses_or_stops_on_a_tolerance_it_cannot_meet():
-    from orchestration.master import VariableStep
+    from orchestration.engine.master import VariableStep
 
     with pytest.raises(ValueError, match="tolerance = 1e-300 cannot be met"):
         VariableStep(1e-300)
@@ -189,7 +189,7 @@ def test_variable_step_refuses_or_stops_on_a_tolerance_it_cannot_meet():
 
 def test_refined_step_takes_fine_substeps_only_after_the_breakpoints(monkeypatch):
     """A mock source registered with an edge at 0.5 s: substeps of h/4 over [0.5, 0.53)."""
-    from orchestration.master import RefinedStep
+    from orchestration.engine.master import RefinedStep
 
     monkeypatch.setitem(ROLES.sources, "Constant", lambda value, start, stop: [0.5])
     system = System("edge", [Component("plant", "Integrator"),

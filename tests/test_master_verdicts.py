@@ -12,7 +12,7 @@ import math
 import pytest
 from scipy.special import lambertw
 
-from orchestration.sweep import SweepSpec, run_point
+from orchestration.tools.sweep import SweepSpec, run_point
 
 ALPHA = 2.0
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from orchestration.metrics import (EventWindow, growth_ratio, iae, is_stable, overshoot,
+from orchestration.paper.metrics import (EventWindow, growth_ratio, iae, is_stable, overshoot,
                                    settling_time, window_metrics)
 
 ALPHA = 2.0

@@ -373,7 +373,7 @@ def test_the_references_closed_form_pade_is_control_pade(theta, order):
     """The references' own Pade (the closed form, written apart from the FMUs' table) is
     python-control's as a transfer function (both normalized by the denominator's leading
     coefficient)."""
-    from orchestration.references import pade_coefficients as closed_form
+    from orchestration.paper.references import pade_coefficients as closed_form
 
     num, den = closed_form(theta, order)
     rnum, rden = control.pade(theta, order)

@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
 
-from orchestration import build
-from orchestration import scenarios as sc
-from orchestration.master import simulate
-from orchestration.ssp import export_ssp
+from orchestration.components import build
+from orchestration.paper import scenarios as sc
+from orchestration.engine.master import simulate
+from orchestration.engine.ssp import export_ssp
 
 HERE = Path(__file__).resolve().parent
 CLEAN = HERE / "clean_host"
@@ -298,7 +298,7 @@ def clean_ssp_runs(clean_python, fmu_dir, ssp_dir):
 
 def _state_outputs(system, fmu_dir):
     """The recorded outputs that depend on no input directly (no direct feedthrough)."""
-    from orchestration.system import output_dependencies
+    from orchestration.engine.system import output_dependencies
 
     deps = {c.name: output_dependencies(read_model_description(str(Path(fmu_dir) /
                                                                    f"{c.model}.fmu")))
@@ -322,7 +322,7 @@ def _compare(got, ours, names, n):
 def convention_runs(fmu_dir, clean_ssp_runs):
     """``pza-cosim run FILE.ssp`` of every exported archive (:func:`run_ssp`, the command's
     function) with libcosim's transfer convention (jacobi-single-transfer)."""
-    from orchestration.ssp import run_ssp
+    from orchestration.engine.ssp import run_ssp
 
     out = {}
     for key, (job, _) in clean_ssp_runs.items():

@@ -13,19 +13,19 @@ from pathlib import Path
 
 import pytest
 
-from orchestration import check
-from orchestration import pytest_plugin as plugin
+from orchestration.tools import check
+from orchestration.tools import pytest_plugin as plugin
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "ci"
 
 
 def _plugin_args():
-    """``-p orchestration.pytest_plugin`` unless the installed distribution registers it
+    """``-p orchestration.tools.pytest_plugin`` unless the installed distribution registers it
     already (an editable install made before the entry point existed does not)."""
-    registered = any(ep.value == "orchestration.pytest_plugin"
+    registered = any(ep.value == "orchestration.tools.pytest_plugin"
                      for ep in entry_points(group="pytest11"))
-    return [] if registered else ["-p", "orchestration.pytest_plugin"]
+    return [] if registered else ["-p", "orchestration.tools.pytest_plugin"]
 
 
 def _pytest(args, cwd: Path) -> subprocess.CompletedProcess:
@@ -40,7 +40,7 @@ def _pytest(args, cwd: Path) -> subprocess.CompletedProcess:
 def test_the_plugin_is_a_pytest11_entry_point():
     data = tomllib.loads((ROOT / "pyproject.toml").read_text())
     assert data["project"]["entry-points"]["pytest11"] == {
-        "pza_cosim": "orchestration.pytest_plugin"}
+        "pza_cosim": "orchestration.tools.pytest_plugin"}
 
 
 def _run(fmu_dir, **item) -> plugin.SystemRun:

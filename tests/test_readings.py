@@ -1,6 +1,6 @@
 """The paper's other readings as runs, the readings table, and the self-contained report.html.
 
-References: every reading run against its monolithic reference (orchestration/references.py,
+References: every reading run against its monolithic reference (orchestration/paper/references.py,
 python-control's Pade polynomials for the Pade predictor, exact delays otherwise), an analytic
 final value (fig13: the IMC whose model carries the plant variation is open loop, u = G_INV r,
 so y settles at k_plant/k_model_of_the_inverse = (1.1 T / 0.9 K)/(T/K) = 1.2222), and the paper's
@@ -19,9 +19,10 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-from orchestration import readings as RD
-from orchestration import report_html, runner
-from orchestration.scenarios import UNIT, get
+from orchestration.paper.scenarios import readings as RD
+from orchestration.paper import readings_table
+from orchestration.tools import report_html, reproduce, runner
+from orchestration.paper.scenarios import UNIT, get
 
 LINEAR = {"plant.hysteresis": False}
 
@@ -99,7 +100,7 @@ def test_readings_rows_pick_the_closest_reading_and_apply_the_tolerance():
                                    "SP-MIMC-pade": {"settling_time": 38.0, "overshoot": 12.0,
                                                     "stable": True}}),
     }
-    rows = {(r["scenario"], r["paper_run"], r["quantity"]): r for r in RD.readings_rows(results)}
+    rows = {(r["scenario"], r["paper_run"], r["quantity"]): r for r in readings_table.readings_rows(results)}
     r = rows[("fig15", "SP-MIMC", "settling_time")]        # paper 11 s
     assert r["closest"]["run"] == "SP-MIMC-pade" and r["follows"]  # 0.6 s < max(0.5, 1.1) s
     assert r["main"]["within"] is False                     # 1.18 s > 1.1 s
@@ -111,7 +112,7 @@ def test_readings_rows_pick_the_closest_reading_and_apply_the_tolerance():
     assert r["closest"]["run"] == "SP-MIMC-pade" and r["follows"]  # 1.5 s <= 1.65 s
     r = rows[("fig14", "IMC", "stable")]
     assert not r["follows"] and r["closest"]["how_close"] == "opposite verdict"
-    text = "\n".join(RD.readings_table(list(rows.values())))
+    text = "\n".join(readings_table.readings_table(list(rows.values())))
     assert "**no reading**" in text and "fig15 MIMC settling_time = 16" in text
 
 
@@ -170,7 +171,7 @@ class _Checker(HTMLParser):
 @pytest.fixture(scope="module")
 def reproduced(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    runner.reproduce(out, workers=1, fmu_dir=fmu_dir, scenarios=["fig7", "fig12", "fig15"],
+    reproduce.reproduce(out, workers=1, fmu_dir=fmu_dir, scenarios=["fig7", "fig12", "fig15"],
                      progress=False)
     return out
 
@@ -192,7 +193,7 @@ def test_reproduce_writes_the_readings(reproduced):
 def test_rivera_rule_on_the_delay_free_plant_has_no_derivative():
     """The report's correction: theta = 0 gives eq. 8's Kp and Ki (tau_sum/(k alpha),
     1/(k alpha)) but Kd = 0, not eq. 8's tau_prod/(k alpha) = 2.72."""
-    from orchestration.scenarios import PID_CHOICE, pid_rivera_fopdt
+    from orchestration.paper.scenarios import PID_CHOICE, pid_rivera_fopdt
 
     k, ts, alpha = 2.8186e-7, 1.5951e-3, 2.0
     g = pid_rivera_fopdt(k, ts, 0.0, alpha)

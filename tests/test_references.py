@@ -7,9 +7,9 @@ import pytest
 from scipy.integrate import quad
 from scipy.linalg import expm
 
-from orchestration import diagrams as dg
-from orchestration import references as R
-from orchestration.metrics import EventWindow, window_metrics
+from orchestration.paper import diagrams as dg
+from orchestration.paper import references as R
+from orchestration.paper.metrics import EventWindow, window_metrics
 
 ALPHA = 2.0
 LN50 = math.log(50.0)

@@ -23,12 +23,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from orchestration import diagrams as dg
-from orchestration.build import CATALOGUE, build_script
-from orchestration.fmu import FMUError, FMUInstance, FMUPackage
-from orchestration.master import (Execution, FMUFactory, GaussSeidel, Observer, read_csv,
+from orchestration.paper import diagrams as dg
+from orchestration.components.build import CATALOGUE, build_script
+from orchestration.engine.fmu import FMUError, FMUInstance, FMUPackage
+from orchestration.engine.master import (Execution, FMUFactory, GaussSeidel, Observer, read_csv,
                                   simulate)
-from orchestration.system import Component, Connection, System, SystemDescriptionError
+from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
 
 MODELS = list(CATALOGUE)
 HERE = Path(__file__).resolve().parent
@@ -330,7 +330,7 @@ def test_malformed_system_is_a_clear_error_before_any_instance(fmu_dir, tmp_path
 # ====================================================================== malformed SSP archives
 @pytest.fixture(scope="module")
 def good_ssp(fmu_dir, tmp_path_factory):
-    from orchestration.ssp import export_ssp
+    from orchestration.engine.ssp import export_ssp
 
     path = tmp_path_factory.mktemp("ssp") / "open.ssp"
     export_ssp(_open_loop(), path, step=1e-3, stop_time=0.01, fmu_dir=fmu_dir)
@@ -373,7 +373,7 @@ SSP_CASES = [pytest.param(_broken_xml, "SSPError", "not well-formed XML", id="br
 @pytest.mark.parametrize("change,kind,text", SSP_CASES)
 def test_malformed_ssp_is_a_clear_error_before_any_instance(good_ssp, tmp_path, change, kind,
                                                             text):
-    import orchestration.ssp as ssp
+    import orchestration.engine.ssp as ssp
 
     bad = _rewrite(good_ssp, tmp_path / "bad.ssp", change)
     workdir = tmp_path / "work"
@@ -387,7 +387,7 @@ def test_malformed_ssp_is_a_clear_error_before_any_instance(good_ssp, tmp_path, 
 
 
 def test_not_a_zip_ssp_is_a_clear_error(tmp_path):
-    import orchestration.ssp as ssp
+    import orchestration.engine.ssp as ssp
 
     bad = tmp_path / "bad.ssp"
     bad.write_bytes(b"this is not a zip archive")
@@ -397,7 +397,7 @@ def test_not_a_zip_ssp_is_a_clear_error(tmp_path):
 
 def test_good_ssp_round_trip_still_runs(good_ssp, fmu_dir):
     """The control case of the malformed archives: the untouched archive loads and runs."""
-    from orchestration.ssp import load_ssp
+    from orchestration.engine.ssp import load_ssp
 
     system, fmus, exp = load_ssp(good_ssp)
     try:
@@ -564,7 +564,7 @@ def test_100_failing_runs_leak_nothing(fmu_dir, faulty_fmu, tmp_path, record_pro
     private = tmp_path / "tmp"
     private.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(private))
-    monkeypatch.setattr(logging.getLogger("orchestration.master"), "disabled", True)
+    monkeypatch.setattr(logging.getLogger("orchestration.engine.master"), "disabled", True)
 
     def runs(n):
         for k in range(n):
@@ -599,7 +599,7 @@ def test_100_failing_runs_leak_nothing(fmu_dir, faulty_fmu, tmp_path, record_pro
 
 # ====================================================================== determinism
 def _fig12_mimc(seed):
-    """fig12's MIMC run (orchestration.scenarios): r = 0, band-limited white noise at the
+    """fig12's MIMC run (orchestration.paper.scenarios): r = 0, band-limited white noise at the
     output, power 0.1 um^2 s, sample time 0.1 s."""
     return dg.closed_loop("MIMC", plant={"hysteresis": True}, reference=dg.constant(0.0),
                           disturbance=dg.noise(0.1e-12, 0.1, seed, 0.0))

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from orchestration import runner
-from orchestration.scenarios import SCENARIOS, UNIT, get
+from orchestration.tools import reproduce, runner
+from orchestration.paper.scenarios import SCENARIOS, UNIT, get
 
 LINEAR = {"plant.hysteresis": False}
 
@@ -83,7 +83,7 @@ def test_every_explanation_reads_its_runs_without_the_analysis(sid):
 
 
 def test_reproduce_in_one_process_writes_metrics_report_and_plot(fmu_dir, tmp_path):
-    done = runner.reproduce(tmp_path, scenarios=["fig7"], workers=1, fmu_dir=fmu_dir,
+    done = reproduce.reproduce(tmp_path, scenarios=["fig7"], workers=1, fmu_dir=fmu_dir,
                             progress=False)
     r = done["results"]["fig7"]["open-loop"]
     metrics = json.loads((tmp_path / "metrics.json").read_text())
@@ -95,8 +95,8 @@ def test_reproduce_in_one_process_writes_metrics_report_and_plot(fmu_dir, tmp_pa
 
 
 def test_a_scenario_coupling_applies_only_when_none_is_chosen():
-    from orchestration.runner import scenario_algorithm
-    from orchestration.scenarios import get
+    from orchestration.tools.runner import scenario_algorithm
+    from orchestration.paper.scenarios import get
 
     sine, fig11 = get("sine"), get("fig11")
     assert sine.coupling == "linear+rates" and fig11.coupling is None
@@ -111,7 +111,7 @@ def test_a_scenario_coupling_applies_only_when_none_is_chosen():
 
 
 def test_runs_of_their_own_length_and_step():
-    from orchestration.scenarios import get
+    from orchestration.paper.scenarios import get
 
     scn = get("hysteresis")
     assert scn.stop_of("paper-10Hz") == pytest.approx(0.2)

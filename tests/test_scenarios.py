@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from orchestration import diagrams as dg
-from orchestration import references as R
-from orchestration import report, runner
-from orchestration.build import CATALOGUE
-from orchestration.master import simulate
-from orchestration.metrics import EventWindow, window_metrics
-from orchestration.scenarios import PID_TUNING, SCENARIOS, UNIT, get
+from orchestration.paper import diagrams as dg
+from orchestration.paper import references as R
+from orchestration.tools import report, reproduce, runner
+from orchestration.components.build import CATALOGUE
+from orchestration.engine.master import simulate
+from orchestration.paper.metrics import EventWindow, window_metrics
+from orchestration.paper.scenarios import PID_TUNING, SCENARIOS, UNIT, get
 
 ALPHA = 2.0
 LN50 = math.log(50.0)
@@ -45,9 +45,9 @@ def test_every_run_is_a_valid_diagram_of_catalogue_fmus(sid, fmu_package):
 
 
 def test_paper_runs_of_design_md():
-    from orchestration.readings import is_reading
+    from orchestration.paper.scenarios.readings import is_reading
 
-    def main(sid):  # the reading runs (orchestration/readings.py) come after the main runs
+    def main(sid):  # the reading runs (orchestration/paper/scenarios/readings.py) come after the main runs
         return [r for r in get(sid).run_names if not is_reading(sid, r)]
 
     assert main("fig11") == get("fig11").run_names == ["PID", "IMC", "MIMC"]
@@ -201,14 +201,14 @@ def test_reproduce_on_two_workers_writes_everything_and_equals_a_single_run(tmp_
     import json
 
     out = tmp_path / "out"
-    runner.reproduce(out, scenarios=["fig13"], workers=2, fmu_dir=fmu_dir, progress=False)
+    reproduce.reproduce(out, scenarios=["fig13"], workers=2, fmu_dir=fmu_dir, progress=False)
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"fig13"} and set(metrics["fig13"]) == set(get("fig13").run_names)
     png = out / "fig13.png"
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "fig13" in (out / "report.md").read_text()
-    alone = runner.run("fig13", "MIMC", step=runner.reproduce_step(get("fig13")),
-                       algorithm=runner.REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
+    alone = runner.run("fig13", "MIMC", step=reproduce.reproduce_step(get("fig13")),
+                       algorithm=reproduce.REPRODUCE_ALGORITHM, fmu_dir=fmu_dir)
     for key in ("settling_time", "overshoot", "iae", "final_value"):
         assert metrics["fig13"]["MIMC"][key] == alone.metrics[key], key
     assert metrics["fig13"]["MIMC"]["reference"]["max_abs_diff"] == \

@@ -1,4 +1,4 @@
-"""SSP 1.0 exchange (orchestration.ssp): schema validity, determinism, bit-for-bit round trip,
+"""SSP 1.0 exchange (orchestration.engine.ssp): schema validity, determinism, bit-for-bit round trip,
 archive safety, unsupported features, .ssv parameter files, linear transformations, CLI.
 
 The references are independent of the exporter: the SSP 1.0 XSDs shipped with fmpy (applied
@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from orchestration import scenarios as sc
+from orchestration.paper import scenarios as sc
 from orchestration.cli import main
-from orchestration.master import read_csv, simulate
-from orchestration.ssp import (SSD_NAME, SSPError, UnsafeArchive, UnsupportedSSPFeature,
+from orchestration.engine.master import read_csv, simulate
+from orchestration.engine.ssp import (SSD_NAME, SSPError, UnsafeArchive, UnsupportedSSPFeature,
                                export_ssp, load_ssp, run_ssp)
-from orchestration.system import Component, Connection, System
+from orchestration.engine.system import Component, Connection, System
 
 import fmpy
 

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from orchestration import sweep as S
+from orchestration.tools import sweep as S
 
 pytest.importorskip("distributed")
 

@@ -7,8 +7,8 @@ import pytest
 from fmpy import read_model_description
 
 from cosim_mocks import make_md
-from orchestration.build import build_fmu
-from orchestration.system import (Component, Connection, System, SystemDescriptionError,
+from orchestration.components.build import build_fmu
+from orchestration.engine.system import (Component, Connection, System, SystemDescriptionError,
                                   output_dependencies)
 
 # ---------------------------------------------------------------- hand-made descriptions
@@ -262,8 +262,8 @@ def test_sum_fmu_description(sum_md):
 def test_setting_a_connected_input_is_an_error_naming_its_source():
     """A value --set on an input that a connection feeds would be overwritten at every
     communication point: refused, naming the input, the value and the connection."""
-    from orchestration.scenarios import get
-    from orchestration.system import SystemDescriptionError
+    from orchestration.paper.scenarios import get
+    from orchestration.engine.system import SystemDescriptionError
 
     scn = get("fig11")
     with pytest.raises(SystemDescriptionError) as info:

@@ -1,11 +1,11 @@
-"""One BLAS thread in pza-cosim's own processes (orchestration.threads)."""
+"""One BLAS thread in pza-cosim's own processes (orchestration.util.threads)."""
 import subprocess
 import sys
 
 import numpy as np  # noqa: F401  (loads the BLAS the limits act on)
 from threadpoolctl import threadpool_info
 
-from orchestration import threads
+from orchestration.util import threads
 
 
 def _blas_threads():
@@ -23,7 +23,7 @@ def test_the_context_limits_and_restores():
 
 def test_a_worker_runs_one_blas_thread():
     code = ("import numpy, threadpoolctl\n"
-            "from orchestration.threads import worker_init\n"
+            "from orchestration.util.threads import worker_init\n"
             "worker_init()\n"
             "print(sorted({p['num_threads'] for p in threadpoolctl.threadpool_info() "
             "if p['user_api'] == 'blas'}))\n")

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestration import sweep as S
-from orchestration.output import RunFiles, check_finite, first_nonfinite, RunError
+from orchestration.tools import sweep as S
+from orchestration.util.output import RunFiles, check_finite, first_nonfinite, RunError
 
 from .hostile import ROOT, run_cases
 
@@ -144,8 +144,8 @@ ARCHIVES = {
 
 @pytest.fixture(scope="module")
 def hostile_archives(fmu_dir, tmp_path_factory):
-    from orchestration.scenarios import get
-    from orchestration.ssp import export_ssp
+    from orchestration.paper.scenarios import get
+    from orchestration.engine.ssp import export_ssp
 
     t = tmp_path_factory.mktemp("hostile_ssp")
     good = export_ssp(get("fig11").system("MIMC"), t / "good.ssp", step=0.01, stop_time=0.1,
@@ -196,7 +196,7 @@ def test_control_archive_runs(hostile_archives):
 
 
 def test_extraction_limits_refuse_a_bomb_and_too_many_entries(tmp_path):
-    from orchestration.ssp import UnsafeArchive, load_ssp
+    from orchestration.engine.ssp import UnsafeArchive, load_ssp
 
     bomb = _write(tmp_path / "bomb.ssp", {SSD: b"<x/>", "resources/zeros": bytes(50 << 20)})
     t0 = time.perf_counter()
@@ -270,7 +270,7 @@ def test_failing_rerun_replaces_nothing(finished, fmu_dir, tmp_path):
     assert prov["partial"] is True and "'M' = -1.0" in prov["why"]
 
 
-#: Ctrl-C: 130, wherever it lands (orchestration.interrupts: a KeyboardInterrupt raised inside
+#: Ctrl-C: 130, wherever it lands (orchestration.util.interrupts: a KeyboardInterrupt raised inside
 #: an FMU callback used to end in a segmentation fault, -11, now and then)
 @pytest.mark.parametrize("sig,rc,why", [(signal.SIGKILL, (-9,), "has not finished"),
                                         (signal.SIGINT, (130,), "KeyboardInterrupt")],
@@ -317,7 +317,7 @@ def test_second_run_into_one_folder_is_refused_and_the_first_finishes(finished, 
 
 
 def test_run_files_lock_refuses_a_second_writer_of_one_run(tmp_path):
-    from orchestration.output import OutputBusy
+    from orchestration.util.output import OutputBusy
 
     a = RunFiles(tmp_path, "x").begin()
     with pytest.raises(OutputBusy, match="being written"):
@@ -344,20 +344,20 @@ def test_first_nonfinite_names_variable_and_time():
 def test_nan_recorded_in_an_ssp_run_is_an_error_and_partial(fmu_dir, tmp_path, monkeypatch):
     """A recorded NaN (an FMU of another tool that does not check its outputs) makes the SSP
     run an error with partial output, not "ok" (issue 17)."""
-    import orchestration.master as master
-    from orchestration.scenarios import get
-    from orchestration.ssp import export_ssp, run_ssp
+    import orchestration.engine.ssp.run as ssp_run
+    from orchestration.paper.scenarios import get
+    from orchestration.engine.ssp import export_ssp, run_ssp
 
     ssp = export_ssp(get("fig7").system("open-loop"), tmp_path / "f7.ssp", step=1e-4,
                      stop_time=1e-3, fmu_dir=fmu_dir)
-    real = master.simulate
+    real = ssp_run.simulate
 
     def nan_simulate(*args, **kwargs):
         res = real(*args, **kwargs)
         res.data["plant.x"][3] = np.nan
         return res
 
-    monkeypatch.setattr(master, "simulate", nan_simulate)
+    monkeypatch.setattr(ssp_run, "simulate", nan_simulate)
     res = run_ssp(ssp, out=tmp_path / "out")
     assert res.verdict == "error" and "plant.x = nan at t = 0.0003" in res.error
     assert (tmp_path / "out" / f"{res.system.name}.partial.csv").is_file()
@@ -466,12 +466,12 @@ def test_sweep_refuses_another_sweeps_csv(good_sweep, fmu_dir, tmp_path):
 
 
 def test_an_interrupt_is_deferred_out_of_fmu_code(fmu_dir):
-    """orchestration.interrupts tells FMU code (the packed package of a loaded FMU) from the
+    """orchestration.util.interrupts tells FMU code (the packed package of a loaded FMU) from the
     master's: code that runs inside an FMU callback sees itself as FMU code."""
     import gc
 
-    from orchestration import interrupts
-    from orchestration.fmu import FMUPackage
+    from orchestration.util import interrupts
+    from orchestration.engine.fmu import FMUPackage
 
     seen = []
     pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")

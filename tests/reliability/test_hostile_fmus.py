@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from orchestration.build import CATALOGUE
+from orchestration.components.build import CATALOGUE
 
 from .hostile import FMU_CASES, fmu_case_applies, run_cases
 

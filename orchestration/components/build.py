@@ -1,0 +1,284 @@
+"""Build and validate the pza-cosim FMUs.
+
+The FMUs are exported with pythonfmu's ``FmuBuilder``; this module makes each of them
+self-contained and portable (docs/fmus.md, docs/pythonfmu-workarounds.md):
+
+* every FMU packs the whole source tree and pythonfmu's runtime as one package named after a
+  digest of its content (:func:`package_name`), so that any set of these FMUs, of one version or
+  of several, loads in one process, and none ever imports the checkout's ``pza_fmu_src``; the
+  script pythonfmu runs is a generated entry that imports the model class from that package;
+* on Linux the FMU's binary is a small native loader (``native/fmu_loader.c``, compiled here)
+  that finds and starts a Python interpreter in hosts without one, and keeps pythonfmu's binary
+  from corrupting the heap at the host's exit;
+* the archive is re-written deterministically: entries sorted, a fixed timestamp and fixed
+  permissions, and a GUID derived from the content.  Two builds of the same sources with the
+  same compiler give byte-identical files.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+from orchestration.components import catalogue as _catalogue
+
+SRC = Path(__file__).resolve().parents[2] / "pza_fmu_src"
+DEFAULT_OUT = Path(__file__).resolve().parents[2] / "fmus"
+
+#: modelName -> FMU script in pza_fmu_src (one Fmi2Slave subclass per file), from the catalogue
+CATALOGUE: Dict[str, str] = _catalogue.scripts()
+
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+_GUID_RE = re.compile(rb'guid="[^"]*"')
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built."""
+
+
+def available_models() -> List[str]:
+    """The catalogue entries whose script exists in this source tree."""
+    return [name for name, script in CATALOGUE.items() if (SRC / script).is_file()]
+
+
+#: pythonfmu's runtime modules, packed inside the package (the builder, the CSV and deploy
+#: helpers and its binaries are not needed at run time)
+_PYTHONFMU_SKIP = ("__main__.py", "csvbuilder.py", "deploy.py")
+_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc")
+
+
+def package_files(src: Path = SRC) -> List[Path]:
+    """Every source file of ``src`` that an FMU packs (and that its package name hashes)."""
+    return sorted(p for p in Path(src).rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _pythonfmu_files() -> List[Path]:
+    import pythonfmu
+
+    root = Path(pythonfmu.__file__).resolve().parent
+    return sorted(p for p in root.glob("*.py") if p.name not in _PYTHONFMU_SKIP)
+
+
+def package_name(model: str, extra: Sequence[Path] = (), src: Path = SRC) -> str:
+    """``pza_<model>_<digest>``: the name under which the FMU of ``model`` packs this tree.
+
+    The digest covers every packed file (the model sources, the plumbing, the cores, the packed
+    pythonfmu runtime and ``extra`` model scripts) and the model, so FMUs built from different
+    sources never share a module name in one process, and two FMUs share their package only when
+    they are the same model from the same sources (a host may delete an FMU's folder while its
+    modules stay imported: the package of one FMU never serves another)."""
+    digest = hashlib.sha256(model.encode() + b"\0")
+    for base, files in ((src, package_files(src)), (None, _pythonfmu_files()),
+                        (None, list(extra))):
+        for path in files:
+            name = path.relative_to(base).as_posix() if base else "_pythonfmu/" + path.name
+            digest.update(name.encode() + b"\0" + hashlib.sha256(path.read_bytes()).digest())
+    return f"pza_{model}_{digest.hexdigest()[:16]}"
+
+
+def _stage_package(dest: Path, name: str, extra: Sequence[Path] = (), src: Path = SRC) -> Path:
+    """Copy the source tree ``src`` (and ``extra`` model scripts) into ``dest/<name>``; pythonfmu's
+    runtime is added at the repack (``_pythonfmu``), after the builder has inspected the class
+    with the installed pythonfmu."""
+    pkg = Path(dest) / name
+    shutil.copytree(src, pkg, ignore=_IGNORE)
+    for script in extra:
+        shutil.copy2(script, pkg / Path(script).name)
+    return pkg
+
+
+#: the script pythonfmu evaluates at every instantiation: it imports the model class instead of
+#: defining it (docs/pythonfmu-workarounds.md)
+_ENTRY_SCRIPT = '''"""FMU {model}: pythonfmu's entry script; the model is {module}.{model}."""
+from {package}.entry import bind
+
+{model} = bind(globals(), "{module}", "{model}")
+'''
+
+
+def _write_entry_script(model: str, script: str, package: str, dest_dir: Path) -> Path:
+    stem = Path(script).stem
+    path = Path(dest_dir) / f"{stem}_{package.rsplit('_', 1)[1]}.py"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(_ENTRY_SCRIPT.format(model=model, module=f"{package}.{stem}",
+                                         package=package), encoding="utf-8")
+    return path
+
+
+LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "fmu_loader.c"
+#: where pythonfmu's own binary goes beside the loader (the name fmu_loader.c looks for)
+IMPLEMENTATION = "libpythonfmu-export.so"
+_LOADERS: Dict[Tuple[str, str], bytes] = {}
+
+
+def compile_loader(python: Optional[str] = None) -> bytes:
+    """The native loader (``orchestration/components/native/fmu_loader.c``) compiled for this machine.
+
+    ``python``: the interpreter recorded as the FMU's first choice after ``PZA_FMU_PYTHON``
+    (default: the one running the build; ``""`` records none)."""
+    import fmpy
+
+    python = sys.executable if python is None else python
+    key = (hashlib.sha256(LOADER_SOURCE.read_bytes()).hexdigest(), python)
+    if key not in _LOADERS:
+        cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+        if not cc:
+            raise BuildError("the FMUs' native loader needs a C compiler: install gcc (Debian: "
+                             "apt-get install gcc) or set CC")
+        headers = Path(fmpy.__file__).resolve().parent / "c-code"
+        with tempfile.TemporaryDirectory(prefix="pza_loader_") as tmp:
+            out = Path(tmp) / "loader.so"
+            literal = '"' + python.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{headers}",
+                   f"-DPZA_BUILD_PYTHON={literal}", str(LOADER_SOURCE), "-o", str(out), "-ldl",
+                   "-lpthread"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise BuildError(f"compiling the FMUs' native loader failed ({' '.join(cmd)}):\n"
+                                 f"{proc.stderr.strip()}")
+            _LOADERS[key] = out.read_bytes()
+    return _LOADERS[key]
+
+
+def _repack(raw: Path, dest: Path, package: str, loader: Optional[bytes]) -> str:
+    """Re-write pythonfmu's archive ``raw`` to ``dest`` as this project ships it; return the GUID.
+
+    ``resources/pythonfmu`` (which would own the module name ``pythonfmu`` for the whole
+    process) goes; pythonfmu's runtime is packed as ``resources/<package>/_pythonfmu``; on Linux
+    the FMU's binary is the native loader, with pythonfmu's beside it."""
+    with zipfile.ZipFile(raw) as zf:
+        entries = {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
+    entries = {name: data for name, data in entries.items()
+               if not name.startswith("resources/pythonfmu/")}
+    for path in _pythonfmu_files():
+        entries[f"resources/{package}/_pythonfmu/{path.name}"] = path.read_bytes()
+    if loader is not None:
+        for name in [n for n in entries if n.startswith("binaries/linux64/") and n.endswith(".so")]:
+            entries["binaries/linux64/" + IMPLEMENTATION] = entries[name]
+            entries[name] = loader
+    return write_fmu(entries, dest)
+
+
+def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
+    """Write the FMU archive ``entries`` (name -> bytes) to ``dest`` reproducibly: entries
+    sorted, fixed timestamps and permissions, and a GUID derived from the content (a UUID from
+    the SHA-256 of every entry but the GUID itself).  Returns the GUID."""
+    entries = dict(entries)
+    md = entries["modelDescription.xml"]
+    digest = hashlib.sha256()
+    for name in sorted(entries):
+        data = entries[name]
+        if name == "modelDescription.xml":
+            data = _GUID_RE.sub(b'guid=""', data)
+        digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+    guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
+    entries["modelDescription.xml"] = _GUID_RE.sub(f'guid="{guid}"'.encode(), md, count=1)
+    dest = Path(dest)
+    tmp = dest.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
+            info.create_system = 3  # unix, whatever the build machine
+            zf.writestr(info, entries[name])
+    tmp.replace(dest)  # never leave a half-written FMU behind
+    return guid
+
+
+def build_script(script: Path, model: str, out_dir: Path = DEFAULT_OUT, *,
+                 extra: bool = False, python: Optional[str] = None, src: Path = SRC) -> Path:
+    """Build ``out_dir/<model>.fmu`` from the model class ``model`` of ``script``.
+
+    Parameters
+    ----------
+    script : path
+        A ``fmu_*.py`` module of ``pza_fmu_src`` (``extra=False``) or, with ``extra=True``, a
+        model module outside it that is packed into the package beside the others (it imports
+        the plumbing relatively: ``from .slave import PzaSlave``).
+    model : str
+        The name of the ``Fmi2Slave`` subclass in ``script`` (the FMU's modelName).
+    python : str, optional
+        The interpreter the native loader tries first (see :func:`compile_loader`).
+    src : path, optional
+        The source tree to pack (default: this checkout's ``pza_fmu_src``).
+
+    Returns
+    -------
+    Path
+        The FMU file.
+    """
+    from pythonfmu import FmuBuilder
+
+    script = Path(script)
+    extras = [script] if extra else []
+    src = Path(src)
+    package = package_name(model, extras, src)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    loader = compile_loader(python) if sys.platform.startswith("linux") else None
+    with tempfile.TemporaryDirectory(prefix="pza_build_") as tmp:
+        tmp = Path(tmp)
+        stage = tmp / "stage"
+        pkg = _stage_package(stage, package, extras, src)
+        entry = _write_entry_script(model, script.name, package, tmp / "entry")
+        ours = lambda name: name in (package, entry.stem) or name.startswith(package + ".")
+        # the builder imports the entry, the entry the staged package (with the installed
+        # pythonfmu, which the builder checks the class against): an FMU of the same sources
+        # that this process runs has the package imported already, with its packed pythonfmu
+        loaded = {name: sys.modules.pop(name) for name in list(sys.modules) if ours(name)}
+        path0 = list(sys.path)
+        sys.path.insert(0, str(stage))
+        try:
+            raw = FmuBuilder.build_FMU(entry, dest=tmp / "raw", project_files=[pkg],
+                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        finally:
+            sys.path[:] = path0  # (the builder leaves its own entries too)
+            for name in [name for name in sys.modules if ours(name)]:
+                del sys.modules[name]
+            sys.modules.update(loaded)
+        dest = out_dir / f"{model}.fmu"
+        _repack(Path(raw), dest, package, loader)
+    return dest
+
+
+def build_fmu(model: str, out_dir: Path = DEFAULT_OUT, python: Optional[str] = None) -> Path:
+    """Build ``out_dir/<model>.fmu`` (a model of the catalogue) and return its path."""
+    if model not in CATALOGUE:
+        raise BuildError(f"unknown FMU model '{model}': the catalogue has {', '.join(CATALOGUE)}")
+    script = SRC / CATALOGUE[model]
+    if not script.is_file():
+        raise BuildError(f"FMU model '{model}': its source {script} does not exist")
+    return build_script(script, model, out_dir, python=python)
+
+
+def build_all(out_dir: Path = DEFAULT_OUT, models: Optional[Iterable[str]] = None,
+              progress=None) -> List[Path]:
+    """Build every FMU of the catalogue (or ``models``) into ``out_dir``."""
+    models = list(models) if models else list(CATALOGUE)
+    paths = []
+    for model in models:
+        paths.append(build_fmu(model, out_dir))
+        if progress:
+            progress(model)
+    return paths
+
+
+def validate(path: Path) -> List[str]:
+    """The problems fmpy's validator finds in the FMU at ``path`` (empty when it is clean)."""
+    from fmpy.validation import validate_fmu
+
+    path = Path(path)
+    if not path.is_file():
+        return [f"{path}: no such FMU file"]
+    return list(validate_fmu(str(path)))

@@ -1,0 +1,1 @@
+"""The paper's experiments: block diagrams, scenarios, reference models, metrics and presets."""

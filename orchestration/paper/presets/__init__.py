@@ -1,0 +1,336 @@
+r"""Named PiezoActuator parameter sets shipped with the package, and how they were made.
+
+``realistic_actuator.json``: a 30 um stack with about 12 % hysteresis in the Dahl model of eq.
+22-25.  No published Dahl identification of a piezo stack in the paper's (second-order,
+eq. 25) form is at hand, so the preset is *identified by this project from a synthetic
+measured loop*, and says so in its ``_meta``:
+
+1. The "measured" loop is made by a Bouc-Wen model, the standard rate-independent model of
+   piezo-stack hysteresis (quasi-static, :func:`bouc_wen_loop`):
+   :math:`x = d\,u - h`, :math:`dh = \alpha d\, du - \beta |du| h - \gamma du |h|`, with
+   ``d`` = 0.35 um/V (30 um of travel over 0-100 V with the loop, Table 1) and ``alpha``, ``beta``, ``gamma`` chosen for a
+   12 % loop width (:data:`BOUC_WEN`), driven from rest by two periods of
+   :math:`u = 50 (1 - \cos 2\pi f t)` V.
+2. The Dahl parameters ``T``, ``a1``, ``a2``, ``b1`` (``b0 = 0``, ``u_p = 30`` and ``M``, ``D``,
+   ``K`` of eq. 31 kept) are fitted to that loop by :func:`scipy.optimize.least_squares` on
+   the quasi-static response of eq. 22-25 (:func:`quasi_static_x`: ``K x + F_h = T u`` at each
+   sample, the Dahl state advanced exactly in the x-domain), :func:`identify_loop`, on the
+   second (steady) period with the mean removed: eq. 25 drifts by a constant ``F_h/K`` after
+   the first rise (``p1`` tends to ``u_p/a2`` in both directions), which a recorded loop's
+   arbitrary zero hides.
+3. :func:`make_realistic` does both and writes the JSON; ``python -m orchestration.paper.presets``
+   re-makes it and prints the fit.
+
+What eq. 25 can and cannot do (found while making this preset).  Along a monotone piece the
+x-domain law relaxes ``(p1, p2)`` towards its fixed point ``(u_p/a2, 0)`` *in both
+directions*, and ``p1`` is the integral of ``p2`` over x.  Hence eq. 22-25 has no steady
+hysteresis loop: with ``a2 > 0`` the loop of a repeated cycle fades as the state reaches the
+fixed point (then ``F_h = b1 u_p/a2`` whatever the direction), and with small ``a2`` ``p1``
+ratchets by about ``2 (u_p/a1)`` times the travel per cycle, so x creeps.  The fit keeps
+``a2`` small and ``a1`` large (a Dahl length ``1/a1`` of 0.3 um): its 12 % loop is mostly
+that creep within one period, a few um per period (``_meta.creep_per_period_m``), and the
+creep goes on for thousands of periods (until ``b1 p1 -> b1 u_p/a2``).  The preset is
+therefore realistic in its loop width over the first periods from rest, not as a stack
+cycled for long; a steady loop needs another reading of eq. 23-25 (e.g. the force on the
+classic Dahl variable ``p2``), which is not the paper's.  ``b1 < 0``: with the paper's sign
+(``b1 > 0``) eq. 25's loop turns clockwise in the (u, x) plane, against a stack's.
+
+Use: ``pza-cosim run SCENARIO --params <path of the JSON>`` or ``--preset realistic_actuator``;
+from Python :func:`load` gives the parameters keyed by PiezoActuator names.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Dict, List, Mapping, Optional, Sequence
+
+import numpy as np
+
+from orchestration.components.params import read_params
+from pza_fmu_src.core.plant import _dahl
+from pza_fmu_src.core.plant import PAPER_PARAMETERS
+from pza_fmu_src.core.plant import PiezoPlant
+
+__all__ = ["PRESET_DIR", "names", "path", "load", "bouc_wen_loop", "quasi_static_x",
+           "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive"]
+
+PRESET_DIR = Path(__file__).resolve().parent
+
+#: the synthetic measured stack: d [m/V], alpha [1], beta [1/V], gamma [1/V]
+BOUC_WEN = {"d": 0.35e-6, "alpha": 0.30, "beta": 0.03, "gamma": 0.01}
+
+
+def names() -> List[str]:
+    """The preset names (JSON files in this folder)."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.json"))
+
+
+def path(name: str) -> Path:
+    """The JSON file of the preset ``name``; ``KeyError`` naming the known ones."""
+    p = PRESET_DIR / f"{name}.json"
+    if not p.is_file():
+        raise KeyError(f"unknown preset {name!r}; the presets are {', '.join(names())}")
+    return p
+
+
+def load(name: str) -> Dict[str, float]:
+    """The PiezoActuator parameters of preset ``name`` (its ``_meta`` left out)."""
+    return read_params(path(name))
+
+
+def drive(periods: int = 2, samples: int = 1000, vpp: float = 100.0) -> np.ndarray:
+    """``u = vpp/2 (1 - cos 2 pi r)`` at ``samples`` points per period, from rest."""
+    r = np.arange(periods * samples + 1) / samples
+    return 0.5 * vpp * (1.0 - np.cos(2.0 * np.pi * r))
+
+
+def bouc_wen_loop(u: Sequence[float], d: float, alpha: float, beta: float,
+                  gamma: float) -> np.ndarray:
+    """Quasi-static Bouc-Wen displacement for the voltage samples ``u`` (from h = 0).
+
+    Integrated in the voltage domain (rate independent) with 20 sub-steps per sample (RK2)."""
+    u = np.asarray(u, dtype=float)
+    h = 0.0
+    x = np.empty_like(u)
+    x[0] = d * u[0]
+
+    def dh(h, du):
+        return alpha * d * du - beta * abs(du) * h - gamma * du * abs(h)
+
+    for k in range(1, len(u)):
+        du = (u[k] - u[k - 1]) / 20.0
+        for _ in range(20):
+            k1 = dh(h, du)
+            h += dh(h + 0.5 * k1, du)
+        x[k] = d * u[k] - h
+    return x
+
+
+def quasi_static_x(u: Sequence[float], params: Mapping[str, float]) -> np.ndarray:
+    """The rest position of eq. 22-25 for each voltage sample: ``K x + F_h(x) = T u``.
+
+    ``b0 = 0`` only.  Between samples the motion is monotone; the Dahl state is advanced
+    exactly along it (the core's x-domain law) and x found by Newton's method on the branch
+    (``dF_h/dx = b1 p2``), bracketed by bisection."""
+
+    K, T = params["K"], params["T"]
+    a1, a2, b1, up = params["a1"], params["a2"], params["b1"], params["u_p"]
+    if params.get("b0", 0.0):
+        raise ValueError("quasi_static_x: b0 != 0 is not supported (stick-slip)")
+    rho = a1 + math.sqrt(a2)
+    x, p1, p2 = 0.0, 0.0, 0.0
+    out = np.empty(len(u))
+    for k, uk in enumerate(np.asarray(u, dtype=float)):
+        target = T * uk
+
+        def g(xn):
+            q1, q2 = _dahl(p1, p2, xn - x, a1, a2, up, rho)
+            return K * xn + b1 * q1 - target, K + b1 * q2, q1, q2
+
+        r0 = K * x + b1 * p1 - target
+        if r0 == 0.0:
+            out[k] = x
+            continue
+        # the motion goes against the residual; bracket [lo, hi] on that side
+        step = -r0 / K
+        lo, hi = (x, x + 2 * step) if step > 0 else (x + 2 * step, x)
+        for _ in range(60):
+            if (g(hi)[0] > 0) if step > 0 else (g(lo)[0] < 0):
+                break
+            if step > 0:
+                hi += 2 * (hi - lo)
+            else:
+                lo -= 2 * (hi - lo)
+        xn = x + step
+        for _ in range(60):
+            r, dr, q1, q2 = g(xn)
+            if r > 0:
+                hi = xn
+            else:
+                lo = xn
+            nxt = xn - r / dr if dr > 0 else 0.5 * (lo + hi)
+            if not lo < nxt < hi:
+                nxt = 0.5 * (lo + hi)
+            if abs(nxt - xn) <= 1e-15 * max(abs(xn), 1e-12):
+                xn = nxt
+                break
+            xn = nxt
+        q1, q2 = _dahl(p1, p2, xn - x, a1, a2, up, rho)
+        x, p1, p2 = xn, q1, q2
+        out[k] = x
+    return out
+
+
+def hysteresis_width(u: Sequence[float], x: Sequence[float], bins: int = 200) -> float:
+    """Largest width of the loop x(u) at equal u, relative to the peak-to-peak of x.
+
+    ``u``, ``x``: one period (rising and falling branches); each branch is interpolated on a
+    common voltage grid inside the range both cover."""
+    u = np.asarray(u, dtype=float)
+    x = np.asarray(x, dtype=float)
+    du = np.diff(u)
+    um, xm = 0.5 * (u[1:] + u[:-1]), 0.5 * (x[1:] + x[:-1])
+    up, down = du > 0, du < 0
+    if up.sum() < 2 or down.sum() < 2 or np.ptp(x) == 0.0:
+        return 0.0
+    ua, xa = um[up], xm[up]
+    ud, xd = um[down], xm[down]
+    oa, od = np.argsort(ua), np.argsort(ud)
+    lo, hi = max(ua.min(), ud.min()), min(ua.max(), ud.max())
+    grid = np.linspace(lo, hi, bins)
+    w = np.interp(grid, ud[od], xd[od]) - np.interp(grid, ua[oa], xa[oa])
+    return float(np.max(np.abs(w)) / np.ptp(x))
+
+
+def identify_loop(u: Sequence[float], x: Sequence[float], base: Mapping[str, float],
+                  starts: Sequence[Mapping[str, float]], fit_from: int = 0) -> Dict[str, object]:
+    """Fit ``T``, ``a1``, ``a2``, ``b1`` of eq. 22-25 to a quasi-static loop ``x(u)``.
+
+    ``base``: the other parameters (M, D, K, u_p; b0 = 0); ``starts``: initial guesses (the
+    best fit of all is kept: the problem has local minima).  The model is driven by all of
+    ``u`` from rest; the residual is taken from sample ``fit_from`` on (the steady loop) with
+    its mean removed, since a recorded loop has an arbitrary zero, plus the difference of the
+    loop widths (:func:`hysteresis_width`) weighted like all samples together: the shape of
+    eq. 25's loop differs from a stack's, and without it the fit trades width for shape.
+    Log-parameters within a
+    factor 30 of each start, :func:`scipy.optimize.least_squares`.  Returns the parameters,
+    the RMS and largest residual relative to the peak-to-peak of x, the offset, and the
+    optimizer's message."""
+    from scipy.optimize import least_squares
+
+    names_ = ("T", "a1", "a2", "b1")
+    x = np.asarray(x, dtype=float)
+    scale = np.ptp(x[fit_from:])
+
+    sign = {"b1": 1.0}
+
+    def params(z):
+        p = dict(base)
+        p.update({n: float(math.exp(v)) for n, v in zip(names_, z)})
+        p["b1"] *= sign["b1"]
+        p["b0"] = 0.0
+        return p
+
+    width = hysteresis_width(u[fit_from:], x[fit_from:])
+    n_w = math.sqrt(len(x) - fit_from)  # the width counts like every sample together
+
+    def residual(z):
+        xm = quasi_static_x(u, params(z))
+        r = (xm[fit_from:] - x[fit_from:]) / scale
+        w = hysteresis_width(u[fit_from:], xm[fit_from:]) - width
+        return np.append(r - r.mean(), n_w * w)
+
+    best, best_sign = None, 1.0
+    for start in starts:
+        sign["b1"] = math.copysign(1.0, start["b1"])
+        z0 = np.log([abs(start[n]) for n in names_])
+        sol = least_squares(residual, z0, bounds=(z0 - math.log(30.0), z0 + math.log(30.0)),
+                            x_scale=1.0, diff_step=1e-6, max_nfev=40)
+        if best is None or sol.cost < best.cost:
+            best, best_sign = sol, sign["b1"]
+    sign["b1"] = best_sign
+    p = params(best.x)
+    offset = float(np.mean(quasi_static_x(u, p)[fit_from:] - x[fit_from:]))
+    shape = best.fun[:-1]
+    return {"parameters": p, "rms_residual": float(np.sqrt(np.mean(shape ** 2))),
+            "max_residual": float(np.max(np.abs(shape))), "offset_m": offset,
+            "message": best.message, "nfev": int(best.nfev)}
+
+
+def make_realistic(write: bool = True) -> Dict[str, object]:
+    """The recipe of ``realistic_actuator.json`` (module docstring); writes it if ``write``."""
+
+    u = drive(2, 200)
+    x_meas = bouc_wen_loop(u, **BOUC_WEN)
+    base = {k: PAPER_PARAMETERS[k] for k in ("M", "D", "K", "u_p")}
+    # starts: Dahl lengths 1/a1, 1/sqrt(a2) of the order of the travel x_s, F_h ~ 0.3 K x_s
+    K, up = base["K"], base["u_p"]
+    xs = 100.0 * PAPER_PARAMETERS["T"] / K
+    starts = []
+    # b1 < 0 turns eq. 25's loop the way a piezo stack's turns (see the module docstring)
+    for a1x, a2x, beta in ((2.0, 1.0, -0.3), (3.0, 0.5, -0.3), (4.0, 2.0, -0.3),
+                           (2.0, 1.0, 0.3)):
+        b1 = beta * K * xs / (up * xs * xs / (2.0 + a2x ** 2))
+        starts.append({"T": PAPER_PARAMETERS["T"] * (0.8 if beta < 0 else 1.2),
+                       "a1": a1x / xs, "a2": (a2x / xs) ** 2, "b1": b1})
+    fit = identify_loop(u, x_meas, base, starts, fit_from=len(u) // 2)
+    p = fit["parameters"]
+    last = slice(len(u) // 2, None)
+    x_fit = quasi_static_x(u, p)
+    result = {
+        "parameters": p, "fit": {k: v for k, v in fit.items() if k != "parameters"},
+        "measured_width": hysteresis_width(u[last], x_meas[last]),
+        "fitted_width": hysteresis_width(u[last], x_fit[last]),
+        "measured_ptp_um": float(np.ptp(x_meas[last]) * 1e6),
+        "fitted_ptp_um": float(np.ptp(x_fit[last]) * 1e6),
+    }
+    ten = quasi_static_x(drive(10, 100), p)
+    result["creep_per_period_m"] = float((ten[-101:].min() - ten[100:201].min()) / 9.0)
+    if write:
+        meta = {
+            "what": "a 30 um piezo stack with about 12 % hysteresis in the Dahl model of "
+                    "eq. 22-25 (M, D, K of eq. 31 kept; b0 = 0; u_p = 30)",
+            "source": "identified by pza-cosim (orchestration.paper.presets.identify_loop) from a "
+                      "synthetic measured loop: a quasi-static Bouc-Wen stack "
+                      f"(d = {BOUC_WEN['d']:g} m/V, alpha = {BOUC_WEN['alpha']:g}, beta = "
+                      f"{BOUC_WEN['beta']:g} 1/V, gamma = {BOUC_WEN['gamma']:g} 1/V) driven "
+                      "from rest by two periods of u = 50 (1 - cos 2 pi f t) V; not a "
+                      "measurement of a real actuator",
+            "fit_rms_residual": result["fit"]["rms_residual"],
+            "fit_offset_m": result["fit"]["offset_m"],
+            "creep_per_period_m": result["creep_per_period_m"],
+            "caveat": "eq. 25 has no steady loop: this preset's x creeps by creep_per_period_m "
+                      "per 0-100 V period (p1 ratchets towards u_p/a2); realistic for the "
+                      "first periods from rest (orchestration/paper/presets/__init__.py)",
+            "measured_width": result["measured_width"], "fitted_width": result["fitted_width"],
+            "remake": "python -m orchestration.paper.presets",
+        }
+        data = {"_meta": meta}
+        data.update({k: p[k] for k in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")})
+        (PRESET_DIR / "realistic_actuator.json").write_text(json.dumps(data, indent=2) + "\n")
+    return result
+
+
+def plot_realistic_loop(out: Path) -> Path:
+    """``docs/realistic_actuator_loop.png``: the synthetic measured loop, the fitted quasi-static
+    Dahl loop, and the PiezoActuator core with the preset on a 1 Hz sine (last period)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+
+    u = drive(2, 200)
+    last = slice(len(u) // 2, None)
+    x_meas = bouc_wen_loop(u, **BOUC_WEN)
+    p = load("realistic_actuator")
+    x_fit = quasi_static_x(u, p)
+    off = float(np.mean(x_fit[last] - x_meas[last]))
+    plant = PiezoPlant(**p)
+    h, f = 1e-3, 1.0
+    n = int(round(2.0 / f / h))
+    ud = 50.0 * (1.0 - np.cos(2.0 * np.pi * f * h * np.arange(n)))
+    xd = []
+    for uk in ud:
+        plant.step(float(uk), h)
+        xd.append(plant.x)
+    xd = np.array(xd[n // 2:])
+    fig, ax = plt.subplots(figsize=(6.5, 5), dpi=110)
+    ax.plot(u[last], x_meas[last] * 1e6, lw=2.2, color="0.6",
+            label=f"synthetic measured loop (Bouc-Wen), width "
+                  f"{hysteresis_width(u[last], x_meas[last]):.1%}")
+    ax.plot(u[last], (x_fit[last] - off) * 1e6, "--", lw=1.3,
+            label=f"eq. 22-25 fitted, quasi-static, width "
+                  f"{hysteresis_width(u[last], x_fit[last]):.1%} (shifted {-off * 1e6:+.2f} um)")
+    ax.plot(ud[n // 2:], (xd - off) * 1e6, ":", lw=1.3,
+            label=f"PiezoActuator core, 1 Hz sine, width {hysteresis_width(ud[n // 2:], xd):.1%}")
+    ax.set_xlabel("voltage u [V]")
+    ax.set_ylabel("displacement x [um]")
+    ax.set_title("realistic_actuator preset: the loop it was identified from", fontsize=10)
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out)
+    plt.close(fig)
+    return out

@@ -1,0 +1,315 @@
+"""The scenarios beyond the paper that make the Dahl hysteresis matter (issue 14).
+
+``hysteresis`` (x(u) and F_h(x) loops of slow and fast sines, paper's and realistic
+parameters), ``compensation`` (inverse Dahl feedforward on the realistic actuator) and the
+realistic-actuator copies of fig11, fig13 and fig17.  The realistic actuator is the preset of
+orchestration/presets (identified from a synthetic Bouc-Wen loop, see there).  Registered into
+:data:`orchestration.paper.scenarios.SCENARIOS` by :func:`add_to`.
+"""
+from __future__ import annotations
+
+from typing import Callable, Dict, List, Optional, Tuple
+
+from orchestration.paper import diagrams as dg
+from orchestration.paper.metrics import EventWindow, fmt
+from orchestration.paper.scenario import Choice, Run, Scenario
+from orchestration.paper.scenarios.common import (HYSTERESIS_CHOICE, PLANT_VARIATION,
+                                                   SINE_COUPLING, UNIT)
+from orchestration.engine.system import System
+from orchestration.paper.presets import load
+from orchestration.paper.presets import hysteresis_width
+from orchestration.engine.master import read_csv
+
+def realistic_plant() -> Dict[str, float]:
+    """The PiezoActuator parameters of the realistic actuator preset."""
+
+    return load("realistic_actuator")
+
+
+def _last_period(result, f: float):
+    import numpy as np
+
+    t = result.time
+    keep = t >= t[-1] - 1.0 / f + 1e-9
+    return np.asarray(result.get("reference.y"))[keep], np.asarray(result.get("plant.x"))[keep]
+
+
+def _hysteresis_metrics(f: float) -> Callable:
+    def metrics(run, system, result, again):
+
+        u, x = _last_period(result, f)
+        lin = again({"plant.hysteresis": False})
+        u0, x0 = _last_period(lin, f)
+        width = hysteresis_width(u, x)
+        lag = hysteresis_width(u0, x0)
+        return {"hysteresis_width": width, "phase_lag_width": lag,
+                "x_peak_to_peak": float(x.max() - x.min()),
+                "frequency": f}
+    return metrics
+
+
+def _plot_hysteresis(scn, runs, out_dir):
+    """x(u) and F_h(x) of the last period of every run (Fig. 8's loop)."""
+    from pathlib import Path
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.8), dpi=110)
+    for run, info in runs.items():
+        d = read_csv(info.csv if hasattr(info, "csv") else info["csv"])
+        f = float(run.split("-")[-1].rstrip("Hz"))
+        t = d["time"]
+        last = t >= t[-1] - 1.0 / f + 1e-9
+        style = "-" if run.startswith("realistic") else "--"
+        ax1.plot(d["reference.y"][last], d["plant.x"][last] / UNIT, style, lw=1.1, label=run)
+        ax2.plot(d["plant.x"][last] / UNIT, d["plant.F_h"][last], style, lw=1.1, label=run)
+    ax1.set_xlabel("voltage u [V]")
+    ax1.set_ylabel("displacement x [um]")
+    ax1.set_title("x(u): hysteresis and phase lag (last period)", fontsize=10)
+    ax2.set_xlabel("displacement x [um]")
+    ax2.set_ylabel("Dahl force F_h [N]")
+    ax2.set_title("F_h(x): the Dahl loop (Fig. 8b), last period", fontsize=10)
+    for ax in (ax1, ax2):
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{scn.id}: {scn.title}", fontsize=10)
+    fig.tight_layout()
+    path = Path(out_dir) / f"{scn.id}.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+HYSTERESIS_FREQUENCIES = (0.1, 1.0, 10.0)
+#: periods of each sine from rest (the loop is the last one's) and communication steps in one
+PERIODS = 2
+STEPS_PER_PERIOD = 1000
+
+
+def _hysteresis() -> Scenario:
+    import math
+
+    stop = PERIODS / min(HYSTERESIS_FREQUENCIES)
+    sets = (("paper", lambda: {}), ("realistic", realistic_plant))
+
+    def build(f: float, params: Callable[[], Dict[str, float]], label: str):
+        u = dg.signal(waveform=4, amplitude=50.0, offset=50.0, frequency=f,
+                      phase=-math.pi / 2, start_time=0.0)
+
+        def make() -> System:
+            p = {"hysteresis": True}
+            p.update(params())
+            return dg.open_loop(u, plant=p, description=f"open-loop {label} actuator, "
+                                f"{f:g} Hz sine 0-100 V from rest")
+        return make
+
+    runs = []
+    for label, params in sets:
+        for f in HYSTERESIS_FREQUENCIES:
+            runs.append(Run(f"{label}-{f:g}Hz", build(f, params, label),
+                            f"u = 50 (1 - cos 2 pi {f:g} t) V, {label} parameters",
+                            stop_time=PERIODS / f, step=1.0 / (STEPS_PER_PERIOD * f)))
+    metrics = {r.name: _hysteresis_metrics(float(r.name.split("-")[-1].rstrip("Hz")))
+               for r in runs}
+    return Scenario(
+        id="hysteresis", title="Hysteresis loops x(u) and F_h(x): 0.1, 1, 10 Hz sines from rest",
+        paper="section 4, Fig. 8 (beyond the paper: it shows no loop)", stop_time=stop,
+        step=1.0 / (STEPS_PER_PERIOD * min(HYSTERESIS_FREQUENCIES)), runs=runs,
+        coupling="linear+rates",
+        windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)],
+        primary="sine", paper_numbers={},
+        paper_claim="The paper models the hysteresis by eq. 22-25 but shows no loop.",
+        choices=[Choice("drive", "u = 50 (1 - cos 2 pi f t) V, f = 0.1, 1, 10 Hz, from rest, "
+                        f"{PERIODS} periods of each at {STEPS_PER_PERIOD} steps per period; "
+                        "loops of the last period",
+                        "A stack is driven unipolar over its 0-100 V range; the slowest sine "
+                        "is quasi-static, so its loop is hysteresis alone.  The Dahl model is "
+                        "rate independent: its loop depends on the periods driven, not on the "
+                        "seconds, so every frequency gets the same number of periods (the "
+                        "realistic preset creeps a few um per period, docs/hysteresis.md)."),
+                 SINE_COUPLING,
+                 Choice("metric", "hysteresis_width: largest width of x(u) at equal u on the "
+                        "last period / peak-to-peak x; phase_lag_width: the same with "
+                        "hysteresis off (the linear dynamics' share)",
+                        "The linear part alone opens an elliptic loop from its phase lag, "
+                        "growing with f; the Dahl loop is rate independent.  The difference "
+                        "of the two is the hysteresis.")],
+        guard_bound=1e-2, growth_test=False, events=[],  # the realistic preset creeps
+        run_metrics=lambda run, system, result, again: metrics[run](run, system, result, again),
+        plot_fn=_plot_hysteresis)
+
+
+#: compensator model mismatch: its b1 x (1 - m), a1 and a2 x (1 + m)
+MISMATCH = (0.1, 0.3)
+
+
+def compensator_parameters(mismatch: float = 0.0) -> Dict[str, float]:
+    """The compensator's model: the realistic actuator, off by ``mismatch`` (see MISMATCH)."""
+    p = realistic_plant()
+    p["b1"] *= 1.0 - mismatch
+    p["a1"] *= 1.0 + mismatch
+    p["a2"] *= 1.0 + mismatch
+    return p
+
+
+def _compensation_metrics(run, system, result, again):
+    import numpy as np
+
+    off = {"plant.hysteresis": False}
+    if any(c.name == "compensator" for c in system.components):
+        off.update({"compensator.b1": 0.0, "compensator.b0": 0.0})  # u_c = u
+    lin = again(off)
+    x = np.asarray(result.get("plant.x"))
+    x0 = np.interp(result.time, lin.time, np.asarray(lin.get("plant.x")))
+    err = float(np.sqrt(np.mean((x - x0) ** 2)))
+    return {"hysteresis_error_rms": err,
+            "hysteresis_error_rms_relative": err / float(np.ptp(x0)) if np.ptp(x0) else None}
+
+
+def _compensation() -> Scenario:
+    import math
+
+    stop = 20.0
+    f = 0.1
+    u = dg.signal(waveform=4, amplitude=50.0, offset=50.0, frequency=f, phase=-math.pi / 2,
+                  start_time=0.0)
+    r = dg.signal(waveform=4, amplitude=15.0 * UNIT, offset=15.0 * UNIT, frequency=f,
+                  phase=-math.pi / 2, start_time=0.0)
+
+    def plant() -> Dict[str, object]:
+        p: Dict[str, object] = {"hysteresis": True}
+        p.update(realistic_plant())
+        return p
+
+    def open_loop(comp: Optional[float]) -> Callable[[], System]:
+        def make() -> System:
+            s = dg.open_loop(u, plant=plant(), description="open-loop realistic actuator, "
+                             "0.1 Hz sine 0-100 V (the linear design: x = T u / K)")
+            return s if comp is None else dg.with_compensator(s, compensator_parameters(comp))
+        return make
+
+    def mimc(comp: Optional[float]) -> Callable[[], System]:
+        def make() -> System:
+            s = dg.closed_loop("MIMC", plant=plant(), reference=r,
+                               description="M-IMC (eq. 8) on the realistic actuator, r = 15 um "
+                               "(1 - cos 2 pi 0.1 t)")
+            return s if comp is None else dg.with_compensator(s, compensator_parameters(comp))
+        return make
+
+    runs = [Run("open-loop", open_loop(None)), Run("open-loop+comp", open_loop(0.0))]
+    runs += [Run(f"open-loop+comp-{int(m * 100)}%", open_loop(m)) for m in MISMATCH]
+    runs += [Run("MIMC", mimc(None)), Run("MIMC+comp", mimc(0.0))]
+    runs += [Run(f"MIMC+comp-{int(m * 100)}%", mimc(m)) for m in MISMATCH]
+    return Scenario(
+        id="compensation", title="Inverse Dahl feedforward on the realistic actuator",
+        paper="beyond the paper", stop_time=stop, step=0.02, runs=runs,
+        coupling="linear+rates",
+        windows=[EventWindow("sine", 0.0, stop, "noise", None, 0.0)], primary="sine",
+        paper_numbers={},
+        paper_claim="The paper compensates nothing; hysteresis is left to the feedback.",
+        choices=[Choice("compensator", "HysteresisCompensator between the command (open loop) "
+                        "or the controller (MIMC) and the plant, its model the realistic "
+                        "preset; mismatch m: its b1 x (1 - m), a1 and a2 x (1 + m)",
+                        "u_c = u + F_h/T of the model's own linear response makes the plant "
+                        "follow the linear design; a mismatched model cancels part of F_h."),
+                 Choice("metric", "hysteresis_error_rms: RMS over the run of plant.x minus "
+                        "plant.x of the same diagram with hysteresis off and the compensator "
+                        "passing u through",
+                        "The part of the error that hysteresis causes, whatever the design's "
+                        "own tracking error."),
+                 Choice("step", "20 s (two periods) at 20 ms", "With the first-order hold the "
+                        "errors with and without compensator agree with those of a 0.1 ms run "
+                        "to a small fraction of themselves; the matched compensator's residual "
+                        "is the hold's and falls as h^2 (docs/hysteresis.md, section 4, has "
+                        "the figures)."),
+                 SINE_COUPLING],
+        guard_bound=1e-3, growth_test=False, events=[],
+        run_metrics=_compensation_metrics)
+
+
+def _on_realistic(base: Scenario) -> Scenario:
+    """``base`` (fig11, fig13, fig17) with the realistic actuator: the same runs and windows;
+    fig13's 10 % variation applied to the realistic parameters."""
+    import dataclasses
+
+    def wrap(run: Run) -> Run:
+        def make() -> System:
+            s = run.build()
+            p = realistic_plant()
+            if base.id == "fig13":
+                for k, factor in PLANT_VARIATION.items():
+                    p[k] *= factor
+            return s.with_parameters({f"plant.{k}": v for k, v in p.items()})
+        return Run(run.name, make, run.note)
+
+    def metrics(run, system, result, again):
+        import numpy as np
+
+        lin = again({"plant.hysteresis": False})
+        y = np.asarray(result.get("output.y"))
+        y0 = np.interp(result.time, lin.time, np.asarray(lin.get("output.y")))
+        return {"hysteresis_error_rms": float(np.sqrt(np.mean((y - y0) ** 2))),
+                "hysteresis_error_max": float(np.max(np.abs(y - y0)))}
+
+    return dataclasses.replace(
+        base, id=f"{base.id}-realistic", title=f"{base.title}, realistic actuator",
+        runs=[wrap(r) for r in base.runs], run_metrics=metrics, in_reproduce=False,
+        choices=[c for c in base.choices if c is not HYSTERESIS_CHOICE] + [Choice(
+            "actuator", "the realistic preset (orchestration/paper/presets/realistic_actuator.json)"
+            + (" with the 10 % variation of fig13 applied to it" if base.id == "fig13" else ""),
+            "Issue 14: the paper's controllers on an actuator with 12 % hysteresis; the "
+            "controllers keep the paper's model (eq. 9).")])
+
+
+def _hysteresis_summary(p, m, ref) -> Tuple[str, str, str]:
+    return ("(no loop shown)", f"width {fmt(m.get('hysteresis_width'), '{:.4f}')}, phase lag "
+            f"{fmt(m.get('phase_lag_width'), '{:.4f}')}", "-")
+
+
+def _hysteresis_explain(m, facts) -> List[str]:
+    L = []
+    for rn, mm in m.items():
+        w, lag = mm.get("hysteresis_width"), mm.get("phase_lag_width")
+        if w is None or lag is None:
+            continue
+        L.append(f"- {rn}: loop width {w:.2%} of the travel; the linear part alone (phase lag, "
+                 f"hysteresis off) {lag:.2%}: hysteresis about {max(w - lag, 0):.2%} (the two "
+                 "widths add only roughly).")
+    L.append("- Slow sines separate the two: the phase-lag loop grows with f, the Dahl loop does "
+             "not.  With the paper's parameters the loop is phase lag alone.  The realistic "
+             "preset creeps a few um per period (eq. 25 has no steady loop; docs/hysteresis.md).")
+    return L
+
+
+def _compensation_summary(p, m, ref) -> Tuple[str, str, str]:
+    return ("-", "hysteresis error RMS "
+            f"{fmt((m.get('hysteresis_error_rms') or 0) / UNIT, '{:.3g}')} um", "-")
+
+
+def _compensation_explain(m, facts) -> List[str]:
+    base = {rn: mm.get("hysteresis_error_rms") for rn, mm in m.items()}
+    L = ["- The compensator adds F_h/T of its own model along its linear model's path; with a "
+         "matched model the plant follows the linear design but for the first-order hold of "
+         "u_c between the communication points, whose residual falls as h^2 "
+         "(docs/hysteresis.md): the matched cut measures the step, not the compensator."]
+    for rn, e in base.items():
+        ref_run = rn.split("+")[0]
+        if "+" in rn and e and base.get(ref_run):
+            L.append(f"- {rn}: hysteresis error RMS {e / UNIT:.3g} um, {base[ref_run] / e:.3g} "
+                     f"times less than {ref_run} ({base[ref_run] / UNIT:.3g} um).")
+    return L
+
+
+
+def add_to(scenarios: Dict[str, Scenario]) -> None:
+    """Register the hysteresis scenarios and the realistic-actuator copies of fig11/13/17."""
+    scenarios.update({s.id: s for s in (_hysteresis(), _compensation())})
+    scenarios["hysteresis"].summary = _hysteresis_summary
+    scenarios["hysteresis"].explain = _hysteresis_explain
+    scenarios["compensation"].summary = _compensation_summary
+    scenarios["compensation"].explain = _compensation_explain
+    scenarios.update({s.id: s for s in (_on_realistic(scenarios[i]) for i in ("fig11", "fig13",
+                                                                                "fig17"))})

@@ -1,0 +1,76 @@
+"""JUnit XML of a check, for CI servers."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Union
+
+from orchestration.tools.check.outcomes import format_outcome
+from orchestration.tools.check.model import Assertion
+
+if TYPE_CHECKING:  # pragma: no cover
+    from orchestration.tools.check import CheckReport
+
+__all__ = ["write_junit"]
+
+
+def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
+    """JUnit XML (one ``testsuite`` per spec, one ``testcase`` per assertion, one per failed
+    run), written under a temporary name and renamed."""
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    spec = report.spec
+    suite = ET.Element("testsuite", name=f"pza-cosim check {spec.name}",
+                       tests=str(len(report.outcomes) + len(report.run_errors)),
+                       failures=str(len(report.failed)),
+                       errors=str(len(report.errors) + len(report.run_errors)),
+                       skipped="0", time=f"{report.wall_time_s:.3f}",
+                       timestamp=time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()))
+    props = ET.SubElement(suite, "properties")
+    ET.SubElement(props, "property", name="spec", value=str(spec.path))
+    ET.SubElement(props, "property", name="executor", value=report.executor)
+    for run in report.run_errors:
+        case = ET.SubElement(suite, "testcase", classname=f"{spec.name}.{run.system}",
+                             name=f"{run.system}: run", time=f"{run.wall_time_s:.3f}")
+        el = ET.SubElement(case, "error", message=f"run failed: {run.error}"[:1000])
+        el.text = run.error
+    for o in report.outcomes:
+        a = o.assertion
+        wall = sum(report.runs[n].wall_time_s for n in a.systems if n in report.runs)
+        case = ET.SubElement(suite, "testcase", classname=f"{spec.name}.{a.systems[0]}",
+                             name=a.name, time=f"{wall:.3f}")
+        if a.line is not None:
+            case.set("file", str(spec.path))
+            case.set("line", str(a.line))
+        line = format_outcome(o)
+        if o.status == "fail":
+            el = ET.SubElement(case, "failure", message=line[:1000], type="AssertionError")
+            el.text = line + "\n" + _run_details(report, a)
+        elif o.status == "error":
+            el = ET.SubElement(case, "error", message=line[:1000])
+            el.text = o.detail
+        out = ET.SubElement(case, "system-out")
+        out.text = line + "\n" + _run_details(report, a)
+    tree = ET.ElementTree(ET.Element("testsuites"))
+    tree.getroot().append(suite)
+    ET.indent(tree)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    tree.write(tmp, encoding="utf-8", xml_declaration=True)
+    os.replace(tmp, path)
+    return path
+
+
+def _run_details(report: CheckReport, a: Assertion) -> str:
+    lines = []
+    for n in a.systems:
+        r = report.runs.get(n)
+        if r is None:
+            continue
+        s = report.spec.systems[n]
+        what = f"{s.scenario}/{s.run}" if s.scenario else s.ssp
+        lines.append(f"{n}: {what}, step {r.step:g} s, {r.algorithm}, verdict {r.verdict}, "
+                     f"{r.wall_time_s:.2f} s" + (f", set {s.set}" if s.set else ""))
+    return "\n".join(lines)

@@ -1,0 +1,413 @@
+"""Run a scenario: its co-simulation, its monolithic reference and their measurement.
+
+What the command line (``run``, ``reproduce``), the sweeps, the benchmarks and the tests share:
+
+* :func:`measure`: the metrics of one response of a scenario (every event window, the primary
+  window's at the top level, the stability verdict, the scenario's own extra metrics);
+* :func:`run`: one run of a scenario co-simulated (CSV ``<scenario>_<run>.csv`` with its
+  provenance ``<scenario>_<run>.json`` beside it), measured and compared with its reference
+  (:mod:`orchestration.paper.references`); a :class:`RunResult`;
+* :func:`reproduce`: every run of the chosen scenarios on worker processes (pythonfmu FMUs
+  share one interpreter lock per process), their plots, the scenarios' analyses,
+  ``metrics.json`` and ``report.md`` (laid out by :mod:`orchestration.tools.report`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Any, Dict, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from orchestration.paper import metrics as M
+from orchestration.paper import references as R
+from orchestration.util.output import (RunError, RunFiles, atomic_path, check_finite, first_nonfinite)
+from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
+from orchestration.engine.master import make_algorithm
+from orchestration.engine.master.algorithms.base import algorithm_options
+from orchestration.engine.master.algorithms.base import parse_options
+from orchestration.engine.master import DEFAULT_FMU_DIR
+from orchestration.engine.master import simulate
+
+__all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "agrees_with_reference"]
+
+#: the variable the paper plots and the metrics are measured on
+OUTPUT = "output.y"
+
+
+def clean(obj):
+    """``obj`` made JSON-safe: NaN and infinities become None, numpy scalars Python ones.
+
+    Parameters
+    ----------
+    obj : object
+        Nested dicts, lists and tuples of numbers, strings, booleans and None.
+
+    Returns
+    -------
+    object
+        The same structure (tuples as lists, keys as strings).
+    """
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+# ====================================================================== measuring
+def _banded(scn: Scenario, band: Optional[float]):
+    """The scenario's windows with the settling band ``band`` (a fraction; None: their own,
+    2 %)."""
+    if band is None:
+        return list(scn.windows)
+    if not (isinstance(band, (int, float)) and math.isfinite(band) and 0.0 < band < 1.0):
+        raise ValueError(f"settling band = {band!r} is invalid: must be a fraction in (0, 1) "
+                         "(0.02 is the paper's 2 %)")
+    return [dataclasses.replace(w, tol=float(band)) for w in scn.windows]
+
+
+def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
+            band: Optional[float] = None) -> Dict[str, Any]:
+    """The metrics of one response of a scenario.
+
+    Parameters
+    ----------
+    scn : Scenario
+        Gives the event windows, the primary window, the growth test's tail and the scenario's
+        own extra metrics (:attr:`Scenario.extra_metrics`).
+    t, y : numpy.ndarray
+        The times [s] and the measured output (:data:`OUTPUT`) [m].
+    verdict : str
+        The co-simulation's verdict (``"ok"``, ``"unstable"``): an unstable run has no settling
+        time and no overshoot.
+    band : float, optional
+        The settling band as a fraction of the event size (default: the windows' 2 %).
+
+    Returns
+    -------
+    dict
+        ``settling_time``, ``overshoot``, ``stable``, ``iae``, ``final_value``, ``verdict``,
+        ``stability`` (:func:`orchestration.paper.metrics.is_stable`), ``windows`` (every window's
+        :func:`orchestration.paper.metrics.window_metrics`), ``rms`` for a noise window, and the
+        scenario's extra metrics.
+    """
+    windows = {w.name: M.window_metrics(t, y, w) for w in _banded(scn, band)}
+    prim = windows[scn.primary]
+    target_end = scn.windows[-1].target
+    scale = max([abs(w.size) for w in scn.windows if w.size] + [UNIT])
+    stab = M.is_stable(t, y, verdict=verdict, t_from=scn.quiet_from, target=target_end,
+                       scale=scale, growth_test=scn.growth_test)
+    out: Dict[str, Any] = {
+        "settling_time": prim.get("settling_time"),
+        "overshoot": prim.get("overshoot"),
+        "stable": stab["stable"],  # None: undecided (metrics.is_stable)
+        "iae": prim.get("iae"),
+        "final_value": prim.get("final_value"),
+        "verdict": verdict,
+        "stability": stab,
+        "windows": windows,
+    }
+    if prim.get("kind") == "noise":
+        out["rms"] = prim.get("rms")
+    if scn.extra_metrics is not None:
+        out.update(scn.extra_metrics(t, y))
+    if verdict == "unstable":
+        out.update(settling_time=None, overshoot=None)
+    return out
+
+
+# ====================================================================== one run
+@dataclasses.dataclass
+class RunResult:
+    """One run of a scenario: the co-simulation, its reference, their metrics and provenance.
+
+    Attributes
+    ----------
+    scenario, run : str
+        The scenario id and the run name.
+    metrics : dict
+        :func:`measure` of the co-simulation, with ``wall_time_s``, ``step`` and ``algorithm``
+        (JSON-safe).
+    reference_metrics : dict
+        The reference's metrics (``settling_time``, ``overshoot``, ``stable``, ``iae``,
+        ``final_value``, ``rms``, ``windows``), ``max_abs_diff`` [m] and
+        ``max_abs_diff_units`` (paper units) of the co-simulation from it, its ``step`` and
+        ``wall_time_s``; ``{"error": text}`` when the reference cannot do the diagram; empty
+        when no reference was asked for.
+    provenance : dict
+        FMU model names, GUIDs and SHA-256, parameters, step, algorithm, seeds, versions.
+    csv, reference_csv : pathlib.Path or None
+        The run's time series and the reference's (``time``, :data:`OUTPUT`), when written.
+    result : orchestration.engine.master.Result or None
+        The co-simulation (None in a :meth:`light` copy).
+    reference : orchestration.paper.references.ReferenceResult or None
+        The reference response (None in a :meth:`light` copy, or without a reference).
+    """
+
+    scenario: str
+    run: str
+    metrics: Dict[str, Any]
+    reference_metrics: Dict[str, Any]
+    provenance: Dict[str, Any]
+    csv: Optional[Path] = None
+    reference_csv: Optional[Path] = None
+    result: Any = None
+    reference: Optional[R.ReferenceResult] = None
+
+    @property
+    def time(self) -> np.ndarray:
+        """The co-simulation's communication times [s]."""
+        return self._result().time
+
+    @property
+    def y(self) -> np.ndarray:
+        """The co-simulation's measured output :data:`OUTPUT` [m]."""
+        return self._result().get(OUTPUT)
+
+    def _result(self):
+        if self.result is None:
+            raise ValueError(f"{self.scenario}/{self.run}: this copy keeps no data (read "
+                             f"{self.csv} instead)")
+        return self.result
+
+    def light(self) -> "RunResult":
+        """A copy without the data (what a worker process sends back: the CSVs hold it)."""
+        return dataclasses.replace(self, result=None, reference=None)
+
+
+def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = None,
+                       input_rates: bool = False):
+    """``algorithm`` with the scenario's :attr:`~orchestration.paper.scenario.Scenario.coupling`
+    when the scenario has one and none was chosen (an algorithm given by name, without a
+    ``coupling`` option, ``extrapolation`` or ``input_rates``), and the algorithm takes one.
+
+    Parameters
+    ----------
+    scn : Scenario
+    algorithm : str or Algorithm
+        A spec (``"refined-step"``, ``"gauss-seidel:coupling=zoh"``) or an object (returned
+        as it is).
+    extrapolation, input_rates
+        As given to :func:`run`; either means a coupling was chosen.
+
+    Returns
+    -------
+    str or Algorithm
+    """
+    if scn.coupling is None or extrapolation is not None or input_rates or \
+            not isinstance(algorithm, str):
+        return algorithm
+
+    try:  # the registry's own reading of the name (aliases, case, "_" for "-")
+        cls = type(make_algorithm(algorithm))
+    except ValueError:
+        return algorithm  # an unknown name or option fails in simulate, naming the known ones
+    name, _, opts = algorithm.partition(":")
+    chosen = parse_options(opts, f"algorithm {algorithm!r}") if opts.strip() else {}
+    if "coupling" not in algorithm_options(cls) or "coupling" in chosen or "base" in chosen:
+        return algorithm
+    return f"{name}:" + ",".join(filter(None, (opts.strip(), f"coupling={scn.coupling}")))
+
+
+def write_columns(path, names: Sequence[str], *columns: np.ndarray) -> None:
+    """A CSV of float columns under the header ``names``, each value as ``repr`` writes it (the
+    shortest text that reads back to the same double, as the co-simulation's CSVs), joined at
+    once (``np.savetxt`` formats row by row, which is slower)."""
+    rows = zip(*(np.asarray(c, dtype=float).tolist() for c in columns))
+    text = "\n".join(",".join(map(repr, row)) for row in rows)
+    with open(path, "w") as f:
+        f.write(",".join(names) + "\n" + text + ("\n" if text else ""))
+
+
+def _reference_step(system, scn: Scenario, h_run: Optional[float] = None,
+                    own: Optional[float] = None) -> float:
+    """1 ms (or the run's own step ``own``, default the scenario's, if finer); the run's
+    step ``h_run`` for a diagram without a delay, whose reference is then exact on the run's
+    grid already (exact discretization, sources' edges on the grid) and needs no finer one."""
+    h = min(scn.step if own is None else own, 1e-3)
+    if h_run is not None and h_run > h:
+        try:
+            if not R.system_lti(system).delays:
+                return float(h_run)
+        except (ValueError, NotImplementedError):
+            pass
+    return h
+
+
+def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float,
+             label: Optional[str] = None, band: Optional[float] = None,
+             own: Optional[float] = None):
+    """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``
+    (``own``: the run's own step, see :func:`_reference_step`)."""
+    t1 = time.perf_counter()
+    h_ref = _reference_step(system, scn, h, own)
+    try:
+        ref = R.reference(system, stop, h_ref)
+    except (ValueError, NotImplementedError) as exc:  # a diagram the reference cannot do
+        return None, {"error": str(exc)}
+    except KeyError as exc:  # a catalogue FMU with no linear model (HysteresisCompensator)
+        return None, {"error": f"no linear reference model for {exc.args[0]!r}"}
+    yr = ref[OUTPUT]
+    bad = first_nonfinite(ref.time, {OUTPUT: yr})
+    if bad is not None:  # never measured, never written: the run's report says error
+        return None, {"error": f"the reference of {label or scn.id} has {bad}",
+                      "nonfinite": True}
+    rm = measure(scn, ref.time, yr, "ok", band)
+    diff = np.abs(np.interp(t, ref.time, yr) - y) if len(t) else np.array([np.nan])
+    return ref, {"max_abs_diff": float(np.max(diff)),
+                 "max_abs_diff_units": float(np.max(diff) / UNIT),
+                 "settling_time": rm["settling_time"], "overshoot": rm["overshoot"],
+                 "stable": rm["stable"], "iae": rm["iae"],
+                 "final_value": rm["final_value"], "rms": rm.get("rms"),
+                 "windows": rm["windows"], "step": h_ref,
+                 "wall_time_s": time.perf_counter() - t1}
+
+
+def run(scenario: Union[str, Scenario], run_name: str,
+        out_dir: Union[str, Path, None] = None, *, step: Optional[float] = None,
+        stop: Optional[float] = None, overrides: Optional[Mapping[str, object]] = None,
+        algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
+        with_reference: bool = True, factory=None, extrapolation: Optional[str] = None,
+        input_rates: bool = False, band: Optional[float] = None) -> RunResult:
+    """Co-simulate one run of a scenario, measure it and compare it with its reference.
+
+    Parameters
+    ----------
+    scenario : str or Scenario
+        The scenario (or its id).
+    run_name : str
+        One of its runs.
+    out_dir : path, optional
+        Where ``<scenario>_<run>.csv`` (with its ``.json`` provenance) and
+        ``<scenario>_<run>_reference.csv`` are written; None keeps the data in memory only.
+    step, stop : float, optional
+        Communication step and stop time [s] (default: the scenario's).
+    overrides : mapping, optional
+        ``{"instance.parameter": value}`` on top of the run's diagram.
+    algorithm, extrapolation, input_rates, factory, progress
+        Passed to :func:`orchestration.engine.master.simulate`.
+    fmu_dir : path, optional
+        Where the FMUs are (default: the master's).
+    with_reference : bool
+        Also compute the monolithic reference and compare.
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    orchestration.util.output.RunError
+        When an FMU error stops the co-simulation or a recorded value is NaN or infinite (the
+        message names the run and the error); the output is then left as
+        ``<scenario>_<run>.partial.csv`` with a provenance saying why, and a finished result
+        of the same run in ``out_dir`` is left as it was.
+    """
+
+    scn = get(scenario) if isinstance(scenario, str) else scenario
+    system = scn.system(run_name, overrides)
+    # 0 is an error of simulate, not a default
+    h = float(scn.step_of(run_name) if step is None else step)
+    stop = float(scn.stop_of(run_name) if stop is None else stop)
+    algorithm = scenario_algorithm(scn, algorithm, extrapolation, input_rates)
+    csv_path = files = res = None
+    if out_dir is not None:  # atomic: streamed to <stem>.partial.csv, renamed when finished
+        out_dir = Path(out_dir)
+        files = RunFiles(out_dir, f"{scn.id}_{run_name}").begin()
+    t0 = time.perf_counter()
+    try:
+        res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
+                       csv_path=files and files.partial_csv, guard={OUTPUT: scn.guard_bound},
+                       progress=progress, factory=factory, extrapolation=extrapolation,
+                       input_rates=input_rates)
+        if res.verdict == "error":
+            raise RunError(f"{scn.id}/{run_name}: {res.error}")
+        check_finite(res.data, f"{scn.id}/{run_name}")
+    except BaseException as exc:
+        if files is not None:
+            files.fail(f"{type(exc).__name__}: {exc}", res and res.provenance)
+        raise
+    if files is not None:
+        csv_path = res.csv_path = files.commit(res.provenance)
+    wall = time.perf_counter() - t0
+    t = res.time
+    y = res.get(OUTPUT)
+    met = measure(scn, t, y, res.verdict, band)
+    if scn.run_metrics is not None:  # a scenario's own metrics (hysteresis, compensation)
+        def again(values):
+            return simulate(system.with_parameters(values), stop, h, algorithm=algorithm,
+                            fmu_dir=fmu_dir or DEFAULT_FMU_DIR, factory=factory,
+                            extrapolation=extrapolation, input_rates=input_rates)
+        met.update(scn.run_metrics(run_name, system, res, again))
+    met["wall_time_s"] = wall
+    met["step"] = h
+    met["algorithm"] = res.provenance.get("algorithm")
+    ref, ref_info, ref_csv = None, {}, None
+    if with_reference:
+        ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}", band,
+                                 scn.step_of(run_name))
+        if ref is not None and out_dir is not None:
+            ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
+            with atomic_path(ref_csv) as tmp:
+                write_columns(tmp, ("time", OUTPUT), ref.time, ref[OUTPUT])
+    return RunResult(scn.id, run_name, clean(met), clean(ref_info), clean(dict(res.provenance)),
+                     csv_path, ref_csv, res, ref)
+
+
+# ====================================================================== analyses
+def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
+    """The facts from the references that the scenarios' explanations quote.
+
+    Parameters
+    ----------
+    scenario_ids : sequence of str, optional
+        Whose analyses (default: every scenario's).
+
+    Returns
+    -------
+    dict
+        ``delay_margins`` and ``alternatives`` (merged over the scenarios), and any other key
+        a scenario's :attr:`Scenario.analysis` gives, JSON-safe.
+    """
+    out: Dict[str, Any] = {"delay_margins": {}, "alternatives": {}}
+    for sid in scenario_ids or list(SCENARIOS):
+        scn = get(sid)
+        if scn.analysis is None:
+            continue
+        for key, value in scn.analysis().items():
+            if key in ("delay_margins", "alternatives"):
+                out[key].update(value)
+            else:
+                out[key] = value
+    return clean(out)
+
+
+def agrees_with_reference(scn: Scenario, info: "RunResult") -> Optional[bool]:
+    """Whether a closed-loop run agrees with its reference: max |co-sim - ref| within the 2 %
+    band of the primary event, and the settling time within max(1 % of the time after the
+    event, 0.05 s) of the reference's.  None where that does not apply (no band, no
+    reference)."""
+    m, ref = info.metrics or {}, info.reference_metrics or {}
+    w = (m.get("windows") or {}).get(scn.primary) or {}
+    band = w.get("band")
+    if not band or "max_abs_diff" not in ref:
+        return None
+    if not ref["max_abs_diff"] <= band:
+        return False
+    st, st_ref = m.get("settling_time"), ref.get("settling_time")
+    if (st is None) != (st_ref is None):
+        return False
+    if st is not None:
+        start = scn.window(scn.primary).start
+        return abs(st - st_ref) <= max(0.01 * (st_ref - start), 0.05)
+    return True

@@ -1,0 +1,1 @@
+"""Plumbing with no domain knowledge: atomic output files, limits, archives, interrupts, threads."""

@@ -1,0 +1,47 @@
+"""Ctrl-C without crashing the host: a KeyboardInterrupt is never raised inside an FMU.
+
+The FMUs run their Python code in this process, called from pythonfmu's native layer.  Python
+raises KeyboardInterrupt in whatever Python code runs when SIGINT arrives; raised inside an FMU
+callback, before the callback's guard is entered (at the wrapper's first instruction), it leaves
+pythonfmu 0.7.0's native layer with an exception that it handles by releasing the instance's
+references once too often: the host then dies with a segmentation fault instead of stopping
+(docs/pythonfmu-workarounds.md).  :func:`install` replaces the SIGINT handler with one that
+raises only outside FMU code; inside, it tries again 5 ms later (SIGALRM), until the master's
+own code runs.
+"""
+from __future__ import annotations
+
+import re
+import signal
+import threading
+
+__all__ = ["install", "in_fmu_code"]
+
+#: the module names under which the FMUs pack their sources (orchestration.components.build.package_name)
+_FMU_MODULE = re.compile(r"pza_\w+_[0-9a-f]{16}(\.|$)|fmu_\w+_[0-9a-f]{16}$")
+_RETRY = 0.005
+
+
+def in_fmu_code(frame) -> bool:
+    """Whether ``frame`` or one of its callers is code of an FMU (a pythonfmu callback)."""
+    while frame is not None:
+        if _FMU_MODULE.match(frame.f_globals.get("__name__") or ""):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _handler(signum, frame):
+    if in_fmu_code(frame):
+        signal.setitimer(signal.ITIMER_REAL, _RETRY)
+        return
+    raise KeyboardInterrupt
+
+
+def install() -> None:
+    """Route SIGINT through :func:`_handler` in this process (main thread only; idempotent)."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _handler)
+        signal.signal(signal.SIGALRM, _handler)
