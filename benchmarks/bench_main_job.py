@@ -27,11 +27,11 @@ LOOPS = ("fig11", "fig13", "fig14", "fig15", "fig16", "fig17")
 
 def main() -> None:
     from orchestration.engine.master import DEFAULT_FMU_DIR, simulate
+    from orchestration.paper.scenarios import get
     from orchestration.tools.reproduce import reproduce_step
     from orchestration.tools.runner import OUTPUT, agrees_with_reference
     from orchestration.tools.runner import run as run_scenario
     from orchestration.util.threads import limit_blas_threads
-    from orchestration.paper.scenarios import get
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))

@@ -16,8 +16,8 @@ import time
 def run_bench(fmu_dir=None, workers=(1, 2)):
     from distributed import LocalCluster
 
-    from orchestration.tools import sweep as S
     from orchestration.engine.master import DEFAULT_FMU_DIR
+    from orchestration.tools import sweep as S
 
     fmu_dir = str(fmu_dir or DEFAULT_FMU_DIR)
     spec = S.SweepSpec("fig15", "MIMC", {"controller.design_delay": 0.0,

@@ -33,10 +33,10 @@ ENGINES = {"libcosim": "run_ssp_libcosim.py", "fmpy-minimal": "run_ssp_fmpy.py",
 def main(argv=None):
     from fmpy import read_model_description
 
-    from orchestration.paper import scenarios as sc
     from orchestration.engine.master import simulate
     from orchestration.engine.ssp import export_ssp
     from orchestration.engine.system import output_dependencies
+    from orchestration.paper import scenarios as sc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clean-python", required=True)

@@ -42,8 +42,8 @@ def main(argv=None):
     import fmpy
     from fmpy import read_model_description
 
-    from orchestration.paper import scenarios as sc
     from orchestration.engine.ssp import export_ssp
+    from orchestration.paper import scenarios as sc
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=100)

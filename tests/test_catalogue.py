@@ -166,8 +166,10 @@ def test_the_master_gets_its_event_roles_from_the_records():
 
 # ====================================================================== knowledge in one place
 #: the modules of orchestration/ that may name a catalogue model in their code: the catalogue,
-#: the references (their own defaults and models), and the benchmark's trivial-FMU baseline
-MAY_NAME_MODELS = {"catalogue.py", "references.py", "bench.py"}
+#: the references (their own defaults and models), the benchmark's trivial-FMU baseline and the
+#: per-FMU benchmarks (each measures named FMUs)
+MAY_NAME_MODELS = {"catalogue.py", "references.py", "bench.py", "fmu_blocks.py",
+                   "fmu_controllers.py", "fmu_plant.py"}
 
 
 def _model_names_in_code(path):

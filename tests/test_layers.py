@@ -169,7 +169,7 @@ def test_architecture_md_names_every_module():
         rel = path.relative_to(ROOT / "orchestration").as_posix()
         figure = path.parent.name == "scenarios" and path.stem.startswith("fig")
         folder = path.name == "__init__.py" or path.parent.name in ("algorithms", "ssp",
-                                                                     "presets")
+                                                                     "presets", "benchmarks")
         if figure or rel in text or (folder and path.parent.relative_to(
                 ROOT / "orchestration").as_posix() + "/" in text):
             continue

@@ -17,7 +17,6 @@ self-contained and portable (docs/fmus.md, docs/pythonfmu-workarounds.md):
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 import re
 import shutil
@@ -26,14 +25,14 @@ import sys
 import tempfile
 import uuid
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from orchestration.components import catalogue as _catalogue
+from orchestration.util.paths import DEFAULT_FMU_DIR
 
 SRC = Path(__file__).resolve().parents[2] / "pza_fmu_src"
-DEFAULT_OUT = Path(__file__).resolve().parents[2] / "fmus"
+DEFAULT_OUT = DEFAULT_FMU_DIR
 
 #: modelName -> FMU script in pza_fmu_src (one Fmi2Slave subclass per file), from the catalogue
 CATALOGUE: Dict[str, str] = _catalogue.scripts()

@@ -17,7 +17,7 @@ c. **monolithic reference** -- each chosen run against :func:`orchestration.pape
 d. **per-FMU step cost** -- one communication step of every FMU, split into the FMI call
    overhead (a trivial FMU's ``doStep`` + ``setReal`` + ``getReal``: the Sum FMU, which computes
    nothing), the FMU's own Python numerics (its bare core's step) and the rest (the slave
-   layer: checks of inputs and outputs), reusing the ``run()`` functions of ``benchmarks/``.
+   layer: checks of inputs and outputs), reusing the ``run()`` functions of :mod:`orchestration.tools.benchmarks`.
 
 Figures go to JSON; nothing is asserted (timings are not tests).  ``--convergence`` adds the
 order study of :func:`convergence` (max error against the monolithic reference over a range
@@ -25,8 +25,6 @@ of steps, Jacobi and Gauss-Seidel, with and without input extrapolation) and its
 """
 from __future__ import annotations
 
-import ctypes
-import importlib.util
 import json
 import math
 import os
@@ -39,17 +37,21 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from orchestration.engine.master import DEFAULT_FMU_DIR, Observer, simulate
-from orchestration.paper.scenarios import UNIT, get
 from orchestration.engine import ssp
+from orchestration.engine.master import (
+    DEFAULT_FMU_DIR,
+    Execution,
+    FMUFactory,
+    GaussSeidel,
+    Observer,
+    VariableStep,
+    exact_delay_order,
+    package_versions,
+    simulate,
+)
 from orchestration.paper import references as R
-from orchestration.engine.master import package_versions
-from orchestration.paper.scenarios import K_PLANT
-from orchestration.engine.master import Execution
-from orchestration.engine.master import FMUFactory
-from orchestration.engine.master import GaussSeidel
-from orchestration.engine.master import VariableStep
-from orchestration.engine.master import exact_delay_order
+from orchestration.paper.scenarios import K_PLANT, UNIT, get
+from orchestration.tools.benchmarks import fmu_blocks, fmu_controllers, fmu_plant
 from orchestration.tools.runner import clean
 
 __all__ = ["bare_loop_mimc", "bench_master", "bench_libcosim", "bench_reference",
@@ -369,18 +371,13 @@ def bench_reference(fmu_dir, runs: Sequence[Tuple[str, str]] = REFERENCE_RUNS,
 
 
 # ====================================================================== (d) per FMU
-def _load_bench(name: str):
-    path = ROOT / "benchmarks" / f"{name}.py"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} (benchmarks/ is not installed with the package)")
-    spec = importlib.util.spec_from_file_location(f"_pza_{name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+#: the per-FMU benchmarks (installed with the package) by name
+FMU_BENCHMARKS = {"blocks": fmu_blocks.run, "controllers": fmu_controllers.run,
+                  "plant": fmu_plant.run}
 
 
 def _bench_run(name: str, steps: int, repeat: int) -> Dict[str, Any]:
-    return _load_bench(name).run(steps, repeat)
+    return FMU_BENCHMARKS[name](steps, repeat)
 
 
 def _fresh_process(fn, *args):
@@ -389,7 +386,7 @@ def _fresh_process(fn, *args):
     folder is put on sys.path")."""
     import subprocess
 
-    code = ("import json, sys; from orchestration import bench; "
+    code = ("import json, sys; from orchestration.tools import bench; "
             f"print('\\n@@' + json.dumps(bench.{fn.__name__}(*json.loads(sys.argv[1]))))")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
@@ -415,9 +412,9 @@ def bench_fmus(steps: int = 5000, repeat: int = 3) -> Dict[str, Any]:
             return _fresh_process(_bench_run, name, steps, repeat)
 
     try:
-        blocks = one("bench_fmu_blocks")
-        ctrls = one("bench_fmu_controllers")
-        plant = one("bench_fmu_plant")
+        blocks = one("blocks")
+        ctrls = one("controllers")
+        plant = one("plant")
     except FileNotFoundError as exc:
         return {"skipped": str(exc)}
     except Exception as exc:  # noqa: BLE001

@@ -13,11 +13,10 @@ from typing import Any, Dict, Union
 
 from orchestration.engine.fmu import FMUPackage, LogMessage
 from orchestration.engine.system import Component, SystemDescriptionError
+from orchestration.util.paths import DEFAULT_FMU_DIR
 
 log = logging.getLogger("orchestration.engine.master")
 
-#: where ``<model>.fmu`` are looked for by default: the repository's ``fmus/``
-DEFAULT_FMU_DIR = Path(__file__).resolve().parents[3] / "fmus"
 
 _LEVELS = {"ok": logging.DEBUG, "pending": logging.DEBUG, "warning": logging.WARNING,
            "discard": logging.WARNING, "error": logging.ERROR, "fatal": logging.ERROR}
