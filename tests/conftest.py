@@ -58,3 +58,20 @@ def fmu_instance(fmu_package):
     yield make
     for inst in made:
         inst.close()
+
+
+#: fixtures that need the built FMUs (or a host made for them): a test that asks for one is not
+#: in the fast lane
+FMU_FIXTURES = {"fmu_dir", "fmu_package", "fmu_instance", "clean_python", "c_host", "sum_dir",
+                "sum_md", "faulty_fmu", "pza_fmu_dir", "unrecorded_fmus", "two_versions"}
+FMU_FOLDER = Path(__file__).resolve().parent / "fmus"  # the built FMUs' own tier
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``fmus`` every test that uses the built FMUs, so that the fast lane
+    (``-m "not fmus and not slow"``: cores, the engine on mock slaves, metrics, references) is
+    FMU-free by construction, not by a list kept by hand."""
+    for item in items:
+        if FMU_FIXTURES & set(getattr(item, "fixturenames", ())) \
+                or FMU_FOLDER in Path(str(item.fspath)).resolve().parents:
+            item.add_marker(pytest.mark.fmus)

@@ -16,7 +16,7 @@ import pytest
 from orchestration.tools import check
 from orchestration.tools import pytest_plugin as plugin
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples" / "ci"
 
 

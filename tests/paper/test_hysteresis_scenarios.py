@@ -40,7 +40,7 @@ def test_preset_ships_in_the_package_with_its_source():
     with pytest.raises(KeyError, match="realistic_actuator"):
         presets.path("no_such_preset")
     # package data of a non-editable install
-    text = (Path(__file__).resolve().parent.parent / "pyproject.toml").read_text()
+    text = (Path(__file__).resolve().parents[2] / "pyproject.toml").read_text()
     assert '"orchestration.paper.presets" = ["*.json"]' in text
 
 

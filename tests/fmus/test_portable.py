@@ -26,7 +26,7 @@ from orchestration.paper import scenarios as sc
 from orchestration.engine.master import simulate
 from orchestration.engine.ssp import export_ssp
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]  # tests/: clean_host/, native/
 CLEAN = HERE / "clean_host"
 #: what the clean environment holds (and nothing of this project); ecospy's binaries need the
 #: system's libtbb12 (Debian: apt-get install libtbb12), the ecos test is skipped without it

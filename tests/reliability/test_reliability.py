@@ -31,7 +31,7 @@ from orchestration.engine.master import (Execution, FMUFactory, GaussSeidel, Obs
 from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
 
 MODELS = list(CATALOGUE)
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]  # tests/: faulty_fmu/
 
 # ====================================================================== bad-value matrix
 REAL_BAD = [("neg", -1.0), ("zero", 0.0), ("-huge", -1e308), ("huge", 1e308),

@@ -19,6 +19,8 @@ from orchestration.engine.fmu import FMUError
 from orchestration.engine.master import CSVRecorder, FMUFactory, check_system, GaussSeidel, read_csv, simulate
 from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
 
+#: the two fixed-step schemes whose recurrences are written out below (what every registered
+#: algorithm must keep is tests/engine/test_algorithm_contract.py)
 ALGORITHMS = ["gauss-seidel", "jacobi"]
 
 

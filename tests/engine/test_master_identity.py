@@ -40,7 +40,7 @@ import pytest
 from orchestration.engine.master import GaussSeidel, VariableStep, simulate
 from orchestration.paper.scenarios import get
 
-FIXTURE = Path(__file__).parent / "data" / "master_identity.json"
+FIXTURE = Path(__file__).resolve().parents[1] / "data" / "master_identity.json"
 
 #: tolerance of the default comparison, relative to each array's range (max - min). Measured
 #: on 2026-12-18: OpenBLAS's Sandybridge and Prescott kernels instead of Haswell move the 45

@@ -14,7 +14,7 @@ from orchestration.tools import check
 from orchestration.tools.check import KeyLines, SpecError, load_spec
 from orchestration.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples" / "ci"
 
 
