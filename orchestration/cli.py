@@ -41,7 +41,6 @@ from orchestration.engine import ssp as _ssp
 from orchestration.tools.runner import scenario_algorithm
 from orchestration.tools import bench as _bench
 from orchestration.tools.check import add_command as _add_check_command
-from orchestration.engine import ssp as _ssp
 from orchestration.paper import presets as _presets
 
 

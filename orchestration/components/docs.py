@@ -15,6 +15,7 @@ from typing import Iterable, List
 from fmpy import read_model_description
 
 from orchestration.components import build
+from orchestration.util.output import atomic_write_text
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "fmu-variables.md"
 
@@ -74,8 +75,7 @@ def main(argv=None) -> int:
     parser.add_argument("-o", "--output", default=str(DOC))
     args = parser.parse_args(argv)
     text = generate(Path(args.fmus) if args.fmus else None)
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.output).write_text(text)
+    atomic_write_text(args.output, text)
     print(f"wrote {args.output}")
     return 0
 

@@ -75,6 +75,7 @@ import numpy as np
 
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
+from orchestration.util.output import atomic_path
 
 __all__ = [
     "IdentificationError", "Record", "read_record", "write_record",
@@ -179,8 +180,7 @@ def _read_record(path: Path) -> Record:
 def write_record(path: Path | str, record: Record) -> Path:
     """Write ``record`` as CSV with the columns time, u, x (full float precision)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time", "u", "x"])
         for row in zip(record.time, record.u, record.x):

@@ -34,7 +34,6 @@ from typing import Dict, Mapping, Optional
 from orchestration.components import catalogue
 from orchestration.engine.system import Component, Connection, System
 from pza_fmu_src.core import paper
-from orchestration.components import catalogue
 
 __all__ = ["CONTROLLERS", "closed_loop", "open_loop", "constant", "step", "pulse", "noise",
            "signal"]

@@ -53,6 +53,7 @@ from orchestration.paper import references as R
 from orchestration.paper.scenarios import K_PLANT, UNIT, get
 from orchestration.tools.benchmarks import fmu_blocks, fmu_controllers, fmu_plant
 from orchestration.tools.runner import clean
+from orchestration.util.output import atomic_write_text
 
 __all__ = ["bare_loop_mimc", "bench_master", "bench_libcosim", "bench_reference",
            "bench_fmus", "convergence", "observed_order", "plot_convergence", "run_bench",
@@ -606,9 +607,7 @@ def run_bench(fmu_dir=None, *, out: Optional[Union[str, Path]] = None, quick: bo
             fmu_dir, runs=VARIABLE_STEP_RUNS[:1] if quick else VARIABLE_STEP_RUNS,
             stop=10.0 if quick else None, echo=echo)
     if out is not None:
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(clean(report), indent=2) + "\n")
+        out = atomic_write_text(out, json.dumps(clean(report), indent=2) + "\n")
         echo(f"figures -> {out}")
     return report
 

@@ -225,8 +225,7 @@ def write_columns(path, names: Sequence[str], *columns: np.ndarray) -> None:
     once (``np.savetxt`` formats row by row, which is slower)."""
     rows = zip(*(np.asarray(c, dtype=float).tolist() for c in columns))
     text = "\n".join(",".join(map(repr, row)) for row in rows)
-    with open(path, "w") as f:
-        f.write(",".join(names) + "\n" + text + ("\n" if text else ""))
+    atomic_write_text(path, ",".join(names) + "\n" + text + ("\n" if text else ""))
 
 
 def _reference_step(system, scn: Scenario, h_run: Optional[float] = None,

@@ -23,6 +23,7 @@ import zipfile
 import zlib
 from pathlib import Path, PureWindowsPath
 from typing import Callable, Mapping, Optional, Type, Union
+from orchestration.util.output import atomic_path
 
 __all__ = ["ZIP_DATE", "MAX_ENTRIES", "MAX_BYTES", "UnsafeArchiveError",
            "write_deterministic_zip", "safe_extract", "check_entries"]
@@ -56,20 +57,13 @@ def write_deterministic_zip(path: Union[str, Path], entries: Mapping[str, bytes]
     compress : deflate an entry (True, default) or store it (already compressed data).
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with zipfile.ZipFile(tmp, "w") as zf:
-            for name in sorted(entries):
-                info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
-                info.compress_type = zipfile.ZIP_DEFLATED if compress(name) else \
-                    zipfile.ZIP_STORED
-                info.external_attr = (stat.S_IFREG | mode(name)) << 16
-                info.create_system = 3  # unix, whatever the machine that writes it
-                zf.writestr(info, entries[name])
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w") as zf:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED if compress(name) else zipfile.ZIP_STORED
+            info.external_attr = (stat.S_IFREG | mode(name)) << 16
+            info.create_system = 3  # unix, whatever the machine that writes it
+            zf.writestr(info, entries[name])
     return path
 
 

@@ -117,6 +117,16 @@ def check_out_file(path: Union[str, Path], what: str = "-o") -> Path:
     return p
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: the mode of a new file under this process's umask (what ``open(path, "w")`` would give)
+_FILE_MODE = 0o666 & ~_umask()
+
+
 @contextmanager
 def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     """A temporary path beside ``path``; renamed to ``path`` when the block ends normally,
@@ -126,6 +136,7 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
                                dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; a result file gets the mode open() gives
     try:
         yield Path(tmp)
         os.replace(tmp, path)

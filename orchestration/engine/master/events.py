@@ -14,7 +14,6 @@ passes its own.
 """
 from __future__ import annotations
 
-import math
 from typing import Callable, Dict, List, Optional, Set
 
 from orchestration.engine.master.execution import Execution

@@ -9,6 +9,7 @@ import numpy as np
 
 from orchestration.engine.master.observers import CSVRecorder
 from orchestration.engine.system import System
+from orchestration.util.output import atomic_write_text
 
 
 def read_csv(path: Union[str, Path]) -> np.ndarray:
@@ -132,8 +133,5 @@ class Result:
         return {"f": "Real", "i": "Integer", "b": "Boolean"}.get(kind, "Real")
 
     def write_provenance(self, path: Union[str, Path]) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.provenance, indent=2, default=str) + "\n", encoding="utf-8")
-        return path
+        return atomic_write_text(path, json.dumps(self.provenance, indent=2, default=str) + "\n")
 

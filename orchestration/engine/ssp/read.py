@@ -107,7 +107,6 @@ class _Reader:
         return sets
 
     def validate_ssv(self, tree, name: str) -> None:
-        from lxml import etree
 
         _validate("SystemStructureParameterValues.xsd", tree,
                   f"{name}: not a valid SSP 1.0 parameter set")
@@ -142,7 +141,6 @@ class _Reader:
     # -------------------------------------------------------------- the whole file
     def read(self) -> Tuple[System, Dict[str, Path], Experiment]:
         from fmpy import read_model_description
-        from lxml import etree
 
         tree = _parse_xml(self.path)
         root = tree.getroot()

@@ -51,6 +51,7 @@ from orchestration.components.params import read_params
 from pza_fmu_src.core.plant import _dahl
 from pza_fmu_src.core.plant import PAPER_PARAMETERS
 from pza_fmu_src.core.plant import PiezoPlant
+from orchestration.util.output import atomic_write_text
 
 __all__ = ["PRESET_DIR", "names", "path", "load", "bouc_wen_loop", "quasi_static_x",
            "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive"]
@@ -288,7 +289,7 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
         }
         data = {"_meta": meta}
         data.update({k: p[k] for k in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")})
-        (PRESET_DIR / "realistic_actuator.json").write_text(json.dumps(data, indent=2) + "\n")
+        atomic_write_text(PRESET_DIR / "realistic_actuator.json", json.dumps(data, indent=2) + "\n")
     return result
 
 

@@ -55,7 +55,6 @@ def _plot_hysteresis(scn, runs, out_dir):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.8), dpi=110)
     for run, info in runs.items():

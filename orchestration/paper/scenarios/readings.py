@@ -27,7 +27,6 @@ argued from the paper's text, and the table reports whatever the runs give.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 

@@ -18,6 +18,7 @@ from typing import Callable, Dict, Mapping, Sequence
 
 from orchestration.components.build import build_fmu
 from orchestration.engine.fmu import FMUPackage
+from orchestration.util.output import atomic_write_text
 
 H = 1e-3
 BUDGET_US = 20.0
@@ -110,5 +111,5 @@ def main(description: str, run: Callable[[int, int], dict], what: str, argv=None
         print(f"{label:{width}s} {r['doStep_us']:8.2f}u {r['exchange_us']:8.2f}u "
               f"{r['core_us']:8.2f}u  {'ok' if r['within_budget'] else 'OVER'}")
     if args.json:
-        args.json.write_text(json.dumps(report, indent=2))
+        atomic_write_text(args.json, json.dumps(report, indent=2))
     return 0

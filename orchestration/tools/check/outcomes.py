@@ -11,7 +11,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union
 import numpy as np
 
 from orchestration.tools.check.lines import KeyLines, _Where
-from orchestration.tools.check.model import METRICS, Assertion, SystemSpec, Window
+from orchestration.tools.check.model import Assertion, SystemSpec, Window
 from orchestration.tools.check.run import RunData
 from orchestration.tools.check.spec import _read_expected
 from orchestration.paper import metrics as M

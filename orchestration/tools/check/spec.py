@@ -6,7 +6,7 @@ import csv
 import math
 import re
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -20,9 +20,7 @@ from orchestration.paper.scenarios import get
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.engine.system import variable_unit
 from orchestration.engine.master import DEFAULT_FMU_DIR
-from orchestration.paper.scenarios import get
 from orchestration.engine.ssp import load_ssp
-from orchestration.engine.system import SystemDescriptionError
 
 __all__ = ["load_spec", "spec_schema", "system_spec", "assertion"]
 

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import inspect
 from abc import ABC, abstractmethod
-from typing import Any, Callable, Dict, List, Optional, Sequence, Type, Union
+from typing import Any, Dict, List, Optional, Type, Union
 
-from orchestration.engine.master.coupling import Coupling, Sweep, ZeroOrderHold, make_coupling
+from orchestration.engine.master.coupling import Coupling, Sweep, make_coupling
 from orchestration.engine.master.execution import Execution
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from typing import Any, Dict, Optional, Union
+from typing import Any, Dict, Union
 
 from orchestration.engine.master.algorithms.base import Algorithm, make_algorithm, register
 from orchestration.engine.master.algorithms.gauss_seidel import GaussSeidel
