@@ -23,7 +23,8 @@ import numpy as np
 
 from orchestration.paper import metrics as M
 from orchestration.paper import references as R
-from orchestration.util.output import (RunError, RunFiles, atomic_path, check_finite, first_nonfinite)
+from orchestration.util.output import (RunError, RunFiles, atomic_path, atomic_write_text, check_finite,
+                                       first_nonfinite)
 from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
 from orchestration.engine.master import make_algorithm
 from orchestration.engine.master.algorithms.base import algorithm_options
