@@ -86,7 +86,7 @@ def test_record_agrees_with_the_built_fmu(fmu_dir, model):
         assert variables["u"].causality == "output"
     if entry.event == "source":
         assert {"waveform", "start_time", "width", "sample_time"} <= set(variables)
-    assert callable(getattr(references, entry.reference)), entry.reference
+    assert references.MODELS[entry.model][0].__name__ == entry.reference, entry.reference
 
 
 def test_unknown_model_and_bad_records_are_named():
@@ -168,7 +168,7 @@ def test_the_master_gets_its_event_roles_from_the_records():
 #: the modules of orchestration/ that may name a catalogue model in their code: the catalogue,
 #: the references (their own defaults and models), the benchmark's trivial-FMU baseline and the
 #: per-FMU benchmarks (each measures named FMUs)
-MAY_NAME_MODELS = {"catalogue.py", "references.py", "bench.py", "fmu_blocks.py",
+MAY_NAME_MODELS = {"catalogue.py", "models.py", "bench.py", "fmu_blocks.py",
                    "fmu_controllers.py", "fmu_plant.py"}
 
 

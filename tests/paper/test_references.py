@@ -9,6 +9,7 @@ from scipy.linalg import expm
 
 from orchestration.paper import diagrams as dg
 from orchestration.paper import references as R
+from orchestration.paper.references import solve
 from orchestration.paper.metrics import EventWindow, window_metrics
 
 ALPHA = 2.0
@@ -21,7 +22,7 @@ def test_foh_discretization_matches_quadrature():
     A = np.array([[-3.0, 1.0], [0.0, -0.5]])
     B = np.array([[1.0], [2.0]])
     h = 0.3
-    _, G0, G1 = R._foh_matrices(A, B, h)
+    _, G0, G1 = solve._foh_matrices(A, B, h)
     g0 = [quad(lambda s: (expm(A * (h - s)) @ B)[i, 0], 0, h)[0] for i in range(2)]
     g1 = [quad(lambda s: (expm(A * (h - s)) @ B)[i, 0] * s / h, 0, h)[0] for i in range(2)]
     assert np.allclose(G0[:, 0], g0, atol=1e-14) and np.allclose(G1[:, 0], g1, atol=1e-14)
