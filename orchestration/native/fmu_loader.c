@@ -17,8 +17,18 @@
  *   2. loads pythonfmu's binary from its own folder and forwards every FMI call to it;
  *   3. registers an exit handler that runs before pythonfmu's C++ exit handlers and releases its
  *      PyState while the pointer is alive, so that the late ELF destructor finds it empty.
- * When no usable interpreter is found, fmi2Instantiate returns NULL after logging what to
- * install or set.  Only libc and libdl are used; the FMI types come from the standard headers.
+ * At every fmi2Instantiate it also does what pythonfmu 0.7.0 gets wrong on the host's side
+ * (docs/fmus.md, "How an FMU finds its interpreter"):
+ *   4. the interpreter must be CPython >= 3.9 that imports numpy and scipy, checked before the
+ *      first instance (also a Python host's own interpreter);
+ *   5. the resource location is read as a file URI (percent-decoded; a plain path or an
+ *      unencoded file:// URI too), checked to hold the FMU's script, and passed on as a path
+ *      pythonfmu reads back unchanged (it decodes only "%20" and makes a str of UTF-8 bytes):
+ *      the path itself, or /proc/self/fd/N of the FMU's folder when the path could not survive;
+ *   6. the sys.path entry pythonfmu inserts for an instance is taken back when it is freed.
+ * When the FMU cannot run, fmi2Instantiate returns NULL after logging one line (category
+ * logStatusError, whatever loggingOn) that says what to install or set.  Only libc and libdl
+ * are used; the FMI types come from the standard headers.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -44,6 +54,9 @@
 #define EXPORT __attribute__((visibility("default")))
 #define IMPLEMENTATION "libpythonfmu-export.so"
 #define OVERRIDE_VARIABLE "PZA_FMU_PYTHON"
+/* the oldest Python the FMUs' sources run on (docs/fmus.md) */
+#define MIN_MAJOR 3
+#define MIN_MINOR 9
 
 extern char **environ;
 
@@ -122,11 +135,17 @@ static const char QUERY[] =
     "print('PZA:home ' + home)\n"
     "print('PZA:path ' + repr([p for p in sys.path if p]))\n"
     "print('PZA:executable ' + repr(sys.executable))\n"
-    "try:\n"
-    "    import numpy, scipy\n"
-    "    print('PZA:ok numpy %s scipy %s' % (numpy.__version__, scipy.__version__))\n"
-    "except Exception as e:\n"
-    "    print('PZA:missing %r' % (e,))\n";
+    "missing, why = [], []\n"
+    "for name in ('numpy', 'scipy'):\n"
+    "    try:\n"
+    "        __import__(name == 'scipy' and 'scipy.linalg' or name)\n"
+    "    except Exception as e:\n"
+    "        missing.append(name)\n"
+    "        why.append('%s: %s' % (type(e).__name__, e))\n"
+    "if missing:\n"
+    "    print('PZA:missing ' + ' '.join(missing) + '|' + '; '.join(why))\n"
+    "else:\n"
+    "    print('PZA:ok')\n";
 
 struct interpreter {
     char version[32], lib[PATH_MAX], home[2 * PATH_MAX + 2], executable[PATH_MAX + 16];
@@ -149,7 +168,7 @@ static void take(struct interpreter *it, char *line)
     FIELD("missing", it->missing)
 #undef FIELD
     if (strncmp(line, "PZA:path ", 9) == 0) { free(it->path); it->path = strdup(line + 9); }
-    else if (strncmp(line, "PZA:ok ", 7) == 0) it->ok = 1;
+    else if (strncmp(line, "PZA:ok", 6) == 0 && (line[6] == '\0' || line[6] == ' ')) it->ok = 1;
 }
 
 /* Run `python -c QUERY` (no shell) and parse what it prints. */
@@ -182,6 +201,24 @@ static int ask(const char *python, struct interpreter *it)
     return it->version[0] != '\0';
 }
 
+/* Python's own UTF-8 mode (PEP 540) for an interpreter this loader starts: its filesystem
+ * encoding is then UTF-8 under any locale (under LANG=C it was ASCII, and a non-ASCII FMU folder
+ * failed with a UnicodeEncodeError), as `python3` itself does under the C locale.  Py_InitializeEx
+ * ignores PYTHONUTF8; the global flag is read by it in 3.7-3.13. */
+static void utf8_mode(void *lib)
+{
+    int *flag = (int *)dlsym(lib, "Py_UTF8Mode");
+    if (flag && *flag == 0) *flag = 1;
+}
+
+/* "3.11" -> 1 when at least MIN_MAJOR.MIN_MINOR (an unreadable version counts as too old) */
+static int recent_enough(const char *version)
+{
+    int major = 0, minor = 0;
+    if (sscanf(version, "%d.%d", &major, &minor) != 2) return 0;
+    return major > MIN_MAJOR || (major == MIN_MAJOR && minor >= MIN_MINOR);
+}
+
 /* Load and start the interpreter `it` describes, in this process. */
 static int start(const char *python, struct interpreter *it)
 {
@@ -206,6 +243,7 @@ static int start(const char *python, struct interpreter *it)
     const char *old = getenv("PYTHONHOME");
     char *saved = old ? strdup(old) : NULL;
     setenv("PYTHONHOME", it->home, 1);
+    utf8_mode(lib);
     initialize(0); /* 0: leave the host's signal handlers alone */
     if (saved) { setenv("PYTHONHOME", saved, 1); free(saved); } else unsetenv("PYTHONHOME");
     size_t size = strlen(it->path) + strlen(it->executable) + 64;
@@ -239,18 +277,30 @@ static int ensure_python(void)
                 fail("the libpython in this process lacks Py_InitializeEx");
                 return 0;
             }
+            utf8_mode(RTLD_DEFAULT);
             initialize(0);
             save_thread();
         }
         return 1;
     }
     const char *override = getenv(OVERRIDE_VARIABLE);
-    char found[PATH_MAX];
+    char found[PATH_MAX], named[PATH_MAX];
     const char *candidates[3];
     const char *sources[3];
     int n = 0;
     if (override && *override) {
-        candidates[n] = override;
+        if (!strchr(override, '/')) { /* a bare name: looked up on PATH, as a shell would */
+            if (!find_on_path(override, named, sizeof named)) {
+                fail("%s=%s: '%s' is not found on PATH (%s); set %s to the full path of a "
+                     "python3 executable (3.9 or newer, with numpy and scipy), for example "
+                     "/usr/bin/python3", OVERRIDE_VARIABLE, override, override,
+                     getenv("PATH") ? getenv("PATH") : "not set", OVERRIDE_VARIABLE);
+                return 0;
+            }
+            candidates[n] = named;
+        } else {
+            candidates[n] = override;
+        }
         sources[n++] = OVERRIDE_VARIABLE;
     } else {
         if (is_executable(PZA_BUILD_PYTHON)) {
@@ -262,17 +312,28 @@ static int ensure_python(void)
             sources[n++] = "python3 on PATH";
         }
     }
-    char tried[2048] = "";
+    char tried[3072] = "";
     for (int i = 0; i < n; ++i) {
         struct interpreter it;
         size_t used = strlen(tried);
+        char *why = NULL;
         if (!ask(candidates[i], &it)) {
-            snprintf(tried + used, sizeof tried - used, "; %s (%s) does not run", candidates[i],
-                     sources[i]);
-        } else if (!it.ok) {
+            snprintf(tried + used, sizeof tried - used, "; %s (%s) does not run%s",
+                     candidates[i], sources[i],
+                     is_executable(candidates[i]) ? "" : ": no such executable file");
+        } else if (!recent_enough(it.version)) {
             snprintf(tried + used, sizeof tried - used,
-                     "; %s (%s, Python %s) cannot import numpy and scipy (%s): pip install numpy "
-                     "scipy", candidates[i], sources[i], it.version, it.missing);
+                     "; %s (%s) is Python %s, older than the FMUs support (Python %d.%d or "
+                     "newer)", candidates[i], sources[i], it.version, MIN_MAJOR, MIN_MINOR);
+        } else if (!it.ok) {
+            /* it.missing: "numpy scipy|ModuleNotFoundError: ..." */
+            why = strchr(it.missing, '|');
+            if (why) *why++ = '\0';
+            snprintf(tried + used, sizeof tried - used,
+                     "; %s (%s, Python %s) cannot import %s (%s): pip install %s",
+                     candidates[i], sources[i], it.version,
+                     strcmp(it.missing, "numpy scipy") == 0 ? "numpy and scipy" : it.missing,
+                     why ? why : "no reason given", it.missing);
         } else if (!it.lib[0]) {
             snprintf(tried + used, sizeof tried - used,
                      "; %s (%s, Python %s) has no shared libpython (built without "
@@ -292,8 +353,8 @@ static int ensure_python(void)
              "numpy and scipy; install python3 with numpy and scipy on PATH, or set %s to the "
              "python executable to use", OVERRIDE_VARIABLE);
     else
-        fail("no usable Python interpreter%s; set %s to a python3 with numpy and scipy and a "
-             "shared libpython", tried, OVERRIDE_VARIABLE);
+        fail("no usable Python interpreter%s; set %s to a python3 (3.9 or newer) with numpy "
+             "and scipy and a shared libpython", tried, OVERRIDE_VARIABLE);
     return 0;
 }
 
@@ -341,31 +402,437 @@ static int load(void)
     return 1;
 }
 
+/* ------------------------------------------------------------------ Python, once it runs */
+/* The few C API functions used below, found in the process (the host's Python or the libpython
+ * loaded above with RTLD_GLOBAL); every one is in CPython 3.3-3.13. */
+typedef void *pyobj;
+static struct {
+    int ready;
+    int (*IsInitialized)(void);
+    int (*IsFinalizing)(void);
+    int (*GILState_Ensure)(void);
+    void (*GILState_Release)(int);
+    pyobj (*Dict_New)(void);
+    int (*Dict_SetItemString)(pyobj, const char *, pyobj);
+    pyobj (*Dict_GetItemString)(pyobj, const char *);
+    void (*Dict_Clear)(pyobj);
+    pyobj (*Unicode_FromString)(const char *);
+    const char *(*Unicode_AsUTF8)(pyobj);
+    pyobj (*Run_StringFlags)(const char *, int, pyobj, pyobj, void *);
+    pyobj (*Eval_GetBuiltins)(void);
+    void (*DecRef)(pyobj);
+    void (*Err_Clear)(void);
+} py;
+
+#define PY_FILE_INPUT 257 /* Py_file_input */
+
+static int resolve_python_api(void)
+{
+    if (py.ready) return 1;
+#define PYSYM(field, name) *(void **)&py.field = dlsym(RTLD_DEFAULT, name)
+    PYSYM(IsInitialized, "Py_IsInitialized");
+    PYSYM(IsFinalizing, "Py_IsFinalizing");
+    if (!py.IsFinalizing) PYSYM(IsFinalizing, "_Py_IsFinalizing");
+    PYSYM(GILState_Ensure, "PyGILState_Ensure");
+    PYSYM(GILState_Release, "PyGILState_Release");
+    PYSYM(Dict_New, "PyDict_New");
+    PYSYM(Dict_SetItemString, "PyDict_SetItemString");
+    PYSYM(Dict_GetItemString, "PyDict_GetItemString");
+    PYSYM(Dict_Clear, "PyDict_Clear");
+    PYSYM(Unicode_FromString, "PyUnicode_FromString");
+    PYSYM(Unicode_AsUTF8, "PyUnicode_AsUTF8");
+    PYSYM(Run_StringFlags, "PyRun_StringFlags");
+    PYSYM(Eval_GetBuiltins, "PyEval_GetBuiltins");
+    PYSYM(DecRef, "Py_DecRef");
+    PYSYM(Err_Clear, "PyErr_Clear");
+#undef PYSYM
+    py.ready = py.IsInitialized && py.GILState_Ensure && py.GILState_Release && py.Dict_New &&
+               py.Dict_SetItemString && py.Dict_GetItemString && py.Dict_Clear &&
+               py.Unicode_FromString && py.Unicode_AsUTF8 && py.Run_StringFlags &&
+               py.Eval_GetBuiltins && py.DecRef && py.Err_Clear;
+    return py.ready;
+}
+
+static int python_alive(void)
+{
+    return py.ready && py.IsInitialized() && !(py.IsFinalizing && py.IsFinalizing());
+}
+
+/* Run `code` (statements) with the str `arg` bound to `arg`; the str it binds to `result`
+ * into out.  The caller holds the GIL.  0 when the code raised (out says so). */
+static int run_python(const char *code, const char *arg, char *out, size_t size)
+{
+    pyobj globals = py.Dict_New();
+    int ok = 0;
+    snprintf(out, size, "the loader's own check raised an exception");
+    if (!globals) { py.Err_Clear(); return 0; }
+    py.Dict_SetItemString(globals, "__builtins__", py.Eval_GetBuiltins());
+    pyobj value = arg ? py.Unicode_FromString(arg) : NULL;
+    if (arg && !value) py.Err_Clear();
+    if (value) { py.Dict_SetItemString(globals, "arg", value); py.DecRef(value); }
+    pyobj rc = py.Run_StringFlags(code, PY_FILE_INPUT, globals, globals, NULL);
+    if (rc) {
+        py.DecRef(rc);
+        pyobj result = py.Dict_GetItemString(globals, "result"); /* borrowed */
+        const char *text = result ? py.Unicode_AsUTF8(result) : NULL;
+        if (text) { snprintf(out, size, "%s", text); ok = 1; }
+    }
+    py.Err_Clear();
+    py.Dict_Clear(globals);
+    py.DecRef(globals);
+    return ok;
+}
+
+/* ------------------------------------------------------------------ the interpreter, checked */
+/* What the FMUs need of the interpreter they run in, asked of it (a Python host's own too):
+ * fields separated by \x1f: filesystem encoding, version, executable, missing modules, why. */
+static const char CHECK[] =
+    "import sys\n"
+    "missing, why = [], []\n"
+    "for name in ('numpy', 'scipy'):\n"
+    "    try:\n"
+    "        __import__(name)\n"
+    "        if name == 'scipy':\n"
+    "            __import__('scipy.linalg')\n"
+    "    except Exception as e:\n"
+    "        missing.append(name)\n"
+    "        why.append(('%s: %s' % (type(e).__name__, e)).replace('\\n', ' '))\n"
+    "enc = sys.getfilesystemencoding().lower().replace('-', '').replace('_', '')\n"
+    "result = '\\x1f'.join([enc, '%d.%d.%d' % sys.version_info[:3], sys.executable or 'python',\n"
+    "                       ' '.join(missing), '; '.join(why)])\n";
+
+static int python_checked = 0; /* the interpreter of this process passed CHECK */
+static int fs_utf8 = 0;        /* and its filesystem encoding is UTF-8 */
+
+/* Whether the interpreter of this process can run the FMUs; message in why when not.  Called
+ * with the GIL held. */
+static int check_python(char *why, size_t size)
+{
+    if (python_checked) return 1;
+    const char *(*get_version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT,
+                                                                     "Py_GetVersion");
+    char version[32] = "?";
+    if (get_version) sscanf(get_version(), "%31s", version);
+    if (!recent_enough(version)) {
+        snprintf(why, size, "the Python of this process is Python %s, older than the FMUs "
+                 "support (Python %d.%d or newer with numpy and scipy)", version, MIN_MAJOR,
+                 MIN_MINOR);
+        return 0;
+    }
+    char out[2048];
+    if (!run_python(CHECK, NULL, out, sizeof out)) {
+        snprintf(why, size, "the Python of this process (Python %s) could not be checked: %s",
+                 version, out);
+        return 0;
+    }
+    char *field[5] = {out, "", "", "", ""};
+    for (int i = 1; i < 5 && field[i - 1]; ++i) {
+        char *sep = strchr(field[i - 1], '\x1f');
+        if (!sep) break;
+        *sep = '\0';
+        field[i] = sep + 1;
+    }
+    if (field[3][0]) {
+        snprintf(why, size, "the Python of this process (Python %s, %s) cannot import %s (%s): "
+                 "pip install %s (%s -m pip install %s)", field[1], field[2],
+                 strcmp(field[3], "numpy scipy") == 0 ? "numpy and scipy" : field[3], field[4],
+                 field[3], field[2], field[3]);
+        return 0;
+    }
+    fs_utf8 = strcmp(field[0], "utf8") == 0;
+    python_checked = 1;
+    return 1;
+}
+
+/* ------------------------------------------------------------------ the resource location */
+static int hexval(char c)
+{
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* The local path a resource location names (malloc'ed), percent-decoded when `decode`:
+ * file:///p, file://localhost/p, file:/p or a plain /p.  NULL when it names none. */
+static char *location_path(const char *uri, int decode)
+{
+    const char *rest = NULL;
+    if (strncasecmp(uri, "file:", 5) == 0) {
+        rest = uri + 5;
+        if (rest[0] == '/' && rest[1] == '/') {
+            const char *slash = strchr(rest + 2, '/');
+            size_t host = slash ? (size_t)(slash - rest - 2) : strlen(rest + 2);
+            if (!slash || (host && !(host == 9 && strncasecmp(rest + 2, "localhost", 9) == 0)))
+                return NULL; /* another machine's file */
+            rest = slash;
+        }
+    } else if (uri[0] == '/') {
+        rest = uri;
+    }
+    if (!rest || rest[0] != '/') return NULL;
+    char *out = malloc(strlen(rest) + 1), *o = out;
+    for (const char *p = rest; *p; ++p) {
+        int hi, lo;
+        if (decode && p[0] == '%' && (hi = hexval(p[1])) >= 0 && (lo = hexval(p[2])) >= 0) {
+            if (hi == 0 && lo == 0) { free(out); return NULL; }
+            *o++ = (char)(hi * 16 + lo);
+            p += 2;
+        } else {
+            *o++ = *p;
+        }
+    }
+    while (o > out + 1 && o[-1] == '/') --o;
+    *o = '\0';
+    return out;
+}
+
+static char *join(const char *a, const char *b)
+{
+    char *out = malloc(strlen(a) + strlen(b) + 2);
+    sprintf(out, "%s/%s", a, b);
+    return out;
+}
+
+/* The module name in <resources>/slavemodule.txt when <resources>/<module>.py exists too */
+static int holds_script(const char *resources, char *module, size_t size)
+{
+    char *txt = join(resources, "slavemodule.txt");
+    FILE *f = fopen(txt, "r");
+    free(txt);
+    if (!f) return 0;
+    int ok = fgets(module, (int)size, f) != NULL;
+    fclose(f);
+    if (!ok) return 0;
+    module[strcspn(module, "\r\n")] = '\0';
+    char *name = malloc(strlen(module) + 4);
+    sprintf(name, "%s.py", module);
+    char *script = join(resources, name);
+    free(name);
+    ok = module[0] && access(script, R_OK) == 0;
+    free(script);
+    return ok;
+}
+
+static int valid_utf8(const unsigned char *s)
+{
+    while (*s) {
+        int n = *s < 0x80 ? 0 : (*s & 0xE0) == 0xC0 ? 1 : (*s & 0xF0) == 0xE0 ? 2
+              : (*s & 0xF8) == 0xF0 ? 3 : -1;
+        if (n < 0) return 0;
+        for (++s; n > 0; --n, ++s)
+            if ((*s & 0xC0) != 0x80) return 0;
+    }
+    return 1;
+}
+
+/* Whether pythonfmu 0.7.0 reads `path` back as the same folder: it turns every "%20" into a
+ * space, makes a str of the bytes as UTF-8 (strictly), and Python encodes that str with its
+ * filesystem encoding; the files under it must stay within PATH_MAX. */
+static int survives_pythonfmu(const char *path)
+{
+    if (strstr(path, "%20") || strlen(path) + 256 > PATH_MAX) return 0;
+    for (const unsigned char *p = (const unsigned char *)path; *p; ++p)
+        if (*p >= 0x80) return fs_utf8 && valid_utf8((const unsigned char *)path);
+    return 1;
+}
+
+/* ------------------------------------------------------------------ sys.path entries */
+/* pythonfmu 0.7.0 inserts the resources folder at sys.path[0] at every instantiation and never
+ * removes it.  Each entry string has a record: instances alive with it, and entries of freed
+ * instances not yet taken back ("owed").  When no instance of an entry is alive, the owed ones
+ * still in sys.path are removed; while some are alive, removal waits (a host such as
+ * pza-cosim's master removes its instance's entry itself after fmi2FreeInstance, and must not
+ * find another live instance's entry gone), and at most count - alive are removed.  Every
+ * record is touched with the GIL held. */
+struct entry {
+    char *key;  /* the resources folder as the host named it */
+    char *path; /* what pythonfmu puts on sys.path */
+    int fd;     /* the FMU folder behind /proc/self/fd/N, or -1 */
+    int live, owed;
+    struct entry *next;
+};
+struct instance {
+    fmi2Component component;
+    struct entry *entry;
+    struct instance *next;
+};
+static struct entry *entries = NULL;
+static struct instance *instances = NULL;
+
+static const char TAKE_BACK[] =
+    "import sys\n"
+    "live, owed, p = arg.split('\\x1f', 2)\n"
+    "k = min(max(sys.path.count(p) - int(live), 0), int(owed))\n"
+    "for _ in range(k):\n"
+    "    sys.path.remove(p)\n"
+    "if p not in sys.path:\n"
+    "    sys.path_importer_cache.pop(p, None)\n"
+    "result = str(k)\n";
+
+/* take back what is owed of `e`; drop the record when nothing of it is left (GIL held) */
+static void settle(struct entry *e)
+{
+    if (e->owed > 0) {
+        char *arg = malloc(strlen(e->path) + 48), out[64];
+        sprintf(arg, "%d\x1f%d\x1f%s", e->live, e->owed, e->path);
+        run_python(TAKE_BACK, arg, out, sizeof out);
+        free(arg);
+        e->owed = 0;
+    }
+    if (e->live > 0) return;
+    for (struct entry **p = &entries; *p; p = &(*p)->next) {
+        if (*p == e) { *p = e->next; break; }
+    }
+    if (e->fd >= 0) close(e->fd);
+    free(e->key);
+    free(e->path);
+    free(e);
+}
+
+/* The record of the resources folder `resources` (created when new; GIL held); NULL with a
+ * reason in why when pythonfmu cannot be given a path to it. */
+static struct entry *entry_for(const char *resources, char *why, size_t size)
+{
+    for (struct entry *e = entries; e; e = e->next)
+        if (strcmp(e->key, resources) == 0) return e;
+    struct entry *e = calloc(1, sizeof *e);
+    e->key = strdup(resources);
+    e->fd = -1;
+    if (survives_pythonfmu(resources)) {
+        e->path = strdup(resources);
+    } else {
+        /* the folder by a name pythonfmu cannot get wrong: /proc/self/fd/N/resources, N open
+         * on the FMU's folder (its modelDescription.xml is where the FMU looks for it) while
+         * an instance of it lives */
+        char *folder = strdup(resources), *slash = strrchr(folder, '/');
+        if (slash && slash != folder) *slash = '\0';
+        e->fd = open(folder, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+        free(folder);
+        char alias[64], module[256];
+        snprintf(alias, sizeof alias, "/proc/self/fd/%d/resources", e->fd);
+        if (e->fd < 0 || !holds_script(alias, module, sizeof module)) {
+            snprintf(why, size, "the FMU's folder cannot be passed to pythonfmu as it is (its "
+                     "name has '%%20', bytes that are not UTF-8 or not in the interpreter's "
+                     "filesystem encoding, or is too long) and /proc/self/fd cannot stand in "
+                     "for it (%s): unpack the FMU into another folder",
+                     e->fd < 0 ? strerror(errno) : "/proc not mounted?");
+            if (e->fd >= 0) close(e->fd);
+            free(e->key);
+            free(e);
+            return NULL;
+        }
+        e->path = strdup(alias);
+    }
+    e->next = entries;
+    entries = e;
+    return e;
+}
+
 /* ------------------------------------------------------------------ exported FMI 2.0 functions */
 EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
+
+static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, const char *why)
+{
+    if (functions && functions->logger)
+        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
+                          "%s", why);
+}
+
+/* The resources folder the host's location names, checked to hold the FMU's script */
+static char *resources_folder(fmi2String location, char *why, size_t size)
+{
+    char module[256];
+    if (!location || !*location) {
+        snprintf(why, size, "no fmuResourceLocation given: pass the file:// URI of the FMU's "
+                 "resources folder");
+        return NULL;
+    }
+    /* the URI decoded first (RFC 8089, as fmpy writes it), then as the bytes of a path (as
+     * many small hosts write it) */
+    for (int decode = 1; decode >= 0; --decode) {
+        char *path = location_path(location, decode);
+        if (path && holds_script(path, module, sizeof module)) return path;
+        free(path);
+    }
+    snprintf(why, size, "fmuResourceLocation '%s' names no resources folder of this FMU (a "
+             "folder with slavemodule.txt and the script it names): pass the file:// URI of "
+             "the resources folder of the unpacked FMU", location);
+    return NULL;
+}
 
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                                      fmi2String fmuGUID, fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                      fmi2Boolean loggingOn)
 {
+    char why[4096];
     pthread_mutex_lock(&lock);
-    int loaded = load();
+    int loaded = load() && resolve_python_api();
+    if (!loaded && !problem[0]) fail("the Python C API is not complete in this process");
+    snprintf(why, sizeof why, "%s", problem);
     pthread_mutex_unlock(&lock);
-    if (!loaded) {
-        if (functions && functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
-                              "logStatusError", "%s", problem);
-        return NULL;
+    if (!loaded) { refuse(functions, instanceName, why); return NULL; }
+
+    char *resources = resources_folder(fmuResourceLocation, why, sizeof why);
+    if (!resources) { refuse(functions, instanceName, why); return NULL; }
+    int gil = py.GILState_Ensure();
+    struct entry *e = check_python(why, sizeof why) ? entry_for(resources, why, sizeof why)
+                                                     : NULL;
+    char *location = NULL;
+    if (e) {
+        /* entries of freed instances beyond those still alive (a record with nothing alive
+         * is settled and dropped when its last instance goes, so e stays) */
+        if (e->owed > 0) settle(e);
+        e->live++; /* held while pythonfmu instantiates */
+        location = malloc(strlen(e->path) + 8);
+        sprintf(location, "file://%s", e->path);
     }
-    return p_fmi2Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, functions,
-                             visible, loggingOn);
+    py.GILState_Release(gil);
+    free(resources);
+    if (!e) { refuse(functions, instanceName, why); return NULL; }
+
+    fmi2Component c = p_fmi2Instantiate(instanceName, fmuType, fmuGUID, location, functions,
+                                        visible, loggingOn);
+    free(location);
+    gil = py.GILState_Ensure();
+    if (c) {
+        struct instance *inst = malloc(sizeof *inst);
+        inst->component = c;
+        inst->entry = e;
+        inst->next = instances;
+        instances = inst;
+    } else {
+        e->live--;
+        e->owed++; /* pythonfmu inserted the entry before it failed */
+        if (e->live == 0) settle(e);
+    }
+    py.GILState_Release(gil);
+    if (!c && !loggingOn)
+        refuse(functions, instanceName, "pythonfmu could not instantiate the model; its reason "
+               "is logged with loggingOn = fmi2True");
+    return c;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c)
 {
-    if (p_fmi2FreeInstance) p_fmi2FreeInstance(c);
+    if (!p_fmi2FreeInstance) return;
+    p_fmi2FreeInstance(c);
+    if (!c || !python_alive()) return;
+    int gil = py.GILState_Ensure();
+    for (struct instance **p = &instances; *p; p = &(*p)->next) {
+        struct instance *inst = *p;
+        if (inst->component != c) continue;
+        *p = inst->next;
+        struct entry *e = inst->entry;
+        free(inst);
+        e->live--;
+        e->owed++;
+        if (e->live == 0) settle(e);
+        break;
+    }
+    py.GILState_Release(gil);
 }
 
 /* every other function takes the component that fmi2Instantiate returned */
