@@ -98,11 +98,17 @@ def _stage_package(dest: Path, name: str, extra: Sequence[Path] = (), src: Path 
 
 
 #: the script pythonfmu evaluates at every instantiation: it imports the model class instead of
-#: defining it (docs/pythonfmu-workarounds.md)
+#: defining it (docs/pythonfmu-workarounds.md).  pythonfmu evaluates it again with locals of
+#: its own and walks the MRO of every class it finds there, leaking a list and two objects per
+#: base (~1 kB per instantiation); that evaluation leaves no class in its locals, and the
+#: class is found under the name "" of the module, where pythonfmu then looks (docs/fmus.md)
 _ENTRY_SCRIPT = '''"""FMU {model}: pythonfmu's entry script; the model is {module}.{model}."""
 from {package}.entry import bind
 
 {model} = bind(globals(), "{module}", "{model}")
+if locals() is not globals():  # pythonfmu's evaluation at an instantiation
+    globals()[""] = {model}
+    del {model}
 '''
 
 

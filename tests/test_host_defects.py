@@ -124,6 +124,26 @@ def test_a_missing_resources_folder_is_a_logged_refusal_not_a_crash(c_host_uri, 
     assert len(errors) == 1 and "resources" in errors[0] and folder in errors[0], proc.stderr
 
 
+# ====================================================================== 2. 1,000 cycles
+def test_a_thousand_instantiations_leave_sys_path_and_memory_flat(clean_python, fmu_dir,
+                                                                  tmp_path):
+    """A plain fmpy host, 500 cycles of warm-up (imports, allocator pools) then 1,000 measured.
+    pythonfmu 0.7.0 inserts the resources folder into sys.path at every instantiation (1,000
+    entries after 1,000 cycles), and its search for the model class leaked ~1 kB a cycle
+    (+1.3 MB of resident set over the 1,000); the loader takes the entry back when the instance
+    is freed and the entry script leaves pythonfmu no class to walk.  Bound: 400 kB over the
+    1,000 cycles (0.4 kB a cycle; measured after the fix: 0-0.15 MB, docs/fmus.md)."""
+    folder, _, _ = _extract(Path(fmu_dir) / "Sum.fmu", tmp_path / "Sum")
+    proc = subprocess.run([str(clean_python), str(CLEAN / "cycle_fmu.py"), folder, "1500"],
+                          capture_output=True, text=True, cwd=tmp_path, env=_clean_env(),
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    marks = {int(k): v for k, v in json.loads(proc.stdout.splitlines()[-1])["cycles"].items()}
+    assert [marks[k][0] for k in sorted(marks)] == [marks[0][0]] * len(marks), marks
+    grown_kb = marks[1500][1] - marks[500][1]
+    assert grown_kb < 400, (grown_kb, marks)
+
+
 # ====================================================================== 3. numpy and scipy
 @pytest.fixture(scope="module")
 def unrecorded(tmp_path_factory):
