@@ -130,9 +130,11 @@ def test_a_thousand_instantiations_leave_sys_path_and_memory_flat(clean_python, 
     """A plain fmpy host, 500 cycles of warm-up (imports, allocator pools) then 1,000 measured.
     pythonfmu 0.7.0 inserts the resources folder into sys.path at every instantiation (1,000
     entries after 1,000 cycles), and its search for the model class leaked ~1 kB a cycle
-    (+1.3 MB of resident set over the 1,000); the loader takes the entry back when the instance
-    is freed and the entry script leaves pythonfmu no class to walk.  Bound: 400 kB over the
-    1,000 cycles (0.4 kB a cycle; measured after the fix: 0-0.15 MB, docs/fmus.md)."""
+    (+1.3 MB of resident set over 1,000 cycles, 70-250 kB every 100); the loader takes the
+    entry back when the instance is freed and the entry script leaves pythonfmu no class to
+    walk (docs/fmus.md has the figures).  Bounds: the median growth over 100 cycles below 25 kB
+    (0.25 kB a cycle: a steady leak shows in every 100, a one-off step of the allocator in one)
+    and below 2 MB over the 1,000."""
     folder, _, _ = _extract(Path(fmu_dir) / "Sum.fmu", tmp_path / "Sum")
     proc = subprocess.run([str(clean_python), str(CLEAN / "cycle_fmu.py"), folder, "1500"],
                           capture_output=True, text=True, cwd=tmp_path, env=_clean_env(),
@@ -140,8 +142,9 @@ def test_a_thousand_instantiations_leave_sys_path_and_memory_flat(clean_python, 
     assert proc.returncode == 0, proc.stderr[-3000:]
     marks = {int(k): v for k, v in json.loads(proc.stdout.splitlines()[-1])["cycles"].items()}
     assert [marks[k][0] for k in sorted(marks)] == [marks[0][0]] * len(marks), marks
-    grown_kb = marks[1500][1] - marks[500][1]
-    assert grown_kb < 400, (grown_kb, marks)
+    steps = sorted(marks[k + 100][1] - marks[k][1] for k in range(500, 1500, 100))
+    assert steps[len(steps) // 2] < 25, (steps, marks)
+    assert marks[1500][1] - marks[500][1] < 2048, marks
 
 
 # ====================================================================== 3. numpy and scipy

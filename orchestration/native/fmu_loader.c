@@ -138,7 +138,11 @@ static const char QUERY[] =
     "missing, why = [], []\n"
     "for name in ('numpy', 'scipy'):\n"
     "    try:\n"
-    "        __import__(name == 'scipy' and 'scipy.linalg' or name)\n"
+    "        __import__(name)\n"
+    "        if name == 'scipy':\n"
+    "            import importlib.util\n"
+    "            if importlib.util.find_spec('scipy.linalg') is None:\n"
+    "                raise ImportError('scipy has no scipy.linalg')\n"
     "    except Exception as e:\n"
     "        missing.append(name)\n"
     "        why.append('%s: %s' % (type(e).__name__, e))\n"
@@ -485,7 +489,8 @@ static int run_python(const char *code, const char *arg, char *out, size_t size)
 
 /* ------------------------------------------------------------------ the interpreter, checked */
 /* What the FMUs need of the interpreter they run in, asked of it (a Python host's own too):
- * fields separated by \x1f: filesystem encoding, version, executable, missing modules, why. */
+ * fields separated by \x1f: filesystem encoding, version, executable, missing modules, why.
+ * scipy.linalg is found, not imported (0.5 s and 29 MB; the FMUs that need it import it). */
 static const char CHECK[] =
     "import sys\n"
     "missing, why = [], []\n"
@@ -493,7 +498,9 @@ static const char CHECK[] =
     "    try:\n"
     "        __import__(name)\n"
     "        if name == 'scipy':\n"
-    "            __import__('scipy.linalg')\n"
+    "            import importlib.util\n"
+    "            if importlib.util.find_spec('scipy.linalg') is None:\n"
+    "                raise ImportError('scipy has no scipy.linalg')\n"
     "    except Exception as e:\n"
     "        missing.append(name)\n"
     "        why.append(('%s: %s' % (type(e).__name__, e)).replace('\\n', ' '))\n"
