@@ -39,6 +39,7 @@ FOLDERS = {
     "hash": "hash#tag",
     "uri-characters": "q?x;y=z&[1]",
     "non-ascii": "non-ascii é ü 日本",
+    "not-utf-8": os.fsdecode(b"latin-1 \xe9t\xe9"),  # bytes a latin-1 system would write
 }
 LOCALES = ("C", "C.UTF-8")
 
@@ -76,8 +77,11 @@ def c_host_uri(tmp_path_factory) -> Path:
 def test_fmpy_runs_an_fmu_unpacked_into_any_folder(clean_python, fmu_dir, tmp_path, locale):
     """fmpy writes the resource location as an RFC 8089 URI (``%23`` for ``#``, ``%C3%A9`` for
     ``é``); pythonfmu 0.7.0 decodes only ``%20``, finds no script and called through a null
-    pointer (segmentation fault in 3 of these 7 folders)."""
+    pointer (segmentation fault)."""
     folders = _folders(tmp_path)
+    # fmpy cannot open a folder whose name is not UTF-8 itself (lxml refuses the path of its
+    # modelDescription.xml, a UnicodeEncodeError before the FMU is loaded): the C host only
+    del folders["not-utf-8"]
     proc = subprocess.run([str(clean_python), str(CLEAN / "run_in_folders.py"),
                            str(Path(fmu_dir) / "Sum.fmu"), *map(str, folders.values())],
                           capture_output=True, text=True, cwd=tmp_path, timeout=300,
@@ -95,7 +99,8 @@ def test_c_host_runs_an_fmu_unpacked_into_any_folder(c_host_uri, fmu_dir, tmp_pa
                                                      form):
     """A C host with no Python, nothing but the locale in its environment, logging off: every
     folder works whether the host writes the URI encoded (rfc), as the bytes of the path (raw)
-    or as a plain path.  Under LANG=C the interpreter's filesystem encoding was ASCII, the
+    or as a plain path (the folders with "%20" and with bytes that are not UTF-8 reach
+    pythonfmu as /proc/self/fd/N/resources).  Under LANG=C the interpreter's filesystem encoding was ASCII, the
     non-ASCII folders failed with a UnicodeEncodeError and fmi2Instantiate returned NULL with
     no message."""
     folders = _folders(tmp_path)
@@ -103,7 +108,7 @@ def test_c_host_runs_an_fmu_unpacked_into_any_folder(c_host_uri, fmu_dir, tmp_pa
     for folder in folders.values():
         args += _extract(Path(fmu_dir) / "Sum.fmu", folder)
     proc = subprocess.run([str(c_host_uri), form, *args], capture_output=True, text=True,
-                          env=_locale_env(locale), timeout=300)
+                          errors="surrogateescape", env=_locale_env(locale), timeout=300)
     lines = proc.stdout.splitlines()
     assert proc.returncode == 0 and len(lines) == len(folders), proc.stdout + proc.stderr[-3000:]
     assert all(line.startswith("ok 0 ") for line in lines), proc.stdout + proc.stderr[-3000:]
