@@ -776,8 +776,16 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
 {
     char why[4096];
     pthread_mutex_lock(&lock);
-    int loaded = load() && resolve_python_api();
-    if (!loaded && !problem[0]) fail("the Python C API is not complete in this process");
+    int loaded = load();
+    if (loaded && !resolve_python_api()) {
+        const char *(*get_version)(void) =
+            (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+        char version[32] = "?";
+        if (get_version) sscanf(get_version(), "%31s", version);
+        fail("the Python of this process (Python %s) lacks functions of the C API the FMUs "
+             "use: they need CPython %d.%d or newer", version, MIN_MAJOR, MIN_MINOR);
+        loaded = 0;
+    }
     snprintf(why, sizeof why, "%s", problem);
     pthread_mutex_unlock(&lock);
     if (!loaded) { refuse(functions, instanceName, why); return NULL; }
