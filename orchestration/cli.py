@@ -53,20 +53,35 @@ def _cmd_build(args) -> int:
         print(f"pza-cosim build: unknown FMU model(s) {', '.join(missing)}; "
               f"the catalogue has {', '.join(_build.CATALOGUE)}", file=sys.stderr)
         return 2
-    for model in models:
-        path = _build.build_fmu(model, out)
-        print(f"built {path}")
+    try:
+        versions = _build.parse_fmi_versions(args.fmi)
+    except _build.BuildError as exc:
+        print(f"pza-cosim build: {exc}", file=sys.stderr)
+        return 2
+    for fmi in versions:
+        dest = _build.fmi_out_dir(out, fmi)
+        for model in models:
+            path = _build.build_fmu(model, dest, fmi=fmi)
+            print(f"built {path}")
     return 0
 
 
 def _cmd_validate(args) -> int:
     import zipfile
 
-    out = Path(args.dir)
+    try:
+        versions = _build.parse_fmi_versions(args.fmi)
+    except _build.BuildError as exc:
+        print(f"pza-cosim validate: {exc}", file=sys.stderr)
+        return 2
     targets: List[Path] = []
-    for item in args.fmus or _build.available_models():
-        p = Path(item)
-        targets.append(p if p.suffix == ".fmu" else out / f"{item}.fmu")
+    for fmi in versions:
+        out = _build.fmi_out_dir(Path(args.dir), fmi)
+        for item in args.fmus or _build.available_models():
+            p = Path(item)
+            target = p if p.suffix == ".fmu" else out / f"{item}.fmu"
+            if target not in targets:
+                targets.append(target)
     bad = 0
     for path in targets:
         if not path.is_file():
@@ -573,11 +588,16 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="build every FMU into fmus/")
     p.add_argument("models", nargs="*", help="model names (default: the whole catalogue)")
     p.add_argument("--out", default=str(_build.DEFAULT_OUT), help="output folder (default: fmus/)")
+    p.add_argument("--fmi", default="2", metavar="2|3|2,3",
+                   help="FMI version(s): 2 (default) into the output folder, 3 (pythonfmu3, the "
+                        "same sources) into its fmi3/")
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("validate", help="validate FMUs with fmpy; non-zero exit on any problem")
     p.add_argument("fmus", nargs="*", help="FMU files or model names (default: all in fmus/)")
     p.add_argument("--dir", default=str(_build.DEFAULT_OUT), help="where model names are looked up")
+    p.add_argument("--fmi", default="2", metavar="2|3|2,3",
+                   help="the FMI version(s) of the model names: 2 in --dir, 3 in its fmi3/")
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("identify", help="identify PiezoActuator parameters from measured records "

@@ -39,7 +39,13 @@ DEFAULT_OUT = Path(__file__).resolve().parents[2] / "fmus"
 CATALOGUE: Dict[str, str] = _catalogue.scripts()
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
-_GUID_RE = re.compile(rb'guid="[^"]*"')
+#: the GUID of an FMI 2.0 modelDescription, the instantiationToken of an FMI 3.0 one
+_GUID_RE = re.compile(rb'(guid|instantiationToken)="[^"]*"')
+#: the FMI versions ``pza-cosim build --fmi`` builds
+FMI_VERSIONS = (2, 3)
+#: pythonfmu 0.7.0's API on pythonfmu3 (docs/fmus.md, "FMI 3.0"): packed into the FMI 3.0 FMUs
+#: only, as their package's ``_pythonfmu``
+FMI3_SHIM = "fmi3"
 
 
 class BuildError(RuntimeError):
@@ -58,42 +64,77 @@ _IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc")
 
 
 def package_files(src: Path = SRC) -> List[Path]:
-    """Every source file of ``src`` that an FMU packs (and that its package name hashes)."""
-    return sorted(p for p in Path(src).rglob("*.py") if "__pycache__" not in p.parts)
+    """Every source file of ``src`` that an FMU packs (and that its package name hashes); the
+    FMI 3.0 shim (``src/fmi3``) is packed by the FMI 3.0 build only, as ``_pythonfmu``."""
+    shim = Path(src) / FMI3_SHIM
+    return sorted(p for p in Path(src).rglob("*.py") if "__pycache__" not in p.parts
+                  and shim not in p.parents)
 
 
-def _pythonfmu_files() -> List[Path]:
-    import pythonfmu
+def _shim_files(src: Path = SRC) -> List[Path]:
+    return sorted((Path(src) / FMI3_SHIM).glob("*.py"))
+
+
+def _pythonfmu_files(fmi: int = 2) -> List[Path]:
+    """pythonfmu's runtime modules (FMI 2.0) or pythonfmu3's (FMI 3.0)."""
+    if fmi == 3:
+        try:
+            import pythonfmu3 as pythonfmu
+        except ImportError:
+            raise BuildError("the FMI 3.0 FMUs are built with pythonfmu3: "
+                             "pip install 'pza-cosim[fmi3]' (or pythonfmu3==0.3.4)") from None
+    else:
+        import pythonfmu
 
     root = Path(pythonfmu.__file__).resolve().parent
     return sorted(p for p in root.glob("*.py") if p.name not in _PYTHONFMU_SKIP)
 
 
-def package_name(model: str, extra: Sequence[Path] = (), src: Path = SRC) -> str:
+def package_name(model: str, extra: Sequence[Path] = (), src: Path = SRC, fmi: int = 2) -> str:
     """``pza_<model>_<digest>``: the name under which the FMU of ``model`` packs this tree.
 
     The digest covers every packed file (the model sources, the plumbing, the cores, the packed
     pythonfmu runtime and ``extra`` model scripts) and the model, so FMUs built from different
     sources never share a module name in one process, and two FMUs share their package only when
     they are the same model from the same sources (a host may delete an FMU's folder while its
-    modules stay imported: the package of one FMU never serves another)."""
+    modules stay imported: the package of one FMU never serves another).  ``fmi=3``: the FMI 3.0
+    FMU's package, which also packs the shim and pythonfmu3 (never the name of an FMI 2.0 one)."""
     digest = hashlib.sha256(model.encode() + b"\0")
-    for base, files in ((src, package_files(src)), (None, _pythonfmu_files()),
-                        (None, list(extra))):
+    groups = [(src, package_files(src), ""), (None, _pythonfmu_files(fmi), "_pythonfmu/"),
+              (None, list(extra), "_pythonfmu/")]
+    if fmi == 3:
+        digest.update(b"fmi3\0")
+        groups[1] = (None, _pythonfmu_files(3), "_pythonfmu3/")
+        groups.append((None, _shim_files(src), "_pythonfmu/"))
+    for base, files, prefix in groups:
         for path in files:
-            name = path.relative_to(base).as_posix() if base else "_pythonfmu/" + path.name
+            name = path.relative_to(base).as_posix() if base else prefix + path.name
             digest.update(name.encode() + b"\0" + hashlib.sha256(path.read_bytes()).digest())
     return f"pza_{model}_{digest.hexdigest()[:16]}"
 
 
-def _stage_package(dest: Path, name: str, extra: Sequence[Path] = (), src: Path = SRC) -> Path:
+def _stage_package(dest: Path, name: str, extra: Sequence[Path] = (), src: Path = SRC,
+                   fmi: int = 2) -> Path:
     """Copy the source tree ``src`` (and ``extra`` model scripts) into ``dest/<name>``; pythonfmu's
     runtime is added at the repack (``_pythonfmu``), after the builder has inspected the class
-    with the installed pythonfmu."""
+    with the installed pythonfmu.  ``fmi=3``: the shim is ``_pythonfmu`` (over the installed
+    pythonfmu3 at the build; over the packed ``_pythonfmu3``, added at the repack, in the FMU)."""
     pkg = Path(dest) / name
-    shutil.copytree(src, pkg, ignore=_IGNORE)
+    root = Path(src).resolve()
+
+    def ignore(folder, names):
+        skipped = set(_IGNORE(folder, names))
+        if Path(folder).resolve() == root:
+            skipped.add(FMI3_SHIM)
+        return skipped
+
+    shutil.copytree(src, pkg, ignore=ignore)
     for script in extra:
         shutil.copy2(script, pkg / Path(script).name)
+    if fmi == 3:
+        (pkg / "_pythonfmu").mkdir()
+        for path in _shim_files(src):
+            shutil.copy2(path, pkg / "_pythonfmu" / path.name)
     return pkg
 
 
@@ -106,12 +147,28 @@ from {package}.entry import bind
 '''
 
 
-def _write_entry_script(model: str, script: str, package: str, dest_dir: Path) -> Path:
+#: the FMI 3.0 entry script: pythonfmu3 imports it once per process; its builder and binary find
+#: the class name by a line that starts with "class <Name>(...Fmi3Slave...):"
+_ENTRY_SCRIPT_FMI3 = '''"""FMU {model}: pythonfmu3's entry script (FMI 3.0); the model is {module}.{model}.
+
+pythonfmu3 finds the model class by the name on the first line of this pattern:
+class {model}(Fmi3Slave):
+"""
+from {package}.entry import bind
+from {package}._pythonfmu.model import fmi3_model
+
+{model} = fmi3_model(bind(globals(), "{module}", "{model}"))
+'''
+
+
+def _write_entry_script(model: str, script: str, package: str, dest_dir: Path,
+                        fmi: int = 2) -> Path:
     stem = Path(script).stem
     path = Path(dest_dir) / f"{stem}_{package.rsplit('_', 1)[1]}.py"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(_ENTRY_SCRIPT.format(model=model, module=f"{package}.{stem}",
-                                         package=package), encoding="utf-8")
+    template = _ENTRY_SCRIPT_FMI3 if fmi == 3 else _ENTRY_SCRIPT
+    path.write_text(template.format(model=model, module=f"{package}.{stem}",
+                                    package=package), encoding="utf-8")
     return path
 
 
@@ -150,18 +207,21 @@ def compile_loader(python: Optional[str] = None) -> bytes:
     return _LOADERS[key]
 
 
-def _repack(raw: Path, dest: Path, package: str, loader: Optional[bytes]) -> str:
+def _repack(raw: Path, dest: Path, package: str, loader: Optional[bytes], fmi: int = 2) -> str:
     """Re-write pythonfmu's archive ``raw`` to ``dest`` as this project ships it; return the GUID.
 
     ``resources/pythonfmu`` (which would own the module name ``pythonfmu`` for the whole
     process) goes; pythonfmu's runtime is packed as ``resources/<package>/_pythonfmu``; on Linux
-    the FMU's binary is the native loader, with pythonfmu's beside it."""
+    the FMU's binary is the native loader, with pythonfmu's beside it.  ``fmi=3``: the same for
+    pythonfmu3 (``resources/pythonfmu3`` goes, its runtime is ``<package>/_pythonfmu3``); no
+    native loader yet (pythonfmu3's binary is the FMU's)."""
     with zipfile.ZipFile(raw) as zf:
         entries = {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
+    runtime = "pythonfmu3" if fmi == 3 else "pythonfmu"
     entries = {name: data for name, data in entries.items()
-               if not name.startswith("resources/pythonfmu/")}
-    for path in _pythonfmu_files():
-        entries[f"resources/{package}/_pythonfmu/{path.name}"] = path.read_bytes()
+               if not name.startswith(f"resources/{runtime}/")}
+    for path in _pythonfmu_files(fmi):
+        entries[f"resources/{package}/_{runtime}/{path.name}"] = path.read_bytes()
     if loader is not None:
         for name in [n for n in entries if n.startswith("binaries/linux64/") and n.endswith(".so")]:
             entries["binaries/linux64/" + IMPLEMENTATION] = entries[name]
@@ -179,10 +239,10 @@ def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
     for name in sorted(entries):
         data = entries[name]
         if name == "modelDescription.xml":
-            data = _GUID_RE.sub(b'guid=""', data)
+            data = _GUID_RE.sub(rb'\1=""', data)
         digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
     guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
-    entries["modelDescription.xml"] = _GUID_RE.sub(f'guid="{guid}"'.encode(), md, count=1)
+    entries["modelDescription.xml"] = _GUID_RE.sub(rb'\1="' + guid.encode() + b'"', md, count=1)
     dest = Path(dest)
     tmp = dest.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
@@ -197,7 +257,8 @@ def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
 
 
 def build_script(script: Path, model: str, out_dir: Path = DEFAULT_OUT, *,
-                 extra: bool = False, python: Optional[str] = None, src: Path = SRC) -> Path:
+                 extra: bool = False, python: Optional[str] = None, src: Path = SRC,
+                 fmi: int = 2) -> Path:
     """Build ``out_dir/<model>.fmu`` from the model class ``model`` of ``script``.
 
     Parameters
@@ -212,26 +273,37 @@ def build_script(script: Path, model: str, out_dir: Path = DEFAULT_OUT, *,
         The interpreter the native loader tries first (see :func:`compile_loader`).
     src : path, optional
         The source tree to pack (default: this checkout's ``pza_fmu_src``).
+    fmi : 2 or 3
+        The FMI version: 2.0 with pythonfmu, 3.0 with pythonfmu3 (from the same sources).
 
     Returns
     -------
     Path
         The FMU file.
     """
-    from pythonfmu import FmuBuilder
+    if fmi not in FMI_VERSIONS:
+        raise BuildError(f"FMI version {fmi!r}: the FMUs are built as FMI 2 or 3")
+    if fmi == 3:
+        _pythonfmu_files(3)  # a clear error when pythonfmu3 is missing
+        from pythonfmu3 import FmuBuilder
+        options = dict(canGetAndSetFMUState=True, canSerializeFMUState=True,
+                       canHandleVariableCommunicationStepSize=True)
+    else:
+        from pythonfmu import FmuBuilder
+        options = dict(canGetAndSetFMUstate=True, canSerializeFMUstate=True)
 
     script = Path(script)
     extras = [script] if extra else []
     src = Path(src)
-    package = package_name(model, extras, src)
+    package = package_name(model, extras, src, fmi)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    loader = compile_loader(python) if sys.platform.startswith("linux") else None
+    loader = compile_loader(python) if sys.platform.startswith("linux") and fmi == 2 else None
     with tempfile.TemporaryDirectory(prefix="pza_build_") as tmp:
         tmp = Path(tmp)
         stage = tmp / "stage"
-        pkg = _stage_package(stage, package, extras, src)
-        entry = _write_entry_script(model, script.name, package, tmp / "entry")
+        pkg = _stage_package(stage, package, extras, src, fmi)
+        entry = _write_entry_script(model, script.name, package, tmp / "entry", fmi)
         ours = lambda name: name in (package, entry.stem) or name.startswith(package + ".")
         # the builder imports the entry, the entry the staged package (with the installed
         # pythonfmu, which the builder checks the class against): an FMU of the same sources
@@ -240,35 +312,53 @@ def build_script(script: Path, model: str, out_dir: Path = DEFAULT_OUT, *,
         path0 = list(sys.path)
         sys.path.insert(0, str(stage))
         try:
-            raw = FmuBuilder.build_FMU(entry, dest=tmp / "raw", project_files=[pkg],
-                                       canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+            raw = FmuBuilder.build_FMU(entry, dest=tmp / "raw", project_files=[pkg], **options)
         finally:
             sys.path[:] = path0  # (the builder leaves its own entries too)
             for name in [name for name in sys.modules if ours(name)]:
                 del sys.modules[name]
             sys.modules.update(loaded)
         dest = out_dir / f"{model}.fmu"
-        _repack(Path(raw), dest, package, loader)
+        _repack(Path(raw), dest, package, loader, fmi)
     return dest
 
 
-def build_fmu(model: str, out_dir: Path = DEFAULT_OUT, python: Optional[str] = None) -> Path:
-    """Build ``out_dir/<model>.fmu`` (a model of the catalogue) and return its path."""
+def fmi_out_dir(out_dir: Path, fmi: int) -> Path:
+    """Where the FMUs of FMI version ``fmi`` go under ``out_dir``: the folder itself for FMI 2.0,
+    its ``fmi3/`` for FMI 3.0 (the same model names)."""
+    return Path(out_dir) if fmi == 2 else Path(out_dir) / f"fmi{fmi}"
+
+
+def parse_fmi_versions(text: str) -> List[int]:
+    """``"2"``, ``"3"``, ``"2,3"`` -> the FMI versions (BuildError on anything else)."""
+    try:
+        versions = [int(part) for part in str(text).split(",") if part.strip()]
+    except ValueError:
+        versions = []
+    if not versions or any(v not in FMI_VERSIONS for v in versions):
+        raise BuildError(f"--fmi {text!r}: give 2, 3 or 2,3")
+    return sorted(set(versions))
+
+
+def build_fmu(model: str, out_dir: Path = DEFAULT_OUT, python: Optional[str] = None,
+              fmi: int = 2) -> Path:
+    """Build ``out_dir/<model>.fmu`` (a model of the catalogue) and return its path; ``fmi=3``
+    builds the FMI 3.0 FMU (into ``out_dir`` as given: see :func:`fmi_out_dir`)."""
     if model not in CATALOGUE:
         raise BuildError(f"unknown FMU model '{model}': the catalogue has {', '.join(CATALOGUE)}")
     script = SRC / CATALOGUE[model]
     if not script.is_file():
         raise BuildError(f"FMU model '{model}': its source {script} does not exist")
-    return build_script(script, model, out_dir, python=python)
+    return build_script(script, model, out_dir, python=python, fmi=fmi)
 
 
 def build_all(out_dir: Path = DEFAULT_OUT, models: Optional[Iterable[str]] = None,
-              progress=None) -> List[Path]:
+              progress=None, fmi: int = 2) -> List[Path]:
     """Build every FMU of the catalogue (or ``models``) into ``out_dir``."""
     models = list(models) if models else list(CATALOGUE)
     paths = []
     for model in models:
-        paths.append(build_fmu(model, out_dir))
+        paths.append(build_fmu(model, out_dir, fmi=fmi))
         if progress:
             progress(model)
     return paths
