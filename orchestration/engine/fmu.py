@@ -1,9 +1,15 @@
-"""A thin, name-based layer over fmpy's ``FMU2Slave`` for one FMU instance.
+"""A thin, name-based layer over fmpy's ``FMU2Slave`` (FMI 2.0) and ``FMU3Slave`` (FMI 3.0) for
+one FMU instance.
 
 It owns what every user of an FMU instance needs: the model description, the variables by name,
 instantiation with logging on (the FMU's messages are kept and can be forwarded), typed get/set
 by name, FMU state, and a ``close`` that always terminates and frees.  An FMU call that fails
 raises :class:`FMUError` carrying the instance name and the FMU's own logged messages.
+
+FMI 3.0 co-simulation FMUs are driven through the same methods: their ``Float64`` and ``Int32``
+variables are presented as FMI 2.0's ``Real`` and ``Integer`` (:attr:`FMUPackage.variables`; the
+master and the system descriptions speak FMI 2.0's type names), the calls are fmi3's
+(fmi3GetFloat64, fmi3DoStep, ...), and the error messages name them.
 """
 from __future__ import annotations
 
@@ -18,6 +24,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
@@ -27,7 +34,33 @@ _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pend
 #: the calls that change no output (the others advance FMUInstance.generation)
 _READ_ONLY_CALLS = ("fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString",
                     "fmi2GetFMUstate", "fmi2FreeFMUstate", "fmi2SerializeFMUstate",
-                    "fmi2DeSerializeFMUstate")
+                    "fmi2DeSerializeFMUstate",
+                    "fmi3GetFloat64", "fmi3GetInt32", "fmi3GetBoolean", "fmi3GetString",
+                    "fmi3GetFMUState", "fmi3FreeFMUState", "fmi3SerializeFMUState",
+                    "fmi3DeserializeFMUState")
+#: FMI 3.0 types presented under the FMI 2.0 name the rest of the engine uses
+_FMI2_TYPE = {"Float64": "Real", "Int32": "Integer"}
+#: the FMI call of each operation, by FMI version (the names in messages and in ``_call``)
+_CALLS = {
+    "2": dict(setReal="fmi2SetReal", setInteger="fmi2SetInteger", setBoolean="fmi2SetBoolean",
+              setString="fmi2SetString", getReal="fmi2GetReal", getInteger="fmi2GetInteger",
+              getBoolean="fmi2GetBoolean", getString="fmi2GetString",
+              instantiate="fmi2Instantiate", doStep="fmi2DoStep",
+              getFMUState="fmi2GetFMUstate", setFMUState="fmi2SetFMUstate",
+              freeFMUState="fmi2FreeFMUstate", serializeFMUState="fmi2SerializeFMUstate",
+              deserializeFMUState="fmi2DeSerializeFMUstate",
+              enterInitializationMode="fmi2EnterInitializationMode",
+              exitInitializationMode="fmi2ExitInitializationMode"),
+    "3": dict(setReal="fmi3SetFloat64", setInteger="fmi3SetInt32", setBoolean="fmi3SetBoolean",
+              setString="fmi3SetString", getReal="fmi3GetFloat64", getInteger="fmi3GetInt32",
+              getBoolean="fmi3GetBoolean", getString="fmi3GetString",
+              instantiate="fmi3InstantiateCoSimulation", doStep="fmi3DoStep",
+              getFMUState="fmi3GetFMUState", setFMUState="fmi3SetFMUState",
+              freeFMUState="fmi3FreeFMUState", serializeFMUState="fmi3SerializeFMUState",
+              deserializeFMUState="fmi3DeserializeFMUState",
+              enterInitializationMode="fmi3EnterInitializationMode",
+              exitInitializationMode="fmi3ExitInitializationMode"),
+}
 
 
 #: pythonfmu 0.7.0's own text for an exception that left a callback; the reason is the message
@@ -121,6 +154,14 @@ class FMUPackage:
         except Exception as exc:  # noqa: BLE001 - not a zip, no modelDescription.xml, bad XML
             raise FMUFileError(f"{self.path}: not a readable FMU ({type(exc).__name__}: "
                                f"{' '.join(str(exc).split())})") from None
+        #: "2" or "3": the FMI major version
+        self.fmi_major = str(self.model_description.fmiVersion).split(".")[0]
+        if self.fmi_major not in _CALLS:
+            raise FMUFileError(f"{self.path}: FMI version {self.model_description.fmiVersion} "
+                               "is not supported (FMI 2.0 and 3.0 co-simulation are)")
+        if self.fmi_major == "3":
+            for v in self.model_description.modelVariables:
+                v.type = _FMI2_TYPE.get(v.type, v.type)
         self.variables = {v.name: v for v in self.model_description.modelVariables}
         self._unzip_dir: Optional[str] = None
 
@@ -195,10 +236,12 @@ class FMUInstance:
         if cs is None:
             raise FMUError(instance_name, "loading", f"{package.path} has no co-simulation "
                                                       "interface (model exchange only)")
+        self._v3 = package.fmi_major == "3"
+        self._names = _CALLS[package.fmi_major]
         try:
-            self._slave = FMU2Slave(guid=package.guid, unzipDirectory=package.unzip_dir,
-                                    modelIdentifier=cs.modelIdentifier,
-                                    instanceName=instance_name)
+            self._slave = (FMU3Slave if self._v3 else FMU2Slave)(
+                guid=package.guid, unzipDirectory=package.unzip_dir,
+                modelIdentifier=cs.modelIdentifier, instanceName=instance_name)
         except Exception as exc:  # noqa: BLE001 - a missing or broken shared library
             raise FMUError(instance_name, "loading its shared library",
                            f"{package.path.name}: {type(exc).__name__}: {exc}") from exc
@@ -228,18 +271,28 @@ class FMUInstance:
             if self._on_message is not None:
                 self._on_message(msg)
 
+        if self._v3:  # fmi3's logger has no instance name (this instance's environment)
+            self._instantiate_with(lambda: self._slave.instantiate(
+                loggingOn=True, logMessage=lambda env, status, category, message: logger(
+                    None, None, status, category, message)))
+            return
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = fmi2CallbackLoggerTYPE(logger)
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._callbacks = callbacks  # keep the ctypes callbacks alive as long as the instance
+        self._instantiate_with(lambda: self._slave.instantiate(loggingOn=True,
+                                                               callbacks=callbacks))
+
+    def _instantiate_with(self, instantiate) -> None:
         n_path = len(sys.path)
         try:
-            self._slave.instantiate(loggingOn=True, callbacks=callbacks)
+            instantiate()
         except Exception as exc:
             self._sys_path_entry = _added_resources_entry(n_path, self.package.unzip_dir)
             self._release_sys_path_entry()
-            raise FMUError(self.name, "fmi2Instantiate", str(exc), self._log_tail()) from exc
+            raise FMUError(self.name, self._names["instantiate"], str(exc),
+                           self._log_tail()) from exc
         self._sys_path_entry = _added_resources_entry(n_path, self.package.unzip_dir)
         self._alive = True
 
@@ -289,44 +342,54 @@ class FMUInstance:
             vrs, vals = groups.setdefault(typ, ([], []))
             vrs.append(vr)
             vals.append(value)
+        s, n = self._slave, self._names
+        v3 = self._v3
         for typ, (vrs, vals) in groups.items():
             if typ == "Real":
-                self._call("fmi2SetReal", self._slave.setReal, vrs, [float(v) for v in vals])
+                self._call(n["setReal"], s.setFloat64 if v3 else s.setReal, vrs,
+                           [float(v) for v in vals])
             elif typ in ("Integer", "Enumeration"):
                 ints = [int(v) for v in vals]
                 for v, x in zip(vrs, ints):  # ctypes would wrap it to 32 bits silently
                     if not INT32_MIN <= x <= INT32_MAX:
                         name = next(n for n, (_, r) in self._vr_cache.items() if r == v)
-                        raise FMUError(self.name, "fmi2SetInteger",
+                        raise FMUError(self.name, n["setInteger"],
                                        f"'{name}' = {x!r} does not fit an FMI Integer "
                                        f"(32 bits: {INT32_MIN} .. {INT32_MAX})")
-                self._call("fmi2SetInteger", self._slave.setInteger, vrs, ints)
+                self._call(n["setInteger"], s.setInt32 if v3 else s.setInteger, vrs, ints)
             elif typ == "Boolean":
-                self._call("fmi2SetBoolean", self._slave.setBoolean, vrs, [bool(v) for v in vals])
+                self._call(n["setBoolean"], s.setBoolean, vrs, [bool(v) for v in vals])
             elif typ == "String":
-                self._call("fmi2SetString", self._slave.setString, vrs, [str(v) for v in vals])
+                self._call(n["setString"], s.setString, vrs, [str(v) for v in vals])
             else:
                 raise TypeError(f"instance '{self.name}': variables of type {typ} are not supported")
 
     def get(self, *names: str) -> List:
         out = []
+        s, n = self._slave, self._names
+        v3 = self._v3
         for name in names:
             typ, vr = self.vr(name)
             if typ == "Real":
-                out.append(self._call("fmi2GetReal", self._slave.getReal, [vr])[0])
+                out.append(self._call(n["getReal"], s.getFloat64 if v3 else s.getReal, [vr])[0])
             elif typ in ("Integer", "Enumeration"):
-                out.append(self._call("fmi2GetInteger", self._slave.getInteger, [vr])[0])
+                out.append(self._call(n["getInteger"], s.getInt32 if v3 else s.getInteger,
+                                      [vr])[0])
             elif typ == "Boolean":
-                out.append(bool(self._call("fmi2GetBoolean", self._slave.getBoolean, [vr])[0]))
+                out.append(bool(self._call(n["getBoolean"], s.getBoolean, [vr])[0]))
             else:
-                out.append(self._call("fmi2GetString", self._slave.getString, [vr])[0])
+                out.append(self._call(n["getString"], s.getString, [vr])[0])
         return out
 
     def get_real(self, vrs: Sequence[int]) -> List[float]:
-        return self._call("fmi2GetReal", self._slave.getReal, list(vrs))
+        s = self._slave
+        return self._call(self._names["getReal"], s.getFloat64 if self._v3 else s.getReal,
+                          list(vrs))
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
-        self._call("fmi2SetReal", self._slave.setReal, list(vrs), list(values))
+        s = self._slave
+        self._call(self._names["setReal"], s.setFloat64 if self._v3 else s.setReal, list(vrs),
+                   list(values))
 
     # ---------------------------------------------------------------- precompiled fast calls
     # A master's inner loop calls the same fmi2GetReal/fmi2SetReal with the same value
@@ -341,8 +404,15 @@ class FMUInstance:
         n = len(vrs)
         c_vrs = (fmi2ValueReference * n)(*vrs)
         values = (fmi2Real * n)()
-        fn = self._slave.dll.fmi2GetReal
         component = self._slave.component
+        call = self._names["getReal"]
+        if self._v3:  # fmi3GetFloat64(instance, vrs, nvr, values, nValues)
+            get3 = self._slave.dll.fmi3GetFloat64
+
+            def fn(component, c_vrs, n, values):
+                return get3(component, c_vrs, n, values, n)
+        else:
+            fn = self._slave.dll.fmi2GetReal
 
         seen = self._seen
         pairs = list(enumerate(vrs))
@@ -350,7 +420,7 @@ class FMUInstance:
         def read() -> List[float]:
             status = fn(component, c_vrs, n, values)
             if status > 1:
-                raise FMUError(self.name, "fmi2GetReal", _STATUS.get(status, str(status)),
+                raise FMUError(self.name, call, _STATUS.get(status, str(status)),
                                self._log_tail())
             out = values[:]
             g = self.generation
@@ -391,76 +461,118 @@ class FMUInstance:
         n = len(vrs)
         c_vrs = (fmi2ValueReference * n)(*vrs)
         values = (fmi2Real * n)()
-        fn = self._slave.dll.fmi2SetReal
         component = self._slave.component
+        call = self._names["setReal"]
+        if self._v3:  # fmi3SetFloat64(instance, vrs, nvr, values, nValues)
+            set3 = self._slave.dll.fmi3SetFloat64
+
+            def fn(component, c_vrs, n, values):
+                return set3(component, c_vrs, n, values, n)
+        else:
+            fn = self._slave.dll.fmi2SetReal
 
         def write(vals: Sequence[float]) -> None:
             values[:] = vals
             self.generation += 1
             status = fn(component, c_vrs, n, values)
             if status > 1:
-                raise FMUError(self.name, "fmi2SetReal", _STATUS.get(status, str(status)),
+                raise FMUError(self.name, call, _STATUS.get(status, str(status)),
                                self._log_tail())
         return write
 
     def stepper(self) -> Callable[[float, float], int]:
         """``step(t, h)`` -> FMI status of fmi2DoStep (0 ok, 1 warning, 2 discard); raises
         :class:`FMUError` on error or fatal, like :meth:`do_step`."""
-        fn = self._slave.dll.fmi2DoStep
         component = self._slave.component
+        call = self._names["doStep"]
+        if self._v3:
+            # fmi3DoStep(instance, t, h, noSetFMUStatePriorToCurrentPoint, *eventHandlingNeeded,
+            # *terminateSimulation, *earlyReturn, *lastSuccessfulTime); a master may roll back
+            from ctypes import byref
+            from fmpy.fmi3 import fmi3Boolean, fmi3Float64
+
+            flags = [fmi3Boolean() for _ in range(3)]
+            last = fmi3Float64()
+            refs = [byref(f) for f in flags] + [byref(last)]
+            do3 = self._slave.dll.fmi3DoStep
+
+            def fn(component, t, h, _):
+                return do3(component, t, h, False, *refs)
+        else:
+            fn = self._slave.dll.fmi2DoStep
 
         def step(t: float, h: float) -> int:
             self.generation += 1
             status = fn(component, t, h, 1)
             if status > 2 and status != 5:
-                raise FMUError(self.name, f"fmi2DoStep(t={t!r}, h={h!r})",
+                raise FMUError(self.name, f"{call}(t={t!r}, h={h!r})",
                                _STATUS.get(status, str(status)), self._log_tail())
             return status
         return step
 
     def initialize(self, start_time: float = 0.0, stop_time: Optional[float] = None,
                    parameters: Optional[Dict[str, object]] = None) -> None:
-        """setupExperiment, set ``parameters``, enter and exit initialization mode."""
-        self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
-        if parameters:
-            self.set_values(parameters)
-        self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
-        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
-        self._initialized = True
+        """setupExperiment, set ``parameters``, enter and exit initialization mode (FMI 3.0:
+        set ``parameters``, enter initialization mode with the experiment, exit)."""
+        if self._v3:
+            if parameters:
+                self.set_values(parameters)
+            self._enter3(start_time, stop_time)
+        else:
+            self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time,
+                       stop_time)
+            if parameters:
+                self.set_values(parameters)
+            self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
+        self.exit_initialization_mode()
+
+    def _enter3(self, start_time: float, stop_time) -> None:
+        self._call("fmi3EnterInitializationMode", self._slave.enterInitializationMode, None,
+                   start_time, stop_time)
 
     def enter_initialization_mode(self, start_time: float = 0.0, stop_time=None) -> None:
+        if self._v3:
+            self._enter3(start_time, stop_time)
+            return
         self._call("fmi2SetupExperiment", self._slave.setupExperiment, None, start_time, stop_time)
         self._call("fmi2EnterInitializationMode", self._slave.enterInitializationMode)
 
     def exit_initialization_mode(self) -> None:
-        self._call("fmi2ExitInitializationMode", self._slave.exitInitializationMode)
+        self._call(self._names["exitInitializationMode"], self._slave.exitInitializationMode)
         self._initialized = True
 
     def do_step(self, t: float, h: float) -> int:
         """fmi2DoStep; returns the FMI status (0 ok, 2 discard); raises on error or fatal."""
         self.generation += 1
         try:
+            if self._v3:
+                self._slave.doStep(t, h, noSetFMUStatePriorToCurrentPoint=False)
+                return 0
             return self._slave.fmi2DoStep(self._slave.component, t, h, True)
         except FMICallException as exc:
             if getattr(exc, "status", None) == 2:
                 return 2
-            raise FMUError(self.name, f"fmi2DoStep(t={t!r}, h={h!r})", str(exc),
+            raise FMUError(self.name, f"{self._names['doStep']}(t={t!r}, h={h!r})", str(exc),
                            self._log_tail()) from exc
 
+    def _state_call(self, op: str, fmi2_method: str, *args):
+        s = self._slave
+        return self._call(self._names[op], getattr(s, op if self._v3 else fmi2_method), *args)
+
     def get_state(self):
-        return self._call("fmi2GetFMUstate", self._slave.getFMUstate)
+        return self._state_call("getFMUState", "getFMUstate")
 
     def set_state(self, state) -> None:
-        self._call("fmi2SetFMUstate", self._slave.setFMUstate, state)
+        self._state_call("setFMUState", "setFMUstate", state)
 
     def free_state(self, state) -> None:
-        self._call("fmi2FreeFMUstate", self._slave.freeFMUstate, state)
+        self._state_call("freeFMUState", "freeFMUstate", state)
 
     def serialize_state(self, state) -> bytes:
-        return bytes(self._call("fmi2SerializeFMUstate", self._slave.serializeFMUstate, state))
+        return bytes(self._state_call("serializeFMUState", "serializeFMUstate", state))
 
     def deserialize_state(self, data: bytes):
-        return self._call("fmi2DeSerializeFMUstate", self._slave.deSerializeFMUstate, data)
+        return self._state_call("deserializeFMUState", "deSerializeFMUstate", data)
 
     def close(self) -> None:
         """Terminate (when initialized) and free the instance; safe to call more than once."""
