@@ -24,6 +24,17 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def fmi3_dir(tmp_path_factory) -> Path:
+    """The FMI 3.0 set (``pza-cosim build --fmi 3``), freshly built; skipped without pythonfmu3
+    (``pip install pza-cosim[fmi3]``; CI installs it)."""
+    pytest.importorskip("pythonfmu3", reason="the FMI 3.0 set is built with pythonfmu3")
+    out = tmp_path_factory.mktemp("fmus3")
+    for model in available_models():
+        build_fmu(model, out, fmi=3)
+    return out
+
+
+@pytest.fixture(scope="session")
 def fmu_package(fmu_dir):
     """``fmu_package("Sum")``: the built FMU as an :class:`FMUPackage` (extracted once)."""
     cache = {}
