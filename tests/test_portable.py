@@ -378,3 +378,36 @@ def test_parallel_clean_hosts_never_abort_at_exit(clean_python, fmu_dir, ssp_dir
     with ThreadPoolExecutor(2) as pool:
         codes = list(pool.map(one, range(20)))
     assert all(rc == 0 for rc, _ in codes), codes
+
+
+# ====================================================================== FMI 3.0
+def test_the_fmi3_set_runs_in_one_clean_process_with_the_fmi2_set(clean_python, fmu_dir,
+                                                                   fmi3_dir, tmp_path):
+    """Every FMI 3.0 FMU and every FMI 2.0 FMU in one fmpy process of the clean environment
+    (no pza-cosim, no pythonfmu, no pythonfmu3 there), one after the other: each FMI 3.0 FMU
+    gives, through fmpy's FMI 3 API, what the FMI 2.0 FMU of the same model gives."""
+    probe = subprocess.run([str(clean_python), "-c", "import importlib.util as u; "
+                            "print(u.find_spec('pythonfmu3') is None)"],
+                           capture_output=True, text=True, cwd=tmp_path, env=_clean_env())
+    assert probe.stdout.strip() == "True"
+    models = build.available_models()
+    fmus3 = [Path(fmi3_dir) / f"{m}.fmu" for m in models]
+    fmus2 = [Path(fmu_dir) / f"{m}.fmu" for m in models]
+    got = run_clean(clean_python, "run_fmus.py", 0.02, 1e-3, *fmus3, *fmus2, *fmus3[:2],
+                    cwd=tmp_path)
+    n = len(models)
+    assert len(got) == 2 * n + 2
+    for k, model in enumerate(models):
+        assert got[k] == got[n + k], model
+        assert got[k], model
+    assert got[2 * n:] == got[:2]  # a second instance of the first two, after all the others
+
+
+def test_two_versions_of_an_fmi3_fmu_run_side_by_side_in_a_clean_process(clean_python, fmi3_dir,
+                                                                        tmp_path):
+    src = _other_version(tmp_path)
+    other = build.build_script(src / "fmu_sum.py", "Sum", tmp_path / "other", src=src, fmi=3)
+    ours = Path(fmi3_dir) / "Sum.fmu"
+    assert read_model_description(str(ours)).guid != read_model_description(str(other)).guid
+    got = run_clean(clean_python, "run_fmus.py", 0.003, 1e-3, ours, other, ours, cwd=tmp_path)
+    assert [g["y"] for g in got] == [[0.0] * 4, [1.0] * 4, [0.0] * 4]
