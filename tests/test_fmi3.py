@@ -106,11 +106,6 @@ def test_the_two_sets_pack_their_own_runtime_under_different_names(fmu_dir, fmi3
 
 
 # ====================================================================== the modelDescription
-def repr_s(md):
-    """The BaseUnit of "s" in ``md`` (the FMI 2.0 FMUs without an "s" variable have none)."""
-    return next(repr(u.baseUnit) for u in md.unitDefinitions if u.name == "s")
-
-
 def _structure(md, attr):
     return {u.variable.name: sorted(d.name for d in (u.dependencies or []))
             for u in getattr(md, attr)}
@@ -139,7 +134,8 @@ def test_the_fmi3_model_description_says_what_the_fmi2_one_says(fmu_dir, fmi3_di
     assert v3["time"].causality == "independent" and v3["time"].unit == "s"
     units2 = {u.name: repr(u.baseUnit) for u in md2.unitDefinitions}
     units3 = {u.name: repr(u.baseUnit) for u in md3.unitDefinitions}
-    assert units3.pop("s") == units2.pop("s", units3.get("s", repr_s(md3)))  # time's unit
+    seconds = units3.pop("s")  # time's unit, in every FMI 3.0 FMU
+    assert "s=1" in seconds and seconds == units2.pop("s", seconds)
     assert units3 == units2
     assert _structure(md3, "outputs") == _structure(md2, "outputs")
     assert _structure(md3, "initialUnknowns") == _structure(md2, "initialUnknowns")
