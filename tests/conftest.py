@@ -74,7 +74,7 @@ def fmu_instance(fmu_package):
 #: fixtures that need the built FMUs (or a host made for them): a test that asks for one is not
 #: in the fast lane
 FMU_FIXTURES = {"fmu_dir", "fmu_package", "fmu_instance", "clean_python", "c_host", "sum_dir",
-                "sum_md", "faulty_fmu", "pza_fmu_dir", "unrecorded_fmus", "two_versions"}
+                "sum_md", "faulty_fmu", "pza_fmu_dir", "unrecorded_fmus", "two_versions", "fmi3_dir"}
 FMU_FOLDER = Path(__file__).resolve().parent / "fmus"  # the built FMUs' own tier
 
 
