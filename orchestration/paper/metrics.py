@@ -6,20 +6,24 @@ does not spoil it.
 
 settling time
     The *absolute* time (as the paper quotes it: "settles at 28 s") after which the output stays
-    within a band of half-width ``tol`` (2 %) around its final value, up to the end of the
-    window.  The final value is the output at the end of the window.  The band is ``tol``
-    times the size of the event: for a set-point step, the change of the output from just
-    before the step to its final value (2 % of the final value for a step from rest); for a
-    disturbance that the loop rejects back to where it was, the disturbance amplitude (2 % of
-    zero is no band).  The crossing is linearly interpolated between samples.  When the
-    output is still outside the band in the last 5 % of the window it has not settled there:
-    the settling time is ``None``.
+    within a band of half-width ``tol`` (2 %) of the event's size around the value the loop
+    *converges to*, up to the end of the window.  That centre is the window's set point
+    ``target`` for a loop with integral action (every closed loop of the paper: tracking and
+    disturbance windows alike), or ``converges_to`` where the window states it (an open loop:
+    the steady state of its monolithic reference, analytic); never the window's last sample,
+    which for an output still moving would centre the band on where it happens to be.  The
+    event's size: for a set-point step, the distance from the output just before the step to
+    the centre; for a disturbance, its amplitude.  The crossing is linearly interpolated between
+    samples.  The output must have stayed inside the band for good: when it is still outside
+    in the last 5 % of the window (``hold``), counted back from the window's last *sample* (a
+    window cut by the end of the run holds only as far as the data go), it has not settled:
+    the settling time is ``None`` and :func:`settling` says why.
 
 overshoot [percent]
-    Step: the largest excursion beyond the final value in the direction of the step, in percent
-    of the step size.  Disturbance: the largest excursion beyond the final value on the side
-    *opposite* to the push of the disturbance, in percent of its amplitude (the output is pushed
-    away by ``d``, returns, and may overshoot through its final value).
+    Step: the largest excursion beyond the centre in the direction of the step, in percent of
+    the step size.  Disturbance: the largest excursion beyond the centre on the side *opposite*
+    to the push of the disturbance, in percent of its amplitude (the output is pushed away by
+    ``d``, returns, and may overshoot through the set point).
 
 IAE
     :math:`\int_{t_0}^{t_1} |y - r| \, dt` (trapezoidal rule), with ``r`` the set point.
@@ -36,17 +40,20 @@ stability
     factor ``growth`` over the whole tail).  A tail that has decayed to below 1e-9 of the event
     size, or that does not change, is stable; a tail that does not oscillate is judged by the
     rate of ``|dy/dt|`` instead (an open-loop step response settles away from the target).  (A stationary random disturbance has no quiet tail; its scenario skips the
-    test and relies on the guard.)
+    test and relies on the guard.)  The tail must be long enough to measure a rate: a run
+    that ends before ``t_from``, or a tail shorter than ``min_tail`` (a scenario's own
+    tail, :attr:`orchestration.paper.scenario.Scenario.min_tail`), is *undecided*, never
+    stable: a slow oscillation seen for a fraction of its period looks like a decay.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
-__all__ = ["settling_time", "overshoot", "iae", "rms", "growth_ratio", "tail_rate", "is_stable",
+__all__ = ["settling", "settling_time", "overshoot", "iae", "rms", "growth_ratio", "tail_rate", "is_stable",
            "window_metrics", "EventWindow", "fmt", "ranked"]
 
 
@@ -57,6 +64,10 @@ class EventWindow:
     ``kind`` is ``"step"`` (set-point step or open-loop step; ``size`` is then measured from
     the data), ``"disturbance"`` (``size`` = the disturbance amplitude, signed) or ``"noise"``
     (no settling; RMS and peak instead).  ``target`` is the set point in the window.
+    ``converges_to`` is the value the output converges to when that is not the set point (a
+    loop without integral action, an open loop: the steady state of its reference); None: the
+    set point.  :attr:`centre` is the value the settling band and the overshoot are measured
+    from.
     """
 
     name: str
@@ -66,6 +77,12 @@ class EventWindow:
     size: Optional[float] = None
     target: float = 0.0
     tol: float = 0.02
+    converges_to: Optional[float] = None
+
+    @property
+    def centre(self) -> float:
+        """The value the loop converges to in this window (the band's centre)."""
+        return float(self.target if self.converges_to is None else self.converges_to)
 
     def to_dict(self) -> Dict[str, object]:
         return asdict(self)
@@ -83,55 +100,96 @@ def _before(t: np.ndarray, y: np.ndarray, t0: float) -> float:
     return float(y[idx[-1]]) if idx.size else float(y[0])
 
 
-def settling_time(t, y, t0: float, t1: float, band: float, final: Optional[float] = None,
-                  hold: float = 0.05) -> Optional[float]:
-    """Absolute time after which ``|y - final| <= band`` until ``t1``; None if not settled.
+def settling(t, y, t0: float, t1: float, band: float, centre: float,
+             hold: float = 0.05) -> Tuple[Optional[float], str]:
+    """``(time, why)``: the absolute time after which ``|y - centre| <= band`` until the end of
+    the window's data, or ``(None, the reason)`` when the output has not settled.
 
-    ``final`` defaults to the last sample of the window; ``hold`` is the fraction of the window
-    the output must have stayed inside the band at its end to count as settled.
+    Parameters
+    ----------
+    t, y : array_like
+        The samples.
+    t0, t1 : float
+        The window ``[t0, t1)`` [s].
+    band : float
+        The band's half-width (> 0).
+    centre : float
+        What the output converges to (the set point for a loop with integral action).
+    hold : float
+        The fraction of the window (of its nominal length) the output must have stayed inside
+        the band before the window's last sample, to count as settled.
+
+    Returns
+    -------
+    (float or None, str)
+        ``why`` is empty when settled.
     """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
     tw, yw = _window(t, y, t0, t1)
-    if tw.size < 2 or not np.all(np.isfinite(yw)):
-        return None
-    f = float(yw[-1]) if final is None else float(final)
-    dev = np.abs(yw - f)
+    if tw.size < 2:
+        return None, f"not settled: {tw.size} sample(s) in the window [{t0:g}, {t1:g}) s"
+    if not np.all(np.isfinite(yw)):
+        return None, "not settled: the output is not finite"
+    # the data's end: the window's, or the run's when the run stops inside the window
+    eps = 1e-9 * max(1.0, abs(t1))
+    cut = bool(t[-1] < t1 - eps - (tw[-1] - tw[-2]) * 1.5)
+    t_end = float(tw[-1])
+    need = hold * (t1 - t0)
+    where = (f"the run ends at {t_end:g} s, inside the window [{t0:g}, {t1:g}) s" if cut
+             else f"the window [{t0:g}, {t1:g}) s")
+    dev = np.abs(yw - float(centre))
     out = np.where(dev > band)[0]
     if out.size == 0:
-        return float(tw[0])
-    i = int(out[-1])
-    if i + 1 >= tw.size:
-        return None
-    # interpolate where the deviation crosses the band between samples i and i+1
-    d0, d1 = dev[i], dev[i + 1]
-    frac = (d0 - band) / (d0 - d1) if d0 != d1 else 1.0
-    ts = float(tw[i] + frac * (tw[i + 1] - tw[i]))
-    if ts > t1 - hold * (t1 - t0):
-        return None
-    return ts
+        ts = float(tw[0])
+    else:
+        i = int(out[-1])
+        if i + 1 >= tw.size:
+            return None, (f"not settled: outside the band {centre:.4g} +- {band:.3g} at "
+                          f"{tw[i]:g} s, the last sample of {where}")
+        # interpolate where the deviation crosses the band between samples i and i+1
+        d0, d1 = dev[i], dev[i + 1]
+        frac = (d0 - band) / (d0 - d1) if d0 != d1 else 1.0
+        ts = float(tw[i] + frac * (tw[i + 1] - tw[i]))
+    if ts > t_end - need + 1e-12 * max(1.0, abs(t_end)):
+        return None, (f"not settled: inside the band {centre:.4g} +- {band:.3g} only from "
+                      f"{ts:.4g} s, less than the {need:.3g} s hold before the end of {where}")
+    return ts, ""
+
+
+def settling_time(t, y, t0: float, t1: float, band: float, final: float,
+                  hold: float = 0.05) -> Optional[float]:
+    """Absolute time after which ``|y - final| <= band`` until the window's end; None if not
+    settled (:func:`settling` says why).
+
+    ``final`` is what the output converges to (the set point for a loop with integral
+    action), never a sample of the response; ``hold`` is the fraction of the window the output
+    must have stayed inside the band at its end to count as settled.
+    """
+    return settling(t, y, t0, t1, band, final, hold)[0]
 
 
 def overshoot(t, y, t0: float, t1: float, kind: str, size: Optional[float] = None,
-              before: Optional[float] = None) -> float:
-    """Overshoot in percent (see the module docstring); 0 when there is none."""
+              before: Optional[float] = None, *, centre: float) -> float:
+    """Overshoot in percent beyond ``centre``, the value the loop converges to (see the module
+    docstring); 0 when there is none."""
     t = np.asarray(t, float)
     y = np.asarray(y, float)
     tw, yw = _window(t, y, t0, t1)
     if tw.size == 0:
         return math.nan
-    final = float(yw[-1])
+    c = float(centre)
     if kind == "step":
         y0 = _before(t, y, t0) if before is None else before
-        span = final - y0
+        span = c - y0
         if span == 0:
             return 0.0
-        exc = np.max(np.sign(span) * (yw - final))
+        exc = np.max(np.sign(span) * (yw - c))
         return float(max(0.0, exc) / abs(span) * 100.0)
     if kind == "disturbance":
         if not size:
             return 0.0
-        exc = np.max(-np.sign(size) * (yw - final))
+        exc = np.max(-np.sign(size) * (yw - c))
         return float(max(0.0, exc) / abs(size) * 100.0)
     raise ValueError(f"overshoot of a {kind!r} window is not defined")
 
@@ -239,7 +297,7 @@ def tail_rate(t, y, t_from: float, target: float = 0.0,
 
 def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float = 0.0,
               scale: float = 1.0, growth: float = 1.1,
-              growth_test: bool = True) -> Dict[str, object]:
+              growth_test: bool = True, min_tail: float = 0.0) -> Dict[str, object]:
     """The stability verdict of a run (see the module docstring).
 
     Parameters
@@ -258,6 +316,9 @@ def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float =
         The factor of change over the whole tail within which the rate is undecided.
     growth_test : bool
         False: no tail test (a stationary random disturbance).
+    min_tail : float
+        The shortest tail [s] whose rate counts (the scenario's own tail): a shorter one, or a
+        run that ends before ``t_from``, is undecided.
 
     Returns
     -------
@@ -274,6 +335,17 @@ def is_stable(t, y, *, verdict: str = "ok", t_from: float = 0.0, target: float =
     if not growth_test:
         return {"stable": True, "verdict": "stable",
                 "why": "bounded (guard); no growth test for this scenario"}
+    t = np.asarray(t, float)
+    t_end = float(t[-1]) if t.size else -math.inf
+    if t_end <= t_from:
+        return {"stable": None, "verdict": "undecided",
+                "why": f"undecided: the run ends at {t_end:g} s, before its quiet tail starts "
+                       f"at {t_from:g} s", "span": 0.0}
+    if t_end - t_from < min_tail * (1.0 - 1e-9):
+        return {"stable": None, "verdict": "undecided",
+                "why": f"undecided: a tail of {t_end - t_from:g} s (from {t_from:g} s) is too "
+                       f"short to measure its rate; it needs {min_tail:g} s (a stop time of "
+                       f"{t_from + min_tail:g} s)", "span": t_end - t_from}
     floor = 1e-9 * abs(scale)
     r = tail_rate(t, y, t_from, target, floor=floor)
     if not (r["last"] > floor):
@@ -315,16 +387,23 @@ def window_metrics(t, y, w: EventWindow) -> Dict[str, object]:
         out.update(settling_time=None, overshoot=None,
                    rms=rms(t, y, w.start, w.end, w.target))
         return out
+    c = w.centre
+    out["centre"] = c
     if w.kind == "step":
         y0 = _before(t, y, w.start)
-        size = float(yw[-1]) - y0
+        size = c - y0
     else:
         size = float(w.size or 0.0)
     band = w.tol * abs(size)
     out["band"] = band
-    out["settling_time"] = settling_time(t, y, w.start, w.end, band) if band > 0 else None
+    if band > 0:
+        out["settling_time"], why = settling(t, y, w.start, w.end, band, c)
+    else:
+        out["settling_time"], why = None, "no band: the event has no size"
+    if why:
+        out["settling_why"] = why
     out["overshoot"] = overshoot(t, y, w.start, w.end, w.kind,
-                                 size if w.kind == "disturbance" else None)
+                                 size if w.kind == "disturbance" else None, centre=c)
     return out
 
 

@@ -62,6 +62,9 @@ class Scenario:
     choices: List[Choice] = field(default_factory=list)
     guard_bound: float = 50 * UNIT  # |output.y| beyond this stops the run (unstable)
     quiet_from: float = 0.0         # start of the tail used by the growth test
+    #: the shortest tail [s] whose rate the growth test trusts; None: the scenario's own
+    #: (``stop_time - quiet_from``, the length chosen so that a slow oscillation shows)
+    min_tail: Optional[float] = None
     growth_test: bool = True        # False for a stationary random disturbance (fig12)
     events: List[float] = field(default_factory=list)  # times marked on the plot
     #: ``explain(metrics, facts)``: the report's lines on the differences with the paper, from
@@ -122,6 +125,12 @@ class Scenario:
         if overrides:
             sys_ = sys_.with_parameters(overrides)
         return sys_
+
+    @property
+    def tail(self) -> float:
+        """The shortest tail [s] whose growth rate decides stability (:attr:`min_tail`)."""
+        return float(self.stop_time - self.quiet_from if self.min_tail is None
+                     else self.min_tail)
 
     def window(self, name: str) -> EventWindow:
         for w in self.windows:

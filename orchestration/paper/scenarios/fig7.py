@@ -9,7 +9,12 @@ from pza_fmu_src.core import paper
 from orchestration.paper import diagrams as dg
 from orchestration.paper.metrics import EventWindow, fmt
 from orchestration.paper.scenario import Choice, Run, Scenario
+from orchestration.paper import references as R
 from orchestration.paper.scenarios.common import HYSTERESIS_CHOICE, UNIT
+
+#: what the open loop converges to: the steady state T u/K of its (linear) reference, analytic
+STEADY_STATE = (R.DEFAULTS["PiezoActuator"]["T"] * paper.STEP_VOLTAGE
+                / R.DEFAULTS["PiezoActuator"]["K"])
 
 
 def scenario() -> Scenario:
@@ -19,7 +24,8 @@ def scenario() -> Scenario:
         paper="section 4, Fig. 7, eq. 26-28", stop_time=0.05, step=1e-5,
         runs=[Run("open-loop", lambda: dg.open_loop(u, plant={"hysteresis": True}),
                   "PiezoActuator with the paper's parameters, 75 V step at t = 0")],
-        windows=[EventWindow("step", 0.0, 0.05, "step", None, 0.0)],
+        windows=[EventWindow("step", 0.0, 0.05, "step", None, 0.0,
+                             converges_to=STEADY_STATE)],
         primary="step",
         paper_numbers={"open-loop": {"final_value_um": 21.1, "first_peak_um": 28.6,
                                      "second_peak_um": 26.4, "peak_period_s": 0.006}},
