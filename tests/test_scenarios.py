@@ -73,7 +73,9 @@ def test_fig11_mimc_settles_at_27_8(fmu_dir):
     info = runner.run("fig11", "MIMC", step=1e-2, stop=40.0, overrides=LINEAR,
                       fmu_dir=fmu_dir)
     assert info.metrics["settling_time"] == pytest.approx(20 + ALPHA * LN50, abs=0.2)
-    assert info.metrics["stable"] is True
+    # stop = 40 s is where fig11's quiet tail starts: no tail, no stability verdict (issue 24)
+    assert info.metrics["stable"] is None
+    assert "before its quiet tail starts at 40 s" in info.metrics["stability"]["why"]
     assert info.reference_metrics["max_abs_diff_units"] < 5e-3
 
 

@@ -8,7 +8,7 @@ lays them out, through the hooks a scenario carries (``explain``, ``analysis``, 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
@@ -42,6 +42,10 @@ class Run:
     note: str = ""
     stop_time: Optional[float] = None  # [s], None: the scenario's
     step: Optional[float] = None       # [s], None: the scenario's
+    #: window name -> the value [m] this run's output converges to there, where the run has
+    #: no integral action and that is not the set point (the analytic steady state of its
+    #: reference); the other windows keep the scenario's centre
+    converges_to: Optional[Mapping[str, float]] = None
 
 
 @dataclass
@@ -131,6 +135,14 @@ class Scenario:
         """The shortest tail [s] whose growth rate decides stability (:attr:`min_tail`)."""
         return float(self.stop_time - self.quiet_from if self.min_tail is None
                      else self.min_tail)
+
+    def windows_of(self, run: Optional[str] = None) -> List[EventWindow]:
+        """The event windows as ``run`` is measured (its own :attr:`Run.converges_to`)."""
+        conv = self.run(run).converges_to if run is not None else None
+        if not conv:
+            return list(self.windows)
+        return [replace(w, converges_to=float(conv[w.name])) if w.name in conv else w
+                for w in self.windows]
 
     def window(self, name: str) -> EventWindow:
         for w in self.windows:

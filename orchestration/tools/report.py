@@ -241,7 +241,13 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "an independent monolithic reference of the same diagram (linear, hysteresis off, "
              "exact delays; `orchestration/paper/references.py`).  Settling time: absolute time after "
              f"which the output stays within {timing.get('band', 0.02) * 100:g} % of the event "
-             "size around its final value (`orchestration/paper/metrics.py`; `--band`)"
+             "size around the value the loop converges to: the set point for the loops with "
+             "integral action (tracking and disturbance windows alike), the analytic steady "
+             "state of the monolithic reference for the open loop (fig7) and for the fig13 "
+             "reading IMC-model-varied; never the window's last sample.  Overshoot is "
+             "measured from the same value.  'not settled' when the output has not stayed "
+             "in the band for the last 5 % of the window before its (or the run's) last "
+             "sample, or the loop is unstable (`orchestration/paper/metrics.py`; `--band`)"
              + (".  The reference facts of the explanations (delay margins, alternative "
                 "designs) keep the paper's 2 %." if timing.get("band", 0.02) != 0.02 else "."))
     L.append("")

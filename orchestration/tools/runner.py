@@ -17,7 +17,7 @@ import dataclasses
 import math
 import time
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -31,10 +31,19 @@ from orchestration.engine.master.algorithms.base import parse_options
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
 
-__all__ = ["OUTPUT", "clean", "measure", "RunResult", "run", "analysis", "agrees_with_reference"]
+__all__ = ["OUTPUT", "SETTLING_DEFINITION", "clean", "measure", "reference_verdict", "RunResult", "run", "analysis", "agrees_with_reference"]
 
 #: the variable the paper plots and the metrics are measured on
 OUTPUT = "output.y"
+
+#: what ``settling_time`` means, as metrics.json states it beside every run
+SETTLING_DEFINITION = (
+    "absolute time [s] after which the output stays within the window's band (2 % of the "
+    "event's size) around the value the loop converges to: the set point for a loop with "
+    "integral action, the steady state of the monolithic reference (analytic) for an open "
+    "loop; never the window's last sample.  null, with settling_why, when the output has not "
+    "stayed in the band for the last 5 % of the window before the window's (or the run's) "
+    "last sample, or the run is unstable.  Overshoot is measured from the same value.")
 
 
 def clean(obj):
@@ -65,19 +74,20 @@ def clean(obj):
 
 
 # ====================================================================== measuring
-def _banded(scn: Scenario, band: Optional[float]):
-    """The scenario's windows with the settling band ``band`` (a fraction; None: their own,
-    2 %)."""
+def _banded(scn: Scenario, band: Optional[float], run: Optional[str] = None):
+    """The scenario's windows (as ``run`` is measured) with the settling band ``band`` (a
+    fraction; None: their own, 2 %)."""
+    windows = scn.windows_of(run)
     if band is None:
-        return list(scn.windows)
+        return windows
     if not (isinstance(band, (int, float)) and math.isfinite(band) and 0.0 < band < 1.0):
         raise ValueError(f"settling band = {band!r} is invalid: must be a fraction in (0, 1) "
                          "(0.02 is the paper's 2 %)")
-    return [dataclasses.replace(w, tol=float(band)) for w in scn.windows]
+    return [dataclasses.replace(w, tol=float(band)) for w in windows]
 
 
 def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
-            band: Optional[float] = None) -> Dict[str, Any]:
+            band: Optional[float] = None, run: Optional[str] = None) -> Dict[str, Any]:
     """The metrics of one response of a scenario.
 
     Parameters
@@ -92,6 +102,8 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
         time and no overshoot.
     band : float, optional
         The settling band as a fraction of the event size (default: the windows' 2 %).
+    run : str, optional
+        The run measured (its own :attr:`~orchestration.paper.scenario.Run.converges_to`).
 
     Returns
     -------
@@ -101,14 +113,17 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
         :func:`orchestration.paper.metrics.window_metrics`), ``rms`` for a noise window, and the
         scenario's extra metrics.
     """
-    windows = {w.name: M.window_metrics(t, y, w) for w in _banded(scn, band)}
+    wins = _banded(scn, band, run)
+    windows = {w.name: M.window_metrics(t, y, w) for w in wins}
     prim = windows[scn.primary]
-    target_end = scn.windows[-1].target
+    target_end = wins[-1].centre
     scale = max([abs(w.size) for w in scn.windows if w.size] + [UNIT])
     stab = M.is_stable(t, y, verdict=verdict, t_from=scn.quiet_from, target=target_end,
-                       scale=scale, growth_test=scn.growth_test)
+                       scale=scale, growth_test=scn.growth_test, min_tail=scn.tail)
     out: Dict[str, Any] = {
         "settling_time": prim.get("settling_time"),
+        "settling_why": prim.get("settling_why"),
+        "settling_definition": SETTLING_DEFINITION,
         "overshoot": prim.get("overshoot"),
         "stable": stab["stable"],  # None: undecided (metrics.is_stable)
         "iae": prim.get("iae"),
@@ -121,8 +136,14 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
         out["rms"] = prim.get("rms")
     if scn.extra_metrics is not None:
         out.update(scn.extra_metrics(t, y))
-    if verdict == "unstable":
-        out.update(settling_time=None, overshoot=None)
+    if verdict == "unstable" or stab["stable"] is False:  # it does not stay anywhere
+        why = f"not settled: the run is unstable ({stab.get('why')})"
+        out.update(settling_time=None, overshoot=None, settling_why=why)
+        for w in windows.values():
+            if w.get("settling_time") is not None:
+                w.update(settling_time=None, overshoot=None, settling_why=why)
+    if out["settling_why"] is None:
+        del out["settling_why"]
     return out
 
 
@@ -244,9 +265,23 @@ def _reference_step(system, scn: Scenario, h_run: Optional[float] = None,
     return h
 
 
+def reference_verdict(y: np.ndarray, guard: Optional[float]) -> Tuple[str, str]:
+    """``("unstable", why)`` when a reference response leaves the guard's bound
+    ``|y| <= guard`` (or is not finite), as the master's guard stops a co-simulation; else
+    ``("ok", "")``."""
+    y = np.asarray(y, float)
+    if y.size and not np.all(np.isfinite(y)):
+        return "unstable", "the reference is not finite"
+    peak = float(np.max(np.abs(y))) if y.size else 0.0
+    if guard is not None and peak > guard:
+        return "unstable", (f"the reference diverges: max |y| = {peak:.3g} beyond the guard's "
+                            f"{guard:.3g}")
+    return "ok", ""
+
+
 def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float,
              label: Optional[str] = None, band: Optional[float] = None,
-             own: Optional[float] = None):
+             own: Optional[float] = None, run: Optional[str] = None):
     """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``
     (``own``: the run's own step, see :func:`_reference_step`)."""
     t1 = time.perf_counter()
@@ -262,10 +297,23 @@ def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h
     if bad is not None:  # never measured, never written: the run's report says error
         return None, {"error": f"the reference of {label or scn.id} has {bad}",
                       "nonfinite": True}
-    rm = measure(scn, ref.time, yr, "ok", band)
+    # the co-simulation's guard applies to the reference too: a diverging reference is
+    # unstable, and none of its metrics is quoted
+    verdict, why = reference_verdict(yr, scn.guard_bound)
+    rm = measure(scn, ref.time, yr, verdict, band, run)
+    if verdict == "ok" and rm["stable"] is False:
+        verdict, why = "unstable", f"the reference is unstable: {rm['stability']['why']}"
     diff = np.abs(np.interp(t, ref.time, yr) - y) if len(t) else np.array([np.nan])
-    return ref, {"max_abs_diff": float(np.max(diff)),
-                 "max_abs_diff_units": float(np.max(diff) / UNIT),
+    out = {"max_abs_diff": float(np.max(diff)),
+           "max_abs_diff_units": float(np.max(diff) / UNIT)}
+    if verdict == "unstable":
+        out.update(verdict="unstable", stable=False, why=why,
+                   settling_time=None, overshoot=None, iae=None, final_value=None,
+                   rms=None, windows={}, step=h_ref,
+                   wall_time_s=time.perf_counter() - t1)
+        return ref, out
+    return ref, {**out, "verdict": rm["stability"]["verdict"],
+                 "why": rm["stability"].get("why"),
                  "settling_time": rm["settling_time"], "overshoot": rm["overshoot"],
                  "stable": rm["stable"], "iae": rm["iae"],
                  "final_value": rm["final_value"], "rms": rm.get("rms"),
@@ -342,20 +390,23 @@ def run(scenario: Union[str, Scenario], run_name: str,
     wall = time.perf_counter() - t0
     t = res.time
     y = res.get(OUTPUT)
-    met = measure(scn, t, y, res.verdict, band)
+    met = measure(scn, t, y, res.verdict, band, run_name)
     if scn.run_metrics is not None:  # a scenario's own metrics (hysteresis, compensation)
         def again(values):
             return simulate(system.with_parameters(values), stop, h, algorithm=algorithm,
                             fmu_dir=fmu_dir or DEFAULT_FMU_DIR, factory=factory,
                             extrapolation=extrapolation, input_rates=input_rates)
         met.update(scn.run_metrics(run_name, system, res, again))
+    if res.verdict == "unstable":  # what the guard saw and when: metrics.json says so
+        met["guard"] = {"stopped_at": float(res.end_time), "reason": res.reason,
+                        "bound": scn.guard_bound}
     met["wall_time_s"] = wall
     met["step"] = h
     met["algorithm"] = res.provenance.get("algorithm")
     ref, ref_info, ref_csv = None, {}, None
     if with_reference:
         ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}", band,
-                                 scn.step_of(run_name))
+                                 scn.step_of(run_name), run_name)
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
             with atomic_path(ref_csv) as tmp:

@@ -261,13 +261,14 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
             if res.verdict == "error":
                 break
             t, y = res.time, res.get(OUTPUT)
-            met = measure(scn, t, y, res.verdict)
+            met = measure(scn, t, y, res.verdict, run=spec.run)
             stab = met["stability"]
             if spec.growth != 1.1 and res.verdict == "ok":
                 scale = max([abs(w.size) for w in scn.windows if w.size] + [1e-6])
                 stab = M.is_stable(t, y, verdict=res.verdict, t_from=scn.quiet_from,
-                                   target=scn.windows[-1].target, scale=scale,
-                                   growth=spec.growth, growth_test=scn.growth_test)
+                                   target=scn.windows_of(spec.run)[-1].centre, scale=scale,
+                                   growth=spec.growth, growth_test=scn.growth_test,
+                                   min_tail=scn.tail)
             if stab["stable"] is not None or extension == spec.extend:
                 break
             # undecided: the same point with a tail twice as long after the last event

@@ -52,6 +52,8 @@ class Reading:
     what: str
     why: str
     build: Callable[[], Any]
+    #: :attr:`orchestration.paper.scenario.Run.converges_to` (a reading without integral action)
+    converges_to: Optional[Mapping[str, float]] = None
 
 
 def _varied_plant() -> Dict[str, float]:
@@ -69,6 +71,14 @@ def _fig13_imc_model_varied():
                           reference=dg.step(_UNIT, 0.0), disturbance=dg.pulse(_UNIT, 20.0, 20.0),
                           description="IMC whose internal model carries the 10 % plant "
                                       "variation, G_INV nominal")
+
+
+def _fig13_imc_model_varied_steady() -> Dict[str, float]:
+    """What the fig13 IMC-model-varied loop converges to in each window [m] (r = 1, d = 1 on
+    [20, 40) s): kp/km (r - d) + d."""
+    g = (PLANT_VARIATION["T"] / PLANT_VARIATION["K"])
+    return {"step": g * _UNIT, "disturbance onset": g * (_UNIT - _UNIT) + _UNIT,
+            "disturbance end": g * _UNIT}
 
 
 def _tf_delay_design() -> float:
@@ -97,7 +107,10 @@ READINGS: List[Reading] = [
             "the model the IMC simulates in parallel was identified on the varied plant while "
             "its inverse was designed nominally; then y - y_model = 0 and the IMC is open loop "
             "u = G_INV r, so y settles at k_plant/k_nominal = 1.22, 'a slightly shifted value "
-            "other than one'.", _fig13_imc_model_varied),
+            "other than one'.", _fig13_imc_model_varied,
+            # no integral action (y - y_model = 0 without d): u = G_INV (r - d), y = kp/km (r - d)
+            # + d, kp/km = (T'/K')/(T/K) = 1.1/0.9, exactly (the linear reference's steady state)
+            converges_to=_fig13_imc_model_varied_steady()),
     Reading("fig14", "SP-MIMC-pade", "SP-MIMC",
             "SmithPredictorMIMC.model_delay = 5 s, delay_model = 1 (eq. 12)", _PADE_WHY,
             _closed("SP-MIMC", {"model_delay": 5.0, "delay_model": 1}, 5.0, dg.constant(0.0),
@@ -143,7 +156,8 @@ def add_to(scenarios: Mapping[str, Any]) -> None:
             continue
         if r.of not in scn.run_names:
             raise ValueError(f"reading {r.scenario}/{r.run}: the scenario has no run {r.of!r}")
-        scn.runs.append(Run(r.run, r.build, f"reading of {r.of}: {r.what}"))
+        scn.runs.append(Run(r.run, r.build, f"reading of {r.of}: {r.what}",
+                            converges_to=r.converges_to))
 
 
 def is_reading(scenario: str, run: str) -> bool:
