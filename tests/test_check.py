@@ -434,3 +434,73 @@ def test_an_identified_plant_from_params_json(tmp_path, fmu_dir):
             load_spec(write(tmp_path, body.format(name)), fmu_dir=fmu_dir)
         assert (info.value.line, info.value.key) == (4, "params"), str(info.value)
         assert words in str(info.value)
+
+
+# ====================================================================== issue 24: no verdict from too little data
+def test_stable_on_too_short_a_tail_is_undecided_and_fails_with_the_reason(tmp_path, fmu_dir,
+                                                                           capsys):
+    """fig14's IMC with a 7 s delay (beyond its 5.5 s margin) grows slowly: with stop = 50 s
+    the 5 s after quiet_from = 45 s cannot show it (it passed 'stable' before); the validator
+    warns, and the assertion fails as undecided.  A diverging loop's reference is unstable
+    too, and no settling time of it is quoted."""
+    spec = write(tmp_path, '''
+        [[system]]
+        name = "short"
+        scenario = "fig14"
+        run = "IMC"
+        step = 0.01
+        stop = 50.0
+        set = { "delay.delay" = 7.0 }
+
+        [[system]]
+        name = "diverging"
+        scenario = "fig14"
+        run = "IMC"
+        step = 0.01
+        set = { "delay.delay" = 12.0 }
+
+        [[assert]]
+        name = "short stable"
+        system = "short"
+        metric = "stable"
+        equals = true
+
+        [[assert]]
+        name = "diverging settles"
+        system = "diverging"
+        metric = "settling_time"
+        window = "disturbance end"
+        max = 90.0
+        ''')
+    loaded = load_spec(spec, fmu_dir=fmu_dir)
+    assert any("'short'" in w and "tail of 5 s" in w and "stop = 100 s" in w
+               for w in loaded.warnings), loaded.warnings
+    assert not any("'diverging'" in w for w in loaded.warnings)
+    rc = main(["check", str(spec), "--fmu-dir", str(fmu_dir), "--workers", "0"])
+    cap = capsys.readouterr()
+    assert rc == 1
+    assert "warning" in cap.err and "'short'" in cap.err
+    lines = {ln.split(":")[0].split(None, 1)[1]: ln for ln in cap.out.splitlines()
+             if ln.startswith(("PASS", "FAIL", "ERROR"))}
+    assert lines["short stable"].startswith("FAIL")
+    assert "undecided" in lines["short stable"] and "too short" in lines["short stable"]
+    d = lines["diverging settles"]
+    assert d.startswith("FAIL") and "measured not settled" in d
+    assert "reference of diverging is unstable" in d and "growing tail" in d
+    assert "fails on the monolithic reference too" not in d
+
+
+def test_the_validator_warns_when_stop_cuts_an_asserted_window(tmp_path, fmu_dir):
+    spec = write(tmp_path, '''
+        [[system]]
+        scenario = "fig11"
+        run = "MIMC"
+        stop = 30.0
+
+        [[assert]]
+        system = "fig11/MIMC"
+        metric = "settling_time"
+        max = 29.0
+        ''')
+    warnings = load_spec(spec, fmu_dir=fmu_dir).warnings
+    assert len(warnings) == 1 and "cuts the window 'disturbance onset' [20, 40)" in warnings[0]

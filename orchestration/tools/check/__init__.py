@@ -180,6 +180,8 @@ def command(args) -> int:
     except SpecError as exc:
         print(f"pza-cosim check: {exc}", file=sys.stderr)
         return 2
+    for warning in spec.warnings:  # the spec is valid; what it cuts is said before it runs
+        print(f"pza-cosim check: warning: {warning}", file=sys.stderr)
     if args.workers is not None and args.workers < 0:
         print(f"pza-cosim check: --workers {args.workers} must be >= 0", file=sys.stderr)
         return 2

@@ -11,8 +11,10 @@ __all__ = ["METRICS", "Window", "Requires", "SystemSpec", "Assertion", "Spec"]
 #: the metrics an assertion can bound: name -> (unit, what)
 METRICS: Dict[str, Tuple[str, str]] = {
     "settling_time": ("s", "absolute time after which the output stays in the window's band "
-                           "(2 % of the event size) around its final value"),
-    "overshoot": ("%", "largest excursion beyond the final value, percent of the event size"),
+                           "(2 % of the event size) around the value the loop converges to "
+                           "(the window's set point 'target', or its 'converges_to')"),
+    "overshoot": ("%", "largest excursion beyond the value the loop converges to, percent of "
+                       "the event size"),
     "iae": ("m s", "integral of |y - r| over the window, r the window's set point"),
     "rms": ("m", "root mean square of y - r over the window"),
     "final_value": ("m", "the output at the end of the window"),
@@ -30,7 +32,8 @@ _DEFAULT_OUTPUT = "output.y"
 class Window:
     """An event window ``[start, end)`` as :class:`orchestration.paper.metrics.EventWindow` has it
     (``kind`` step / disturbance / noise, ``size`` the disturbance amplitude [m], ``target``
-    the set point [m], ``tol`` the settling band as a fraction of the event size)."""
+    the set point [m], ``tol`` the settling band as a fraction of the event size,
+    ``converges_to`` [m] what the output converges to when it is not the set point)."""
 
     name: str
     start: float
@@ -39,11 +42,12 @@ class Window:
     size: Optional[float] = None
     target: float = 0.0
     tol: float = 0.02
+    converges_to: Optional[float] = None
 
     def event_window(self):
 
         return EventWindow(self.name, self.start, self.end, self.kind, self.size, self.target,
-                           self.tol)
+                           self.tol, self.converges_to)
 
 
 @dataclass(frozen=True)
@@ -62,7 +66,8 @@ class SystemSpec:
     ``step``, ``stop`` and ``algorithm`` default to the spec's, then to the scenario's (or the
     SSP file's experiment).  ``output`` is the signal the metrics measure; ``windows`` the
     event windows (a scenario's own, plus or replaced by these by name); ``primary`` the
-    default window; ``quiet_from`` the start of the growth test's tail."""
+    default window; ``quiet_from`` the start of the growth test's tail, ``min_tail`` [s] the
+    shortest tail whose rate decides ``stable`` (a scenario's own tail by default)."""
 
     name: str
     scenario: Optional[str] = None
@@ -77,6 +82,7 @@ class SystemSpec:
     windows: Dict[str, Window] = field(default_factory=dict)
     primary: Optional[str] = None
     quiet_from: float = 0.0
+    min_tail: float = 0.0
     growth_test: bool = True
     guard: Optional[float] = None
     recorded: Tuple[str, ...] = ()
@@ -149,6 +155,8 @@ class Spec:
     fmu_dir: Path
     systems: Dict[str, SystemSpec]
     assertions: List[Assertion]
+    #: what the validator warns of (a stop time that cuts a window or the quiet tail)
+    warnings: List[str] = field(default_factory=list)
 
     @property
     def name(self) -> str:

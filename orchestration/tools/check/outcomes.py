@@ -16,7 +16,12 @@ from orchestration.tools.check.run import RunData
 from orchestration.tools.check.spec import _read_expected
 from orchestration.paper import metrics as M
 
-__all__ = ["Outcome", "evaluate", "format_outcome", "plot_outcome"]
+__all__ = ["Outcome", "Undecided", "evaluate", "format_outcome", "plot_outcome"]
+
+
+class Undecided(str):
+    """A verdict the data cannot support (``stable`` on too short a tail): the text is why.
+    It satisfies no bound: the assertion fails with this reason."""
 
 
 @dataclass
@@ -39,6 +44,9 @@ class Outcome:
 
     def diagnosis(self) -> str:
         """Coupling error or regression, from the reference verdict."""
+        values = self.measured.values() if isinstance(self.measured, dict) else [self.measured]
+        if self.status == "fail" and any(isinstance(v, Undecided) for v in values):
+            return "too little data for a verdict: a longer run (stop) decides"
         if self.status != "fail" or self.reference is None:
             return self.reference_note
         status, value = self.reference
@@ -56,6 +64,8 @@ class Outcome:
 def _show(value, a: Assertion) -> str:
     unit = a.unit()
     u = f" {unit}" if unit else ""
+    if isinstance(value, Undecided):
+        return f"undecided ({value.removeprefix('undecided: ')})"
     if value is None:
         return "not settled" if a.metric == "settling_time" else "none"
     if isinstance(value, bool):
@@ -84,11 +94,13 @@ def _metric(s: SystemSpec, run: RunData, metric: str, window: Optional[Window],
     if metric == "stable":
         if run.verdict == "unstable":
             return False
-        targets = [w.target for w in s.windows.values()]
+        targets = [w.event_window().centre for w in s.windows.values()]
         scale = max([abs(w.size) for w in s.windows.values() if w.size] + [1e-6])
         stab = M.is_stable(t, y, verdict=run.verdict, t_from=s.quiet_from,
                            target=targets[-1] if targets else 0.0, scale=scale,
-                           growth_test=s.growth_test)
+                           growth_test=s.growth_test, min_tail=s.min_tail)
+        if stab["stable"] is None:  # never a pass: the data cannot support a verdict
+            return Undecided(stab["why"])
         return bool(stab["stable"])
     assert window is not None
     if metric == "max_reference_diff":
@@ -107,13 +119,14 @@ def _metric(s: SystemSpec, run: RunData, metric: str, window: Optional[Window],
     if metric == "rms":
         return M.rms(t, y, window.start, window.end, window.target)
     value = wm.get(metric)
-    if run.verdict == "unstable" and metric in ("settling_time", "overshoot"):
-        return None
+    if metric in ("settling_time", "overshoot") and (
+            run.verdict == "unstable" or _metric(s, run, "stable", None, None) is False):
+        return None  # an unstable loop does not stay anywhere (as runner.measure has it)
     return None if value is None or (isinstance(value, float) and math.isnan(value)) else value
 
 
 def _within(value, a: Assertion) -> bool:
-    if value is None:
+    if value is None or isinstance(value, Undecided):
         return False
     if a.equals is not None:
         return bool(value) == a.equals
@@ -138,7 +151,7 @@ def _measure(a: Assertion, systems: Mapping[str, SystemSpec], runs: Mapping[str,
             values.append(_metric(s, runs[name], a.metric, win, refs.get(name)))
         if a.kind == "metric":
             return _within(values[0], a), values[0]
-        ok = all(v is not None for v in values) and all(
+        ok = all(v is not None and not isinstance(v, Undecided) for v in values) and all(
             float(x) < float(y) for x, y in zip(values, values[1:]))
         return ok, dict(zip(a.systems, values))
     s, run = systems[a.system], runs[a.system]
@@ -206,6 +219,21 @@ def _against_reference(o: Outcome, systems, refs: Mapping[str, RunData]) -> None
     if a.metric == "max_reference_diff":
         o.reference_note = "measured against the reference itself"
         return
+    if a.metric != "stable":
+        # a diverging or growing reference has no settling time, overshoot or error worth
+        # quoting: it is reported as unstable, and nothing of it is compared
+        notes = []
+        for n in a.systems:
+            r = refs[n]
+            if r.verdict == "unstable":
+                notes.append(f"the monolithic reference of {n} is unstable "
+                             f"({r.error or 'not finite'}): it cannot judge this assertion")
+            elif _metric(systems[n], r, "stable", None, None) is False:
+                notes.append(f"the monolithic reference of {n} is unstable (a growing "
+                             "tail): it cannot judge this assertion")
+        if notes:
+            o.reference_note = "; ".join(notes)
+            return
     try:
         ok, value = _measure(a, systems, refs, refs)
     except Exception as exc:  # noqa: BLE001

@@ -134,7 +134,11 @@ def reference_run(s: SystemSpec, signals: Sequence[str]) -> RunData:
             if name in ref.values:
                 data.signals[name] = np.asarray(ref.values[name], float)
         y = data.signals.get(s.output)
-        data.verdict = "ok" if y is None or np.all(np.isfinite(y)) else "unstable"
+        if y is not None:  # the co-simulation's guard judges the reference too
+            data.verdict, why = runner.reference_verdict(y, s.guard)
+            data.error = why or None
+        else:
+            data.verdict = "ok"
     except Exception as exc:  # noqa: BLE001 - a diagram the reference cannot do
         data.verdict, data.error = "error", f"no monolithic reference: {type(exc).__name__}: {exc}"
     finally:

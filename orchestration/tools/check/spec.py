@@ -29,8 +29,8 @@ __all__ = ["load_spec", "spec_schema", "system_spec", "assertion"]
 
 _TOP_KEYS = ("fmu_dir", "step", "stop", "algorithm", "system", "assert")
 _SYSTEM_KEYS = ("name", "scenario", "run", "ssp", "set", "params", "step", "stop", "algorithm",
-                "output", "windows", "primary", "quiet_from", "guard")
-_WINDOW_KEYS = ("name", "start", "end", "kind", "size", "target", "tol")
+                "output", "windows", "primary", "quiet_from", "min_tail", "guard")
+_WINDOW_KEYS = ("name", "start", "end", "kind", "size", "target", "tol", "converges_to")
 _ASSERT_KEYS = ("name", "system", "order", "metric", "window", "signal", "min", "max",
                 "abs_max", "equals", "expected", "column", "tolerance", "requires")
 _REQUIRES_KEYS = ("max_step", "algorithm")
@@ -49,7 +49,7 @@ def spec_schema() -> Dict[str, Any]:
               "required": ["name", "start", "end"],
               "properties": {"name": {"type": "string"}, "start": num, "end": num,
                              "kind": {"enum": list(_WINDOW_KINDS)}, "size": num,
-                             "target": num, "tol": pos}}
+                             "target": num, "tol": pos, "converges_to": num}}
     system = {"type": "object", "additionalProperties": False,
               "oneOf": [{"required": ["scenario"]}, {"required": ["ssp"]}],
               "properties": {
@@ -60,7 +60,8 @@ def spec_schema() -> Dict[str, Any]:
                   "params": {"type": "string"},
                   "step": pos, "stop": pos, "algorithm": algo,
                   "output": {"type": "string"}, "windows": {"type": "array", "items": window},
-                  "primary": {"type": "string"}, "quiet_from": num, "guard": pos}}
+                  "primary": {"type": "string"}, "quiet_from": num, "min_tail": pos,
+                  "guard": pos}}
     assertion = {"type": "object", "additionalProperties": False,
                  "oneOf": [{"required": ["system"]}, {"required": ["order"]}],
                  "properties": {
@@ -147,8 +148,11 @@ def _window(item, w: _Where, *path) -> Window:
     if kind == "disturbance" and not size:
         raise w.error("a disturbance window needs its amplitude 'size' [m] (non-zero)", *path)
     tol = _number(item.get("tol", 0.02), w, *path, "tol", positive=True, allow_zero=False)
+    conv = item.get("converges_to")
+    if conv is not None:
+        conv = _number(conv, w, *path, "converges_to")
     return Window(_text(item["name"], w, *path, "name"), start, end, kind, size,
-                  _number(item.get("target", 0.0), w, *path, "target"), tol)
+                  _number(item.get("target", 0.0), w, *path, "target"), tol, conv)
 
 
 def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
@@ -172,6 +176,8 @@ def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
     spec.output = _text(item.get("output", _DEFAULT_OUTPUT), w, *p, "output")
     if "quiet_from" in item:
         spec.quiet_from = _number(item["quiet_from"], w, *p, "quiet_from")
+    if "min_tail" in item:
+        spec.min_tail = _number(item["min_tail"], w, *p, "min_tail", positive=True)
     if "guard" in item:
         spec.guard = _number(item["guard"], w, *p, "guard", positive=True, allow_zero=False)
     sets = item.get("set", {})
@@ -216,10 +222,14 @@ def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
         spec.step = spec.step if spec.step is not None else scn.step
         spec.stop = spec.stop if spec.stop is not None else scn.stop_time
         spec.windows = {ew.name: Window(ew.name, ew.start, ew.end, ew.kind, ew.size, ew.target,
-                                        ew.tol) for ew in scn.windows}
+                                        ew.tol, ew.converges_to)
+                        for ew in scn.windows_of(run)}
         spec.primary = scn.primary
         if "quiet_from" not in item:
             spec.quiet_from = scn.quiet_from
+        if "min_tail" not in item:  # the scenario's own tail, from wherever it starts here
+            spec.min_tail = max(0.0, scn.tail if scn.min_tail is not None
+                                else scn.stop_time - spec.quiet_from)
         spec.growth_test = scn.growth_test
         if spec.guard is None:
             spec.guard = scn.guard_bound
@@ -265,6 +275,36 @@ def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
     elif spec.primary is None and spec.windows:
         spec.primary = next(iter(spec.windows))
     return spec
+
+
+def _cut_warnings(spec: Spec, w: _Where) -> List[str]:
+    """What a system's stop time cuts: a window an assertion measures, or the quiet tail a
+    ``stable`` assertion needs (that assertion is then undecided and fails)."""
+    out = []
+    for name, s in spec.systems.items():
+        line = f"{spec.path}:{s.line}: " if s.line else f"{spec.path}: "
+        asserted = [a for a in spec.assertions if name in a.systems]
+        wins = {a.window or s.primary for a in asserted
+                if a.kind in ("metric", "order") and a.metric != "stable"}
+        for wn in sorted(x for x in wins if x in s.windows):
+            win = s.windows[wn]
+            if s.stop < win.end - 1e-9 * max(1.0, abs(win.end)):
+                out.append(f"{line}system {name!r}: stop = {s.stop:g} s cuts the window "
+                           f"{wn!r} [{win.start:g}, {win.end:g}) s: it is measured only up to "
+                           f"{s.stop:g} s (an output that has not settled by then is 'not "
+                           "settled')")
+        if any(a.metric == "stable" for a in asserted) and s.growth_test:
+            if s.stop <= s.quiet_from:
+                out.append(f"{line}system {name!r}: stop = {s.stop:g} s ends before the quiet "
+                           f"tail starts (quiet_from = {s.quiet_from:g} s): 'stable' is "
+                           "undecided and its assertion fails")
+            elif s.stop - s.quiet_from < s.min_tail * (1.0 - 1e-9):
+                out.append(f"{line}system {name!r}: stop = {s.stop:g} s leaves a tail of "
+                           f"{s.stop - s.quiet_from:g} s after quiet_from = {s.quiet_from:g} s, "
+                           f"shorter than the {s.min_tail:g} s its rate needs (min_tail): "
+                           f"'stable' is undecided and its assertion fails; stop = "
+                           f"{s.quiet_from + s.min_tail:g} s decides it")
+    return out
 
 
 def _bounds(item: Mapping[str, Any], a: Assertion, w: _Where, p) -> None:
@@ -650,6 +690,7 @@ def load_spec(path: Union[str, Path], fmu_dir: Union[str, Path, None] = None,
                 raise w.error(f"a second assertion named {a.name!r}", "assert", i, "name")
             seen.add(a.name)
         spec = Spec(path, fmu_dir, systems, assertions)
+        spec.warnings = _cut_warnings(spec, w)
         if check_fmus:
             _check_against_fmus(spec, w, loaded)
         return spec
