@@ -200,7 +200,9 @@ def _cmd_list(args) -> int:
 def _cmd_run(args) -> int:
     """``run SCENARIO`` (or ``run FILE.ssp``): every argument checked before an FMU is loaded;
     each run's files renamed into place when it finishes (:mod:`orchestration.util.output`); exit 1
-    when a run ended in an error (its output stays partial), 2 on bad input."""
+    when a run ended in an error (its output stays partial), 2 on bad input, 4 when every run
+    finished but the guard stopped one as unstable (:data:`EXIT_UNSTABLE`, docs/check.md); the
+    last line says which."""
     import json
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
@@ -228,7 +230,7 @@ def _cmd_run(args) -> int:
 
     for name in runs:  # a bad --set fails here, before any instance or output
         check_system(scn.system(name, overrides), args.fmu_dir)
-    results, failed = {}, []
+    results, failed, unstable = {}, [], []
     with FolderLock(out):
         for name in runs:
             try:
@@ -242,6 +244,8 @@ def _cmd_run(args) -> int:
                 continue
             results[name] = info.light()
             m = info.metrics
+            if m.get("verdict") == "unstable":
+                unstable.append((name, m.get("guard") or {}))
             st = m.get("settling_time")
             ref = info.reference_metrics or {}
             print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
@@ -271,7 +275,21 @@ def _cmd_run(args) -> int:
                 existing = {}
             existing.setdefault(scn.id, {}).update({n: r.metrics for n, r in results.items()})
             atomic_write_text(metrics_path, json.dumps(_runner.clean(existing), indent=2) + "\n")
-    return 1 if failed else 0
+    if failed:
+        return 1
+    if unstable:
+        for name, guard in unstable:
+            at = guard.get("stopped_at")
+            print(f"pza-cosim run: {scn.id}/{name} UNSTABLE: stopped by the guard"
+                  + (f" at t = {at:g} s" if at is not None else "")
+                  + (f" ({guard['reason']})" if guard.get("reason") else "")
+                  + f"; exit {EXIT_UNSTABLE}")
+        return EXIT_UNSTABLE
+    return 0
+
+
+#: the exit status of ``run`` when every run finished and the guard stopped one as unstable
+EXIT_UNSTABLE = 4
 
 
 def _cmd_reproduce(args) -> int:

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from orchestration.cli import EXIT_UNSTABLE, main
 from orchestration.tools import reproduce, runner
 from orchestration.paper.scenarios import SCENARIOS, UNIT, get
 
@@ -118,3 +119,16 @@ def test_runs_of_their_own_length_and_step():
     assert scn.step_of("paper-10Hz") == pytest.approx(1e-4)
     assert scn.stop_of("realistic-0.1Hz") == pytest.approx(20.0)
     assert get("fig11").stop_of("MIMC") == get("fig11").stop_time
+
+
+def test_run_of_a_loop_the_guard_stops_exits_4_and_says_so(tmp_path, fmu_dir, capsys):
+    """Issue 24 item 5: fig14's IMC with alpha = 0.5 s is far beyond its delay margin at 5 s;
+    the guard stops it, the last line says UNSTABLE, metrics.json says where, exit 4."""
+    rc = main(["run", "fig14", "--run", "IMC", "--set", "controller.alpha=0.5", "--step", "0.01",
+               "--out", str(tmp_path), "--fmu-dir", str(fmu_dir)])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert rc == EXIT_UNSTABLE == 4
+    assert "fig14/IMC UNSTABLE: stopped by the guard at t = " in out[-1] and "exit 4" in out[-1]
+    m = json.loads((tmp_path / "metrics.json").read_text())["fig14"]["IMC"]
+    assert m["verdict"] == "unstable" and m["stable"] is False and m["settling_time"] is None
+    assert 20.0 < m["guard"]["stopped_at"] < 100.0 and "exceeds" in m["guard"]["reason"]
