@@ -65,7 +65,7 @@ def __getattr__(name: str):
 
 
 class _Moved(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    """``import orchestration.master.run`` gives ``orchestration.engine.master.run`` itself
+    """``import orchestration.master.events`` gives ``orchestration.engine.master.events`` itself
     (the same module object, not a copy), so that old import paths keep working."""
 
     def find_spec(self, fullname, path=None, target=None):

@@ -16,7 +16,7 @@ from orchestration.util import interrupts, threads
 from orchestration.components import build as _build
 from orchestration.engine.fmu import FMUError
 from orchestration.util.limits import LimitError, check_times
-from orchestration.util.output import (FolderLock, OutputError, RunError,
+from orchestration.util.output import (FolderLock, OutputError, RunFailed,
                                   atomic_write_text, check_out_dir, check_out_file)
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
@@ -47,10 +47,10 @@ from orchestration.paper import presets as _presets
 def _cmd_build(args) -> int:
     out = check_out_dir(args.out)
     models = args.models or _build.available_models()
-    missing = [m for m in models if m not in _build.CATALOGUE]
+    missing = [m for m in models if m not in _build.SCRIPTS]
     if missing:
         print(f"pza-cosim build: unknown FMU model(s) {', '.join(missing)}; "
-              f"the catalogue has {', '.join(_build.CATALOGUE)}", file=sys.stderr)
+              f"the catalogue has {', '.join(_build.SCRIPTS)}", file=sys.stderr)
         return 2
     try:
         versions = _build.parse_fmi_versions(args.fmi)
@@ -251,7 +251,7 @@ def _cmd_run(args) -> int:
                 info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
                                    overrides=overrides, algorithm=algorithm,
                                    fmu_dir=args.fmu_dir, progress=True, band=args.band)
-            except RunError as exc:
+            except RunFailed as exc:
                 failed.append(name)
                 print(f"pza-cosim run: {_one_line(exc)} (partial output: "
                       f"{out / f'{scn.id}_{name}.partial.csv'})", file=sys.stderr)
@@ -697,7 +697,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",
               file=sys.stderr)
         return 130
-    except RunError as exc:
+    except RunFailed as exc:
         _traceback(debug)
         print(f"{prefix}: {_one_line(exc)}", file=sys.stderr)
         return 1

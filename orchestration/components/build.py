@@ -35,7 +35,8 @@ SRC = Path(__file__).resolve().parents[2] / "pza_fmu_src"
 DEFAULT_OUT = DEFAULT_FMU_DIR
 
 #: modelName -> FMU script in pza_fmu_src (one Fmi2Slave subclass per file), from the catalogue
-CATALOGUE: Dict[str, str] = _catalogue.scripts()
+#: model name -> its script in pza_fmu_src (from the catalogue's records)
+SCRIPTS: Dict[str, str] = _catalogue.scripts()
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: the GUID of an FMI 2.0 modelDescription, the instantiationToken of an FMI 3.0 one
@@ -53,7 +54,7 @@ class BuildError(RuntimeError):
 
 def available_models() -> List[str]:
     """The catalogue entries whose script exists in this source tree."""
-    return [name for name, script in CATALOGUE.items() if (SRC / script).is_file()]
+    return [name for name, script in SCRIPTS.items() if (SRC / script).is_file()]
 
 
 #: pythonfmu's runtime modules, packed inside the package (the builder, the CSV and deploy
@@ -349,9 +350,9 @@ def build_fmu(model: str, out_dir: Path = DEFAULT_OUT, python: Optional[str] = N
               fmi: int = 2) -> Path:
     """Build ``out_dir/<model>.fmu`` (a model of the catalogue) and return its path; ``fmi=3``
     builds the FMI 3.0 FMU (into ``out_dir`` as given: see :func:`fmi_out_dir`)."""
-    if model not in CATALOGUE:
-        raise BuildError(f"unknown FMU model '{model}': the catalogue has {', '.join(CATALOGUE)}")
-    script = SRC / CATALOGUE[model]
+    if model not in SCRIPTS:
+        raise BuildError(f"unknown FMU model '{model}': the catalogue has {', '.join(SCRIPTS)}")
+    script = SRC / SCRIPTS[model]
     if not script.is_file():
         raise BuildError(f"FMU model '{model}': its source {script} does not exist")
     return build_script(script, model, out_dir, python=python, fmi=fmi)
@@ -360,7 +361,7 @@ def build_fmu(model: str, out_dir: Path = DEFAULT_OUT, python: Optional[str] = N
 def build_all(out_dir: Path = DEFAULT_OUT, models: Optional[Iterable[str]] = None,
               progress=None, fmi: int = 2) -> List[Path]:
     """Build every FMU of the catalogue (or ``models``) into ``out_dir``."""
-    models = list(models) if models else list(CATALOGUE)
+    models = list(models) if models else list(SCRIPTS)
     paths = []
     for model in models:
         paths.append(build_fmu(model, out_dir, fmi=fmi))

@@ -56,7 +56,7 @@ def split_name(qualified: str, what: str = "variable") -> Tuple[str, str]:
 class Component:
     """One FMU instance of a diagram.
 
-    ``model`` is the FMU's ``modelName`` in the catalogue (:data:`orchestration.components.build.CATALOGUE`);
+    ``model`` is the FMU's ``modelName`` in the catalogue (:data:`orchestration.components.catalogue.CATALOGUE`);
     the FMU file is ``fmu`` when given, else ``<fmu_dir>/<model>.fmu``.  ``parameters`` maps
     variable names to the values set before initialization.
     """

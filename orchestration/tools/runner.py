@@ -23,7 +23,7 @@ import numpy as np
 
 from orchestration.paper import metrics as M
 from orchestration.paper import references as R
-from orchestration.util.output import (RunError, RunFiles, atomic_path, atomic_write_text, check_finite,
+from orchestration.util.output import (RunFailed, RunFiles, atomic_path, atomic_write_text, check_finite,
                                        first_nonfinite)
 from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
 from orchestration.engine.master import make_algorithm
@@ -355,7 +355,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
 
     Raises
     ------
-    orchestration.util.output.RunError
+    orchestration.util.output.RunFailed
         When an FMU error stops the co-simulation or a recorded value is NaN or infinite (the
         message names the run and the error); the output is then left as
         ``<scenario>_<run>.partial.csv`` with a provenance saying why, and a finished result
@@ -379,7 +379,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
                        progress=progress, factory=factory, extrapolation=extrapolation,
                        input_rates=input_rates)
         if res.verdict == "error":
-            raise RunError(f"{scn.id}/{run_name}: {res.error}")
+            raise RunFailed(f"{scn.id}/{run_name}: {res.error}")
         check_finite(res.data, f"{scn.id}/{run_name}")
     except BaseException as exc:
         if files is not None:

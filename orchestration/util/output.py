@@ -29,7 +29,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Dict, Iterator, Mapping, Optional, Union
 
-__all__ = ["RunError", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
+__all__ = ["RunFailed", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
            "check_out_dir", "check_out_file", "atomic_write_text",
            "atomic_path", "RunFiles", "FolderLock", "LOCK_NAME"]
 
@@ -37,7 +37,7 @@ __all__ = ["RunError", "first_nonfinite", "check_finite", "OutputError", "Output
 LOCK_NAME = ".pza-cosim.lock"
 
 
-class RunError(RuntimeError):
+class RunFailed(RuntimeError):
     """A run that did not give a finished result (an FMU error, a NaN recorded): its output
     stays partial; the message names the run and the culprit."""
 
@@ -62,14 +62,14 @@ def first_nonfinite(time, columns: Mapping[str, Any]) -> Optional[str]:
 
 
 def check_finite(data, label: str) -> None:
-    """Raise :class:`RunError` when a recorded value of ``data`` (a structured array whose
+    """Raise :class:`RunFailed` when a recorded value of ``data`` (a structured array whose
     first field is ``time``) is NaN or infinite, naming the variable and the time."""
     if data is None or not data.dtype.names:
         return
     names = [n for n in data.dtype.names if n != "time"]
     bad = first_nonfinite(data["time"], {n: data[n] for n in names})
     if bad is not None:
-        raise RunError(f"{label}: recorded {bad}; the result is not a finished one")
+        raise RunFailed(f"{label}: recorded {bad}; the result is not a finished one")
 
 
 class OutputError(ValueError):

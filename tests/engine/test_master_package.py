@@ -140,20 +140,21 @@ def test_the_projects_fmus_fill_the_roles():
 
 # ---------------------------------------------------------------- refused or stopped runs
 def test_a_step_longer_than_the_run_is_an_error():
-    with pytest.raises(ValueError, match=r"step = 2.0 s is longer than the run, from 0.0 to "
-                                         r"stop time 1.0 s"):
+    with pytest.raises(ValueError, match=r"step = 2.0 s is longer than the run \(stop time 1.0 s "
+                                         r"after a start at 0.0 s\)"):
         simulate(decay_loop(), 1.0, 2.0, factory=MockFactory())
 
 
 def test_too_many_steps_are_refused_before_anything_is_loaded(tmp_path):
-    from orchestration.engine.master.run import MAX_STEPS
+    from orchestration.engine.master.simulation import MAX_STEPS
+    from orchestration.util import limits
 
-    with pytest.raises(ValueError, match=r"step = 1e-12 s to stop time 1.0 s is 1e\+12 steps, "
-                                         r"more than the limit of 10,000,000"):
+    with pytest.raises(ValueError, match=r"stop time 1.0 s at step 1e-12 s is 1e\+12 steps, "
+                                         r"more than the limit of 10000000"):
         simulate(decay_loop(), 1.0, 1e-12, fmu_dir=tmp_path / "none")  # no FMU there
     with pytest.raises(ValueError, match="limit"):
         simulate(decay_loop(), 1e300, 1e-300, fmu_dir=tmp_path / "none")
-    assert MAX_STEPS == 10_000_000
+    assert MAX_STEPS is limits.MAX_STEPS == 10_000_000  # one limit, util.limits'
 
 
 def test_a_recorded_nan_makes_the_run_an_error_naming_it():

@@ -101,7 +101,7 @@ def test_unknown_model_and_bad_records_are_named():
 
 
 def test_the_derived_tables():
-    assert build.CATALOGUE == {e.model: e.script for e in catalogue.ENTRIES}
+    assert build.SCRIPTS == {e.model: e.script for e in catalogue.ENTRIES}
     assert diagrams.CONTROLLERS == {"PID": "PIDController", "IMC": "IMCController",
                                     "MIMC": "MIMCController", "SP-MIMC": "SmithPredictorMIMC"}
     assert sweep.MODEL_DELAY_PARAMETER == {"PID": None, "IMC": None,

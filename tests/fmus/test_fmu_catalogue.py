@@ -18,7 +18,7 @@ GENERIC = "unit as connected"  # generic signal ports carry the unit of what the
 
 
 def test_catalogue_is_complete():
-    assert sorted(MODELS) == sorted(build.CATALOGUE), "every FMU of DESIGN.md has its source"
+    assert sorted(MODELS) == sorted(build.SCRIPTS), "every FMU of DESIGN.md has its source"
 
 
 @pytest.mark.parametrize("model", MODELS)

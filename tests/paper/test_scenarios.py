@@ -8,7 +8,7 @@ import pytest
 from orchestration.paper import diagrams as dg
 from orchestration.paper import references as R
 from orchestration.tools import report, reproduce, runner
-from orchestration.components.build import CATALOGUE
+from orchestration.components.catalogue import CATALOGUE
 from orchestration.engine.master import simulate
 from orchestration.paper.metrics import EventWindow, window_metrics
 from orchestration.paper.scenarios import PID_TUNING, SCENARIOS, UNIT, get

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from orchestration.tools import sweep as S
-from orchestration.util.output import RunFiles, check_finite, first_nonfinite, RunError
+from orchestration.util.output import RunFiles, check_finite, first_nonfinite, RunFailed
 
 from .hostile import ROOT, run_cases
 
@@ -337,14 +337,14 @@ def test_first_nonfinite_names_variable_and_time():
     data = np.zeros(3, dtype=[("time", float), ("plant.x", float)])
     data["time"] = t
     data["plant.x"][2] = -np.inf
-    with pytest.raises(RunError, match=r"plant.x = -inf at t = 1.0 s"):
+    with pytest.raises(RunFailed, match=r"plant.x = -inf at t = 1.0 s"):
         check_finite(data, "fig7/open-loop")
 
 
 def test_nan_recorded_in_an_ssp_run_is_an_error_and_partial(fmu_dir, tmp_path, monkeypatch):
     """A recorded NaN (an FMU of another tool that does not check its outputs) makes the SSP
     run an error with partial output, not "ok" (issue 17)."""
-    import orchestration.engine.ssp.run as ssp_run
+    import orchestration.engine.ssp.simulation as ssp_run
     from orchestration.paper.scenarios import get
     from orchestration.engine.ssp import export_ssp, run_ssp
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import pytest
 
-from orchestration.components.build import CATALOGUE
+from orchestration.components.build import SCRIPTS
 
 from .hostile import FMU_CASES, fmu_case_applies, run_cases
 
-MODELS = list(CATALOGUE)
+MODELS = list(SCRIPTS)
 
 
 @pytest.fixture(scope="module")

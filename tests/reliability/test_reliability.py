@@ -24,13 +24,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from orchestration.paper import diagrams as dg
-from orchestration.components.build import CATALOGUE, build_script
+from orchestration.components.build import SCRIPTS, build_script
 from orchestration.engine.fmu import FMUError, FMUInstance, FMUPackage
 from orchestration.engine.master import (Execution, FMUFactory, GaussSeidel, Observer, read_csv,
                                   simulate)
 from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
 
-MODELS = list(CATALOGUE)
+MODELS = list(SCRIPTS)
 HERE = Path(__file__).resolve().parents[1]  # tests/: faulty_fmu/
 
 # ====================================================================== bad-value matrix
@@ -63,7 +63,7 @@ def _fmu_variables(model):
     description is read from the class itself and cross-checked against the FMU below)."""
     import importlib
 
-    module = importlib.import_module(f"pza_fmu_src.{CATALOGUE[model][:-3]}")
+    module = importlib.import_module(f"pza_fmu_src.{SCRIPTS[model][:-3]}")
     cls = getattr(module, model)
     return [(v.name, v.type, v.causality) for v in cls.variables
             if v.causality in ("parameter", "input")]

@@ -17,7 +17,7 @@
 * :mod:`~orchestration.engine.master.observers` -- :class:`ArrayRecorder`, :class:`CSVRecorder`,
   :class:`Guard`;
 * :mod:`~orchestration.engine.master.result` -- :class:`Result`, :func:`read_csv`;
-* :mod:`~orchestration.engine.master.run` -- :func:`simulate` puts the pieces together, with the
+* :mod:`~orchestration.engine.master.simulation` -- :func:`simulate` puts the pieces together, with the
   provenance of the run; :func:`check_system`.
 
 The communication points are ``t_n = start + n*h`` (never accumulated).
@@ -39,7 +39,7 @@ from orchestration.engine.master.factory import (DEFAULT_FMU_DIR, FMUFactory, Sh
 from orchestration.engine.master.observers import (ArrayRecorder, CSVRecorder, Guard, Observer,
                                             Unstable)
 from orchestration.engine.master.result import Result, read_csv
-from orchestration.engine.master.run import check_system, package_versions, simulate
+from orchestration.engine.master.simulation import check_system, package_versions, simulate
 
 __all__ = [
     "simulate", "check_system", "Result", "Execution", "Algorithm", "GaussSeidel", "Jacobi",

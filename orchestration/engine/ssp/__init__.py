@@ -2,7 +2,7 @@
 
 The package keeps its roles apart, as FMPy does (``ssp/ssd.py`` reads, ``ssp/simulation.py``
 runs): :mod:`~orchestration.engine.ssp.export` writes, :mod:`~orchestration.engine.ssp.read` reads,
-:mod:`~orchestration.engine.ssp.run` co-simulates; the zip side (deterministic writing, safe
+:mod:`~orchestration.engine.ssp.simulation` co-simulates; the zip side (deterministic writing, safe
 extraction with limits) is :mod:`orchestration.util.archive`, shared with the FMU build.
 
 :func:`export_ssp` writes an ``.ssp`` archive that other SSP tools (libcosim, OMSimulator, FMPy)
@@ -47,7 +47,7 @@ from orchestration.engine.ssp.common import (PARAMETER_SET, SSD_NAME, Experiment
                                       UnsafeArchive, UnsupportedSSPFeature)
 from orchestration.engine.ssp.export import export_ssp, ssd_bytes, validate_ssd
 from orchestration.engine.ssp.read import load_ssp
-from orchestration.engine.ssp.run import run_ssp, run_ssp_command
+from orchestration.engine.ssp.simulation import run_ssp, run_ssp_command
 
 __all__ = ["export_ssp", "load_ssp", "ssd_bytes", "validate_ssd", "run_ssp", "Experiment",
            "SSPError", "UnsupportedSSPFeature", "UnsafeArchive", "SSD_NAME", "safe_extract",

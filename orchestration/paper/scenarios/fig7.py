@@ -6,6 +6,7 @@ from typing import Any, Dict, List, Tuple
 import numpy as np
 from pza_fmu_src.core import paper
 
+from orchestration.components import catalogue
 from orchestration.paper import diagrams as dg
 from orchestration.paper.metrics import EventWindow, fmt
 from orchestration.paper.scenario import Choice, Run, Scenario
@@ -13,8 +14,8 @@ from orchestration.paper import references as R
 from orchestration.paper.scenarios.common import HYSTERESIS_CHOICE, UNIT
 
 #: what the open loop converges to: the steady state T u/K of its (linear) reference, analytic
-STEADY_STATE = (R.DEFAULTS["PiezoActuator"]["T"] * paper.STEP_VOLTAGE
-                / R.DEFAULTS["PiezoActuator"]["K"])
+_PLANT = R.DEFAULTS[catalogue.model_for_role("plant")]
+STEADY_STATE = _PLANT["T"] * paper.STEP_VOLTAGE / _PLANT["K"]
 
 
 def scenario() -> Scenario:

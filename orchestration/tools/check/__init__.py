@@ -35,7 +35,7 @@ from orchestration.tools.check.outcomes import (Outcome, _against_reference, _me
 from orchestration.tools.check.junit import write_junit
 from orchestration.tools.check.lines import KeyLines, SpecError
 from orchestration.tools.check.model import METRICS, Assertion, Requires, Spec, SystemSpec, Window
-from orchestration.tools.check.run import RunData, _Executor, reference_run, run_system
+from orchestration.tools.check.execution import RunData, _Executor, reference_run, run_system
 from orchestration.tools.check.spec import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTEM_KEYS, _TOP_KEYS,
                                        _WINDOW_KEYS, assertion, load_spec, spec_schema,
                                        system_spec)

@@ -12,7 +12,7 @@ import numpy as np
 
 from orchestration.tools.check.lines import KeyLines, _Where
 from orchestration.tools.check.model import Assertion, SystemSpec, Window
-from orchestration.tools.check.run import RunData
+from orchestration.tools.check.execution import RunData
 from orchestration.tools.check.spec import _read_expected
 from orchestration.paper import metrics as M
 

@@ -12,7 +12,7 @@ from orchestration.engine.ssp.read import load_ssp
 from orchestration.util.limits import LimitError
 from orchestration.util.limits import check_times
 from orchestration.engine.master import simulate
-from orchestration.util.output import RunError
+from orchestration.util.output import RunFailed
 from orchestration.util.output import RunFiles
 from orchestration.util.output import check_finite
 from orchestration.util.output import FolderLock
@@ -72,7 +72,7 @@ def _run_loaded(path, loaded, out, step, stop_time, algorithm, **kwargs):
         if result.verdict != "error":
             try:
                 check_finite(result.data, system.name)
-            except RunError as exc:
+            except RunFailed as exc:
                 result.verdict, result.error, result.partial = "error", str(exc), True
                 result.provenance.update(verdict="error", error=str(exc), partial=True)
         if files is not None:

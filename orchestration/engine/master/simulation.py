@@ -14,6 +14,7 @@ from orchestration.engine.fmu import FMUError, LogMessage
 from orchestration.engine.master.algorithms import Algorithm, SweepAlgorithm, make_algorithm
 from orchestration.engine.master.coupling import make_coupling
 from orchestration.engine.master.execution import Execution, RunError
+from orchestration.util.limits import MAX_STEPS, check_steps
 from orchestration.engine.master.factory import DEFAULT_FMU_DIR, FMUFactory, log_message
 from orchestration.engine.master.observers import ArrayRecorder, CSVRecorder, Guard, Observer, \
     Sampler, Unstable
@@ -24,7 +25,6 @@ log = logging.getLogger("orchestration.engine.master")
 
 #: the most communication steps one run may take: a run asking for more is refused before
 #: anything is loaded or allocated (docs/reliability.md)
-MAX_STEPS = 10_000_000
 
 
 class NonFiniteOutput(RunError):
@@ -206,13 +206,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         When the system does not fit its FMUs.
     """
     step, stop_time, start_time = run_times(step, stop_time, start_time)
-    span = stop_time - start_time
-    if step > span * (1 + 1e-12):
-        raise ValueError(f"step = {step!r} s is longer than the run, from {start_time!r} to "
-                         f"stop time {stop_time!r} s")
-    if span / step > MAX_STEPS + 0.5:
-        raise ValueError(f"step = {step!r} s to stop time {stop_time!r} s is {span / step:.4g} "
-                         f"steps, more than the limit of {MAX_STEPS:,} steps per run")
+    check_steps(step, stop_time, start_time, step_name="step", stop_name="stop time")
     algo = _algorithm(algorithm, extrapolation, input_rates)
     n_total = _n_steps(start_time, stop_time, step)
     if isinstance(guard, Guard):
