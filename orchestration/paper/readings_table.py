@@ -32,9 +32,9 @@ def _value(sid: str, key: str, m: Mapping[str, Any]) -> Optional[float]:
     if key == "stable":
         return m.get("stable")
     if key == "final_value_um":
-        if sid == "fig13":
-            w = (m.get("windows") or {}).get("step") or {}
-            v = w.get("final_value")
+        window = get(sid).final_value_window
+        if window is not None:
+            v = ((m.get("windows") or {}).get(window) or {}).get("final_value")
         else:
             v = m.get("final_value")
         return None if v is None else v / _UNIT
@@ -180,9 +180,10 @@ def readings_explain(sid: str, runs: Mapping[str, Mapping[str, Any]]) -> List[st
             continue
         m = _m(runs[r.run])
         ref = _ref(runs[r.run])
-        if sid == "fig13":
-            w = (m.get("windows") or {}).get("step") or {}
-            rw = (ref.get("windows") or {}).get("step") or {}
+        window = get(sid).final_value_window
+        if window is not None:
+            w = (m.get("windows") or {}).get(window) or {}
+            rw = (ref.get("windows") or {}).get(window) or {}
             got = (f"final value before the pulse {_fmt((w.get('final_value') or 0) / _UNIT)} "
                    f"(reference {_fmt((rw.get('final_value') or 0) / _UNIT)})")
         else:

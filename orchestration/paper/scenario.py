@@ -9,7 +9,7 @@ lays them out, through the hooks a scenario carries (``explain``, ``analysis``, 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
@@ -96,6 +96,16 @@ class Scenario:
     plot_fn: Optional[Callable] = None
     #: part of ``reproduce``'s default set
     in_reproduce: bool = True
+    #: ``reproduce``'s communication step [s] for this closed loop (a number, or per run with
+    #: ``"*"`` for the others; None: the scenario's own step): the largest of 20, 12.5 and
+    #: 10 ms at which every run agrees with its monolithic reference with a margin
+    #: (docs/performance.md section 5b)
+    reproduce_step: Union[None, float, Dict[str, float]] = None
+    #: the plot adds a spectrum panel beside the time plot (fig12: the difference of a noise
+    #: rejection is in the spectrum)
+    spectrum_panel: bool = False
+    #: the window whose final value is the paper's ``final_value`` (None: the run's end)
+    final_value_window: Optional[str] = None
     #: the coupling of the runs when none is chosen (a name of
     #: :data:`orchestration.engine.master.COUPLINGS`; None: the algorithm's default, the zero-order
     #: hold): ``"linear+rates"`` for the open-loop sines, whose input the first-order hold

@@ -96,7 +96,7 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
 
 
     out_dir = Path(out_dir)
-    if scn.id == "fig12":  # the difference is in the spectrum, not in the time plot
+    if scn.spectrum_panel:  # the difference is in the spectrum, not in the time plot
         fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=110,
                                        gridspec_kw={"width_ratios": [3, 2]})
     else:

@@ -24,15 +24,15 @@ __all__ = ["reproduce", "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_STEPS", "
 
 
 #: the communication step of ``reproduce`` for each closed loop [s] (a number, or per run
-#: with ``"*"`` for the others): the largest of 20, 12.5 and 10 ms at which the run agrees
-#: with its monolithic reference with a margin (max |co-sim - ref| at most 0.6 of the 2 %
-#: band, settling time at most 0.6 of its limit; ``benchmarks/bench_main_job.py``,
-#: docs/performance.md section 5b, which also says why fig14/SP-MIMC and fig12 keep 10 ms).
-#: The steps divide every event time and delay of their scenarios.  ``reproduce --step scenario`` keeps the
-#: scenarios' 1 ms; fig7 (the plant alone, a 10 ms period) its 10 us
+#: with ``"*"`` for the others), from the scenarios themselves (``Scenario.reproduce_step``):
+#: the largest of 20, 12.5 and 10 ms at which the run agrees with its monolithic reference with
+#: a margin (max |co-sim - ref| at most 0.6 of the 2 % band, settling time at most 0.6 of its
+#: limit; ``benchmarks/bench_main_job.py``, docs/performance.md section 5b, which also says why
+#: fig14/SP-MIMC and fig12 keep 10 ms).  The steps divide every event time and delay of their
+#: scenarios.  ``reproduce --step scenario`` keeps the scenarios' 1 ms; fig7 (the plant alone, a
+#: 10 ms period) its 10 us
 REPRODUCE_STEPS: Dict[str, Union[float, Dict[str, float]]] = {
-    "fig11": 0.02, "fig12": 0.01, "fig13": 0.02, "fig14": {"*": 0.0125, "SP-MIMC": 0.01},
-    "fig15": 0.0125, "fig16": 0.0125, "fig17": 0.02}
+    sid: scn.reproduce_step for sid, scn in SCENARIOS.items() if scn.reproduce_step is not None}
 #: the finest of them
 REPRODUCE_STEP = min(min(v.values()) if isinstance(v, dict) else v
                      for v in REPRODUCE_STEPS.values())

@@ -29,6 +29,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig11", title="Unit pulse disturbance at the plant output (r = 0)",
         paper="section 5.1, Fig. 10a/11", stop_time=60.0, step=1e-3,
+        reproduce_step=0.02,
         runs=[Run("PID", _loop("PID", controller=PID_TUNING, reference=r, disturbance=d)),
               Run("IMC", _loop("IMC", reference=r, disturbance=d)),
               Run("MIMC", _loop("MIMC", reference=r, disturbance=d))],

@@ -23,6 +23,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig12", title="Band-limited white noise at the plant output (r = 0)",
         paper="section 5.2, Fig. 12", stop_time=40.0, step=1e-3,
+        reproduce_step=0.01, spectrum_panel=True,
         runs=[Run("IMC", _loop("IMC", reference=r, disturbance=d)),
               Run("MIMC", _loop("MIMC", reference=r, disturbance=d))],
         windows=[EventWindow("noise", 0.0, 40.0, "noise", None, 0.0)], primary="noise",

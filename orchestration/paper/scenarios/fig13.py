@@ -26,6 +26,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig13", title="Unit step with a pulse disturbance, 10 % plant parameter variation",
         paper="section 5.3, Fig. 13", stop_time=60.0, step=1e-3,
+        reproduce_step=0.02, final_value_window="step",
         runs=[Run("IMC", _loop("IMC", plant=plant, reference=r, disturbance=d)),
               Run("MIMC", _loop("MIMC", plant=plant, reference=r, disturbance=d))],
         windows=[EventWindow("step", 0.0, 20.0, "step", None, UNIT)]

@@ -30,6 +30,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig14", title="Large measurement delay (5 s) with a pulse disturbance",
         paper="section 5.4, Fig. 14a/b", stop_time=100.0, step=1e-3,
+        reproduce_step={"*": 0.0125, "SP-MIMC": 0.01},
         runs=[Run("SP-MIMC", _loop("SP-MIMC", controller={"model_delay": 5.0}, delay=5.0,
                                    reference=r, disturbance=d)),
               Run("IMC", _loop("IMC", delay=5.0, reference=r, disturbance=d))],

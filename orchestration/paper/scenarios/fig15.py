@@ -28,6 +28,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig15", title="Unit step with a 2 s delay, with and without Smith predictor",
         paper="section 5.5, Fig. 15", stop_time=40.0, step=1e-3,
+        reproduce_step=0.0125,
         runs=[Run("SP-MIMC", _loop("SP-MIMC", controller={"model_delay": 2.0}, delay=2.0,
                                    reference=r)),
               Run("MIMC", _loop("MIMC", controller={"design_delay": 2.0, "Tf": TF_DELAY_DESIGN},

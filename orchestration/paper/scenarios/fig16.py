@@ -30,6 +30,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig16", title="2 s delay, 0.5 s model-delay mismatch, step disturbance",
         paper="section 5.6, Fig. 16", stop_time=50.0, step=1e-3,
+        reproduce_step=0.0125,
         runs=[Run("MIMC", _loop("MIMC", controller={"design_delay": 1.5, "Tf": TF_DELAY_DESIGN},
                                 delay=2.0, reference=r, disturbance=d)),
               Run("IMC", _loop("IMC", delay=2.0, reference=r, disturbance=d))],

@@ -30,6 +30,7 @@ def scenario() -> Scenario:
     return Scenario(
         id="fig17", title="Unit step and a pulse disturbance at t = 60 s, 1.5 s delay",
         paper="section 5.7, Fig. 17", stop_time=100.0, step=1e-3,
+        reproduce_step=0.02,
         runs=[Run("PID", _loop("PID", controller=PID_TUNING, delay=1.5, reference=r,
                                disturbance=d)),
               Run("IMC", _loop("IMC", delay=1.5, reference=r, disturbance=d)),

@@ -256,6 +256,7 @@ def _on_realistic(base: Scenario) -> Scenario:
     return dataclasses.replace(
         base, id=f"{base.id}-realistic", title=f"{base.title}, realistic actuator",
         runs=[wrap(r) for r in base.runs], run_metrics=metrics, in_reproduce=False,
+        reproduce_step=None,
         choices=[c for c in base.choices if c is not HYSTERESIS_CHOICE] + [Choice(
             "actuator", "the realistic preset (orchestration/paper/presets/realistic_actuator.json)"
             + (" with the 10 % variation of fig13 applied to it" if base.id == "fig13" else ""),
