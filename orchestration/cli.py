@@ -17,7 +17,7 @@ from orchestration.components import build as _build
 from orchestration.engine.fmu import FMUError
 from orchestration.util.limits import LimitError, check_times
 from orchestration.util.output import (FolderLock, OutputError, RunFailed,
-                                  atomic_write_text, check_out_dir, check_out_file)
+                                  check_out_dir, check_out_file)
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
 from orchestration.identification import step_readings as _ir
@@ -217,7 +217,6 @@ def _cmd_run(args) -> int:
     when a run ended in an error (its output stays partial), 2 on bad input, 4 when every run
     finished but the guard stopped one as unstable (:data:`EXIT_UNSTABLE`, docs/check.md); the
     last line says which."""
-    import json
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
 
@@ -280,15 +279,7 @@ def _cmd_run(args) -> int:
                 os.replace(made, out / Path(made).name)
             finally:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
-            metrics_path = out / "metrics.json"
-            try:
-                existing = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-            except ValueError:
-                existing = {}  # a damaged metrics.json is rewritten from what is known
-            if not isinstance(existing, dict):
-                existing = {}
-            existing.setdefault(scn.id, {}).update({n: r.metrics for n, r in results.items()})
-            atomic_write_text(metrics_path, json.dumps(_runner.clean(existing), indent=2) + "\n")
+            _runner.write_metrics(out / "metrics.json", {scn.id: results}, merge=True)
     if failed:
         return 1
     if unstable:

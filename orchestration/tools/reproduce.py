@@ -12,10 +12,10 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Union
 from orchestration.engine.master import DEFAULT_FMU_DIR, shared_factory
 from orchestration.paper import readings_table
 from orchestration.paper.scenarios import SCENARIOS, Scenario, get
-from orchestration.paper.scenarios import readings as RD
 from orchestration.tools import report_html
 from orchestration.tools.report import plot_scenario, write_report
-from orchestration.tools.runner import RunResult, _banded, _reference_step, analysis, clean, run
+from orchestration.tools.runner import (RunResult, _banded, _reference_step, analysis, clean, run,
+                                        write_metrics)
 from orchestration.util import threads
 from orchestration.util.output import atomic_write_text
 
@@ -185,19 +185,8 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             plot_scenario(get(sid), results[sid], out_dir)
     if facts is None:
         facts = analysis(ids)
-    metrics = {sid: {rn: dict(r.metrics) for rn, r in runs.items()}
-               for sid, runs in results.items()}
-    for sid, runs in results.items():
-        for rn, r in runs.items():
-            metrics[sid][rn]["reference"] = {k: v for k, v in r.reference_metrics.items()
-                                             if k != "windows"}
-    for sid, runs in results.items():
-        for rn in runs:
-            reading = RD.reading_of(sid, rn)
-            if reading is not None:  # a reading run: which paper run it is another reading of
-                metrics[sid][rn]["reading"] = {"of": reading.of, "what": reading.what}
     # atomic: a failed or killed reproduce never leaves a half-written summary
-    atomic_write_text(out_dir / "metrics.json", json.dumps(clean(metrics), indent=2) + "\n")
+    write_metrics(out_dir / "metrics.json", results)
     atomic_write_text(out_dir / "readings.json",
                       json.dumps(clean(readings_table.readings_rows(results)), indent=2) + "\n")
     total = time.perf_counter() - t0

@@ -14,6 +14,7 @@ What the command line (``run``, ``reproduce``), the sweeps, the benchmarks and t
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -26,6 +27,7 @@ from orchestration.paper import references as R
 from orchestration.util.output import (RunFailed, RunFiles, atomic_path, atomic_write_text, check_finite,
                                        first_nonfinite)
 from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
+from orchestration.paper.scenarios import readings as RD
 from orchestration.engine.master import make_algorithm
 from orchestration.engine.master.algorithms.base import algorithm_options
 from orchestration.engine.master.algorithms.base import parse_options
@@ -462,3 +464,38 @@ def agrees_with_reference(scn: Scenario, info: "RunResult") -> Optional[bool]:
         start = scn.window(scn.primary).start
         return abs(st - st_ref) <= max(0.01 * (st_ref - start), 0.05)
     return True
+
+
+def metrics_entry(info: "RunResult") -> Dict[str, Any]:
+    """A run's entry of metrics.json, the same for ``run`` and ``reproduce``: its metrics, its
+    reference's under ``reference`` (their windows aside) and, for a reading run, which paper
+    run it is another reading of under ``reading``."""
+    entry = dict(info.metrics or {})
+    entry["reference"] = {k: v for k, v in (info.reference_metrics or {}).items()
+                          if k != "windows"}
+    reading = RD.reading_of(info.scenario, info.run)
+    if reading is not None:
+        entry["reading"] = {"of": reading.of, "what": reading.what}
+    return entry
+
+
+def write_metrics(path, results: Mapping[str, Mapping[str, "RunResult"]],
+                  merge: bool = False) -> Path:
+    """metrics.json of ``results`` (``{scenario: {run: RunResult}}``), written atomically;
+    ``merge`` keeps the entries of an existing file that ``results`` does not replace (a
+    damaged file is rewritten from what is known)."""
+    path = Path(path)
+    data: Dict[str, Any] = {}
+    if merge and path.is_file():
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (ValueError, OSError, RecursionError):
+            data = {}
+        if not isinstance(data, dict):
+            data = {}
+    for sid, runs in results.items():
+        data.setdefault(sid, {})
+        if not isinstance(data[sid], dict):
+            data[sid] = {}
+        data[sid].update({rn: metrics_entry(r) for rn, r in runs.items()})
+    return atomic_write_text(path, json.dumps(clean(data), indent=2) + "\n")
