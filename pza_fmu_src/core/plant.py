@@ -113,13 +113,17 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from . import hysteresis_laws as laws
 from .paper import PLANT
 from .plant_strong import advance as _advance_general
 
-__all__ = ["PAPER_PARAMETERS", "PiezoPlant", "dynamics", "output", "check_parameters"]
+__all__ = ["PAPER_PARAMETERS", "BW_PARAMETERS", "PiezoPlant", "dynamics", "output",
+           "check_parameters"]
 
 #: The paper's parameters: eq. 31 (M, D, K, T) and eq. 26-28 (Dahl), from :mod:`.paper`.
 PAPER_PARAMETERS: Dict[str, float] = dict(PLANT)
+#: the Bouc-Wen law's parameters (``hysteresis_law`` = 2) and their defaults
+BW_PARAMETERS: Dict[str, float] = dict(laws.BW_PARAMETERS)
 
 #: Local error target of the coupling, relative to the response scale, per sub-step.  The
 #: estimate (kappa A (omega delta)^3) is pessimistic by orders, so the target is looser than
@@ -286,6 +290,9 @@ class PiezoPlant:
     Parameters are keyword arguments with the names of :data:`PAPER_PARAMETERS` (paper defaults),
     ``hysteresis`` (``F_h = 0`` when False) and the initial conditions ``x0`` [m], ``v0`` [m/s]
     (Dahl state initially zero, direction undefined: ``sgn = 0`` until the first motion).
+    ``hysteresis_law`` selects the law (:mod:`.hysteresis_laws`): 0 eq. 22-25 as printed (the
+    default), 1 the steady Dahl form, 2 Bouc-Wen with the parameters of :data:`BW_PARAMETERS`
+    (its ``h`` is kept in ``p1``; it starts at 0 with the voltage at 0).
 
     >>> plant = PiezoPlant()
     >>> for n in range(200):
@@ -295,13 +302,15 @@ class PiezoPlant:
     """
 
     def __init__(self, *, hysteresis: bool = True, x0: float = 0.0, v0: float = 0.0,
-                 **params: float):
-        unknown = set(params) - set(PAPER_PARAMETERS)
+                 hysteresis_law: int = laws.LITERAL, **params: float):
+        unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
         if unknown:
             raise TypeError(f"unknown plant parameter(s): {', '.join(sorted(unknown))}")
         p = dict(PAPER_PARAMETERS)
+        p.update(BW_PARAMETERS)
         p.update({k: float(v) for k, v in params.items()})
         check_parameters(p)
+        self.law = laws.check_law(hysteresis_law, p)
         for name, value in (("x0", x0), ("v0", v0)):
             if not math.isfinite(value):
                 raise ValueError(f"initial condition '{name}' = {value!r} is invalid: must be finite")
@@ -329,6 +338,8 @@ class PiezoPlant:
         self._dt = 0.0  # next internal step of the general integrator (0: choose afresh)
         self.u = 0.0
         self._gcoef = (p["T"], K, D, M, p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"])
+        self._bwcoef = (p["T"], K, D, M, p["bw_d"], p["bw_alpha"], p["bw_beta"], p["bw_gamma"])
+        self._lin: Dict[float, Any] = {}  # linear maps per step size (Bouc-Wen law)
         self._chunk = OMEGA_CHUNK / self.omega
         self.substeps = 0  # internal sub-steps taken so far (diagnostics)
 
@@ -357,6 +368,10 @@ class PiezoPlant:
         if not self.hysteresis:
             return 0.0
         p = self.params
+        if self.law:
+            if self.law == laws.STEADY_DAHL:
+                return p["b1"] * self._p1 + p["b0"] * self._p2
+            return p["K"] * self._p1  # Bouc-Wen: K h
         if self._stuck:
             # static: whatever holds the rest position, within b1 p1 +/- b0 p2
             return p["T"] * self.u - p["K"] * self._x
@@ -364,6 +379,9 @@ class PiezoPlant:
 
     def get_state(self) -> List[float]:
         """``[x, v, p1, p2, s, stuck, u, dt]`` as plain floats (JSON-able, bit-exact).
+
+        With the steady Dahl law ``p2`` is the path-length form; with Bouc-Wen ``p1`` is ``h``
+        [m] and ``u`` the voltage ``h`` has followed (a new input jumps from it).
 
         ``s`` is the direction of the last motion (0 before any), ``stuck`` is 1.0 while the
         b0 term holds the actuator at rest (never with b0 = 0), ``u`` the last held input,
@@ -454,7 +472,9 @@ class PiezoPlant:
             self.u = u
             self.substeps += 1
             return
-        if self._weak(u, u_rate, h):
+        if self.law:
+            self._step_law(u, h, u_rate)
+        elif self._weak(u, u_rate, h):
             if h <= self._chunk:
                 self._step_hysteresis(u, self._cache.get(h) or self._plan(h), u_rate)
             else:
@@ -462,6 +482,33 @@ class PiezoPlant:
         else:
             self._step_general(u, h, u_rate)
         self.u = u + u_rate * h if u_rate != 0.0 else u
+
+    def _step_law(self, u: float, h: float, u_rate: float) -> None:
+        """A step under the steady Dahl or the Bouc-Wen law (:mod:`.hysteresis_laws`)."""
+        state = [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt]
+        if self.law == laws.STEADY_DAHL:
+            state = laws.advance_steady(state, self._gcoef, u, u_rate, h, self.omega)
+        else:
+            T, K, D, M, d, alpha, beta, gamma = self._bwcoef
+            # the input's jump at the communication point moves h as a fast ramp would
+            hb = laws.bouc_wen_advance(self._p1, u - self.u, d, alpha, beta, gamma)
+            state[2] = hb
+            if u_rate != 0.0:
+                state = laws.advance_bouc_wen(state, self._bwcoef, u, u_rate, h, self.omega)
+            else:  # h constant over the step: the exact linear map under T u - K h
+                lin = self._lin.get(h)
+                if lin is None:
+                    if len(self._lin) >= _CACHE_MAX:
+                        self._lin.clear()
+                    lin = self._lin[h] = self._maps(h)[:4]
+                P11, P12, P21, P22 = lin
+                xe = T * u / K - hb
+                dx = self._x - xe
+                v = self._v
+                state[0] = xe + P11 * dx + P12 * v
+                state[1] = P21 * dx + P22 * v
+        self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt = state
+        self.substeps += 1
 
     def _weak(self, u: float, u_rate: float, h: float) -> bool:
         """Is the coupling weak over the coming step (the fast scheme accurate)?"""

@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 from typing import List, Tuple
 
-__all__ = ["advance", "StrongCouplingError", "RK_TOL", "REST_TOL"]
+__all__ = ["advance", "dopri", "StrongCouplingError", "RK_TOL", "REST_TOL"]
 
 #: local error per Runge-Kutta step, relative to the response scale
 RK_TOL = 1e-9
@@ -88,6 +88,15 @@ def _rk_step(c, s, t, dt, x, v, p1, p2):
         return (v, (Tu0 + Tr * tt - b1 * p1 - b0s * p2 - D * v - K * x) * invM, p2 * v,
                 (up - a2 * p1 - a1s * p2) * v)
 
+    new, k1, k7, err = dopri(f, t, dt, x, v, p1, p2)
+    return new, k1[1], k7[1], err
+
+
+def dopri(f, t, dt, x, v, p1, p2):
+    """One Dormand-Prince 5(4) step of ``(x, v, p1, p2)' = f(t, x, v, p1, p2)`` (plain floats).
+
+    Returns the new state, the derivatives at the start and at the end (FSAL) and the error
+    estimate, all as sequences of four floats."""
     k1 = f(t, x, v, p1, p2)
     h = dt
     k2 = f(t + _C2 * h, x + h * _A21 * k1[0], v + h * _A21 * k1[1], p1 + h * _A21 * k1[2],
@@ -105,7 +114,7 @@ def _rk_step(c, s, t, dt, x, v, p1, p2):
     k7 = f(t + h, *new)
     err = [h * (_E1 * a + _E3 * cc + _E4 * d + _E5 * e + _E6 * g + _E7 * q)
            for a, cc, d, e, g, q in zip(k1, k3, k4, k5, k6, k7)]
-    return new, k1[1], k7[1], err
+    return new, k1, k7, err
 
 
 def _decide(c, t, x, p1, p2) -> Tuple[float, bool]:
