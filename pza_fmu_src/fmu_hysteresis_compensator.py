@@ -7,9 +7,14 @@ PiezoActuator, it makes the hysteretic actuator follow the linear one; its Dahl 
 differ from the plant's (model mismatch).  ``u_c`` depends directly on ``u``; ``x_model`` and
 ``F_h_model`` are functions of the state only.  The numerics are in
 :mod:`pza_fmu_src.core.compensator`.
+
+``hysteresis_law`` selects the model of the actuator's hysteresis as in PiezoActuator: 0 eq. 25
+as printed (default), 1 the steady Dahl form, 2 Bouc-Wen (``u_c`` then solves
+``T u_c - K h(u_c) = T u``).
 """
 from .core.compensator import DahlCompensator
 from .core.plant import PAPER_PARAMETERS as P
+from .plant_model import BW_NAMES, law_parameters
 from .slave import PzaSlave, Var, finite, nonnegative, positive, with_rates
 
 _PARAMETERS = ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")
@@ -26,8 +31,9 @@ class HysteresisCompensator(PzaSlave):
                    depends=("u",), getter="output_u_c"),
         Var.output("x_model", "m", "displacement of the linear actuator model driven by u "
                    "(where the actuator should be)", getter="output_x_model"),
-        Var.output("F_h_model", "N", "Dahl force of the model along x_model, b1 p1 + b0 p2 "
-                   "sgn(dx)", getter="output_F_h_model"),
+        Var.output("F_h_model", "N", "hysteresis force of the model: the Dahl force along "
+                   "x_model (b1 p1 + b0 p2 sgn(dx), or b1 p1 + b0 p2 in the steady form), or K h "
+                   "of Bouc-Wen along u_c", getter="output_F_h_model"),
         Var.parameter("M", P["M"], "kg", "moving mass of the linear model (eq. 31)", min=0.0,
                       checks=(positive,)),
         Var.parameter("D", P["D"], "N.s/m", "damping of the linear model (eq. 31)", min=0.0,
@@ -46,12 +52,14 @@ class HysteresisCompensator(PzaSlave):
                       ">= 0)", min=0.0, checks=(nonnegative,)),
         Var.parameter("u_p", P["u_p"], "1", "Dahl model input gain of dx (eq. 23, 25)",
                       checks=(finite,)),
-    ), "u")
+    ), "u") + law_parameters("the actuator model")
 
-    core_parameters = _PARAMETERS
+    core_parameters = _PARAMETERS + ("hysteresis_law",) + BW_NAMES
 
     def make_core(self) -> DahlCompensator:
-        return DahlCompensator(**{name: float(getattr(self, name)) for name in _PARAMETERS})
+        return DahlCompensator(hysteresis_law=int(self.hysteresis_law),
+                               **{name: float(getattr(self, name))
+                                  for name in _PARAMETERS + BW_NAMES})
 
     def output_u_c(self) -> float:
         return self._core.output(self.now("u"))

@@ -9,9 +9,16 @@ force is weak; an error-controlled integrator with located velocity reversals an
 stick-slip model where it is strong or b0 != 0; correct at any communication step, a long step
 ends once the actuator is at rest) are in :mod:`pza_fmu_src.core.plant` and
 :mod:`pza_fmu_src.core.plant_strong`.  No output depends directly on ``u``.
+
+``hysteresis_law`` selects the law: 0 eq. 22-25 as printed (default), 1 the steady Dahl form
+(Bliman-Sorine space domain), 2 Bouc-Wen through ``F_h = K h`` with ``bw_d``, ``bw_alpha``,
+``bw_beta``, ``bw_gamma`` (:mod:`pza_fmu_src.core.hysteresis_laws`, docs/hysteresis.md
+section 6).  These parameters come after ``u_rate``, so the value references of the others
+do not move.
 """
 from .core.paper import PLANT as P
 from .core.plant import PiezoPlant
+from .plant_model import BW_NAMES, law_parameters
 from .slave import PzaSlave, Var, finite, nonnegative, positive, with_rates
 
 _PLANT_PARAMETERS = ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")
@@ -25,8 +32,9 @@ class PiezoActuator(PzaSlave):
                   "at u_rate)"),
         Var.output("x", "m", "displacement", getter="output_x"),
         Var.output("v", "m/s", "velocity dx/dt", getter="output_v"),
-        Var.output("F_h", "N", "Dahl hysteresis force b1 p1 + b0 p2 sgn(dx) (0 with hysteresis "
-                   "off)", getter="output_F_h"),
+        Var.output("F_h", "N", "hysteresis force: b1 p1 + b0 p2 sgn(dx) (eq. 25), b1 p1 + b0 p2 "
+                   "(steady Dahl) or K h (Bouc-Wen); 0 with hysteresis off",
+                   getter="output_F_h"),
         Var.parameter("M", P["M"], "kg", "moving mass (eq. 22, 31)", min=0.0, checks=(positive,)),
         Var.parameter("D", P["D"], "N.s/m", "damping coefficient (eq. 22, 31)", min=0.0,
                       checks=(nonnegative,)),
@@ -46,14 +54,15 @@ class PiezoActuator(PzaSlave):
                       "linear plant T/(M s^2 + D s + K) of eq. 31)", type="Boolean"),
         Var.parameter("x0", 0.0, "m", "initial displacement", checks=(finite,)),
         Var.parameter("v0", 0.0, "m/s", "initial velocity", checks=(finite,)),
-    ), "u")
+    ), "u") + law_parameters("the stack")
 
-    core_parameters = _PLANT_PARAMETERS + ("hysteresis", "x0", "v0")
+    core_parameters = _PLANT_PARAMETERS + ("hysteresis", "x0", "v0", "hysteresis_law") + \
+        BW_NAMES
 
     def make_core(self) -> PiezoPlant:
-        params = {name: float(getattr(self, name)) for name in _PLANT_PARAMETERS}
+        params = {name: float(getattr(self, name)) for name in _PLANT_PARAMETERS + BW_NAMES}
         return PiezoPlant(hysteresis=bool(self.hysteresis), x0=float(self.x0),
-                          v0=float(self.v0), **params)
+                          v0=float(self.v0), hysteresis_law=int(self.hysteresis_law), **params)
 
     def output_x(self) -> float:
         return self._core.x

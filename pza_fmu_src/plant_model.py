@@ -1,4 +1,5 @@
-"""Declarations shared by the model-based controllers (IMC, M-IMC, Smith predictor M-IMC).
+"""Declarations shared by the model-based controllers (IMC, M-IMC, Smith predictor M-IMC), and
+the hysteresis law's parameters shared by the PiezoActuator and the HysteresisCompensator.
 
 Each of them carries the same second-order plant model (paper eq. 9/10: gain ``k``, product and
 sum of the time constants) and the IMC filter time constant ``alpha``; the M-IMC forms expose
@@ -9,10 +10,11 @@ from __future__ import annotations
 
 from typing import Tuple
 
+from .core.hysteresis_laws import BW_PARAMETERS as BW, LAW_DESCRIPTION
 from .core.paper import ALPHA, K_MODEL, TAU_PROD, TAU_SUM
-from .slave import Var, positive
+from .slave import Var, finite, nonnegative, positive
 
-__all__ = ["NONZERO", "model_parameters", "CoreGains"]
+__all__ = ["NONZERO", "model_parameters", "CoreGains", "BW_NAMES", "law_parameters"]
 
 #: the model is inverted: its gain may not be 0
 NONZERO = (lambda v: v != 0.0, "must be nonzero (the model is inverted)")
@@ -54,3 +56,24 @@ class CoreGains:
 
     def calc_Kdd(self) -> float:
         return self._core.gains["Kdd"]
+
+
+#: the Bouc-Wen law's parameters (hysteresis_law = 2), in the order they are declared
+BW_NAMES = ("bw_d", "bw_alpha", "bw_beta", "bw_gamma")
+
+
+def law_parameters(what: str) -> Tuple[Var, ...]:
+    """``hysteresis_law`` and the Bouc-Wen parameters (shared with HysteresisCompensator)."""
+    return (
+        Var.parameter("hysteresis_law", 0, None, LAW_DESCRIPTION, type="Integer", min=0,
+                      max=2),
+        Var.parameter("bw_d", BW["bw_d"], "m/V", f"Bouc-Wen piezoelectric coefficient d of "
+                      f"{what} (x = d u - h at rest when T = K d; default the paper's T/K; > 0)",
+                      min=0.0, checks=(positive,)),
+        Var.parameter("bw_alpha", BW["bw_alpha"], "1", "Bouc-Wen alpha: dh/du = alpha d at h = 0 "
+                      "(>= 0)", min=0.0, checks=(nonnegative,)),
+        Var.parameter("bw_beta", BW["bw_beta"], "1/V", "Bouc-Wen beta, of |du/dt| h (>= 0)",
+                      min=0.0, checks=(nonnegative,)),
+        Var.parameter("bw_gamma", BW["bw_gamma"], "1/V", "Bouc-Wen gamma, of du/dt |h| "
+                      "(|bw_gamma| <= bw_beta)", checks=(finite,)),
+    )

@@ -71,6 +71,7 @@ UNITS: Dict[str, Dict[str, int]] = {
     "rad": {"rad": 1},
     "1/m": {"m": -1},
     "1/m2": {"m": -2},
+    "1/V": {"kg": -1, "m": -2, "s": 3, "A": 1},
 }
 
 def _guarded(method):

@@ -147,7 +147,8 @@ def test_model_description(fmu_dir, fmu_package):
     assert {"u", "u_rate", "u_c", "x_model", "F_h_model", "M", "D", "K", "T", "a1", "a2", "b1",
             "b0", "u_p"} <= set(names)
     for v in md.modelVariables:
-        assert v.description and v.unit, v.name
+        assert v.description and (v.unit or v.type != "Real"), v.name
+    assert names["hysteresis_law"].type == "Integer" and names["hysteresis_law"].start == "0"
     assert names["u_c"].unit == "V" and names["x_model"].unit == "m"
     root = ET.fromstring(zipfile.ZipFile(path).read("modelDescription.xml"))
     deps = {u.get("index"): u.get("dependencies")
@@ -192,3 +193,130 @@ def test_fmu_bad_parameter_names_instance_variable_value(fmu_package):
         inst.close()
     text = str(info.value)
     assert "comp_bad" in text and "'T'" in text and "0.0" in text
+
+
+# -------------------------------------------------------------------------- hysteresis_law 1, 2
+STEADY_LOOP = dict(a1=1e6, a2=1e11, b1=1e9)
+BW = dict(bw_d=T / K, bw_alpha=0.3, bw_beta=0.03, bw_gamma=0.01)
+
+
+def steady_dahl_path(path, a1, a2, up):
+    """(p1, p2) of the space-domain law dV/ds = A V + B u_p sgn(dx) after the monotone pieces
+    of ``path``, by solve_ivp in the path length."""
+    p = np.zeros(2)
+    for xa, xb in zip(path[:-1], path[1:]):
+        if xb == xa:
+            continue
+        s = 1.0 if xb > xa else -1.0
+        sol = solve_ivp(lambda _, q: [q[1], up * s - a2 * q[0] - a1 * q[1]], (0.0, abs(xb - xa)),
+                        p, rtol=1e-12, atol=[1e-26, 1e-20], method="DOP853")
+        p = sol.y[:, -1]
+    return p
+
+
+def test_steady_model_force_is_the_space_domain_law_along_the_model_path():
+    comp = DahlCompensator(hysteresis_law=1, b0=3.0, **STEADY_LOOP)
+    h = 1e-3
+    u = np.concatenate([np.linspace(0, 100, 400), np.linspace(100, 30, 300)])
+    xs = [0.0]
+    for uk in u:
+        comp.step(float(uk), h)
+        xs.append(comp.x_model)
+    k = int(np.argmax(xs))
+    p1, p2 = steady_dahl_path([0.0, xs[k], xs[-1]], STEADY_LOOP["a1"], STEADY_LOOP["a2"], 30.0)
+    F = STEADY_LOOP["b1"] * p1 + 3.0 * p2
+    assert comp.F_h == pytest.approx(F, rel=2e-3)
+    assert comp.output(30.0) == pytest.approx(30.0 + F / T, abs=2e-3 * abs(F / T))
+
+
+def _open_loop_law(u, h, law, params, comp):
+    plant = PiezoPlant(hysteresis_law=law, **params)
+    c = DahlCompensator(hysteresis_law=law, **params) if comp else None
+    xs, ucs = [], []
+    for uk in u:
+        uc = c.output(uk) if c else uk
+        if c:
+            c.step(uk, h)
+        plant.step(uc, h)
+        xs.append(plant.x)
+        ucs.append(uc)
+    return np.array(xs), np.array(ucs)
+
+
+@pytest.mark.parametrize("law,params", [(1, STEADY_LOOP), (2, BW)], ids=["steady", "bouc-wen"])
+def test_matched_compensator_of_each_law_makes_the_actuator_linear(law, params):
+    h = 1e-3
+    t = np.arange(3000) * h
+    u = 50.0 * (1 - np.cos(2 * np.pi * t))
+    lin = _open_loop(u, h, hysteresis=False, plant_params={})
+    raw, _ = _open_loop_law(u, h, law, params, comp=False)
+    comp, uc = _open_loop_law(u, h, law, params, comp=True)
+    err_raw = np.sqrt(np.mean((raw - lin) ** 2))
+    err_comp = np.sqrt(np.mean((comp - lin) ** 2))
+    assert err_raw > 0.02 * np.ptp(lin)
+    if law == 1:
+        assert err_comp <= err_raw / 100.0  # the residual is the hold of u_c (h = 1 ms)
+    else:
+        # Bouc-Wen: T u_c - K h(u_c path) = T u at every point, h integrated independently
+        # along the applied voltages in the voltage domain
+        hb, u_prev = 0.0, 0.0
+        for uk, uck in zip(u, uc):
+            if uck != u_prev:
+                s = 1.0 if uck > u_prev else -1.0
+                hb = solve_ivp(lambda _, y: [BW["bw_alpha"] * BW["bw_d"] - s * BW["bw_beta"] * y[0]
+                                             - BW["bw_gamma"] * abs(y[0])], (u_prev, uck), [hb],
+                               rtol=1e-12, atol=1e-22, method="DOP853").y[0, -1]
+            u_prev = uck
+            assert T * uck - K * hb == pytest.approx(T * uk, abs=1e-8 * T * 100)
+        assert err_comp <= 1e-9 * np.ptp(lin)
+
+
+@pytest.mark.parametrize("law,params", [(1, STEADY_LOOP), (2, BW)], ids=["steady", "bouc-wen"])
+def test_law_state_round_trip_is_bit_exact_through_json(law, params):
+    comp = DahlCompensator(hysteresis_law=law, **params)
+    rng = np.random.default_rng(9)
+    u = rng.uniform(0, 100, 60)
+    for uk in u[:30]:
+        comp.step(float(uk), 1e-3)
+    saved = json.loads(json.dumps(comp.get_state()))
+    first = []
+    for uk in u[30:]:
+        first.append((comp.output(float(uk)), comp.x_model, comp.F_h))
+        comp.step(float(uk), 1e-3)
+    other = DahlCompensator(hysteresis_law=law, **params)
+    other.set_state(saved)
+    second = []
+    for uk in u[30:]:
+        second.append((other.output(float(uk)), other.x_model, other.F_h))
+        other.step(float(uk), 1e-3)
+    assert first == second
+
+
+def test_fmu_bouc_wen_is_its_core_and_rolls_back(fmu_instance):
+    rng = np.random.default_rng(13)
+    u = rng.uniform(0, 100, 40)
+    params = dict(BW, bw_alpha=0.4, bw_gamma=0.0)
+    inst = fmu_instance("HysteresisCompensator", "comp", hysteresis_law=2, **params)
+    state = inst.get_state()
+    got = _run(inst, u, 1e-3)
+    core = DahlCompensator(hysteresis_law=2, **params)
+    want = []
+    for uk in u:
+        want.append((core.output(float(uk)), core.x_model, core.F_h))
+        core.step(float(uk), 1e-3)
+    assert got == want
+    inst.set_state(inst.deserialize_state(inst.serialize_state(state)))
+    assert _run(inst, u, 1e-3) == got
+
+
+@pytest.mark.parametrize("name,value", [("hysteresis_law", 5), ("bw_gamma", -0.5)],
+                         ids=["law=5", "gamma<-beta"])
+def test_fmu_bad_law_parameter_names_instance_variable_value(fmu_package, name, value):
+    inst = fmu_package("HysteresisCompensator").instantiate("comp_law")
+    try:
+        with pytest.raises(FMUError) as info:
+            inst.initialize(parameters={name: value})
+    finally:
+        inst.close()
+    text = str(info.value)
+    assert "comp_law" in text and f"'{name}'" in text and repr(value) in text

@@ -172,3 +172,80 @@ def test_a_step_of_1e12_s_returns_at_the_static_equilibrium(fmu_instance, params
     assert K * x + F_h == pytest.approx(T * u, abs=1e-7 * T * 60.0)  # the rest tolerance
     if u:  # the Dahl force holds it back from the linear T u / K
         assert 0.0 < x <= T * u / K * (1 + 1e-9)
+
+
+# ------------------------------------------------------------------ hysteresis_law 1 and 2
+LAW_PARAMS = {1: dict(hysteresis_law=1, a1=1e6, a2=1e11, b1=1e9, b0=2e3),
+              2: dict(hysteresis_law=2, bw_d=0.35e-6, bw_alpha=0.4, bw_beta=0.04,
+                      bw_gamma=-0.02)}
+
+
+def run_fmu_rates(inst, inputs, rates, steps, t0=0.0):
+    out = []
+    t = t0
+    for u, r, h in zip(inputs, rates, steps):
+        inst.set(u=float(u), u_rate=float(r))
+        assert inst.do_step(t, h) == 0
+        t += h
+        out.append(tuple(inst.get(*OUTPUTS)))
+    return out
+
+
+@pytest.mark.parametrize("law", [1, 2], ids=["steady-dahl", "bouc-wen"])
+def test_fmu_laws_are_their_core_and_roll_back(fmu_instance, law):
+    rng = np.random.default_rng(20 + law)
+    inputs = rng.uniform(0, 100, 60)
+    rates = rng.uniform(-2e3, 2e3, 60) * (rng.uniform(size=60) < 0.5)
+    steps = list(rng.choice([1e-5, 1e-4, 1e-3, 0.01, 0.1], 60))
+    inst = fmu_instance("PiezoActuator", "plant", **LAW_PARAMS[law])
+    assert inst.get("hysteresis_law") == [law]
+    run_fmu_rates(inst, inputs[:10], rates[:10], steps[:10])
+    state = inst.get_state()
+    data = inst.serialize_state(state)
+    got = run_fmu_rates(inst, inputs[10:], rates[10:], steps[10:], t0=sum(steps[:10]))
+    core = PiezoPlant(**{k: v for k, v in LAW_PARAMS[law].items()})
+    want = []
+    for u, r, h in zip(inputs, rates, steps):
+        core.step(float(u), h, float(r))
+        want.append((core.x, core.v, core.F_h))
+    assert got == want[10:]
+    # the law's state (Dahl path-length state, Bouc-Wen h and the voltage it followed) rolls
+    # back, also through the serialized form and into a fresh instance
+    inst.set_state(state)
+    assert run_fmu_rates(inst, inputs[10:], rates[10:], steps[10:], t0=sum(steps[:10])) == got
+    other = fmu_instance("PiezoActuator", "plant2", **LAW_PARAMS[law])
+    other.set_state(other.deserialize_state(data))
+    assert run_fmu_rates(other, inputs[10:], rates[10:], steps[10:], t0=sum(steps[:10])) == got
+    # the law matters: the literal form is elsewhere
+    lit = fmu_instance("PiezoActuator", "plant3", **dict(LAW_PARAMS[law], hysteresis_law=0))
+    assert run_fmu_rates(lit, inputs, rates, steps)[10:] != got
+
+
+def test_model_description_declares_the_laws(fmu_package):
+    md = fmu_package("PiezoActuator").model_description
+    names = {v.name: v for v in md.modelVariables}
+    law = names["hysteresis_law"]
+    assert law.type == "Integer" and law.start == "0" and (law.min, law.max) == ("0", "2")
+    for value in ("0 eq. 22-25 as printed", "1 steady", "2 Bouc-Wen"):
+        assert value in law.description
+    assert (names["bw_d"].unit, names["bw_alpha"].unit, names["bw_beta"].unit,
+            names["bw_gamma"].unit) == ("m/V", "1", "1/V", "1/V")
+    # the new parameters come after u_rate: the value references of the others do not move
+    order = [v.name for v in md.modelVariables]
+    assert order.index("u_rate") < order.index("hysteresis_law")
+
+
+BAD_LAW = [("hysteresis_law", 3), ("hysteresis_law", -1), ("bw_d", 0.0), ("bw_beta", -0.1),
+           ("bw_gamma", 0.05), ("bw_alpha", math.nan)]
+
+
+@pytest.mark.parametrize("name,value", BAD_LAW, ids=[f"{n}={v!r}" for n, v in BAD_LAW])
+def test_bad_law_parameter_is_an_fmu_error_naming_it(fmu_package, name, value):
+    inst = fmu_package("PiezoActuator").instantiate("plant_law")
+    try:
+        with pytest.raises(FMUError) as info:
+            inst.initialize(parameters={name: value})
+    finally:
+        inst.close()
+    text = str(info.value)
+    assert "plant_law" in text and f"'{name}'" in text and repr(value) in text

@@ -22,13 +22,25 @@ the cancellation is partial.  The Dahl law is rate independent, so the compensat
 depend on the speed of the command, only on its path.
 
 :math:`\hat F_h = b_1 p_1 + b_0 p_2 \operatorname{sgn}(\dot x_m)` (0 for the sign at rest).
+
+``hysteresis_law`` selects the compensator's model of the actuator's hysteresis as in the plant
+(:mod:`.hysteresis_laws`): 0 eq. 25 as printed (above), 1 the steady Dahl form (the same
+path, the space-domain law: :math:`\hat F_h = b_1 p_1 + b_0 p_2`), 2 Bouc-Wen.  Bouc-Wen's
+``h`` is driven by the voltage applied, so the inverse is implicit: :math:`u_c` solves
+:math:`T u_c - K h(u_c) = T u`, with ``h`` moved exactly along the voltage path from the last
+:math:`u_c` (:func:`.hysteresis_laws.bouc_wen_advance`; Newton's method on a monotone scalar
+function while :math:`K\, dh/du_c < T`, i.e. while the stack's static map is invertible).  The
+cancellation is then algebraic: the actuator's force :math:`T u_c - K h` is :math:`T u` at
+every communication point whatever its ``M``, ``D``, ``K`` dynamics.
 """
 from __future__ import annotations
 
 import math
 from typing import Dict, List, Mapping, Sequence
 
-from .plant import PAPER_PARAMETERS, PiezoPlant, _dahl, _turning_point, check_parameters
+from . import hysteresis_laws as laws
+from .plant import (BW_PARAMETERS, PAPER_PARAMETERS, PiezoPlant, _dahl, _turning_point,
+                    check_parameters)
 
 __all__ = ["DahlCompensator"]
 
@@ -46,13 +58,15 @@ class DahlCompensator:
     ``u_p``.  ``T`` must be nonzero (it is divided by).
     """
 
-    def __init__(self, **params: float):
-        unknown = set(params) - set(PAPER_PARAMETERS)
+    def __init__(self, hysteresis_law: int = laws.LITERAL, **params: float):
+        unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
         if unknown:
             raise TypeError(f"unknown compensator parameter(s): {', '.join(sorted(unknown))}")
         p = dict(PAPER_PARAMETERS)
+        p.update(BW_PARAMETERS)
         p.update({k: float(v) for k, v in params.items()})
         check_parameters(p)
+        self.law = laws.check_law(hysteresis_law, p)
         if p["T"] == 0.0:
             raise ValueError("parameter 'T' = 0.0 is invalid: must be nonzero (u_c = u + F_h/T)")
         self.params: Dict[str, float] = p
@@ -61,6 +75,8 @@ class DahlCompensator:
         self._p1 = 0.0
         self._p2 = 0.0
         self._s = 0.0
+        self._h = 0.0  # Bouc-Wen: h [m] and the voltage u_c it has followed
+        self._uc = 0.0
         self.u = 0.0
 
     # ------------------------------------------------------------------ outputs
@@ -68,6 +84,10 @@ class DahlCompensator:
     def F_h(self) -> float:
         """The model's Dahl force [N]."""
         p = self.params
+        if self.law == laws.STEADY_DAHL:
+            return p["b1"] * self._p1 + p["b0"] * self._p2
+        if self.law == laws.BOUC_WEN:
+            return p["K"] * self._h
         return p["b1"] * self._p1 + p["b0"] * self._p2 * self._s
 
     @property
@@ -77,7 +97,42 @@ class DahlCompensator:
 
     def output(self, u: float) -> float:
         """``u_c`` [V] for the command ``u`` [V] at the current time."""
+        if self.law == laws.BOUC_WEN:
+            return self._bouc_wen_inverse(u)[0]
         return u + self.F_h / self.params["T"]
+
+    def _bouc_wen_inverse(self, u: float):
+        """``(u_c, h)``: the voltage whose force ``T u_c - K h`` is ``T u``, and ``h`` there."""
+        p = self.params
+        T, K = p["T"], p["K"]
+        d, alpha, beta, gamma = p["bw_d"], p["bw_alpha"], p["bw_beta"], p["bw_gamma"]
+        h0, uc0 = self._h, self._uc
+        g0 = T * uc0 - K * h0 - T * u  # increasing in u_c: the root lies on the side of -g0
+        if g0 == 0.0:
+            return uc0, h0
+        sig = 1.0 if (g0 < 0.0) == (T > 0.0) else -1.0
+        uc = u + K * h0 / T
+        if not (uc - uc0) * sig > 0.0:
+            uc = uc0 + sig * abs(g0 / T)
+        hb = h0
+        for _ in range(60):
+            hb = laws.bouc_wen_advance(h0, uc - uc0, d, alpha, beta, gamma)
+            G = T * uc - K * hb - T * u
+            slope = T - K * (alpha * d - sig * beta * hb - gamma * abs(hb))
+            if not slope * T > 0.0:
+                raise ValueError(
+                    f"the Bouc-Wen model cannot be inverted at u = {u!r} V: K dh/du_c >= T "
+                    f"(parameters 'bw_alpha' = {alpha!r}, 'bw_d' = {d!r} m/V, 'K' = {K!r} N/m, "
+                    f"'T' = {T!r} N/V)")
+            nxt = uc - G / slope
+            if not (nxt - uc0) * sig > 0.0:
+                nxt = 0.5 * (uc + uc0)
+            if abs(nxt - uc) <= 1e-15 * max(abs(uc), abs(u), 1.0):
+                uc = nxt
+                break
+            uc = nxt
+        hb = laws.bouc_wen_advance(h0, uc - uc0, d, alpha, beta, gamma)
+        return uc, hb
 
     # ------------------------------------------------------------------ stepping
     def step(self, u: float, h: float, u_rate: float = 0.0) -> None:
@@ -88,6 +143,15 @@ class DahlCompensator:
             if not (-math.inf < value < math.inf):
                 raise ValueError(f"input {name} = {value!r} is invalid: must be finite")
         p = self.params
+        if self.law == laws.BOUC_WEN:
+            # the force cancels algebraically; the linear model only says where x should be
+            self._uc, self._h = self._bouc_wen_inverse(u + u_rate * h)
+            self.model.step(u, h, u_rate)
+            self.u = u + u_rate * h
+            return
+        if self.law == laws.STEADY_DAHL:
+            self._step_steady(u, h, u_rate)
+            return
         n = min(_SUB_MAX, max(1, int(math.ceil(h * self.model.omega / _OMEGA_SUB))))
         delta = h / n
         a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho
@@ -110,17 +174,51 @@ class DahlCompensator:
         self._p1, self._p2, self._s = p1, p2, s
         self.u = u + u_rate * h
 
+    def _step_steady(self, u: float, h: float, u_rate: float) -> None:
+        """The steady Dahl law along the model's path: the space-domain law advanced by the
+        path length |dx| with the input u_p sgn(dx) on each monotone piece."""
+        p = self.params
+        n = min(_SUB_MAX, max(1, int(math.ceil(h * self.model.omega / _OMEGA_SUB))))
+        delta = h / n
+        a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho
+        p1, p2, s = self._p1, self._p2, self._s
+        model = self.model
+        for k in range(n):
+            x0, v0 = model.x, model.v
+            model.step(u + u_rate * k * delta, delta, u_rate)
+            x1, v1 = model.x, model.v
+            xa = x0
+            path = [x1]
+            if v0 * v1 < 0.0:
+                path.insert(0, _turning_point(x0, x1, v0 * delta, v1 * delta))
+            for xb in path:
+                if xb > xa:
+                    p1, p2 = _dahl(p1, p2, xb - xa, a1, a2, up, rho)
+                    s = 1.0
+                elif xb < xa:
+                    p1, p2 = _dahl(p1, p2, xa - xb, a1, a2, -up, rho)
+                    s = -1.0
+                xa = xb
+        self._p1, self._p2, self._s = p1, p2, s
+        self.u = u + u_rate * h
+
     # ------------------------------------------------------------------ state
     def get_state(self) -> Dict[str, List[float]]:
-        """The linear model's state and the Dahl state ``[p1, p2, s]`` (JSON-able)."""
+        """The linear model's state, the Dahl state ``[p1, p2, s]`` and the Bouc-Wen state
+        ``[h, u_c]`` (JSON-able)."""
         return {"model": self.model.get_state(), "dahl": [self._p1, self._p2, self._s],
-                "u": [self.u]}
+                "bw": [self._h, self._uc], "u": [self.u]}
 
     def set_state(self, state: Mapping[str, Sequence[float]]) -> None:
         dahl = [float(v) for v in state["dahl"]]
         if len(dahl) != 3 or not all(math.isfinite(v) for v in dahl):
             raise ValueError(f"compensator Dahl state {state['dahl']!r} is invalid: "
                              "3 finite numbers expected")
+        bw = [float(v) for v in state.get("bw", (0.0, 0.0))]
+        if len(bw) != 2 or not all(math.isfinite(v) for v in bw):
+            raise ValueError(f"compensator Bouc-Wen state {state['bw']!r} is invalid: "
+                             "2 finite numbers expected")
         self.model.set_state(state["model"])
         self._p1, self._p2, self._s = dahl
+        self._h, self._uc = bw
         self.u = float(state["u"][0])
