@@ -342,3 +342,39 @@ def test_random_bouc_wen_matches_the_reference(d, alpha, beta, g, d_factor, k_fa
     ref = reference(BOUC_WEN, inputs, rates, h, p)
     got, _ = core(BOUC_WEN, inputs, rates, h, p)
     assert np.max(np.abs(got - ref)) <= 1e-6 * np.ptp(ref)
+
+
+@pytest.mark.parametrize("law", [STEADY, BOUC_WEN], ids=["steady", "bouc-wen"])
+def test_initial_conditions_in_motion_match_solve_ivp(law):
+    """x0, v0 != 0: the first motion's direction comes from v0, not from a previous step."""
+    p = LOOP if law == STEADY else {}
+    q = {**PAPER, **BW, **p}
+    for v0 in (-2e-3, 2e-3):
+        plant = PiezoPlant(hysteresis_law=law, x0=1e-5, v0=v0, **p)
+        X = np.array([1e-5, v0, 0.0, 0.0] if law == STEADY else [1e-5, v0, 0.0])
+        xs, refs = [], []
+        for u in (0.0, 0.0, 40.0, 40.0, 10.0):
+            plant.step(u, 1e-3)
+            if law == STEADY:
+                X = solve_ivp(rhs_steady, (0, 1e-3), X, method="DOP853", rtol=1e-10,
+                              atol=_atol(q), args=(u, 0.0, q)).y[:, -1]
+            else:
+                X[2] = bw_jump(X[2], 0.0 if not refs else prev, u, q)
+                X = solve_ivp(rhs_bw, (0, 1e-3), X, method="DOP853", rtol=1e-10, atol=1e-22,
+                              args=(u, 0.0, q)).y[:, -1]
+            prev = u
+            xs.append(plant.x)
+            refs.append(X[0])
+        assert np.max(np.abs(np.array(xs) - refs)) <= 1e-6 * np.ptp(refs)
+
+
+@pytest.mark.parametrize("X,u", [([1e-5, 3e-3, 1e-12, 2e-6], 40.0),
+                                 ([-2e-5, -1e-2, 5e-12, -1e-6], -70.0)], ids=["up", "down"])
+def test_dynamics_of_the_steady_law(X, u):
+    from pza_fmu_src.core.plant import dynamics
+
+    q = {**PAPER, **LOOP, "b0": 3.0}
+    got = dynamics(0.0, X, u, {**LOOP, "b0": 3.0, "hysteresis_law": STEADY})
+    assert got == pytest.approx(rhs_steady(0.0, X, u, 0.0, q), rel=1e-12, abs=1e-300)
+    with pytest.raises(ValueError, match="'hysteresis_law' = 2"):
+        dynamics(0.0, X, u, {"hysteresis_law": BOUC_WEN})

@@ -162,6 +162,8 @@ def advance_steady(state: List[float], coef, u: float, u_rate: float, h: float,
     steps = 0
     f = None
     fs = None
+    if v != 0.0 and not s * v > 0.0:  # a motion given by initial conditions: its direction
+        s = 1.0 if v > 0.0 else -1.0
     while t < h:
         if v == 0.0:
             R = Tu0 + Tr * t - K * x - b1 * p1 - b0 * p2

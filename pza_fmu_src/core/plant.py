@@ -191,23 +191,37 @@ def dynamics(t: float, X, u, params: Optional[Mapping[str, Any]] = None) -> np.n
     ``X = [x, v, p1, p2]``, ``u`` the voltage (scalar or 1-element array), ``params`` any of the
     :data:`PAPER_PARAMETERS` keys and ``hysteresis`` (default True).  ``sgn(0) = 0``, as in the
     paper's equations; use it with ``control.nlsys(dynamics, output, states=4, inputs=1,
-    outputs=1)``.
+    outputs=1)``.  ``hysteresis_law`` 1 (steady Dahl) gives the space-domain law in time,
+    ``p1' = |v| p2``, ``p2' = |v| (-a2 p1 - a1 p2) + u_p v``, ``F_h = b1 p1 + b0 p2``; Bouc-Wen
+    (2) needs the input's derivative, which this signature does not carry (``ValueError``).
     """
     p = dict(PAPER_PARAMETERS)
     hysteresis = True
+    law = laws.LITERAL
     if params:
-        p.update({k: v for k, v in params.items() if k != "hysteresis"})
+        p.update({k: v for k, v in params.items() if k not in ("hysteresis", "hysteresis_law")})
         hysteresis = bool(params.get("hysteresis", True))
+        law = params.get("hysteresis_law", laws.LITERAL)
+    if law not in (laws.LITERAL, laws.STEADY_DAHL):
+        raise ValueError(f"parameter 'hysteresis_law' = {law!r} is invalid here: dynamics() "
+                         "has the laws 0 and 1 (Bouc-Wen needs du/dt)")
     x, v, p1, p2 = (float(X[0]), float(X[1]), float(X[2]), float(X[3]))
     u = float(np.asarray(u, dtype=float).reshape(-1)[0])
     s = _sgn(v)
-    F_h = (p["b1"] * p1 + p["b0"] * p2 * s) if hysteresis else 0.0
+    if law == laws.STEADY_DAHL:
+        F_h = (p["b1"] * p1 + p["b0"] * p2) if hysteresis else 0.0
+    else:
+        F_h = (p["b1"] * p1 + p["b0"] * p2 * s) if hysteresis else 0.0
     a = (p["T"] * u - F_h - p["D"] * v - p["K"] * x) / p["M"]
-    if hysteresis:
+    if not hysteresis:
+        dp1 = dp2 = 0.0
+    elif law == laws.STEADY_DAHL:
+        av = abs(v)
+        dp1 = p2 * av
+        dp2 = -(p["a2"] * p1 + p["a1"] * p2) * av + p["u_p"] * v
+    else:
         dp1 = p2 * v
         dp2 = -p["a2"] * p1 * v - p["a1"] * p2 * s * v + p["u_p"] * v
-    else:
-        dp1 = dp2 = 0.0
     return np.array([v, a, dp1, dp2])
 
 
