@@ -150,6 +150,9 @@ OMEGA_CHUNK = 400.0
 _REST_TOL = 1e-14
 #: bound on the pieces of one communication step (a bound on its work)
 _CHUNKS_MAX = 4096
+#: steady Dahl law: dyadic levels below the finest one of the literal law's scheme, for the
+#: sub-steps that hold a velocity reversal (where its F_h(t) is only C1)
+_J_REVERSAL = 6
 
 
 def _series_table() -> Tuple[Tuple[float, int], ...]:
@@ -354,6 +357,8 @@ class PiezoPlant:
         self._gcoef = (p["T"], K, D, M, p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"])
         self._bwcoef = (p["T"], K, D, M, p["bw_d"], p["bw_alpha"], p["bw_beta"], p["bw_gamma"])
         self._lin: Dict[float, Any] = {}  # linear maps per step size (Bouc-Wen law)
+        # finer sub-steps the steady law's fast scheme may take at velocity reversals
+        self._j_extra = _J_REVERSAL if self.law == laws.STEADY_DAHL else 0
         self._chunk = OMEGA_CHUNK / self.omega
         self.substeps = 0  # internal sub-steps taken so far (diagnostics)
 
@@ -446,7 +451,7 @@ class PiezoPlant:
             J = 0
             if self.hysteresis:
                 J = max(0, int(math.ceil(math.log2(h * self.omega / OMEGA_DELTA_MIN))))
-                J = min(J, 40)
+                J = min(J + self._j_extra, 40)
             if self.hysteresis:
                 levels = [self._level(h / (1 << j)) for j in range(J + 1)]
             else:
@@ -501,6 +506,12 @@ class PiezoPlant:
         """A step under the steady Dahl or the Bouc-Wen law (:mod:`.hysteresis_laws`)."""
         state = [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt]
         if self.law == laws.STEADY_DAHL:
+            # (from rest under a held input the integrator decides: it stays at rest, bit for
+            # bit, when the forces balance to its rest tolerance)
+            if h <= self._chunk and (self._v != 0.0 or u_rate != 0.0) and \
+                    self._weak_steady(u, u_rate, h):
+                self._step_steady_fast(u, self._cache.get(h) or self._plan(h), u_rate)
+                return
             state = laws.advance_steady(state, self._gcoef, u, u_rate, h, self.omega)
         else:
             T, K, D, M, d, alpha, beta, gamma = self._bwcoef
@@ -669,6 +680,115 @@ class PiezoPlant:
                     p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
                     s = 1.0 if d > 0 else -1.0
                 xa = xb
+            v = vn
+            x = xn
+            pos += 1 << (J - j)
+            n += 1
+        self._x, self._v, self._p1, self._p2, self._s = x, v, p1, p2, s
+        self.substeps += n
+
+    # ------------------------------------------------------------------ steady law, weak coupling
+    def _weak_steady(self, u: float, u_rate: float, h: float) -> bool:
+        """Is the steady law's coupling weak over the coming step (its fast scheme accurate)?"""
+        T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
+        p1, p2 = self._p1, self._p2
+        xe = (T * u - b1 * p1 - b0 * p2) / K
+        dx0 = self._x - xe
+        vw = self._v * inv_omega
+        A = math.sqrt(dx0 * dx0 + vw * vw) + abs(T * u_rate * h) / K
+        f2b = abs(up) + abs(a2 * p1) + a1 * abs(p2)
+        kappa = (abs(b1) * (abs(p2) + 2.0 * f2b * A) + abs(b0) * f2b) / K
+        return kappa <= KAPPA_FAST
+
+    def _step_steady_fast(self, u: float, plan, u_rate: float = 0.0) -> None:
+        """The fast scheme of :meth:`_step_hysteresis` for the steady Dahl law.
+
+        The same exact linear map with the force as a quadratic forcing, and the Dahl state
+        advanced exactly along the node path (in the path length: ``_dahl`` over ``|dx|`` with
+        the input ``u_p sgn(dx)``), ``F_h = b1 p1 + b0 p2``.  Two differences: b0 != 0 is
+        fine (the force is continuous), and a sub-step that holds a velocity reversal is
+        refined until the error of its corner is within the budget: the law's dF_h/dx changes
+        sign there, so F_h(t) is only C1 and its quadratic interpolation errs by about
+        ``|dF_h/ds|/K (omega delta)^4 A / 8`` in x."""
+        T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
+        h, J, levels = plan
+        x, v, p1, p2, s = self._x, self._v, self._p1, self._p2, self._s
+        Tu = T * u
+        Tr = T * u_rate
+        invK = 1.0 / K
+        ab0 = b0 if b0 >= 0 else -b0
+        ab1 = b1 if b1 >= 0 else -b1
+        aup = up if up >= 0 else -up
+        total = 1 << J
+        pos = 0
+        n = 0
+        tol = RTOL
+        finest = h / total
+        while pos < total:
+            if Tr != 0.0:
+                Tu = T * u + Tr * (pos * finest)
+            F0 = b1 * p1 + b0 * p2
+            w0 = Tu - F0
+            xe = w0 * invK
+            dx0 = x - xe
+            vw = v * inv_omega
+            A = math.sqrt(dx0 * dx0 + vw * vw)
+            f2b = aup + abs(a2 * p1) + a1 * abs(p2)
+            kappa = (ab1 * (abs(p2) + f2b * A) + ab0 * f2b) * invK
+            scale = max(A, abs(x), abs(xe))
+            budget = tol * scale
+            errA = kappa * A
+            align = J - ((pos & -pos).bit_length() - 1) if pos else 0
+            j = J - _J_REVERSAL  # the finest level the smooth error estimate needs
+            if j < align:  # after a refined reversal: on to the next aligned point
+                j = align
+            while j > align and errA * levels[j - 1][16] <= budget:
+                j -= 1
+            while True:
+                (P11, P12, P21, P22, G1x, G1v, G2x, G2v,
+                 Q11, Q12, Q21, Q22, H1x, H1v, H2x, H2v, w3, delta) = levels[j]
+                xm = xe + Q11 * dx0 + Q12 * v
+                xn = xe + P11 * dx0 + P12 * v
+                if Tr != 0.0:
+                    cr = Tr * delta
+                    xm += H1x * cr
+                    xn += G1x * cr
+                sp = 1.0 if xn >= x else -1.0
+                g2 = up * sp - a2 * p1 - a1 * p2
+                k1 = sp * (b1 * p2 + b0 * g2)
+                k2 = 0.5 * (b1 * g2 + b0 * (-a2 * p2 - a1 * g2))
+                d = xm - x
+                Fm = F0 + d * (k1 + k2 * d)
+                d = xn - x
+                Fn = F0 + d * (k1 + k2 * d)
+                c1 = 4.0 * Fm - 3.0 * F0 - Fn
+                c2 = 2.0 * (F0 + Fn) - 4.0 * Fm
+                if Tr != 0.0:
+                    c1 -= Tr * delta
+                xm = xe + Q11 * dx0 + Q12 * v - H1x * c1 - H2x * c2
+                vm = Q21 * dx0 + Q22 * v - H1v * c1 - H2v * c2
+                xn = xe + P11 * dx0 + P12 * v - G1x * c1 - G2x * c2
+                vn = P21 * dx0 + P22 * v - G1v * c1 - G2v * c2
+                if (v * vm < 0.0 or vm * vn < 0.0) and j < J:
+                    slope = abs(b1 * p2 + b0 * g2) + abs(b1 * p2 - b0 * (g2 - 2.0 * up * sp))
+                    if slope * invK * w3 * omega * delta * A > budget:
+                        j += 1  # a reversal in this sub-step: finer (aligned: j only grows)
+                        continue
+                break
+            half = 0.5 * delta
+            xa = x
+            for xb, va, vb in ((xm, v, vm), (xn, vm, vn)):
+                path = (xb,)
+                if va * vb < 0.0:
+                    path = (_turning_point(xa, xb, va * half, vb * half), xb)
+                for xc in path:
+                    if xc > xa:
+                        p1, p2 = _dahl(p1, p2, xc - xa, a1, a2, up, rho_per_m)
+                        s = 1.0
+                    elif xc < xa:
+                        p1, p2 = _dahl(p1, p2, xa - xc, a1, a2, -up, rho_per_m)
+                        s = -1.0
+                    xa = xc
             v = vn
             x = xn
             pos += 1 << (J - j)
