@@ -52,7 +52,7 @@ from .plant_strong import (MAX_RK_STEPS, REST_TOL, RK_TOL, X_FLOOR, StrongCoupli
                            _zero_time, dopri)
 
 __all__ = ["LITERAL", "STEADY_DAHL", "BOUC_WEN", "LAWS", "LAW_DESCRIPTION", "BW_PARAMETERS",
-           "check_law", "bouc_wen_advance", "advance_steady", "advance_bouc_wen"]
+           "check_law", "bouc_wen_advance", "advance_steady", "steady_at_rest", "advance_bouc_wen"]
 
 LITERAL, STEADY_DAHL, BOUC_WEN = 0, 1, 2
 #: value -> what it is
@@ -245,6 +245,19 @@ def advance_steady(state: List[float], coef, u: float, u_rate: float, h: float,
                 if dxe * dxe + v * v * M / Keff <= (REST_TOL * scale) ** 2:
                     return [x, 0.0, p1, p2, s, 0.0, dt]
     return [x, v, p1, p2, s, 0.0, dt]
+
+
+def steady_at_rest(x: float, p1: float, p2: float, coef, u: float) -> bool:
+    """Does the actuator at rest at ``x`` stay there under the held ``u`` (the net force within
+    :func:`advance_steady`'s rest tolerance of the branch it would move on)?"""
+    T, K, D, M, a1, a2, b1, b0, up = coef
+    R = T * u - K * x - b1 * p1 - b0 * p2
+    if R == 0.0:
+        return True
+    s = 1.0 if R > 0.0 else -1.0
+    Keff = K + s * (b1 * p2 + b0 * (up * s - a2 * p1 - a1 * p2))
+    scale = max(abs(x), abs(T * u) / K, X_FLOOR)
+    return Keff > 0.0 and abs(R) <= REST_TOL * scale * Keff
 
 
 def _steady_rhs(Tu0, Tr, K, D, invM, a1, a2, b1, b0, ups, s):

@@ -506,10 +506,13 @@ class PiezoPlant:
         """A step under the steady Dahl or the Bouc-Wen law (:mod:`.hysteresis_laws`)."""
         state = [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt]
         if self.law == laws.STEADY_DAHL:
-            # (from rest under a held input the integrator decides: it stays at rest, bit for
-            # bit, when the forces balance to its rest tolerance)
-            if h <= self._chunk and (self._v != 0.0 or u_rate != 0.0) and \
-                    self._weak_steady(u, u_rate, h):
+            if h <= self._chunk and self._weak_steady(u, u_rate, h):
+                # at rest under a held input with the forces in balance (to the integrator's
+                # rest tolerance): nothing moves, bit for bit
+                if self._v == 0.0 and u_rate == 0.0 and \
+                        laws.steady_at_rest(self._x, self._p1, self._p2, self._gcoef, u):
+                    self.substeps += 1
+                    return
                 self._step_steady_fast(u, self._cache.get(h) or self._plan(h), u_rate)
                 return
             state = laws.advance_steady(state, self._gcoef, u, u_rate, h, self.omega)
