@@ -25,8 +25,10 @@ _PLANT_PARAMETERS = ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")
 
 
 class PiezoActuator(PzaSlave):
-    description = ("Piezo actuator M x'' + D x' + K x = T u - F_h with Dahl hysteresis F_h "
-                   "(paper eq. 22-31); input held over each communication step, or ramping at u_rate")
+    description = ("Piezo actuator M x'' + D x' + K x = T u - F_h with hysteresis F_h: Dahl as "
+                   "printed in eq. 22-31 (default), a steady Dahl form or Bouc-Wen "
+                   "(hysteresis_law); input held over each communication step, or ramping at "
+                   "u_rate")
     variables = with_rates((
         Var.input("u", 0.0, "V", "input voltage (held over each communication step, or ramping "
                   "at u_rate)"),
