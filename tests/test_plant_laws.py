@@ -209,7 +209,7 @@ def loop(law, p, f, periods, n=400):
     return (down - up_) / ptp, (x[-1] - x[0]) / ptp, ptp
 
 
-def test_steady_dahl_loop_closes_where_the_literal_law_ratchets():
+def test_steady_dahl_loop_closes_where_the_literal_law_has_none():
     opening, closure, _ = loop(STEADY, LOOP, 0.1, 12)
     assert opening > 0.05  # counter-clockwise (x falling above x rising), b1 > 0
     assert abs(closure) < 1e-5
