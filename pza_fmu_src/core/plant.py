@@ -113,13 +113,17 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from . import hysteresis_laws as laws
 from .paper import PLANT
 from .plant_strong import advance as _advance_general
 
-__all__ = ["PAPER_PARAMETERS", "PiezoPlant", "dynamics", "output", "check_parameters"]
+__all__ = ["PAPER_PARAMETERS", "BW_PARAMETERS", "PiezoPlant", "dynamics", "output",
+           "check_parameters"]
 
 #: The paper's parameters: eq. 31 (M, D, K, T) and eq. 26-28 (Dahl), from :mod:`.paper`.
 PAPER_PARAMETERS: Dict[str, float] = dict(PLANT)
+#: the Bouc-Wen law's parameters (``hysteresis_law`` = 2) and their defaults
+BW_PARAMETERS: Dict[str, float] = dict(laws.BW_PARAMETERS)
 
 #: Local error target of the coupling, relative to the response scale, per sub-step.  The
 #: estimate (kappa A (omega delta)^3) is pessimistic by orders, so the target is looser than
@@ -146,6 +150,9 @@ OMEGA_CHUNK = 400.0
 _REST_TOL = 1e-14
 #: bound on the pieces of one communication step (a bound on its work)
 _CHUNKS_MAX = 4096
+#: steady Dahl law: dyadic levels below the finest one of the literal law's scheme, for the
+#: sub-steps that hold a velocity reversal (where its F_h(t) is only C1)
+_J_REVERSAL = 6
 
 
 def _series_table() -> Tuple[Tuple[float, int], ...]:
@@ -187,23 +194,37 @@ def dynamics(t: float, X, u, params: Optional[Mapping[str, Any]] = None) -> np.n
     ``X = [x, v, p1, p2]``, ``u`` the voltage (scalar or 1-element array), ``params`` any of the
     :data:`PAPER_PARAMETERS` keys and ``hysteresis`` (default True).  ``sgn(0) = 0``, as in the
     paper's equations; use it with ``control.nlsys(dynamics, output, states=4, inputs=1,
-    outputs=1)``.
+    outputs=1)``.  ``hysteresis_law`` 1 (steady Dahl) gives the space-domain law in time,
+    ``p1' = |v| p2``, ``p2' = |v| (-a2 p1 - a1 p2) + u_p v``, ``F_h = b1 p1 + b0 p2``; Bouc-Wen
+    (2) needs the input's derivative, which this signature does not carry (``ValueError``).
     """
     p = dict(PAPER_PARAMETERS)
     hysteresis = True
+    law = laws.LITERAL
     if params:
-        p.update({k: v for k, v in params.items() if k != "hysteresis"})
+        p.update({k: v for k, v in params.items() if k not in ("hysteresis", "hysteresis_law")})
         hysteresis = bool(params.get("hysteresis", True))
+        law = params.get("hysteresis_law", laws.LITERAL)
+    if law not in (laws.LITERAL, laws.STEADY_DAHL):
+        raise ValueError(f"parameter 'hysteresis_law' = {law!r} is invalid here: dynamics() "
+                         "has the laws 0 and 1 (Bouc-Wen needs du/dt)")
     x, v, p1, p2 = (float(X[0]), float(X[1]), float(X[2]), float(X[3]))
     u = float(np.asarray(u, dtype=float).reshape(-1)[0])
     s = _sgn(v)
-    F_h = (p["b1"] * p1 + p["b0"] * p2 * s) if hysteresis else 0.0
+    if law == laws.STEADY_DAHL:
+        F_h = (p["b1"] * p1 + p["b0"] * p2) if hysteresis else 0.0
+    else:
+        F_h = (p["b1"] * p1 + p["b0"] * p2 * s) if hysteresis else 0.0
     a = (p["T"] * u - F_h - p["D"] * v - p["K"] * x) / p["M"]
-    if hysteresis:
+    if not hysteresis:
+        dp1 = dp2 = 0.0
+    elif law == laws.STEADY_DAHL:
+        av = abs(v)
+        dp1 = p2 * av
+        dp2 = -(p["a2"] * p1 + p["a1"] * p2) * av + p["u_p"] * v
+    else:
         dp1 = p2 * v
         dp2 = -p["a2"] * p1 * v - p["a1"] * p2 * s * v + p["u_p"] * v
-    else:
-        dp1 = dp2 = 0.0
     return np.array([v, a, dp1, dp2])
 
 
@@ -286,6 +307,9 @@ class PiezoPlant:
     Parameters are keyword arguments with the names of :data:`PAPER_PARAMETERS` (paper defaults),
     ``hysteresis`` (``F_h = 0`` when False) and the initial conditions ``x0`` [m], ``v0`` [m/s]
     (Dahl state initially zero, direction undefined: ``sgn = 0`` until the first motion).
+    ``hysteresis_law`` selects the law (:mod:`.hysteresis_laws`): 0 eq. 22-25 as printed (the
+    default), 1 the steady Dahl form, 2 Bouc-Wen with the parameters of :data:`BW_PARAMETERS`
+    (its ``h`` is kept in ``p1``; it starts at 0 with the voltage at 0).
 
     >>> plant = PiezoPlant()
     >>> for n in range(200):
@@ -295,13 +319,15 @@ class PiezoPlant:
     """
 
     def __init__(self, *, hysteresis: bool = True, x0: float = 0.0, v0: float = 0.0,
-                 **params: float):
-        unknown = set(params) - set(PAPER_PARAMETERS)
+                 hysteresis_law: int = laws.LITERAL, **params: float):
+        unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
         if unknown:
             raise TypeError(f"unknown plant parameter(s): {', '.join(sorted(unknown))}")
         p = dict(PAPER_PARAMETERS)
+        p.update(BW_PARAMETERS)
         p.update({k: float(v) for k, v in params.items()})
         check_parameters(p)
+        self.law = laws.check_law(hysteresis_law, p)
         for name, value in (("x0", x0), ("v0", v0)):
             if not math.isfinite(value):
                 raise ValueError(f"initial condition '{name}' = {value!r} is invalid: must be finite")
@@ -329,6 +355,10 @@ class PiezoPlant:
         self._dt = 0.0  # next internal step of the general integrator (0: choose afresh)
         self.u = 0.0
         self._gcoef = (p["T"], K, D, M, p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"])
+        self._bwcoef = (p["T"], K, D, M, p["bw_d"], p["bw_alpha"], p["bw_beta"], p["bw_gamma"])
+        self._lin: Dict[float, Any] = {}  # linear maps per step size (Bouc-Wen law)
+        # finer sub-steps the steady law's fast scheme may take at velocity reversals
+        self._j_extra = _J_REVERSAL if self.law == laws.STEADY_DAHL else 0
         self._chunk = OMEGA_CHUNK / self.omega
         self.substeps = 0  # internal sub-steps taken so far (diagnostics)
 
@@ -357,6 +387,10 @@ class PiezoPlant:
         if not self.hysteresis:
             return 0.0
         p = self.params
+        if self.law:
+            if self.law == laws.STEADY_DAHL:
+                return p["b1"] * self._p1 + p["b0"] * self._p2
+            return p["K"] * self._p1  # Bouc-Wen: K h
         if self._stuck:
             # static: whatever holds the rest position, within b1 p1 +/- b0 p2
             return p["T"] * self.u - p["K"] * self._x
@@ -364,6 +398,9 @@ class PiezoPlant:
 
     def get_state(self) -> List[float]:
         """``[x, v, p1, p2, s, stuck, u, dt]`` as plain floats (JSON-able, bit-exact).
+
+        With the steady Dahl law ``p2`` is the path-length form; with Bouc-Wen ``p1`` is ``h``
+        [m] and ``u`` the voltage ``h`` has followed (a new input jumps from it).
 
         ``s`` is the direction of the last motion (0 before any), ``stuck`` is 1.0 while the
         b0 term holds the actuator at rest (never with b0 = 0), ``u`` the last held input,
@@ -414,7 +451,7 @@ class PiezoPlant:
             J = 0
             if self.hysteresis:
                 J = max(0, int(math.ceil(math.log2(h * self.omega / OMEGA_DELTA_MIN))))
-                J = min(J, 40)
+                J = min(J + self._j_extra, 40)
             if self.hysteresis:
                 levels = [self._level(h / (1 << j)) for j in range(J + 1)]
             else:
@@ -454,7 +491,9 @@ class PiezoPlant:
             self.u = u
             self.substeps += 1
             return
-        if self._weak(u, u_rate, h):
+        if self.law:
+            self._step_law(u, h, u_rate)
+        elif self._weak(u, u_rate, h):
             if h <= self._chunk:
                 self._step_hysteresis(u, self._cache.get(h) or self._plan(h), u_rate)
             else:
@@ -462,6 +501,42 @@ class PiezoPlant:
         else:
             self._step_general(u, h, u_rate)
         self.u = u + u_rate * h if u_rate != 0.0 else u
+
+    def _step_law(self, u: float, h: float, u_rate: float) -> None:
+        """A step under the steady Dahl or the Bouc-Wen law (:mod:`.hysteresis_laws`)."""
+        state = [self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt]
+        if self.law == laws.STEADY_DAHL:
+            if h <= self._chunk and self._weak_steady(u, u_rate, h):
+                # at rest under a held input with the forces in balance (to the integrator's
+                # rest tolerance): nothing moves, bit for bit
+                if self._v == 0.0 and u_rate == 0.0 and \
+                        laws.steady_at_rest(self._x, self._p1, self._p2, self._gcoef, u):
+                    self.substeps += 1
+                    return
+                self._step_steady_fast(u, self._cache.get(h) or self._plan(h), u_rate)
+                return
+            state = laws.advance_steady(state, self._gcoef, u, u_rate, h, self.omega)
+        else:
+            T, K, D, M, d, alpha, beta, gamma = self._bwcoef
+            # the input's jump at the communication point moves h as a fast ramp would
+            hb = laws.bouc_wen_advance(self._p1, u - self.u, d, alpha, beta, gamma)
+            state[2] = hb
+            if u_rate != 0.0:
+                state = laws.advance_bouc_wen(state, self._bwcoef, u, u_rate, h, self.omega)
+            else:  # h constant over the step: the exact linear map under T u - K h
+                lin = self._lin.get(h)
+                if lin is None:
+                    if len(self._lin) >= _CACHE_MAX:
+                        self._lin.clear()
+                    lin = self._lin[h] = self._maps(h)[:4]
+                P11, P12, P21, P22 = lin
+                xe = T * u / K - hb
+                dx = self._x - xe
+                v = self._v
+                state[0] = xe + P11 * dx + P12 * v
+                state[1] = P21 * dx + P22 * v
+        self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt = state
+        self.substeps += 1
 
     def _weak(self, u: float, u_rate: float, h: float) -> bool:
         """Is the coupling weak over the coming step (the fast scheme accurate)?"""
@@ -608,6 +683,115 @@ class PiezoPlant:
                     p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
                     s = 1.0 if d > 0 else -1.0
                 xa = xb
+            v = vn
+            x = xn
+            pos += 1 << (J - j)
+            n += 1
+        self._x, self._v, self._p1, self._p2, self._s = x, v, p1, p2, s
+        self.substeps += n
+
+    # ------------------------------------------------------------------ steady law, weak coupling
+    def _weak_steady(self, u: float, u_rate: float, h: float) -> bool:
+        """Is the steady law's coupling weak over the coming step (its fast scheme accurate)?"""
+        T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
+        p1, p2 = self._p1, self._p2
+        xe = (T * u - b1 * p1 - b0 * p2) / K
+        dx0 = self._x - xe
+        vw = self._v * inv_omega
+        A = math.sqrt(dx0 * dx0 + vw * vw) + abs(T * u_rate * h) / K
+        f2b = abs(up) + abs(a2 * p1) + a1 * abs(p2)
+        kappa = (abs(b1) * (abs(p2) + 2.0 * f2b * A) + abs(b0) * f2b) / K
+        return kappa <= KAPPA_FAST
+
+    def _step_steady_fast(self, u: float, plan, u_rate: float = 0.0) -> None:
+        """The fast scheme of :meth:`_step_hysteresis` for the steady Dahl law.
+
+        The same exact linear map with the force as a quadratic forcing, and the Dahl state
+        advanced exactly along the node path (in the path length: ``_dahl`` over ``|dx|`` with
+        the input ``u_p sgn(dx)``), ``F_h = b1 p1 + b0 p2``.  Two differences: b0 != 0 is
+        fine (the force is continuous), and a sub-step that holds a velocity reversal is
+        refined until the error of its corner is within the budget: the law's dF_h/dx changes
+        sign there, so F_h(t) is only C1 and its quadratic interpolation errs by about
+        ``|dF_h/ds|/K (omega delta)^4 A / 8`` in x."""
+        T, K, a1, a2, b1, b0, up, rho_per_m, omega, inv_omega = self._coef
+        h, J, levels = plan
+        x, v, p1, p2, s = self._x, self._v, self._p1, self._p2, self._s
+        Tu = T * u
+        Tr = T * u_rate
+        invK = 1.0 / K
+        ab0 = b0 if b0 >= 0 else -b0
+        ab1 = b1 if b1 >= 0 else -b1
+        aup = up if up >= 0 else -up
+        total = 1 << J
+        pos = 0
+        n = 0
+        tol = RTOL
+        finest = h / total
+        while pos < total:
+            if Tr != 0.0:
+                Tu = T * u + Tr * (pos * finest)
+            F0 = b1 * p1 + b0 * p2
+            w0 = Tu - F0
+            xe = w0 * invK
+            dx0 = x - xe
+            vw = v * inv_omega
+            A = math.sqrt(dx0 * dx0 + vw * vw)
+            f2b = aup + abs(a2 * p1) + a1 * abs(p2)
+            kappa = (ab1 * (abs(p2) + f2b * A) + ab0 * f2b) * invK
+            scale = max(A, abs(x), abs(xe))
+            budget = tol * scale
+            errA = kappa * A
+            align = J - ((pos & -pos).bit_length() - 1) if pos else 0
+            j = J - _J_REVERSAL  # the finest level the smooth error estimate needs
+            if j < align:  # after a refined reversal: on to the next aligned point
+                j = align
+            while j > align and errA * levels[j - 1][16] <= budget:
+                j -= 1
+            while True:
+                (P11, P12, P21, P22, G1x, G1v, G2x, G2v,
+                 Q11, Q12, Q21, Q22, H1x, H1v, H2x, H2v, w3, delta) = levels[j]
+                xm = xe + Q11 * dx0 + Q12 * v
+                xn = xe + P11 * dx0 + P12 * v
+                if Tr != 0.0:
+                    cr = Tr * delta
+                    xm += H1x * cr
+                    xn += G1x * cr
+                sp = 1.0 if xn >= x else -1.0
+                g2 = up * sp - a2 * p1 - a1 * p2
+                k1 = sp * (b1 * p2 + b0 * g2)
+                k2 = 0.5 * (b1 * g2 + b0 * (-a2 * p2 - a1 * g2))
+                d = xm - x
+                Fm = F0 + d * (k1 + k2 * d)
+                d = xn - x
+                Fn = F0 + d * (k1 + k2 * d)
+                c1 = 4.0 * Fm - 3.0 * F0 - Fn
+                c2 = 2.0 * (F0 + Fn) - 4.0 * Fm
+                if Tr != 0.0:
+                    c1 -= Tr * delta
+                xm = xe + Q11 * dx0 + Q12 * v - H1x * c1 - H2x * c2
+                vm = Q21 * dx0 + Q22 * v - H1v * c1 - H2v * c2
+                xn = xe + P11 * dx0 + P12 * v - G1x * c1 - G2x * c2
+                vn = P21 * dx0 + P22 * v - G1v * c1 - G2v * c2
+                if (v * vm < 0.0 or vm * vn < 0.0) and j < J:
+                    slope = abs(b1 * p2 + b0 * g2) + abs(b1 * p2 - b0 * (g2 - 2.0 * up * sp))
+                    if slope * invK * w3 * omega * delta * A > budget:
+                        j += 1  # a reversal in this sub-step: finer (aligned: j only grows)
+                        continue
+                break
+            half = 0.5 * delta
+            xa = x
+            for xb, va, vb in ((xm, v, vm), (xn, vm, vn)):
+                path = (xb,)
+                if va * vb < 0.0:
+                    path = (_turning_point(xa, xb, va * half, vb * half), xb)
+                for xc in path:
+                    if xc > xa:
+                        p1, p2 = _dahl(p1, p2, xc - xa, a1, a2, up, rho_per_m)
+                        s = 1.0
+                    elif xc < xa:
+                        p1, p2 = _dahl(p1, p2, xa - xc, a1, a2, -up, rho_per_m)
+                        s = -1.0
+                    xa = xc
             v = vn
             x = xn
             pos += 1 << (J - j)
