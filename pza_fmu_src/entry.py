@@ -1,6 +1,6 @@
 """The FMU entry scripts' side of pythonfmu 0.7.0's instantiation.
 
-The script pythonfmu runs (written by ``orchestration.build``) defines nothing: it imports the
+The script pythonfmu runs (written by ``orchestration.components.build``) defines nothing: it imports the
 model class through :func:`bind` from the package this FMU packs, whose name carries a digest
 of its content, so that no other FMU's or the host's modules can stand in for it.  pythonfmu
 re-evaluates the script at every instantiation and releases the script module's namespace once

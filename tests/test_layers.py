@@ -129,18 +129,13 @@ def test_project_modules_are_imported_at_the_top(module):
     assert not local, f"{module} imports project modules inside functions: " + ", ".join(local)
 
 
-#: private names still taken across packages, each with the change that removes it
-PENDING = {("orchestration.paper.presets", "_dahl"): "renamed with the hysteresis laws (issue 23)"}
-
-
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_no_private_name_from_another_package(module):
     package = module.rsplit(".", 1)[0] if MODULES[module].name != "__init__.py" else module
     taken = [f"line {line}: {target}.{name}" for target, name, line, _ in IMPORTS[module]
              if name.startswith("_") and not name.startswith("__")
              and not (target == package or target.startswith(package + ".")
-                      or target.rsplit(".", 1)[0] == package)
-             and (module, name) not in PENDING]
+                      or target.rsplit(".", 1)[0] == package)]
     assert not taken, f"{module} takes private names of another package: " + ", ".join(taken)
 
 

@@ -39,7 +39,7 @@ import math
 from typing import Dict, List, Mapping, Sequence
 
 from . import hysteresis_laws as laws
-from .plant import (BW_PARAMETERS, PAPER_PARAMETERS, PiezoPlant, _dahl, _turning_point,
+from .plant import (BW_PARAMETERS, PAPER_PARAMETERS, PiezoPlant, dahl_step, _turning_point,
                     check_parameters)
 
 __all__ = ["DahlCompensator"]
@@ -165,11 +165,11 @@ class DahlCompensator:
             if v0 * v1 < 0.0:
                 xt = _turning_point(x0, x1, v0 * delta, v1 * delta)
                 if xt != xa:
-                    p1, p2 = _dahl(p1, p2, xt - xa, a1, a2, up, rho)
+                    p1, p2 = dahl_step(p1, p2, xt - xa, a1, a2, up, rho)
                     s = 1.0 if xt > xa else -1.0
                 xa = xt
             if x1 != xa:
-                p1, p2 = _dahl(p1, p2, x1 - xa, a1, a2, up, rho)
+                p1, p2 = dahl_step(p1, p2, x1 - xa, a1, a2, up, rho)
                 s = 1.0 if x1 > xa else -1.0
         self._p1, self._p2, self._s = p1, p2, s
         self.u = u + u_rate * h
@@ -193,10 +193,10 @@ class DahlCompensator:
                 path.insert(0, _turning_point(x0, x1, v0 * delta, v1 * delta))
             for xb in path:
                 if xb > xa:
-                    p1, p2 = _dahl(p1, p2, xb - xa, a1, a2, up, rho)
+                    p1, p2 = dahl_step(p1, p2, xb - xa, a1, a2, up, rho)
                     s = 1.0
                 elif xb < xa:
-                    p1, p2 = _dahl(p1, p2, xa - xb, a1, a2, -up, rho)
+                    p1, p2 = dahl_step(p1, p2, xa - xb, a1, a2, -up, rho)
                     s = -1.0
                 xa = xb
         self._p1, self._p2, self._s = p1, p2, s

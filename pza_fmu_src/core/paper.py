@@ -6,7 +6,7 @@ environment": eq. 31 (the identified linear plant), eq. 26-28 (the Dahl hysteres
 (the second-order model the controllers carry) and section 5 (the IMC filter time constant, the
 noise block).  SI units; the names are the equations'.
 
-The monolithic references (``orchestration/references.py``) do *not* import this module: they
+The monolithic references (``orchestration/paper/references/``) do *not* import this module: they
 keep their own numbers, typed again from the paper, and a test compares them with the built
 FMUs' start values.
 

@@ -233,8 +233,8 @@ def output(t: float, X, u, params: Optional[Mapping[str, Any]] = None) -> np.nda
     return np.array([float(X[0])])
 
 
-def _dahl(p1: float, p2: float, dx: float, a1: float, a2: float, up: float,
-          rho_per_m: float) -> Tuple[float, float]:
+def dahl_step(p1: float, p2: float, dx: float, a1: float, a2: float, up: float,
+               rho_per_m: float) -> Tuple[float, float]:
     """Advance the Dahl state exactly along a monotone increment ``dx`` (x-domain law)."""
     if dx == 0.0:
         return p1, p2
@@ -675,12 +675,12 @@ class PiezoPlant:
                     xt = _turning_point(xa, xb, va * half, vb * half)
                     d = xt - xa
                     if d != 0.0:
-                        p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
+                        p1, p2 = dahl_step(p1, p2, d, a1, a2, up, rho_per_m)
                         s = 1.0 if d > 0 else -1.0
                     xa = xt
                 d = xb - xa
                 if d != 0.0:
-                    p1, p2 = _dahl(p1, p2, d, a1, a2, up, rho_per_m)
+                    p1, p2 = dahl_step(p1, p2, d, a1, a2, up, rho_per_m)
                     s = 1.0 if d > 0 else -1.0
                 xa = xb
             v = vn
@@ -707,7 +707,7 @@ class PiezoPlant:
         """The fast scheme of :meth:`_step_hysteresis` for the steady Dahl law.
 
         The same exact linear map with the force as a quadratic forcing, and the Dahl state
-        advanced exactly along the node path (in the path length: ``_dahl`` over ``|dx|`` with
+        advanced exactly along the node path (in the path length: ``dahl_step`` over ``|dx|`` with
         the input ``u_p sgn(dx)``), ``F_h = b1 p1 + b0 p2``.  Two differences: b0 != 0 is
         fine (the force is continuous), and a sub-step that holds a velocity reversal is
         refined until the error of its corner is within the budget: the law's dF_h/dx changes
@@ -786,10 +786,10 @@ class PiezoPlant:
                     path = (_turning_point(xa, xb, va * half, vb * half), xb)
                 for xc in path:
                     if xc > xa:
-                        p1, p2 = _dahl(p1, p2, xc - xa, a1, a2, up, rho_per_m)
+                        p1, p2 = dahl_step(p1, p2, xc - xa, a1, a2, up, rho_per_m)
                         s = 1.0
                     elif xc < xa:
-                        p1, p2 = _dahl(p1, p2, xa - xc, a1, a2, -up, rho_per_m)
+                        p1, p2 = dahl_step(p1, p2, xa - xc, a1, a2, -up, rho_per_m)
                         s = -1.0
                     xa = xc
             v = vn

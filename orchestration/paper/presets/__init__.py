@@ -48,7 +48,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 import numpy as np
 
 from orchestration.components.params import read_params
-from pza_fmu_src.core.plant import _dahl
+from pza_fmu_src.core.plant import dahl_step
 from pza_fmu_src.core.plant import PAPER_PARAMETERS
 from pza_fmu_src.core.plant import PiezoPlant
 from orchestration.util.output import atomic_write_text
@@ -126,7 +126,7 @@ def quasi_static_x(u: Sequence[float], params: Mapping[str, float]) -> np.ndarra
         target = T * uk
 
         def g(xn):
-            q1, q2 = _dahl(p1, p2, xn - x, a1, a2, up, rho)
+            q1, q2 = dahl_step(p1, p2, xn - x, a1, a2, up, rho)
             return K * xn + b1 * q1 - target, K + b1 * q2, q1, q2
 
         r0 = K * x + b1 * p1 - target
@@ -157,7 +157,7 @@ def quasi_static_x(u: Sequence[float], params: Mapping[str, float]) -> np.ndarra
                 xn = nxt
                 break
             xn = nxt
-        q1, q2 = _dahl(p1, p2, xn - x, a1, a2, up, rho)
+        q1, q2 = dahl_step(p1, p2, xn - x, a1, a2, up, rho)
         x, p1, p2 = xn, q1, q2
         out[k] = x
     return out
