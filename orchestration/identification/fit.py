@@ -75,7 +75,7 @@ import numpy as np
 
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
-from orchestration.util.output import atomic_path
+from orchestration.util.output import atomic_path, clean
 
 __all__ = [
     "IdentificationError", "Record", "read_record", "write_record",
@@ -188,17 +188,6 @@ def write_record(path: Path | str, record: Record) -> Path:
     return path
 
 
-def _jsonable(obj):
-    """``obj`` with NaN/inf floats replaced by None (JSON has no NaN) and tuples as lists."""
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
-
-
 def _noise_sigma(y: np.ndarray) -> float:
     """Robust white-noise level of an oversampled signal: MAD of the second differences."""
     d2 = np.diff(y, 2)
@@ -268,7 +257,7 @@ class StepIdentification:
             "fit_residual_rms_m": self.residual_rms,
             "std": self.std,
         }
-        return _jsonable(out)
+        return clean(out)
 
 
 def _detect_step(rec: Record) -> Tuple[int, float, float]:
@@ -582,7 +571,7 @@ class LinearIdentification:
                         "parameter to 0.1 %",
             },
         }
-        return _jsonable(out)
+        return clean(out)
 
 
 def _scale_parameters(k: float, tp: float, ts: float, fix: Tuple[str, float]) -> Dict[str, float]:

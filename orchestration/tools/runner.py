@@ -25,6 +25,7 @@ import numpy as np
 from orchestration.paper import metrics as M
 from orchestration.paper import references as R
 from orchestration.util.output import (RunFailed, RunFiles, atomic_path, atomic_write_text, check_finite,
+                                       clean,
                                        first_nonfinite)
 from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
 from orchestration.paper.scenarios import readings as RD
@@ -47,33 +48,6 @@ SETTLING_DEFINITION = (
     "loop; never the window's last sample.  null, with settling_why, when the output has not "
     "stayed in the band for the last 5 % of the window before the window's (or the run's) "
     "last sample, or the run is unstable.  Overshoot is measured from the same value.")
-
-
-def clean(obj):
-    """``obj`` made JSON-safe: NaN and infinities become None, numpy scalars Python ones.
-
-    Parameters
-    ----------
-    obj : object
-        Nested dicts, lists and tuples of numbers, strings, booleans and None.
-
-    Returns
-    -------
-    object
-        The same structure (tuples as lists, keys as strings).
-    """
-    if isinstance(obj, dict):
-        return {str(k): clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 # ====================================================================== measuring

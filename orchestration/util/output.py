@@ -23,13 +23,16 @@ import errno
 import fcntl
 import hashlib
 import json
+import math
 import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Dict, Iterator, Mapping, Optional, Union
 
-__all__ = ["RunFailed", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
+import numpy as np
+
+__all__ = ["RunFailed", "clean", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
            "check_out_dir", "check_out_file", "atomic_write_text",
            "atomic_path", "RunFiles", "FolderLock", "LOCK_NAME"]
 
@@ -40,6 +43,33 @@ LOCK_NAME = ".pza-cosim.lock"
 class RunFailed(RuntimeError):
     """A run that did not give a finished result (an FMU error, a NaN recorded): its output
     stays partial; the message names the run and the culprit."""
+
+
+def clean(obj):
+    """``obj`` made JSON-safe: NaN and infinities become None, numpy scalars Python ones.
+
+    Parameters
+    ----------
+    obj : object
+        Nested dicts, lists and tuples of numbers, strings, booleans and None.
+
+    Returns
+    -------
+    object
+        The same structure (tuples as lists, keys as strings).
+    """
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
 
 
 def first_nonfinite(time, columns: Mapping[str, Any]) -> Optional[str]:

@@ -14,7 +14,7 @@ from orchestration.engine.fmu import FMUError, LogMessage
 from orchestration.engine.master.algorithms import Algorithm, SweepAlgorithm, make_algorithm
 from orchestration.engine.master.coupling import make_coupling
 from orchestration.engine.master.execution import Execution, RunError
-from orchestration.util.limits import MAX_STEPS, check_steps
+from orchestration.util.limits import MAX_STEPS, check_steps  # noqa: F401 (MAX_STEPS: its docs name it here)
 from orchestration.engine.master.factory import DEFAULT_FMU_DIR, FMUFactory, log_message
 from orchestration.engine.master.observers import ArrayRecorder, CSVRecorder, Guard, Observer, \
     Sampler, Unstable
