@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 __all__ = [
@@ -79,6 +80,18 @@ class Connection:
     @property
     def is_identity(self) -> bool:
         return self.gain == 1.0 and self.offset == 0.0
+
+    # the endpoints parsed once, where they are first needed (a bad one is a
+    # SystemDescriptionError naming it, as split_name says)
+    @cached_property
+    def src_port(self) -> Tuple[str, str]:
+        """``(instance, variable)`` of :attr:`src`."""
+        return split_name(self.src)
+
+    @cached_property
+    def dst_port(self) -> Tuple[str, str]:
+        """``(instance, variable)`` of :attr:`dst`."""
+        return split_name(self.dst)
 
     def __str__(self) -> str:
         text = f"{self.src} -> {self.dst}"
@@ -468,8 +481,8 @@ def _gauss_seidel_order(system: System, dependencies: Mapping[str, Mapping[str, 
                           for inst, deps in dependencies.items()}
     succ: Dict[str, set] = {n: set() for n in names}
     for con in system.connections:
-        s_inst, _ = split_name(con.src)
-        d_inst, d_name = split_name(con.dst)
+        s_inst, _ = con.src_port
+        d_inst, d_name = con.dst_port
         if s_inst != d_inst and d_name in feedthrough_inputs[d_inst]:
             succ[s_inst].add(d_inst)
     # Tarjan's SCC, then Kahn on the condensation with declaration-order ties

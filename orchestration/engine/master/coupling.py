@@ -108,7 +108,7 @@ class InputExtrapolator:
         for plan in plans:
             for i, k, g, o in plan.received:
                 con = ex.system.connections[i]
-                inst, var = split_name(con.dst)
+                inst, var = con.dst_port
                 if i in wanted and ex.graph.variables[inst][var].type == "Real":
                     by_instance.setdefault(inst, []).append((len(self.sources), ex.vr(inst, var)))
                     self.sources.append((plan, k, g, o))
@@ -123,7 +123,7 @@ class InputExtrapolator:
         for plan in plans:
             for i, k, g, o in plan.received:
                 con = ex.system.connections[i]
-                inst, var = split_name(con.dst)
+                inst, var = con.dst_port
                 if i in wanted and ex.graph.variables[inst][var].type == "Real":
                     self.connection_index[i] = j
                     j += 1

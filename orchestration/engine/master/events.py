@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Callable, Dict, List, Optional, Set
 
 from orchestration.engine.master.execution import Execution
-from orchestration.engine.system import Component, SystemDescriptionError, split_name
+from orchestration.engine.system import Component, SystemDescriptionError
 
 #: at most this many breakpoints (the earliest) and source edges per source
 MAX_BREAKPOINTS = 100_000
@@ -197,13 +197,13 @@ def exact_delay_order(execution: Execution, roles: Optional[EventRoles] = None) 
     roles = ROLES if roles is None else roles
     cons = execution.system.connections
     order = list(execution.graph.order)
-    fed = {split_name(c.dst)[0] for c in cons}
+    fed = {c.dst_port[0] for c in cons}
     sources = [name for name in order if name not in fed]
     order = [name for name in order if name in fed] + sources
     for comp in execution.system.components:
         if not roles.samples_input(comp.model):
             continue
-        feeders = [split_name(c.src)[0] for c in cons if split_name(c.dst)[0] == comp.name]
+        feeders = [c.src_port[0] for c in cons if c.dst_port[0] == comp.name]
         feeders = [f for f in feeders if f in order and f != comp.name]
         if not feeders:
             continue

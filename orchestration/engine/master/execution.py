@@ -16,7 +16,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from orchestration.engine.fmu import FMUError, LogMessage
 from orchestration.engine.master.factory import FMUFactory, log_message
-from orchestration.engine.system import System, SystemGraph, split_name
+from orchestration.engine.system import System, SystemGraph
 
 log = logging.getLogger("orchestration.engine.master")
 
@@ -68,7 +68,7 @@ class TransferPlan:
         # reads: group the sources per (instance, kind); buffer position of each connection
         read_groups: Dict[Tuple[str, bool], List[str]] = {}
         for con in cons:
-            inst, var = split_name(con.src)
+            inst, var = con.src_port
             real = ex.graph.variables[inst][var].type == "Real"
             names = read_groups.setdefault((inst, real), [])
             if var not in names:
@@ -88,7 +88,7 @@ class TransferPlan:
         # writes: group the destinations per (instance, kind)
         write_groups: Dict[Tuple[str, bool], List[Tuple[str, int, float, float]]] = {}
         for con in cons:
-            inst, var = split_name(con.dst)
+            inst, var = con.dst_port
             real = ex.graph.variables[inst][var].type == "Real"
             write_groups.setdefault((inst, real), []).append((var, pos[con.src], con.gain,
                                                               con.offset))

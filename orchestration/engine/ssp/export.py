@@ -122,8 +122,7 @@ def ssd_bytes(system: System, descriptions: Mapping[str, Any], sources: Mapping[
     if system.connections:
         cons = etree.SubElement(sys_el, _q(SSD_NS, "Connections"))
         for c in system.connections:
-            s_inst, _, s_var = c.src.partition(".")
-            d_inst, _, d_var = c.dst.partition(".")
+            (s_inst, s_var), (d_inst, d_var) = c.src_port, c.dst_port
             el = etree.SubElement(cons, _q(SSD_NS, "Connection"), startElement=s_inst,
                                   startConnector=s_var, endElement=d_inst, endConnector=d_var)
             if not c.is_identity:

@@ -7,7 +7,7 @@ from orchestration.engine.master.algorithms.base import SweepAlgorithm, register
 from orchestration.engine.master.coupling import Coupling, Sweep
 from orchestration.engine.master.events import exact_delay_order
 from orchestration.engine.master.execution import Execution
-from orchestration.engine.system import SystemDescriptionError, split_name
+from orchestration.engine.system import SystemDescriptionError
 
 #: the named orders of :class:`GaussSeidel`
 ORDERS = ("feedthrough", "exact-delay")
@@ -68,8 +68,8 @@ class GaussSeidel(SweepAlgorithm):
         position = {name: k for k, name in enumerate(order)}
         forward: List[List[int]] = [[] for _ in order]
         for i, con in enumerate(execution.system.connections):
-            s, _ = split_name(con.src)
-            d, _ = split_name(con.dst)
+            s, _ = con.src_port
+            d, _ = con.dst_port
             if position[d] > position[s]:
                 forward[position[s]].append(i)
         closing = closing_connections(execution, forward)
@@ -113,7 +113,7 @@ def closing_connections(execution: Execution, forward: Sequence[Sequence[int]]) 
         for i, con in enumerate(cons):
             if i in closing:
                 continue
-            inst, var = split_name(con.src)
+            inst, var = con.src_port
             if any(f"{inst}.{inp}" in changed for inp in deps[inst].get(var, ())):
                 closing.add(i)
                 changed.add(con.dst)

@@ -116,7 +116,7 @@ class VariableStep(Algorithm):
                        for inst, names in groups.items()]
         delayed_inputs = {c.dst for c in execution.system.connections
                           if ROLES.samples_input(
-                              execution.system.component(split_name(c.dst)[0]).model)}
+                              execution.system.component(c.dst_port[0]).model)}
         self._dense = [j for j, n in enumerate(self.sources)
                        if any(c.src == n and c.dst in delayed_inputs
                               for c in execution.system.connections)] if self.dense else []
