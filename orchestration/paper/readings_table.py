@@ -9,7 +9,7 @@ from orchestration.paper.scenarios import get
 from orchestration.paper.scenarios.readings import READINGS, is_reading, reading_of
 from orchestration.engine.master import read_csv
 
-__all__ = ["readings_rows", "readings_table", "readings_explain", "TOLERANCE"]
+__all__ = ["readings_rows", "readings_table", "readings_explain", "basis", "TOLERANCE"]
 
 #: one paper unit [m]
 _UNIT = 1e-6
@@ -95,15 +95,30 @@ def readings_rows(results: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> Lis
                 if key == "claim":
                     continue
                 scored = []
+                ref_within = []
                 for rn in candidates:
                     m = _m(runs[rn])
                     ours = _value(sid, key, m)
                     dist, ok, text = _distance(sid, key, paper, ours, event)
                     scored.append((dist, rn, ours, ok, text))
+                    rm = _ref(runs[rn])
+                    if rm and "error" not in rm and _distance(
+                            sid, key, paper, _value(sid, key, rm), event)[1]:
+                        ref_within.append(rn)
                 if not scored:
                     continue
                 best = min(scored, key=lambda s: s[0])
                 main = next(s for s in scored if s[1] == paper_run)
+                reached = [s[1] for s in scored if s[3]]
+                bases = {rn: basis(sid, rn) for rn in candidates}
+                confirming = [rn for rn in reached if bases[rn][0]]
+                if confirming:
+                    confirms = f"confirms ({bases[confirming[0]][1]})"
+                elif reached:
+                    confirms = "match only (" + "; ".join(
+                        f"{rn}: {bases[rn][1]}" for rn in reached) + ")"
+                else:
+                    confirms = "nothing"
                 rows.append({
                     "scenario": sid, "paper_run": paper_run, "quantity": key, "paper": paper,
                     "main": {"run": paper_run, "value": main[2], "within": main[3],
@@ -114,8 +129,33 @@ def readings_rows(results: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> Lis
                                 if is_reading(sid, best[1]) else "main run"},
                     "candidates": [s[1] for s in scored],
                     "follows": any(s[3] for s in scored),
+                    "reached_by": reached,
+                    "reference_only": [rn for rn in ref_within if rn not in reached],
+                    "confirms": confirms,
                 })
     return rows
+
+
+def basis(sid: str, run: str) -> Tuple[bool, str]:
+    """``(confirms, why)``: whether a number that run ``run`` of ``sid`` reaches confirms the
+    paper (the run is built from what the paper states) or is a match only (it rests on a
+    choice the paper leaves open: a rule the paper does not name can be made to fit)."""
+    reading = reading_of(sid, run)
+    if reading is not None:
+        return reading.confirms, reading.basis
+    kind = run.split("-")[0] if run.startswith(("PID", "IMC")) else run
+    if kind == "PID":
+        return False, "the paper names no PID tuning; the main run's is the Rivera rule"
+    if kind == "IMC":
+        return False, "the paper leaves the IMC filter order open; the main run's is n = 2"
+    if run == "MIMC":
+        comps = get(sid).system(run).components
+        if any(c.parameters.get("design_delay", 0.0) > 0 for c in comps):
+            return False, "eq. 19 with a derivative filter the paper does not give"
+        return True, "the paper's eq. 6/8 M-IMC"
+    if run == "SP-MIMC":
+        return True, "Fig. 6c's Smith predictor with the exact delay it draws"
+    return True, "the paper's model and parameters"
 
 
 def _m(info: Any) -> Mapping[str, Any]:
@@ -154,15 +194,24 @@ def readings_table(rows: List[Dict[str, Any]]) -> List[str]:
          "the paper's settling duration after the event), overshoot within "
          f"{TOLERANCE['overshoot_pts']:g} points ('slight': 0-{TOLERANCE['slight_max']:g} %), "
          f"final values and peaks within {TOLERANCE['value_rel'] * 100:g} %, the period within "
-         f"{TOLERANCE['period_rel'] * 100:g} %.  Co-simulation values.", "",
+         f"{TOLERANCE['period_rel'] * 100:g} %.  Co-simulation values, settling on the band "
+         "around the value the loop converges to (the set point with integral action); "
+         "*reached by* lists every run within the tolerance, and the runs whose monolithic "
+         "reference is within it but whose co-simulation is not.  *What it confirms*: a run "
+         "built from what the paper states confirms the number; a run resting on a choice the "
+         "paper leaves open (a rule it does not name, a filter it does not give) is a match "
+         "only.", "",
          "| scenario | run | quantity | paper | main run | closest run | its value | how close | "
-         "follows |", "|---|---|---|---|---|---|---|---|---|"]
+         "reached by | what it confirms |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c = r["closest"]
+        reached = ", ".join(r.get("reached_by", [])) or "**no reading**"
+        if r.get("reference_only"):
+            reached += " (reference only: " + ", ".join(r["reference_only"]) + ")"
         L.append(f"| {r['scenario']} | {r['paper_run']} | {r['quantity']} | {_fmt(r['paper'])} | "
                  f"{_fmt(r['main']['value'])} ({r['main']['how_close']}) | {c['run']} | "
-                 f"{_fmt(c['value'])} | {c['how_close']} | "
-                 f"{'yes' if r['follows'] else '**no reading**'} |")
+                 f"{_fmt(c['value'])} | {c['how_close']} | {reached} | "
+                 f"{r.get('confirms', '-')} |")
     none = [r for r in rows if not r["follows"]]
     L += ["", "Numbers that follow from no reading: "
           + ("; ".join(f"{r['scenario']} {r['paper_run']} {r['quantity']} = {_fmt(r['paper'])} "

@@ -60,8 +60,17 @@ def test_reading_runs_have_the_parameters_they_claim():
     assert p.get("controller.k", 2.8186e-7) == 2.8186e-7  # the inverse stays nominal
 
 
-@pytest.mark.parametrize("sid,run", [(r.scenario, r.run) for r in RD.READINGS],
-                         ids=[f"{r.scenario}-{r.run}" for r in RD.READINGS])
+#: the readings of issue 24 item 3, tested against python-control at reproduce's step and
+#: algorithm in tests/paper/test_readings_text.py (at a plain 10 ms step the PI's proportional
+#: kick, k Kp = 0.45, and the 1 ms derivative filter are resolved only by the refined step;
+#: fig14 IMC-n1 is unstable by design)
+_TEXT = {("fig14", "IMC-n1"), ("fig16", "MIMC-Tf1ms"), ("fig16", "MIMC-matched"),
+         ("fig11", "PID-ZN"), ("fig17", "PID-ZN"), ("fig17", "PID-rivera-whole")}
+_CHECKED_HERE = [r for r in RD.READINGS if (r.scenario, r.run) not in _TEXT]
+
+
+@pytest.mark.parametrize("sid,run", [(r.scenario, r.run) for r in _CHECKED_HERE],
+                         ids=[f"{r.scenario}-{r.run}" for r in _CHECKED_HERE])
 def test_reading_run_matches_its_reference(fmu_dir, sid, run):
     """Co-simulated at 10 ms (reproduce's step), linear plant: within the 2 % band of the
     independent reference everywhere, and the same settling time to a step.  The eq. 19 M-IMC

@@ -2,6 +2,7 @@
 open, and the helpers that build loops and their references."""
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Dict, List, Mapping
 
 from pza_fmu_src.core import paper
@@ -15,7 +16,8 @@ from orchestration.paper import metrics as M
 from orchestration.paper import references as R
 
 __all__ = ["UNIT", "K_PLANT", "TAU_PROD", "TAU_SUM", "ALPHA", "pid_rivera_fopdt", "PID_DESIGN",
-           "PID_TUNING", "PID_CHOICE", "PLANT_VARIATION", "HYSTERESIS_CHOICE", "UNIT_CHOICE",
+           "PID_TUNING", "PID_CHOICE", "pi_ziegler_nichols", "pid_filter_on_whole",
+           "PID_ZN_THETA", "PID_ZN_TUNING", "PID_RIVERA_WHOLE", "PLANT_VARIATION", "HYSTERESIS_CHOICE", "UNIT_CHOICE",
            "IMC_CHOICE", "TF_DELAY_DESIGN", "TF_ALTERNATIVES", "MIMC_DELAY_CHOICE", "SP_CHOICE",
            "SINE_COUPLING"]
 
@@ -66,6 +68,48 @@ PID_CHOICE = Choice(
     "(1.6 ms) is far below the loop's time scale, so the PID acts as a PI there.  Its "
     "high-frequency gain k*Kp = 0.21 < 1 keeps the co-simulation stable at any step.  The "
     "fig11 consequence was computed analytically when this rule was chosen; it is not a fit.")
+
+def _phase_crossover(k: float, tau_prod: float, tau_sum: float, theta: float) -> float:
+    """The -180 degree crossover [rad/s] of ``k e^{-theta s}/(tau_prod s^2 + tau_sum s + 1)``:
+    the root of ``atan2(tau_sum w, 1 - tau_prod w^2) + theta w = pi`` below ``pi/theta``
+    (the plant's phase lag is monotone, so the root is unique; bisection to 1e-12 rad/s)."""
+    def excess(w: float) -> float:
+        return math.atan2(tau_sum * w, 1.0 - tau_prod * w * w) + theta * w - math.pi
+
+    lo, hi = 0.0, math.pi / theta
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) < 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def pi_ziegler_nichols(k: float, tau_prod: float, tau_sum: float, theta: float) -> Dict[str, float]:
+    """A Ziegler-Nichols PI (ultimate-cycle rule) for the plant with a delay ``theta``:
+    ``Ku = 1/k`` (the plant is static below its 800 rad/s resonance, so its gain at the
+    crossover is k to 1e-5), ``Pu = 2 pi / w_180`` from the -180 degree crossover of
+    ``G e^{-theta s}``, ``Kc = 0.45 Ku``, ``Ti = Pu/1.2``; in the PIDController's parallel
+    form ``Kp = Kc``, ``Ki = Kc/Ti``, ``Kd = 0``."""
+    w180 = _phase_crossover(k, tau_prod, tau_sum, theta)
+    ku, pu = 1.0 / k, 2.0 * math.pi / w180
+    kc, ti = 0.45 * ku, pu / 1.2
+    return {"Kp": kc, "Ki": kc / ti, "Kd": 0.0}
+
+
+def pid_filter_on_whole(Kp: float, Ki: float, Kd: float, Tf: float) -> Dict[str, float]:
+    """The PID with its filter on the whole controller, ``(Kp + Ki/s + Kd s)/(Tf s + 1)``, in
+    the PIDController's form ``Kp' + Ki'/s + Kd' s/(Tf s + 1)`` (the FMU filters D only): the
+    same transfer function exactly, by partial fractions, with ``Kp' = Kp - Ki Tf``,
+    ``Ki' = Ki`` and ``Kd' = Kd - Kp Tf + Ki Tf^2`` (negative for a filter slower than the
+    derivative time)."""
+    return {"Kp": Kp - Ki * Tf, "Ki": Ki, "Kd": Kd - Kp * Tf + Ki * Tf ** 2, "Tf": Tf}
+
+
+#: the delay the Ziegler-Nichols PI is tuned on (fig17's loop); the same gains in fig11
+PID_ZN_THETA = 1.5
+PID_ZN_TUNING = pi_ziegler_nichols(K_PLANT, TAU_PROD, TAU_SUM, PID_ZN_THETA)
+#: the Rivera rule of :data:`PID_TUNING` with tau_F filtering the whole PID
+PID_RIVERA_WHOLE = pid_filter_on_whole(PID_TUNING["Kp"], PID_TUNING["Ki"], PID_TUNING["Kd"],
+                                       PID_TUNING["Tf"])
 
 #: fig13: the plant parameters that differ from the nominal model (factors)
 PLANT_VARIATION = {"M": 1.10, "D": 0.90, "K": 0.90, "T": 1.10}
