@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from orchestration.components import catalogue as _catalogue
+from orchestration.util.output import atomic_path
 from orchestration.util.paths import DEFAULT_FMU_DIR
 
 SRC = Path(__file__).resolve().parents[2] / "pza_fmu_src"
@@ -249,15 +250,17 @@ def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
     guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
     entries["modelDescription.xml"] = _GUID_RE.sub(rb'\1="' + guid.encode() + b'"', md, count=1)
     dest = Path(dest)
-    tmp = dest.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
-            info.create_system = 3  # unix, whatever the build machine
-            zf.writestr(info, entries[name])
-    tmp.replace(dest)  # never leave a half-written FMU behind
+    # a temporary name of this writer's own beside dest, renamed into place: never a
+    # half-written FMU, and two processes building the same FMU (pytest-xdist workers) never
+    # write into one file
+    with atomic_path(dest) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(entries):
+                info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
+                info.create_system = 3  # unix, whatever the build machine
+                zf.writestr(info, entries[name])
     return guid
 
 

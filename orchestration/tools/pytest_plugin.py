@@ -24,10 +24,11 @@ importable as functions (:func:`assert_metric`, ...).  The spec semantics are th
 """
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import pytest
 from orchestration.tools import check
@@ -35,7 +36,7 @@ from orchestration.components.build import available_models
 from orchestration.components.build import build_fmu
 from orchestration.tools.check import reference_run
 
-__all__ = ["SystemRun", "assert_metric", "assert_signal", "assert_tracks", "assert_order"]
+__all__ = ["SystemRun", "build_missing", "assert_metric", "assert_signal", "assert_tracks", "assert_order"]
 
 _PLOT_DIR: Optional[Path] = None
 
@@ -132,11 +133,34 @@ def pza_fmu_dir(request, tmp_path_factory) -> Path:
 
     given = request.config.getoption("pza_fmu_dir", None) or os.environ.get("PZA_FMU_DIR")
     out = Path(given) if given else tmp_path_factory.mktemp("pza-fmus")
-    out.mkdir(parents=True, exist_ok=True)
-    for model in available_models():
-        if not (out / f"{model}.fmu").is_file():
-            build_fmu(model, out)
+    build_missing(out)
     return out
+
+
+#: the lock file beside the FMUs while one process builds the missing ones
+BUILD_LOCK = ".pza-build.lock"
+
+
+def build_missing(out: Path) -> List[str]:
+    """Build the FMUs missing from ``out``, one process at a time: under pytest-xdist every
+    worker's session calls this with the same ``--pza-fmu-dir``; the first takes the lock and
+    builds, the others wait for it and find the FMUs there (each FMU is also written under a
+    temporary name of its own and renamed into place, so a reader never sees half of one).
+    Returns the models this call built."""
+    out = Path(out)
+    built: List[str] = []
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out / BUILD_LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # blocks until the other builder is done
+        for model in available_models():
+            if not (out / f"{model}.fmu").is_file():
+                build_fmu(model, out)
+                built.append(model)
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+    return built
 
 
 @pytest.fixture(scope="session")

@@ -94,3 +94,67 @@ def test_a_failing_user_test_says_why_and_leaves_a_plot_beside_the_report(fmu_di
     assert "bound >= 74 s, <= 76 s" in res.stdout
     plots = list((reports / "pza-plots").glob("*.png"))
     assert len(plots) == 1 and "test_user.py_test_tight" in plots[0].name
+
+
+_BUILDER = """
+import json, sys, time
+from pathlib import Path
+from orchestration.tools.pytest_plugin import build_missing
+start = float(sys.argv[2])
+while time.time() < start:
+    time.sleep(0.005)
+print(json.dumps(build_missing(Path(sys.argv[1]))))
+"""
+
+
+def test_two_processes_build_into_one_empty_folder_at_once(tmp_path):
+    """What two pytest-xdist workers do with an empty --pza-fmu-dir: both start building at
+    the same moment; one builds every FMU, the other waits for it and builds none."""
+    import json
+    import time
+    import zipfile
+
+    from orchestration.components.build import available_models
+
+    out = tmp_path / "fmus"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in
+                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    start = str(time.time() + 3.0)
+    procs = [subprocess.Popen([sys.executable, "-c", _BUILDER, str(out), start], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    done = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [e[-2000:] for _, e in done]
+    built = [json.loads(o.strip().splitlines()[-1]) for o, _ in done]
+    models = sorted(available_models())
+    assert sorted(built, key=len) == [[], built[0] or built[1]]
+    assert sorted(built[0] + built[1]) == models
+    for m in models:
+        with zipfile.ZipFile(out / f"{m}.fmu") as zf:
+            assert zf.testzip() is None and "modelDescription.xml" in zf.namelist()
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"{m}.fmu" for m in models] + [plugin.BUILD_LOCK])
+
+
+def test_concurrent_writers_of_one_fmu_never_share_a_temporary_file(tmp_path):
+    """The FMU writer itself (what a build without the lock, e.g. two `pza-cosim build` into
+    one folder, relies on): each writer has a temporary name of its own."""
+    from concurrent.futures import ThreadPoolExecutor
+    import zipfile
+
+    from orchestration.components.build import write_fmu
+
+    dest = tmp_path / "X.fmu"
+    md = b'<fmiModelDescription guid="{0}"/>'
+
+    def write(i):
+        return write_fmu({"modelDescription.xml": md, "resources/x": bytes(200000) + bytes([i % 2])},
+                         dest)
+
+    with ThreadPoolExecutor(4) as pool:
+        guids = list(pool.map(write, range(16)))
+    assert len(set(guids)) == 2
+    with zipfile.ZipFile(dest) as zf:
+        assert zf.testzip() is None
+    assert [p.name for p in tmp_path.iterdir()] == ["X.fmu"]
