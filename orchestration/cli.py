@@ -250,7 +250,8 @@ def _cmd_run(args) -> int:
             try:
                 info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
                                    overrides=overrides, algorithm=algorithm,
-                                   fmu_dir=args.fmu_dir, progress=True, band=args.band)
+                                   fmu_dir=args.fmu_dir, progress=not _quiet(args),
+                                   band=args.band)
             except RunError as exc:
                 failed.append(name)
                 print(f"pza-cosim run: {_one_line(exc)} (partial output: "
@@ -319,7 +320,8 @@ def _cmd_reproduce(args) -> int:
     with FolderLock(out):
         done = _reproduce.reproduce(out, workers=args.workers, fmu_dir=args.fmu_dir,
                                  scenarios=args.scenarios or None, step=args.step,
-                                 algorithm=algorithm, band=args.band)
+                                 algorithm=algorithm, band=args.band,
+                                 progress=not _quiet(args))
     print(f"reproduce: {sum(len(r) for r in done['results'].values())} runs in "
           f"{done['wall_time_s']:.1f} s -> {Path(args.out) / 'report.md'}")
     return 0
@@ -484,7 +486,8 @@ def _cmd_sweep(args) -> int:
     out = check_out_dir(args.out)
     with FolderLock(out):
         done = _sweep.sweep(spec, points, out, workers=args.workers,
-                            scheduler=args.scheduler, limit=args.limit)
+                            scheduler=args.scheduler, limit=args.limit,
+                            progress=not _quiet(args))
     rows = done["rows"]
     n_err = sum(1 for r in rows if r.get("verdict") == "error")
     n_unst = sum(1 for r in rows if r.get("stable") is False)
@@ -599,7 +602,9 @@ def make_parser() -> argparse.ArgumentParser:
         prog="pza-cosim",
         description="Piezo actuator control study (Dahl hysteresis, PID / IMC / M-IMC / Smith "
                     "predictor) as FMI 2.0 co-simulation FMUs, and an fmpy master that "
-                    "reproduces the paper's experiments.")
+                    "reproduces the paper's experiments.",
+        epilog="Anywhere on the line: --quiet (no progress on stderr from any command) and "
+               "--debug (the traceback of an error).")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("build", help="build every FMU into fmus/")
@@ -667,6 +672,11 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _quiet(args) -> bool:
+    """``--quiet`` was given (anywhere on the line: :func:`main`)."""
+    return bool(getattr(args, "quiet", False))
+
+
 def _one_line(exc) -> str:
     """An exception (or a text) as one line: a KeyError without its quotes, whitespace joined."""
     if isinstance(exc, KeyError) and exc.args:
@@ -685,9 +695,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     interrupted); ``--debug`` (anywhere on the line) shows the traceback as well."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    argv = [a for a in argv if a != "--debug"]
+    # --quiet, like --debug, anywhere on the line: no progress (bars, per-run lines) on
+    # stderr from any command; results, warnings and errors are still printed
+    quiet = "--quiet" in argv
+    argv = [a for a in argv if a not in ("--debug", "--quiet")]
     parser = make_parser()
     args = parser.parse_args(argv)
+    args.quiet = quiet
     prefix = f"pza-cosim {args.command}"
     interrupts.install()
     threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads

@@ -504,3 +504,55 @@ def test_the_validator_warns_when_stop_cuts_an_asserted_window(tmp_path, fmu_dir
         ''')
     warnings = load_spec(spec, fmu_dir=fmu_dir).warnings
     assert len(warnings) == 1 and "cuts the window 'disturbance onset' [20, 40)" in warnings[0]
+
+
+def test_progress_on_stderr_quiet_and_junit_times_once_per_system(tmp_path, fmu_dir, capsys):
+    """Progress lines on stderr as each run ends (none with --quiet, anywhere on the line);
+    in JUnit a system's run time is counted once, on the first assertion on it, so that the
+    test cases add up to the suite's time instead of repeating the run for each assertion."""
+    spec = write(tmp_path, '''
+        [[system]]
+        scenario = "fig11"
+        run = "MIMC"
+        step = 0.02
+        stop = 45.0
+
+        [[system]]
+        scenario = "fig11"
+        run = "IMC"
+        step = 0.02
+        stop = 45.0
+
+        [[assert]]
+        name = "first on MIMC"
+        system = "fig11/MIMC"
+        metric = "settling_time"
+        max = 29.0
+
+        [[assert]]
+        name = "second on MIMC"
+        system = "fig11/MIMC"
+        metric = "overshoot"
+        max = 5.0
+
+        [[assert]]
+        name = "first on IMC"
+        system = "fig11/IMC"
+        metric = "settling_time"
+        max = 33.0
+        ''')
+    junit = tmp_path / "check.xml"
+    assert main(["check", str(spec), "--fmu-dir", str(fmu_dir), "--junit", str(junit),
+                 "--workers", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "[1/2] co-simulation fig11/MIMC: ok" in err and "[2/2] co-simulation fig11/IMC" in err
+    suite = ET.parse(junit).getroot().find("testsuite")
+    t = {c.get("name"): float(c.get("time")) for c in suite.findall("testcase")}
+    assert t["first on MIMC"] > 0.2 and t["first on IMC"] > 0.2
+    assert t["second on MIMC"] < 0.05
+    assert sum(t.values()) <= float(suite.get("time")) + 0.01
+
+    assert main(["check", "--quiet", str(spec), "--fmu-dir", str(fmu_dir), "--workers",
+                 "0"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and "3/3 assertion(s) passed" in captured.out

@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Union
+from typing import Callable, Dict, List, Optional, Union
 
 from orchestration.tools.check.outcomes import (Outcome, _against_reference, _metric, _safe, _show,
                                            evaluate, format_outcome, plot_outcome)
@@ -91,8 +91,13 @@ def _needed_signals(spec: Spec) -> Dict[str, List[str]]:
     return need
 
 
+def _stderr_progress(text: str) -> None:
+    print(f"pza-cosim check: {text}", file=sys.stderr, flush=True)
+
+
 def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[str] = None,
-              plots: Union[str, Path, None] = None, with_reference: bool = True) -> CheckReport:
+              plots: Union[str, Path, None] = None, with_reference: bool = True,
+              progress: Optional[Callable[[str], None]] = None) -> CheckReport:
     """Run every system of ``spec`` and evaluate every assertion.
 
     Parameters
@@ -103,7 +108,10 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
         spec's FMU folder); replaces the local processes.
     plots : folder for a PNG of every failed assertion.
     with_reference : evaluate failed assertions on the monolithic reference too.
+    progress : called with one line of text as each run starts and ends (the command prints
+        them on stderr unless ``--quiet``).
     """
+    say = progress or (lambda text: None)
     t0 = time.perf_counter()
     if workers is None:
         workers = min(os.cpu_count() or 1, len(spec.systems))
@@ -116,21 +124,42 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
                                              for a in spec.assertions)] if with_reference else []
         tasks = [("co-simulation", spec.systems[n], fmu_dir, need[n]) for n in names]
         tasks += [("reference", spec.systems[n], fmu_dir, need[n]) for n in ref_first]
-        done = ex.map(tasks)
+        say(f"{len(names)} system(s), {len(tasks) - len(names)} reference(s) first, "
+            f"{ex.description}")
+
+        def ran(k: int, d: RunData) -> None:
+            say(f"[{k + 1}/{len(tasks)}] {d.source} {d.system}: {d.verdict}, "
+                f"{d.wall_time_s:.1f} s")
+
+        done = ex.map(tasks, ran)
         runs = {d.system: d for d in done[:len(names)]}
         refs = {d.system: d for d in done[len(names):]}
-        outcomes = [evaluate(a, spec.systems, runs, refs) for a in spec.assertions]
+        outcomes = []
+        for a in spec.assertions:
+            t1 = time.perf_counter()
+            outcomes.append(evaluate(a, spec.systems, runs, refs))
+            outcomes[-1].time_s = time.perf_counter() - t1
         if with_reference:
             # a failure is judged on the monolithic reference: coupling error or regression
             more = sorted({n for o in outcomes if o.status == "fail"
                            for n in o.assertion.systems if n not in refs})
-            for d in ex.map([("reference", spec.systems[n], fmu_dir, need[n]) for n in more]):
+            if more:
+                say(f"{len(more)} reference(s) to judge the failures")
+            for d in ex.map([("reference", spec.systems[n], fmu_dir, need[n]) for n in more],
+                            lambda k, d: say(f"[{k + 1}/{len(more)}] reference {d.system}: "
+                                             f"{d.verdict}, {d.wall_time_s:.1f} s")):
                 refs[d.system] = d
             for o in outcomes:
                 if o.status == "fail":
                     _against_reference(o, spec.systems, refs)
     finally:
         ex.close()
+    charged = set()  # each system's runs count once: on the first assertion naming it
+    for o in outcomes:
+        for n in o.assertion.systems:
+            if n not in charged:
+                charged.add(n)
+                o.time_s += sum(r[n].wall_time_s for r in (runs, refs) if n in r)
     if plots is not None:
         for k, o in enumerate(outcomes):
             if o.status == "fail":
@@ -161,6 +190,8 @@ def add_command(sub) -> None:
     p.add_argument("--plots", metavar="DIR", help="a PNG of every failed assertion here")
     p.add_argument("--no-reference", action="store_true",
                    help="do not judge failures on the monolithic reference")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress on stderr (the outcome lines and the summary stay)")
     p.set_defaults(func=command)
 
 
@@ -186,7 +217,8 @@ def command(args) -> int:
         print(f"pza-cosim check: --workers {args.workers} must be >= 0", file=sys.stderr)
         return 2
     report = run_check(spec, workers=args.workers, scheduler=args.scheduler, plots=args.plots,
-                       with_reference=not args.no_reference)
+                       with_reference=not args.no_reference,
+                       progress=None if getattr(args, "quiet", False) else _stderr_progress)
     for run in report.run_errors:
         print(f"ERROR {run.system}: run failed: {run.error}")
     for o in report.outcomes:

@@ -38,9 +38,10 @@ def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
         el.text = run.error
     for o in report.outcomes:
         a = o.assertion
-        wall = sum(report.runs[n].wall_time_s for n in a.systems if n in report.runs)
+        # its own evaluation, and its systems' runs only where it is the first assertion on
+        # them (Outcome.time_s): the test cases add up to the suite, not to a multiple of it
         case = ET.SubElement(suite, "testcase", classname=f"{spec.name}.{a.systems[0]}",
-                             name=a.name, time=f"{wall:.3f}")
+                             name=a.name, time=f"{o.time_s:.3f}")
         if a.line is not None:
             case.set("file", str(spec.path))
             case.set("line", str(a.line))

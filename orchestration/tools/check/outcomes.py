@@ -37,6 +37,10 @@ class Outcome:
     reference: Optional[Tuple[str, Any]] = None
     reference_note: str = ""
     plot: Optional[Path] = None
+    #: the wall time of this assertion in JUnit: its evaluation, plus the runs (co-simulation
+    #: and reference) of each system it is the first assertion of, so that a system's run is
+    #: counted once in the suite, never once per assertion on it
+    time_s: float = 0.0
 
     @property
     def passed(self) -> bool:

@@ -6,7 +6,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -178,30 +178,37 @@ class _Executor:
         else:
             self.description = "in this process"
 
-    def map(self, tasks: Sequence[Tuple[Any, ...]]) -> List[RunData]:
+    def map(self, tasks: Sequence[Tuple[Any, ...]],
+            done: Optional[Callable[[int, RunData], None]] = None) -> List[RunData]:
+        """The tasks' results in order; ``done(k, result)`` as each one is collected (the
+        progress of ``check``)."""
         if not tasks:
             return []
+        out: List[RunData] = []
+
+        def collect(t, get) -> None:
+            try:
+                r = get()
+            except Exception as exc:  # noqa: BLE001 - a lost worker, a pickling problem
+                r = RunData(t[1].name, t[0], "error", error=f"{type(exc).__name__}: {exc}")
+            out.append(r)
+            if done is not None:
+                done(len(out) - 1, r)
+
         if self.client is not None:
             futures = [self.client.submit(_task, t, pure=False) for t in tasks]
-            out = []
             for t, fut in zip(tasks, futures):
-                try:
-                    out.append(fut.result())
-                except Exception as exc:  # noqa: BLE001 - a lost worker, a pickling problem
-                    out.append(RunData(t[1].name, t[0], "error",
-                                       error=f"{type(exc).__name__}: {exc}"))
-            return out
-        if self.pool is not None:
+                collect(t, fut.result)
+        elif self.pool is not None:
             futures = [self.pool.submit(_task, t) for t in tasks]
-            out = []
             for t, fut in zip(tasks, futures):
-                try:
-                    out.append(fut.result())
-                except Exception as exc:  # noqa: BLE001 - a worker that died
-                    out.append(RunData(t[1].name, t[0], "error",
-                                       error=f"{type(exc).__name__}: {exc}"))
-            return out
-        return [_task(t) for t in tasks]
+                collect(t, fut.result)
+        else:
+            for t in tasks:
+                out.append(_task(t))  # in this process an error is raised, as before
+                if done is not None:
+                    done(len(out) - 1, out[-1])
+        return out
 
     def close(self) -> None:
         if self.pool is not None:

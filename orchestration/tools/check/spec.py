@@ -5,10 +5,16 @@ from __future__ import annotations
 import csv
 import math
 import re
+import sys
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Sequence, Tuple, Union
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # the same parser before it joined the standard library (a dependency on 3.10)
+    import tomli as tomllib
 
 from orchestration.components.params import ParamsError, as_overrides, read_params
 from orchestration.tools.check.lines import KeyLines, SpecError, _Where
@@ -641,9 +647,6 @@ def load_spec(path: Union[str, Path], fmu_dir: Union[str, Path, None] = None,
     SpecError
         naming the file, the line and the key of the first problem.
     """
-    import tomllib
-
-
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
