@@ -35,6 +35,7 @@ from orchestration.tools import check
 from orchestration.components.build import available_models
 from orchestration.components.build import build_fmu
 from orchestration.tools.check import reference_run
+from orchestration.tools.check.junit import attachment
 
 __all__ = ["SystemRun", "build_missing", "assert_metric", "assert_signal", "assert_tracks", "assert_order"]
 
@@ -249,6 +250,9 @@ def _assert(runs: Sequence[SystemRun], item: Dict[str, Any], plot: Optional[Path
         if plot is not None:
             try:
                 o.plot = check.plot_outcome(o, systems, data, refs, plot)
+                # on the test's captured stdout: in the JUnit XML with
+                # -o junit_logging=system-out, where GitLab attaches it to the test case
+                print(attachment(o.plot))
             except Exception as exc:  # noqa: BLE001 - the verdict matters more than its plot
                 o.detail = f"(no plot: {exc})"
     steps = ", ".join(f"{r.name} at step {r.spec.step:g} s, {r.spec.algorithm}" for r in runs)

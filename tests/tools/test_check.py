@@ -243,6 +243,12 @@ def test_verdicts_junit_and_the_reference_diagnosis(tmp_path, fmu_dir, capsys):
     assert "bound <= 27 s" in cases["too tight"].find("failure").get("message")
     assert cases["too tight"].get("line") == "20"
     assert len(list((tmp_path / "plots").glob("*.png"))) == 2
+    # GitLab's form: the failed case's plot named in its system-out
+    for name in ("too tight", "paper's 75 s"):
+        out_text = cases[name].find("system-out").text
+        att = out_text.split("[[ATTACHMENT|")[1].split("]]")[0]
+        assert Path(att).is_file() and Path(att).suffix == ".png"
+    assert "[[ATTACHMENT|" not in cases["analytic settling"].find("system-out").text
 
 
 def test_a_failed_run_is_an_error_and_exits_1(tmp_path, fmu_dir, capsys):

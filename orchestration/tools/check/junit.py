@@ -12,7 +12,19 @@ from orchestration.tools.check.model import Assertion
 if TYPE_CHECKING:  # pragma: no cover
     from orchestration.tools.check import CheckReport
 
-__all__ = ["write_junit"]
+__all__ = ["write_junit", "attachment"]
+
+
+def attachment(path: Union[str, Path]) -> str:
+    """``[[ATTACHMENT|path]]``: how GitLab finds a test case's file in the JUnit XML's
+    ``system-out`` (the path relative to the job's folder, where GitLab looks for it among the
+    job's artifacts; an absolute path when the file is outside it)."""
+    p = Path(path).resolve()
+    try:
+        p = p.relative_to(Path.cwd().resolve())
+    except ValueError:
+        pass
+    return f"[[ATTACHMENT|{p.as_posix()}]]"
 
 
 def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
@@ -54,6 +66,8 @@ def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
             el.text = o.detail
         out = ET.SubElement(case, "system-out")
         out.text = line + "\n" + _run_details(report, a)
+        if o.plot is not None:  # GitLab shows it with the failed test case
+            out.text += "\n" + attachment(o.plot)
     tree = ET.ElementTree(ET.Element("testsuites"))
     tree.getroot().append(suite)
     ET.indent(tree)
