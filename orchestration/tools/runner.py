@@ -446,13 +446,21 @@ def analysis(scenario_ids: Optional[Sequence[str]] = None) -> Dict[str, Any]:
 def agrees_with_reference(scn: Scenario, info: "RunResult") -> Optional[bool]:
     """Whether a closed-loop run agrees with its reference: max |co-sim - ref| within the 2 %
     band of the primary event, and the settling time within max(1 % of the time after the
-    event, 0.05 s) of the reference's.  None where that does not apply (no band, no
-    reference)."""
+    event, 0.05 s) of the reference's.  Two diverging responses (co-simulation and reference
+    both unstable) agree when the difference is within 2 % of the co-simulation's largest
+    excursion from the centre: the absolute difference of a growing oscillation grows with
+    it, so the band of the event says nothing there.  None where that does not apply (no band,
+    no reference)."""
     m, ref = info.metrics or {}, info.reference_metrics or {}
     w = (m.get("windows") or {}).get(scn.primary) or {}
     band = w.get("band")
     if not band or "max_abs_diff" not in ref:
         return None
+    if m.get("stable") is False and ref.get("stable") is False:
+        excursion = max((abs(v["peak"] - v.get("centre", 0.0))
+                         for v in (m.get("windows") or {}).values()
+                         if v.get("peak") is not None), default=0.0)
+        return bool(ref["max_abs_diff"] <= 0.02 * excursion)
     if not ref["max_abs_diff"] <= band:
         return False
     st, st_ref = m.get("settling_time"), ref.get("settling_time")

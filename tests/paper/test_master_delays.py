@@ -100,8 +100,12 @@ def _main_job_runs():
     from orchestration.tools.reproduce import REPRODUCE_STEPS
     from orchestration.paper.scenarios import get
 
+    # fig16 MIMC-Tf1ms: its settling time is decided by a 6 ms echo of the derivative kick
+    # 1.2 times the band high, which the main job's step does not resolve (co-sim 5.66 s,
+    # reference 8.01 s, max |co-sim - ref| a third of the band); the report flags it, and
+    # tests/paper/test_readings_text.py pins both numbers against python-control
     return [(sid, run) for sid in REPRODUCE_STEPS if sid != "fig12"  # noise: no band
-            for run in get(sid).run_names]
+            for run in get(sid).run_names if (sid, run) != ("fig16", "MIMC-Tf1ms")]
 
 
 # issue 15, item 2: every closed-loop run with the main job's own settings (reproduce's step

@@ -184,6 +184,9 @@ def test_fig14_imc_n1_is_unstable_at_5_s(fmu_dir, tmp_path):
     assert info.metrics["stable"] is False
     assert info.metrics["settling_time"] is None
     assert info.reference_metrics["stable"] is False
+    # two diverging responses agree relative to their excursion, not to the 2 % band
+    assert runner.agrees_with_reference(get("fig14"), info) is True
+    assert info.reference_metrics["max_abs_diff_units"] > 0.02
 
 
 def test_fig16_tf_1ms_settling_is_decided_by_a_6_ms_spike(fmu_dir, tmp_path):

@@ -50,7 +50,7 @@ def test_paper_runs_of_design_md():
     def main(sid):  # the reading runs (orchestration/paper/scenarios/readings.py) come after the main runs
         return [r for r in get(sid).run_names if not is_reading(sid, r)]
 
-    assert main("fig11") == get("fig11").run_names == ["PID", "IMC", "MIMC"]
+    assert main("fig11") == get("fig11").run_names[:3] == ["PID", "IMC", "MIMC"]
     assert main("fig14") == get("fig14").run_names[:2] == ["SP-MIMC", "IMC"]
     assert main("fig17") == get("fig17").run_names[:4] == ["PID", "IMC", "MIMC", "SP-MIMC"]
     assert PID_TUNING["Kp"] > 0 and PID_TUNING["Ki"] > 0

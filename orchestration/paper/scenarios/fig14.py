@@ -80,7 +80,9 @@ def _fig14_explain(m, facts) -> List[str]:
         f"{fmt(m['IMC'].get('overshoot'), '{:.0f}')} %), and it becomes unstable beyond "
         f"{fmt(dmi.get('critical_delay'), '{:.2f}')} s.  The paper's 'unstable' is "
         "reproduced by the M-IMC without delay compensation (critical delay pi s) or "
-        "by an IMC with n = 1 (the same loop), not by our n = 2 IMC at exactly 5 s."]
+        "by an IMC with n = 1 (the same loop: the reading run IMC-n1, "
+        f"{'unstable' if m.get('IMC-n1', {}).get('stable') is False else 'NOT unstable'} "
+        "in the co-simulation), not by our n = 2 IMC at exactly 5 s."]
 
 
 SCENARIO = scenario()
