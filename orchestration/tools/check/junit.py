@@ -12,7 +12,19 @@ from orchestration.tools.check.model import Assertion
 if TYPE_CHECKING:  # pragma: no cover
     from orchestration.tools.check import CheckReport
 
-__all__ = ["write_junit"]
+__all__ = ["write_junit", "attachment"]
+
+
+def attachment(path: Union[str, Path]) -> str:
+    """``[[ATTACHMENT|path]]``: how GitLab finds a test case's file in the JUnit XML's
+    ``system-out`` (the path relative to the job's folder, where GitLab looks for it among the
+    job's artifacts; an absolute path when the file is outside it)."""
+    p = Path(path).resolve()
+    try:
+        p = p.relative_to(Path.cwd().resolve())
+    except ValueError:
+        pass
+    return f"[[ATTACHMENT|{p.as_posix()}]]"
 
 
 def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
@@ -38,9 +50,10 @@ def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
         el.text = run.error
     for o in report.outcomes:
         a = o.assertion
-        wall = sum(report.runs[n].wall_time_s for n in a.systems if n in report.runs)
+        # its own evaluation, and its systems' runs only where it is the first assertion on
+        # them (Outcome.time_s): the test cases add up to the suite, not to a multiple of it
         case = ET.SubElement(suite, "testcase", classname=f"{spec.name}.{a.systems[0]}",
-                             name=a.name, time=f"{wall:.3f}")
+                             name=a.name, time=f"{o.time_s:.3f}")
         if a.line is not None:
             case.set("file", str(spec.path))
             case.set("line", str(a.line))
@@ -53,6 +66,8 @@ def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
             el.text = o.detail
         out = ET.SubElement(case, "system-out")
         out.text = line + "\n" + _run_details(report, a)
+        if o.plot is not None:  # GitLab shows it with the failed test case
+            out.text += "\n" + attachment(o.plot)
     tree = ET.ElementTree(ET.Element("testsuites"))
     tree.getroot().append(suite)
     ET.indent(tree)
