@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from orchestration.components import catalogue as _catalogue
-from orchestration.util.output import atomic_path
+from orchestration.util.archive import write_deterministic_zip
 from orchestration.util.paths import DEFAULT_FMU_DIR
 
 SRC = Path(__file__).resolve().parents[2] / "pza_fmu_src"
@@ -39,7 +39,6 @@ DEFAULT_OUT = DEFAULT_FMU_DIR
 #: model name -> its script in pza_fmu_src (from the catalogue's records)
 SCRIPTS: Dict[str, str] = _catalogue.scripts()
 
-_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 #: the GUID of an FMI 2.0 modelDescription, the instantiationToken of an FMI 3.0 one
 _GUID_RE = re.compile(rb'(guid|instantiationToken)="[^"]*"')
 #: the FMI versions ``pza-cosim build --fmi`` builds
@@ -250,18 +249,11 @@ def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
         digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
     guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
     entries["modelDescription.xml"] = _GUID_RE.sub(rb'\1="' + guid.encode() + b'"', md, count=1)
-    dest = Path(dest)
-    # a temporary name of this writer's own beside dest, renamed into place: never a
-    # half-written FMU, and two processes building the same FMU (pytest-xdist workers) never
-    # write into one file
-    with atomic_path(dest) as tmp:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-            for name in sorted(entries):
-                info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
-                info.create_system = 3  # unix, whatever the build machine
-                zf.writestr(info, entries[name])
+    # the one deterministic zip writer (a temporary name of its own beside dest, renamed into
+    # place: never a half-written FMU, and two processes building the same FMU, pytest-xdist
+    # workers, never write into one file)
+    write_deterministic_zip(dest, entries,
+                            mode=lambda name: 0o755 if name.startswith("binaries/") else 0o644)
     return guid
 
 
