@@ -17,7 +17,8 @@ from orchestration.components import build as _build
 from orchestration.engine.fmu import FMUError
 from orchestration.util.limits import LimitError, check_times
 from orchestration.util.output import (FolderLock, OutputError, RunError,
-                                  atomic_write_text, check_out_dir, check_out_file)
+                                  atomic_write_text, check_out_dir, check_out_file,
+                                  check_replaceable)
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
 from orchestration.identification import step_readings as _ir
@@ -277,7 +278,7 @@ def _cmd_run(args) -> int:
             tmp_dir = Path(tempfile.mkdtemp(prefix=".plot-", dir=out))
             try:  # drawn aside, renamed into place
                 made = _report.plot_scenario(scn, results, tmp_dir)
-                os.replace(made, out / Path(made).name)
+                os.replace(made, check_replaceable(out / Path(made).name, "--out"))
             finally:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
             metrics_path = out / "metrics.json"

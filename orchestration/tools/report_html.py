@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import base64
 import html
-import os
 import re
 from pathlib import Path
 from typing import Union
 
 import markdown
+
+from orchestration.util.output import atomic_write_text
 
 __all__ = ["render_html", "write_html"]
 
@@ -132,7 +133,4 @@ def write_html(out_dir: Union[str, Path], source: str = "report.md",
         raise FileNotFoundError(f"{src}: no report to render (run `pza-cosim reproduce` first)")
     page = render_html(src.read_text(encoding="utf-8"), out_dir)
     path = out_dir / target
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(path, page)

@@ -24,13 +24,14 @@ import fcntl
 import hashlib
 import json
 import os
+import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Dict, Iterator, Mapping, Optional, Union
 
 __all__ = ["RunError", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
-           "check_out_dir", "check_out_file", "atomic_write_text",
+           "check_out_dir", "check_out_file", "check_replaceable", "atomic_write_text",
            "atomic_path", "RunFiles", "FolderLock", "LOCK_NAME"]
 
 #: the lock file a command holds in its output folder
@@ -106,11 +107,48 @@ def check_out_dir(path: Union[str, Path], what: str = "--out") -> Path:
     return p
 
 
-def check_out_file(path: Union[str, Path], what: str = "-o") -> Path:
-    """``path`` as an output file: not a folder, its folder writable or makeable."""
+def _kind(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def check_replaceable(path: Union[str, Path], what: str = "output") -> Path:
+    """Refuse ``path`` as the target of a write unless it is missing, a regular file or a
+    symbolic link (which is replaced by a new file, never written through: the rename of
+    :func:`atomic_path` replaces the link itself).  A device, a FIFO, a socket or a folder at
+    an output path is not the project's to replace: :class:`OutputError` naming the path.
+
+    The one rule of every output file of pza-cosim; :func:`check_out_file` applies it before
+    a command starts, :func:`atomic_path` and :meth:`RunFiles.commit` again just before the
+    rename (the path may have changed in between)."""
     p = Path(path)
-    if str(path).endswith(("/", os.sep)) or p.is_dir():
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return p
+    except OSError as exc:
+        raise OutputError(f"{what} {p}: cannot be examined ({exc.strerror})") from None
+    if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
+        return p
+    raise OutputError(f"{what} {p}: is {_kind(st.st_mode)}, not a regular file; pza-cosim "
+                      "writes only regular files and replaces nothing else")
+
+
+def check_out_file(path: Union[str, Path], what: str = "-o") -> Path:
+    """``path`` as an output file: missing, a regular file or a symbolic link (replaced by a
+    new file, never written through); not a folder, a device, a FIFO or a socket; its folder
+    writable or makeable."""
+    p = Path(path)
+    if str(path).endswith(("/", os.sep)) or (p.is_dir() and not p.is_symlink()):
         raise OutputError(f"{what} {p}: is a folder, not a file")
+    check_replaceable(p, what)
     if p.exists() and not os.access(p, os.W_OK) and not os.access(p.parent, os.W_OK):
         raise OutputError(f"{what} {p}: is not writable")
     check_out_dir(p.parent, what=f"{what} {p}: folder")
@@ -132,6 +170,7 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     """A temporary path beside ``path``; renamed to ``path`` when the block ends normally,
     removed when it raises.  For writers that want a file name (``savefig``, ``np.savetxt``)."""
     path = Path(path)
+    check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
                                dir=path.parent)
@@ -139,6 +178,7 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; a result file gets the mode open() gives
     try:
         yield Path(tmp)
+        check_replaceable(path)  # again: it may have been made while the file was written
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -288,6 +328,7 @@ class RunFiles:
                 tmp_json.write_text(text, encoding="utf-8")
                 # the CSV first: a kill between the two renames leaves a new CSV whose
                 # SHA-256 is not the old provenance's, which a reader can tell
+                check_replaceable(self.csv)
                 os.replace(self.partial_csv, self.csv)
             self.partial_json.unlink(missing_ok=True)
         finally:

@@ -39,6 +39,7 @@ from orchestration.tools.check.run import RunData, _Executor, reference_run, run
 from orchestration.tools.check.spec import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTEM_KEYS, _TOP_KEYS,
                                        _WINDOW_KEYS, assertion, load_spec, spec_schema,
                                        system_spec)
+from orchestration.util.output import OutputError, check_out_dir, check_out_file
 
 __all__ = ["SpecError", "KeyLines", "Window", "Requires", "SystemSpec", "Assertion", "Spec",
            "METRICS", "load_spec", "spec_schema", "system_spec", "assertion", "RunData",
@@ -184,6 +185,14 @@ def command(args) -> int:
         print(f"pza-cosim check: warning: {warning}", file=sys.stderr)
     if args.workers is not None and args.workers < 0:
         print(f"pza-cosim check: --workers {args.workers} must be >= 0", file=sys.stderr)
+        return 2
+    try:  # the output paths before anything runs: a regular file, a folder that can be made
+        if args.junit:
+            check_out_file(args.junit, "--junit")
+        if args.plots:
+            check_out_dir(args.plots, "--plots")
+    except OutputError as exc:
+        print(f"pza-cosim check: {exc}", file=sys.stderr)
         return 2
     report = run_check(spec, workers=args.workers, scheduler=args.scheduler, plots=args.plots,
                        with_reference=not args.no_reference)

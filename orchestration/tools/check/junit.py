@@ -1,13 +1,13 @@
 """JUnit XML of a check, for CI servers."""
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Union
 
 from orchestration.tools.check.outcomes import format_outcome
 from orchestration.tools.check.model import Assertion
+from orchestration.util.output import atomic_path
 
 if TYPE_CHECKING:  # pragma: no cover
     from orchestration.tools.check import CheckReport
@@ -56,10 +56,8 @@ def write_junit(report: CheckReport, path: Union[str, Path]) -> Path:
     tree = ET.ElementTree(ET.Element("testsuites"))
     tree.getroot().append(suite)
     ET.indent(tree)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tree.write(tmp, encoding="utf-8", xml_declaration=True)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # a regular file only: never a device, FIFO or folder
+        tree.write(tmp, encoding="utf-8", xml_declaration=True)
     return path
 
 

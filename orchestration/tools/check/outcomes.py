@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +14,7 @@ from orchestration.tools.check.model import Assertion, SystemSpec, Window
 from orchestration.tools.check.run import RunData
 from orchestration.tools.check.spec import _read_expected
 from orchestration.paper import metrics as M
+from orchestration.util.output import atomic_path
 
 __all__ = ["Outcome", "Undecided", "evaluate", "format_outcome", "plot_outcome"]
 
@@ -307,10 +307,11 @@ def plot_outcome(o: Outcome, systems: Mapping[str, SystemSpec], runs: Mapping[st
     ax.grid(True, lw=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".part")
-    fig.savefig(tmp, format="png")
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 
