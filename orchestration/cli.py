@@ -221,8 +221,21 @@ def _cmd_run(args) -> int:
     import json
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
-
+        # an option the SSP run does not apply is refused, never silently ignored: the
+        # archive's parameters are its own (.ssv), it has one system and no settling metrics
+        ignored = [opt for opt, given in (("--set", args.set), ("--params", args.params),
+                                          ("--preset", getattr(args, "preset", None)),
+                                          ("--run", args.run), ("--band", args.band))
+                   if given is not None]
+        if ignored:
+            raise ValueError(f"run {args.scenario}: {', '.join(ignored)} "
+                             f"{'is' if len(ignored) == 1 else 'are'} not applied to an SSP "
+                             "system (its parameters are the archive's .ssv, it has one run "
+                             "and no settling metrics); edit the archive or run a scenario")
         check_times(args.step, args.stop)
+        # --algorithm, --tolerance, --coupling, --extrapolation applied (or refused) as for
+        # a scenario
+        args.algorithm = _algorithm_spec(args, "run")
         return _ssp.run_ssp_command(args)
 
     algorithm = _algorithm_spec(args, "run")

@@ -281,7 +281,8 @@ def reference_verdict(y: np.ndarray, guard: Optional[float]) -> Tuple[str, str]:
 
 def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h: float,
              label: Optional[str] = None, band: Optional[float] = None,
-             own: Optional[float] = None, run: Optional[str] = None):
+             own: Optional[float] = None, run: Optional[str] = None,
+             guard: Optional[float] = None):
     """The reference of ``system`` and its comparison with the co-simulated ``(t, y)``
     (``own``: the run's own step, see :func:`_reference_step`)."""
     t1 = time.perf_counter()
@@ -299,7 +300,7 @@ def _compare(scn: Scenario, system, t: np.ndarray, y: np.ndarray, stop: float, h
                       "nonfinite": True}
     # the co-simulation's guard applies to the reference too: a diverging reference is
     # unstable, and none of its metrics is quoted
-    verdict, why = reference_verdict(yr, scn.guard_bound)
+    verdict, why = reference_verdict(yr, scn.guard_bound if guard is None else guard)
     rm = measure(scn, ref.time, yr, verdict, band, run)
     if verdict == "ok" and rm["stable"] is False:
         verdict, why = "unstable", f"the reference is unstable: {rm['stability']['why']}"
@@ -326,7 +327,8 @@ def run(scenario: Union[str, Scenario], run_name: str,
         stop: Optional[float] = None, overrides: Optional[Mapping[str, object]] = None,
         algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
         with_reference: bool = True, factory=None, extrapolation: Optional[str] = None,
-        input_rates: bool = False, band: Optional[float] = None) -> RunResult:
+        input_rates: bool = False, band: Optional[float] = None,
+        guard: Optional[float] = None) -> RunResult:
     """Co-simulate one run of a scenario, measure it and compare it with its reference.
 
     Parameters
@@ -346,6 +348,9 @@ def run(scenario: Union[str, Scenario], run_name: str,
         Passed to :func:`orchestration.engine.master.simulate`.
     fmu_dir : path, optional
         Where the FMUs are (default: the master's).
+    guard : float, optional
+        The bound on |output| beyond which the run is stopped as unstable [m] (default: the
+        scenario's ``guard_bound``); it judges the reference too.
     with_reference : bool
         Also compute the monolithic reference and compare.
 
@@ -368,6 +373,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
     h = float(scn.step_of(run_name) if step is None else step)
     stop = float(scn.stop_of(run_name) if stop is None else stop)
     algorithm = scenario_algorithm(scn, algorithm, extrapolation, input_rates)
+    bound = scn.guard_bound if guard is None else float(guard)
     csv_path = files = res = None
     if out_dir is not None:  # atomic: streamed to <stem>.partial.csv, renamed when finished
         out_dir = Path(out_dir)
@@ -375,7 +381,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
     t0 = time.perf_counter()
     try:
         res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
-                       csv_path=files and files.partial_csv, guard={OUTPUT: scn.guard_bound},
+                       csv_path=files and files.partial_csv, guard={OUTPUT: bound},
                        progress=progress, factory=factory, extrapolation=extrapolation,
                        input_rates=input_rates)
         if res.verdict == "error":
@@ -399,14 +405,14 @@ def run(scenario: Union[str, Scenario], run_name: str,
         met.update(scn.run_metrics(run_name, system, res, again))
     if res.verdict == "unstable":  # what the guard saw and when: metrics.json says so
         met["guard"] = {"stopped_at": float(res.end_time), "reason": res.reason,
-                        "bound": scn.guard_bound}
+                        "bound": bound}
     met["wall_time_s"] = wall
     met["step"] = h
     met["algorithm"] = res.provenance.get("algorithm")
     ref, ref_info, ref_csv = None, {}, None
     if with_reference:
         ref, ref_info = _compare(scn, system, t, y, stop, h, f"{scn.id}/{run_name}", band,
-                                 scn.step_of(run_name), run_name)
+                                 scn.step_of(run_name), run_name, guard=bound)
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
             with atomic_path(ref_csv) as tmp:

@@ -137,3 +137,57 @@ def test_check_out_file_names_a_socket(tmp_path):
         s.bind(str(path))
         with pytest.raises(OutputError, match="socket"):
             check_out_file(path, "--junit")
+
+
+# ====================================================================== class 2: ignored
+@pytest.fixture(scope="module")
+def fig11_ssp(fmu_dir, tmp_path_factory):
+    path = tmp_path_factory.mktemp("ssp") / "fig11.ssp"
+    assert main(["export-ssp", "fig11", "--run", "MIMC", "-o", str(path), "--stop", "0.5",
+                 "--fmu-dir", str(fmu_dir)]) == 0
+    return path
+
+
+@pytest.mark.parametrize("opt,argv", [
+    ("--set", ["--set", "plant.M=-1"]),
+    ("--params", ["--params", "{params}"]),
+    ("--preset", ["--preset", "realistic_actuator"]),
+    ("--run", ["--run", "PID"]),
+    ("--band", ["--band", "5"]),
+    ("--tolerance", ["--tolerance", "1e-3"]),
+])
+def test_run_ssp_refuses_an_option_it_does_not_apply(fig11_ssp, tmp_path, capsys, opt, argv):
+    params = tmp_path / "p.json"
+    params.write_text('{"M": 0.1}\n')
+    argv = [a.replace("{params}", str(params)) for a in argv]
+    out = tmp_path / "out"
+    rc, line = _run_main(capsys, ["run", fig11_ssp, "--out", out, *argv])
+    assert rc == 2, line
+    assert line.startswith("pza-cosim run:") and opt in line, line
+    assert not out.exists()
+
+
+def test_run_ssp_applies_the_coupling(fig11_ssp, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "out"
+    rc, line = _run_main(capsys, ["run", fig11_ssp, "--out", out, "--coupling", "linear"])
+    assert rc == 0, line
+    prov = json.loads((out / "fig11_MIMC.json").read_text())
+    assert prov["algorithm_details"]["coupling"] == "linear"
+
+
+def test_check_spec_guard_is_honoured_for_a_scenario_system(fmu_dir, tmp_path):
+    """The documented ``guard`` of a system (docs/check.md) stops a scenario's run: the check
+    and the pytest plugin's ``pza_run`` both go through ``run_system``."""
+    from orchestration.tools import check
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('[[system]]\nscenario = "fig11"\nrun = "MIMC"\nstep = 0.05\nstop = 30\n'
+                    'guard = 1e-9\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "stable"\n'
+                    'equals = true\n')
+    s = next(iter(check.load_spec(spec, fmu_dir=str(fmu_dir)).systems.values()))
+    assert s.guard == 1e-9
+    data = check.run_system(s, fmu_dir, [s.output])
+    assert data.verdict == "unstable", (data.verdict, data.error)
+    assert data.time[-1] < 30  # stopped where the step at 20 s crosses the guard

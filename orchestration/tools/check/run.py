@@ -64,7 +64,7 @@ def _cosimulate(s: SystemSpec, fmu_dir: Union[str, Path], out_dir: Path, factory
     try:
         out = runner.run(s.scenario, s.run, None, step=s.step, stop=s.stop,
                          overrides=s.set or None, algorithm=s.algorithm, fmu_dir=fmu_dir,
-                         with_reference=False, factory=factory)
+                         with_reference=False, factory=factory, guard=s.guard)
     except RuntimeError as exc:  # runner.run's "the run ended in an FMU error"
         return "error", str(exc), None, {}
     return out.metrics["verdict"], None, out.result.data, out.provenance
