@@ -30,6 +30,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from orchestration.components import catalogue as _catalogue
 from orchestration.util.paths import DEFAULT_FMU_DIR
+from orchestration.util.archive import UnsafeArchiveError, check_archive
 
 SRC = Path(__file__).resolve().parents[2] / "pza_fmu_src"
 DEFAULT_OUT = DEFAULT_FMU_DIR
@@ -376,4 +377,8 @@ def validate(path: Path) -> List[str]:
     path = Path(path)
     if not path.is_file():
         return [f"{path}: no such FMU file"]
+    try:  # an FMU that pza-cosim would refuse to extract is not valid (zip bombs)
+        check_archive(path)
+    except UnsafeArchiveError as exc:
+        return [str(exc)]
     return list(validate_fmu(str(path)))

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Dict, Mapping, Union
 
 from orchestration.util.output import atomic_write_text
+from orchestration.util.limits import InputFileError, read_input
 
 __all__ = ["ParamsError", "read_params", "write_params", "as_overrides"]
 
@@ -35,13 +36,10 @@ def read_params(path: Union[str, Path]) -> Dict[str, float]:
     """
     path = Path(path)
     try:
-        if not path.is_file():
-            raise ParamsError(f"{path}: no such file" if not path.exists()
-                              else f"{path}: not a regular file")
-        with path.open("rb") as fh:
-            raw = fh.read(MAX_BYTES + 1)
-        if len(raw) > MAX_BYTES:
-            raise ParamsError(f"{path}: larger than {MAX_BYTES} bytes, not a parameter file")
+        try:  # a FIFO or a device refused by its kind, before it is opened
+            raw = read_input(path, "", MAX_BYTES)
+        except InputFileError as exc:
+            raise ParamsError(str(exc)) from None
         data = json.loads(raw.decode("utf-8"))
     except ParamsError:
         raise

@@ -17,14 +17,17 @@ import atexit
 import re
 import shutil
 import sys
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
+
+from orchestration.util.archive import check_archive, extract_fmu
 
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
@@ -149,6 +152,8 @@ class FMUPackage:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"FMU file {self.path} does not exist")
+        if zipfile.is_zipfile(self.path):  # its limits before fmpy reads anything of it
+            check_archive(self.path, error=FMUFileError)
         try:
             self.model_description = read_model_description(str(self.path))
         except Exception as exc:  # noqa: BLE001 - not a zip, no modelDescription.xml, bad XML
@@ -175,8 +180,8 @@ class FMUPackage:
 
     @property
     def unzip_dir(self) -> str:
-        if self._unzip_dir is None:
-            self._unzip_dir = extract(str(self.path))
+        if self._unzip_dir is None:  # with the limits of every extraction (util/archive.py)
+            self._unzip_dir = extract_fmu(self.path, error=FMUFileError)
         return self._unzip_dir
 
     def cleanup(self) -> None:

@@ -76,6 +76,7 @@ import numpy as np
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
 from orchestration.util.output import atomic_path
+from orchestration.util.limits import InputFileError, check_input_file
 
 __all__ = [
     "IdentificationError", "Record", "read_record", "write_record",
@@ -143,8 +144,10 @@ class Record:
 def read_record(path: Path | str) -> Record:
     """Read a CSV record with the columns ``time`` [s], ``u`` [V], ``x`` [m] (more are ignored)."""
     path = Path(path)
-    if not path.is_file():
-        raise IdentificationError(f"{path}: no such file")
+    try:  # a FIFO or a device refused before it is opened, a file beyond the limit too
+        check_input_file(path)
+    except InputFileError as exc:
+        raise IdentificationError(str(exc)) from None
     try:
         return _read_record(path)
     except (UnicodeDecodeError, csv.Error) as exc:

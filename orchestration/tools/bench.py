@@ -54,6 +54,7 @@ from orchestration.paper.scenarios import K_PLANT, UNIT, get
 from orchestration.tools.benchmarks import fmu_blocks, fmu_controllers, fmu_plant
 from orchestration.tools.runner import clean
 from orchestration.util.output import atomic_write_text
+from orchestration.util.archive import extract_fmu
 
 __all__ = ["bare_loop_mimc", "bench_master", "bench_libcosim", "bench_reference",
            "bench_fmus", "convergence", "observed_order", "plot_convergence", "run_bench",
@@ -95,7 +96,7 @@ def bare_loop_mimc(fmu_dir: Union[str, Path], stop: float, h: float, *, raw: boo
     Pythonic ``getReal``/``setReal``/``doStep``.  Returns (record, total s, loop s); the record's
     columns are time and reference.y, disturbance.y, controller.u, plant.x, output.y.
     """
-    from fmpy import extract, read_model_description
+    from fmpy import read_model_description
     from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 
     t_start = time.perf_counter()
@@ -107,7 +108,7 @@ def bare_loop_mimc(fmu_dir: Union[str, Path], stop: float, h: float, *, raw: boo
     for name in names:
         path = str(fmu_dir / f"{comps[name].model}.fmu")
         if comps[name].model not in unzip:
-            unzip[comps[name].model] = extract(path)
+            unzip[comps[name].model] = extract_fmu(path)
             md[comps[name].model] = read_model_description(path)
     try:
         for name in names:

@@ -17,6 +17,7 @@ from orchestration.tools import report_html
 from orchestration.tools.report import plot_scenario, write_report
 from orchestration.tools.runner import RunResult, _banded, _reference_step, analysis, clean, run
 from orchestration.util import threads
+from orchestration.util.limits import cap_workers
 from orchestration.util.output import atomic_write_text
 
 __all__ = ["reproduce", "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_STEPS", "REPRODUCE_FAST",
@@ -138,6 +139,7 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
         return scn.stop_of(a[1]) * (again * 90e-6 / a[3] + 12e-6 / h_ref)
 
     tasks.sort(key=lambda a: -cost(a))  # longest first: the two workers end together
+    workers = cap_workers(workers, len(tasks))  # no more processes than cores or runs
     t0 = time.perf_counter()
     results: Dict[str, Dict[str, RunResult]] = {sid: {} for sid in ids}
     bar = None

@@ -41,10 +41,11 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from orchestration.components import catalogue
-from orchestration.util.limits import MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError, check_times
+from orchestration.util.limits import (MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError, cap_workers,
+                                      check_times)
 from orchestration.paper.scenarios import get
 from orchestration.engine.master import package_versions
-from orchestration.util.output import atomic_write_text
+from orchestration.util.output import atomic_write_text, check_replaceable
 from orchestration.paper import metrics as M
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
@@ -494,6 +495,8 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     settings = {"scenario": spec.settings(), "parameters": names}
     cfg_path = out / "sweep.json"
     csv_path = out / "sweep.csv"
+    for p in (cfg_path, csv_path):  # appended to and renamed over: regular files only
+        check_replaceable(p, "sweep file")
     if csv_path.is_file() and cfg_path.is_file():
         old = json.loads(cfg_path.read_text(encoding="utf-8"))
         if old.get("settings") != json.loads(json.dumps(settings, default=str)):
@@ -513,6 +516,8 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
         todo = todo[:max(0, int(limit))]
 
 
+    if not scheduler:  # at most one local worker per core and per point to run
+        workers = cap_workers(workers, len(todo))
     executor = _Sequential() if (workers == 0 and not scheduler) else _Dask(workers, scheduler)
 
     atomic_write_text(cfg_path, json.dumps({"settings": settings, "fmu_dir": spec.fmu_dir,

@@ -19,14 +19,16 @@ from __future__ import annotations
 import re
 import shutil
 import stat
+import tempfile
 import zipfile
 import zlib
 from pathlib import Path, PureWindowsPath
 from typing import Callable, Mapping, Optional, Type, Union
 from orchestration.util.output import atomic_path
 
-__all__ = ["ZIP_DATE", "MAX_ENTRIES", "MAX_BYTES", "UnsafeArchiveError",
-           "write_deterministic_zip", "safe_extract", "check_entries"]
+__all__ = ["ZIP_DATE", "MAX_ENTRIES", "MAX_BYTES", "MAX_RATIO", "UnsafeArchiveError",
+           "write_deterministic_zip", "safe_extract", "check_entries", "extract_fmu",
+           "check_archive"]
 
 #: the timestamp of every entry (the earliest a zip can hold): no build date in the bytes
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
@@ -35,6 +37,12 @@ MAX_ENTRIES = 10_000
 #: the most bytes an extraction may write, all entries together (an SSP of the whole
 #: catalogue is ~2 MB; this leaves room for FMUs of other tools with several platforms)
 MAX_BYTES = 1 << 30
+#: the largest inflation ratio (bytes written / bytes stored) of one entry beyond
+#: :data:`RATIO_FROM` bytes: deflate reaches its ~1000:1 on degenerate data (zip bombs);
+#: the catalogue's FMUs inflate by 4.6 at most, binaries of other tools by ~3-20
+MAX_RATIO = 200
+#: entries smaller than this are not held to :data:`MAX_RATIO` (a small file of zeros is fine)
+RATIO_FROM = 1 << 20
 #: the longest entry name component most file systems take (NAME_MAX of Linux, macOS, NTFS)
 _NAME_MAX = 255
 
@@ -88,7 +96,7 @@ def _unsafe_reason(info: zipfile.ZipInfo) -> Optional[str]:
 
 def check_entries(zf: zipfile.ZipFile, root: Path, *, max_entries: int = MAX_ENTRIES,
                   max_bytes: int = MAX_BYTES, error: Type[Exception] = UnsafeArchiveError,
-                  label: str = "archive") -> None:
+                  label: str = "archive", max_ratio: float = MAX_RATIO) -> None:
     """Check every entry of an open archive against the rules of :func:`safe_extract`."""
     infos = zf.infolist()
     if len(infos) > max_entries:
@@ -123,11 +131,19 @@ def check_entries(zf: zipfile.ZipFile, root: Path, *, max_entries: int = MAX_ENT
     if total > max_bytes:
         raise error(f"{label}: its entries add up to {total} bytes, more than the limit of "
                     f"{max_bytes}; the archive was not extracted")
+    for info in infos:  # a zip bomb's entry (headers may lie: safe_extract counts again)
+        if info.file_size > RATIO_FROM and \
+                info.file_size > max_ratio * max(info.compress_size, 1):
+            raise error(f"{label}: entry {info.filename!r} has an inflation ratio of "
+                        f"{info.file_size / max(info.compress_size, 1):.0f} ({info.file_size} "
+                        f"bytes from {info.compress_size}), beyond the limit of {max_ratio}; "
+                        "the archive was not extracted")
 
 
 def safe_extract(archive: Union[str, Path], dest: Union[str, Path], *,
                  max_entries: int = MAX_ENTRIES, max_bytes: int = MAX_BYTES,
-                 error: Type[Exception] = UnsafeArchiveError) -> Path:
+                 error: Type[Exception] = UnsafeArchiveError,
+                 max_ratio: float = MAX_RATIO) -> Path:
     """Extract ``archive`` into ``dest`` after checking every entry; return ``dest``.
 
     Parameters
@@ -135,6 +151,7 @@ def safe_extract(archive: Union[str, Path], dest: Union[str, Path], *,
     archive : the zip file.
     dest : the folder to extract into (made if missing).
     max_entries, max_bytes : the limits on the entry count and on the bytes written.
+    max_ratio : the limit on one entry's inflation ratio (beyond :data:`RATIO_FROM` bytes).
     error : the exception class raised for a refused archive (the SSP reader passes its own).
 
     Raises ``error`` naming the entry and the rule when one is broken: before anything is
@@ -150,7 +167,7 @@ def safe_extract(archive: Union[str, Path], dest: Union[str, Path], *,
     with zf:
         root = dest.resolve()
         check_entries(zf, root, max_entries=max_entries, max_bytes=max_bytes, error=error,
-                      label=str(archive))
+                      label=str(archive), max_ratio=max_ratio)
         dest.mkdir(parents=True, exist_ok=True)
         written = 0
         try:
@@ -161,11 +178,17 @@ def safe_extract(archive: Union[str, Path], dest: Union[str, Path], *,
                     continue
                 target.parent.mkdir(parents=True, exist_ok=True)
                 with zf.open(info) as src, open(target, "wb") as out:
+                    mine = 0
                     while True:
                         chunk = src.read(1 << 20)
                         if not chunk:
                             break
                         written += len(chunk)
+                        mine += len(chunk)
+                        if mine > RATIO_FROM and mine > max_ratio * max(info.compress_size, 1):
+                            raise error(f"{archive}: entry {info.filename!r} inflates beyond "
+                                        f"the ratio limit of {max_ratio}; the extraction was "
+                                        "removed")
                         if written > max_bytes:
                             raise error(f"{archive}: entry {info.filename!r} inflates past the "
                                         f"limit of {max_bytes} bytes in all; the extraction "
@@ -180,3 +203,34 @@ def safe_extract(archive: Union[str, Path], dest: Union[str, Path], *,
             raise
     return dest
 
+
+
+def check_archive(archive: Union[str, Path], *, max_entries: int = MAX_ENTRIES,
+                  max_bytes: int = MAX_BYTES, max_ratio: float = MAX_RATIO,
+                  error: Type[Exception] = UnsafeArchiveError) -> None:
+    """The rules of :func:`safe_extract` on the headers of ``archive``, extracting nothing
+    (``validate`` refuses an FMU that would not be extracted)."""
+    try:
+        zf = zipfile.ZipFile(archive)
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise error(f"{archive}: not a readable zip archive ({exc})") from None
+    with zf:
+        root = Path(tempfile.gettempdir()).resolve() / "pza_check"
+        check_entries(zf, root, max_entries=max_entries, max_bytes=max_bytes, error=error,
+                      label=str(archive), max_ratio=max_ratio)
+
+
+def extract_fmu(fmu: Union[str, Path], *, error: Type[Exception] = UnsafeArchiveError,
+                max_entries: int = MAX_ENTRIES, max_bytes: int = MAX_BYTES,
+                max_ratio: float = MAX_RATIO) -> str:
+    """Extract an FMU into a new temporary folder with the limits of :func:`safe_extract`
+    (instead of fmpy's ``extract``, which has none); return the folder.  Nothing is left on
+    a refusal."""
+    dest = tempfile.mkdtemp(prefix="pza_fmu_")
+    try:
+        safe_extract(fmu, dest, max_entries=max_entries, max_bytes=max_bytes, error=error,
+                     max_ratio=max_ratio)
+    except BaseException:
+        shutil.rmtree(dest, ignore_errors=True)
+        raise
+    return dest

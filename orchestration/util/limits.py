@@ -7,10 +7,22 @@ terabytes.  Every check raises :class:`LimitError` (a ``ValueError``) naming the
 from __future__ import annotations
 
 import math
-from typing import Optional, Tuple
+import os
+import stat
+from pathlib import Path
+from typing import Optional, Tuple, Union
 
 __all__ = ["MAX_STEPS", "MAX_GRID_VALUES", "MAX_SWEEP_POINTS", "INT32_MIN", "INT32_MAX",
-           "LimitError", "check_times", "check_points", "check_int32"]
+           "MAX_INPUT_BYTES", "MAX_TEXT_BYTES", "MAX_WORKERS",
+           "LimitError", "InputFileError", "check_times", "check_points", "check_int32",
+           "check_input_file", "read_input", "cap_workers"]
+
+#: the most bytes of an input record (a CSV of 10^6 samples of a few columns is ~60 MB)
+MAX_INPUT_BYTES = 256 << 20
+#: the most bytes of a text input: a check spec, a PARAMS.json, an SSP's .ssd
+MAX_TEXT_BYTES = 16 << 20
+#: the most worker processes of one command, whatever the cores
+MAX_WORKERS = 64
 
 #: the most communication steps of one run (100 times the longest paper scenario at its own
 #: step; a recorded Real column of this length is 80 MB)
@@ -25,6 +37,70 @@ INT32_MIN, INT32_MAX = -2**31, 2**31 - 1
 
 class LimitError(ValueError):
     """A time, step or count outside what a run or sweep accepts; the message names it."""
+
+
+class InputFileError(LimitError):
+    """An input file that is missing, not a regular file (a FIFO, a device, a folder) or
+    larger than its limit; the message names the file."""
+
+
+def _kind(mode: int) -> str:
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def check_input_file(path: Union[str, Path], what: str = "",
+                     max_bytes: int = MAX_INPUT_BYTES) -> Path:
+    """``path`` as an input: a regular file (a symbolic link to one is fine) of at most
+    ``max_bytes``.  A FIFO or a device is refused *before* it is opened (opening a FIFO
+    blocks until a writer comes; ``/dev/zero`` never ends), so are a folder and a file beyond
+    the limit: :class:`InputFileError` naming the path."""
+    p = Path(path)
+    label = f"{what} {p}".strip()
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise InputFileError(f"{label}: no such file") from None
+    except OSError as exc:
+        raise InputFileError(f"{label}: cannot be read ({exc.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise InputFileError(f"{label}: is {_kind(st.st_mode)}, not a regular file")
+    if st.st_size > max_bytes:
+        raise InputFileError(f"{label}: {st.st_size} bytes, more than the limit of {max_bytes}")
+    return p
+
+
+def read_input(path: Union[str, Path], what: str = "",
+               max_bytes: int = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of the input file ``path`` (:func:`check_input_file`), read with the bound
+    applied to what is read as well (a file that grows is cut off and refused)."""
+    p = check_input_file(path, what, max_bytes)
+    fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        with os.fdopen(fd, "rb") as fh:
+            raw = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise InputFileError(f"{what} {p}: cannot be read ({exc.strerror})".strip()) from None
+    if len(raw) > max_bytes:
+        raise InputFileError(f"{what} {p}: more than the limit of {max_bytes} bytes".strip())
+    return raw
+
+
+def cap_workers(requested: int, tasks: int, what: str = "--workers") -> int:
+    """The worker processes to start for ``tasks`` independent tasks when ``requested`` were
+    asked for: at most one per task and one per core (never more than :data:`MAX_WORKERS`);
+    ``requested`` <= 1 is returned as it is (in-process)."""
+    if requested <= 1:
+        return requested
+    cores = os.cpu_count() or 1
+    return max(1, min(requested, max(tasks, 1), cores, MAX_WORKERS))
 
 
 def _number(value, what: str) -> float:

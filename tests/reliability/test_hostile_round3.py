@@ -191,3 +191,124 @@ def test_check_spec_guard_is_honoured_for_a_scenario_system(fmu_dir, tmp_path):
     data = check.run_system(s, fmu_dir, [s.output])
     assert data.verdict == "unstable", (data.verdict, data.error)
     assert data.time[-1] < 30  # stopped where the step at 20 s crosses the guard
+
+
+# ====================================================================== class 3: unbounded
+def _fifo(tmp_path: Path, name: str) -> Path:
+    p = tmp_path / name
+    os.mkfifo(p)
+    return p
+
+
+@pytest.mark.parametrize("case", ["params-zero", "params-fifo", "identify-zero",
+                                  "identify-fifo", "check-zero", "check-fifo", "ssp-fifo"])
+def test_an_input_that_is_no_regular_file_is_refused_quickly(tmp_path, case):
+    """A FIFO blocked the command forever and /dev/zero was read without an end (3.4 GB for
+    --params before round 2); each is refused by its kind before it is opened."""
+    zero = Path("/dev/zero")
+    argv, culprit = {
+        "params-zero": (["run", "fig11", "--run", "MIMC", "--params", zero], zero),
+        "params-fifo": (["run", "fig11", "--run", "MIMC", "--params",
+                         _fifo(tmp_path, "p.json")], "p.json"),
+        "identify-zero": (["identify", "step", zero, "-o", tmp_path / "o.json"], zero),
+        "identify-fifo": (["identify", "step", _fifo(tmp_path, "r.csv"), "-o",
+                           tmp_path / "o.json"], "r.csv"),
+        "check-zero": (["check", zero], zero),
+        "check-fifo": (["check", _fifo(tmp_path, "s.toml")], "s.toml"),
+        "ssp-fifo": (["run", _fifo(tmp_path, "a.ssp"), "--out", tmp_path / "out"], "a.ssp"),
+    }[case]
+    try:
+        rc, line, wall = _cli(argv, timeout=20, cwd=tmp_path)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"{case}: still reading after 20 s")
+    assert rc == 2, line
+    assert str(culprit) in line and ("FIFO" in line or "device" in line), line
+    assert not (tmp_path / "o.json").exists() and not (tmp_path / "out").exists()
+
+
+class _NoPool:
+    """Stands in for a process pool: records the worker count asked for, starts nothing."""
+    asked = []
+
+    def __init__(self, max_workers=None, **kw):
+        _NoPool.asked.append(max_workers)
+        raise RuntimeError("no pool in this test")
+
+
+def test_check_workers_are_capped_by_cores_and_systems(fmu_dir, tmp_path, monkeypatch):
+    import concurrent.futures
+
+    from orchestration.tools import check
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text("".join(f'[[system]]\nscenario = "fig11"\nrun = "MIMC"\nstep = 0.05\n'
+                            f'stop = {s}\nname = "s{s}"\n' for s in (1, 2)) +
+                    '[[assert]]\nsystem = "s1"\nmetric = "stable"\nequals = true\n')
+    loaded = check.load_spec(spec, fmu_dir=str(fmu_dir))
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _NoPool)
+    _NoPool.asked.clear()
+    with pytest.raises(RuntimeError, match="no pool"):
+        check.run_check(loaded, workers=1000)
+    assert _NoPool.asked and _NoPool.asked[0] <= min(2, os.cpu_count() or 1), _NoPool.asked
+
+
+def test_sweep_workers_are_capped_by_cores_and_points(fmu_dir, tmp_path, monkeypatch):
+    from orchestration.tools import sweep as S
+
+    asked = []
+
+    class NoDask:
+        def __init__(self, workers, scheduler):
+            asked.append(workers)
+            raise RuntimeError("no cluster in this test")
+
+    monkeypatch.setattr(S, "_Dask", NoDask)
+    spec = S.SweepSpec("fig11", "MIMC", {}, stop=1.0, step=0.05, fmu_dir=str(fmu_dir))
+    with pytest.raises(RuntimeError, match="no cluster"):
+        S.sweep(spec, [{"plant.M": 0.1}, {"plant.M": 0.2}, {"plant.M": 0.3}],
+                tmp_path / "out", workers=1000, plot=False, progress=False)
+    assert asked and asked[0] <= min(3, os.cpu_count() or 1), asked
+
+
+def _bomb_fmu(src: Path, dst: Path, size: int = 64 << 20) -> Path:
+    """A copy of a catalogue FMU with one more entry: ``size`` zero bytes (~1000:1)."""
+    import zipfile
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            zout.writestr(info, zin.read(info))
+        zout.writestr("resources/zeros.bin", b"\0" * size)
+    return dst
+
+
+def test_an_fmu_bomb_in_fmu_dir_is_refused_and_validate_says_so(fmu_dir, tmp_path, capsys):
+    from orchestration.engine.fmu import FMUFileError, FMUPackage
+
+    bomb = _bomb_fmu(fmu_dir / "Sum.fmu", tmp_path / "Sum.fmu")
+    t0 = time.monotonic()
+    with pytest.raises(FMUFileError, match="zeros.bin.*ratio"):
+        FMUPackage(bomb).unzip_dir
+    assert time.monotonic() - t0 < 5
+    rc = main(["validate", str(bomb)])
+    out = capsys.readouterr().out
+    assert rc == 1 and "zeros.bin" in out and "ratio" in out, out
+
+
+def test_an_fmu_bomb_inside_an_ssp_is_refused(fmu_dir, fig11_ssp, tmp_path, capsys):
+    """The FMUs an SSP carries are extracted with the same limits (they were not: a 1.7 MB
+    SSP wrote 1.1 GiB)."""
+    import zipfile
+
+    ssp = tmp_path / "bomb.ssp"
+    with zipfile.ZipFile(fig11_ssp) as zin, zipfile.ZipFile(ssp, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename.endswith("/Sum.fmu"):
+                src = tmp_path / "in.fmu"
+                src.write_bytes(data)
+                data = _bomb_fmu(src, tmp_path / "b.fmu").read_bytes()
+            zout.writestr(info, data)
+    before = set(Path(os.environ.get("TMPDIR", "/tmp")).glob("pza_fmu_*"))
+    rc, line = _run_main(capsys, ["run", ssp, "--out", tmp_path / "out"])
+    assert rc == 2 and "zeros.bin" in line and "ratio" in line, line
+    assert set(Path(os.environ.get("TMPDIR", "/tmp")).glob("pza_fmu_*")) <= before

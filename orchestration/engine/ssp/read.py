@@ -11,6 +11,7 @@ from typing import Any, Dict, List, Optional, Tuple, Union
 from urllib.parse import unquote, urlparse
 
 from orchestration.util import archive as _archive
+from orchestration.util import limits as _limits
 from orchestration.engine.ssp.common import (FMU_TYPE, OSP_ANNOTATION, OSP_NS, PZA_EXPERIMENT, PZA_NS,
                                       PZA_SYSTEM, SSB_NS, SSC_NS, SSD_NAME, SSD_NS, SSM_NS,
                                       SSV_NS, SSV_TYPE, Experiment, SSPError, UnsafeArchive,
@@ -382,6 +383,12 @@ def load_ssp(path: Union[str, Path], workdir: Union[str, Path, None] = None, *,
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"SSP file {path} does not exist")
+    if not path.is_dir():  # a FIFO or a device refused before it is opened
+        try:
+            _limits.check_input_file(path, "SSP file", max_bytes if path.suffix.lower() != ".ssd"
+                                     else _limits.MAX_TEXT_BYTES)
+        except _limits.InputFileError as exc:
+            raise SSPError(str(exc)) from None
     if path.suffix.lower() == ".ssp" or (path.is_file() and zipfile.is_zipfile(path)):
         if path.is_dir() or not zipfile.is_zipfile(path):
             raise SSPError(f"{path} is not an SSP archive (not a zip file)")

@@ -40,6 +40,7 @@ from orchestration.tools.check.spec import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTE
                                        _WINDOW_KEYS, assertion, load_spec, spec_schema,
                                        system_spec)
 from orchestration.util.output import OutputError, check_out_dir, check_out_file
+from orchestration.util.limits import cap_workers
 
 __all__ = ["SpecError", "KeyLines", "Window", "Requires", "SystemSpec", "Assertion", "Spec",
            "METRICS", "load_spec", "spec_schema", "system_spec", "assertion", "RunData",
@@ -108,6 +109,7 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
     t0 = time.perf_counter()
     if workers is None:
         workers = min(os.cpu_count() or 1, len(spec.systems))
+    workers = cap_workers(workers, len(spec.systems))  # --workers 1000: not 1000 processes
     need = _needed_signals(spec)
     fmu_dir = str(Path(spec.fmu_dir).resolve())
     ex = _Executor(workers, scheduler)

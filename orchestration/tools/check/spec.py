@@ -21,6 +21,7 @@ from orchestration.engine.system import SystemDescriptionError
 from orchestration.engine.system import variable_unit
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.ssp import load_ssp
+from orchestration.util.limits import MAX_TEXT_BYTES, InputFileError, check_input_file, read_input
 
 __all__ = ["load_spec", "spec_schema", "system_spec", "assertion"]
 
@@ -321,8 +322,11 @@ def _bounds(item: Mapping[str, Any], a: Assertion, w: _Where, p) -> None:
 
 def _read_expected(path: Path, column: str, w: _Where, *where) -> Tuple[np.ndarray, np.ndarray]:
     try:
+        check_input_file(path)
         with open(path, newline="", encoding="utf-8") as fh:
             rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    except InputFileError as exc:
+        raise w.error(str(exc), *where) from None
     except OSError as exc:
         raise w.error(f"cannot read {path}: {exc}", *where) from None
     if not rows or "time" not in rows[0]:
@@ -645,8 +649,10 @@ def load_spec(path: Union[str, Path], fmu_dir: Union[str, Path, None] = None,
 
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
+    try:  # bounded, and a FIFO or a device refused before it is opened
+        text = read_input(path, "", MAX_TEXT_BYTES).decode("utf-8")
+    except InputFileError as exc:
+        raise SpecError(f"cannot read the spec: {exc}", path) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SpecError(f"cannot read the spec: {exc}", path) from None
     try:
