@@ -30,7 +30,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 __all__ = [
     "Component", "Connection", "System", "SystemDescriptionError",
-    "SystemGraph", "split_name", "variable_unit", "output_dependencies",
+    "SystemGraph", "split_name", "csv_unsafe", "variable_unit", "output_dependencies",
 ]
 
 ParameterValue = Union[float, int, bool, str]
@@ -38,6 +38,21 @@ ParameterValue = Union[float, int, bool, str]
 
 class SystemDescriptionError(ValueError):
     """A system description that cannot be simulated; the message names the culprit."""
+
+
+def csv_unsafe(name: str) -> str:
+    """What in ``name`` cannot stand in an unquoted CSV header field (a comma, a double
+    quote, a line end or another control character), described; ``""`` when nothing."""
+    for ch in name:
+        if ch == ",":
+            return "a comma"
+        if ch == '"':
+            return "a double quote"
+        if ch in "\r\n":
+            return "a line end"
+        if ord(ch) < 32 or ord(ch) == 127:
+            return f"the control character {ch!r}"
+    return ""
 
 
 def split_name(qualified: str, what: str = "variable") -> Tuple[str, str]:
@@ -230,6 +245,11 @@ class System:
             if not isinstance(comp.name, str) or not comp.name or "." in comp.name:
                 raise SystemDescriptionError(
                     f"{where}: instance name {comp.name!r} is invalid (non-empty, no '.')")
+            bad = csv_unsafe(comp.name)
+            if bad:  # it names the result's CSV columns: a comma or a line end corrupts them
+                raise SystemDescriptionError(
+                    f"{where}: instance name {comp.name!r} is invalid: it holds {bad}, which "
+                    "would corrupt the header of the result's CSV")
             if comp.name in seen:
                 raise SystemDescriptionError(f"{where}: duplicate instance name '{comp.name}'")
             seen.add(comp.name)

@@ -51,6 +51,7 @@ from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
 from orchestration.tools.runner import OUTPUT
 from orchestration.tools.runner import measure
+from orchestration.tools.runner import clean
 from orchestration.util.output import atomic_path
 from orchestration.engine.master import check_system
 
@@ -228,7 +229,11 @@ def _scenario(spec: SweepSpec):
         scn.window(spec.window)
         changes["primary"] = spec.window
     if spec.quiet_from is not None:
-        changes["quiet_from"] = float(spec.quiet_from)
+        q, stop = float(spec.quiet_from), changes.get("stop_time", scn.stop_time)
+        if not (math.isfinite(q) and 0.0 <= q < stop):
+            raise SweepError(f"--quiet-from = {spec.quiet_from!r} must be finite, >= 0 and "
+                             f"before the stop time ({stop:g} s)")
+        changes["quiet_from"] = q
     try:
         check_times(changes.get("step", scn.step), changes.get("stop_time", scn.stop_time),
                     step_name="--step" if spec.step is not None else f"the step of {scn.id}",
@@ -499,7 +504,7 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
         check_replaceable(p, "sweep file")
     if csv_path.is_file() and cfg_path.is_file():
         old = json.loads(cfg_path.read_text(encoding="utf-8"))
-        if old.get("settings") != json.loads(json.dumps(settings, default=str)):
+        if old.get("settings") != json.loads(json.dumps(clean(settings), default=str)):
             raise SweepError(f"{out} holds a sweep with other settings ({old.get('settings')}); "
                              "use another --out folder")
     done = _existing(csv_path, names)
@@ -520,10 +525,11 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
         workers = cap_workers(workers, len(todo))
     executor = _Sequential() if (workers == 0 and not scheduler) else _Dask(workers, scheduler)
 
-    atomic_write_text(cfg_path, json.dumps({"settings": settings, "fmu_dir": spec.fmu_dir,
-                                            "executor": executor.description,
-                                            "versions": package_versions()},
-                                           indent=2, default=str) + "\n")
+    # strict JSON: a non-finite value is null, never a bare NaN another reader refuses
+    atomic_write_text(cfg_path, json.dumps(clean({"settings": settings, "fmu_dir": spec.fmu_dir,
+                                                  "executor": executor.description,
+                                                  "versions": package_versions()}),
+                                           indent=2, default=str, allow_nan=False) + "\n")
     bar = None
     if progress:
         from tqdm import tqdm

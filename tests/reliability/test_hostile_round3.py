@@ -312,3 +312,71 @@ def test_an_fmu_bomb_inside_an_ssp_is_refused(fmu_dir, fig11_ssp, tmp_path, caps
     rc, line = _run_main(capsys, ["run", ssp, "--out", tmp_path / "out"])
     assert rc == 2 and "zeros.bin" in line and "ratio" in line, line
     assert set(Path(os.environ.get("TMPDIR", "/tmp")).glob("pza_fmu_*")) <= before
+
+
+# ====================================================================== class 4: corrupt
+@pytest.mark.parametrize("name", ["pl,ant", "pl&#10;ant", "pl&quot;ant"])
+def test_a_component_name_that_would_corrupt_the_csv_header_is_refused(fig11_ssp, tmp_path,
+                                                                       capsys, name):
+    import zipfile
+
+    ssp = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(fig11_ssp) as zin, zipfile.ZipFile(ssp, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename.endswith(".ssd"):
+                data = data.replace(b'"plant"', f'"{name}"'.encode())
+            zout.writestr(info, data)
+    out = tmp_path / "out"
+    rc, line = _run_main(capsys, ["run", ssp, "--out", out])
+    assert rc == 2, line
+    assert "instance name" in line and "CSV" in line, line
+    assert not out.exists()
+
+
+def test_the_csv_recorder_refuses_a_column_name_with_a_comma(tmp_path):
+    from orchestration.engine.master.observers import CSVRecorder
+    from orchestration.engine.system import SystemDescriptionError
+
+    rec = CSVRecorder(tmp_path / "r.csv")
+    with pytest.raises(SystemDescriptionError, match=r"'plant\.x\[1,2\]'.*a comma"):
+        rec.start(["plant.x[1,2]"], ["Real"], 10)
+    assert not (tmp_path / "r.csv").exists()
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-1", "500"])
+def test_sweep_json_never_holds_a_bare_nan(fmu_dir, tmp_path, capsys, value):
+    """``--quiet-from nan`` was written to sweep.json as a bare NaN (not JSON); a tail that
+    starts after the run judged nothing."""
+    out = tmp_path / "sw"
+    rc, line = _run_main(capsys, ["sweep", "fig11", "--run", "MIMC", "--quiet-from", value,
+                                  "--grid", "plant.M=0.1,0.2", "--workers", "0", "--stop", "1",
+                                  "--step", "0.05", "--limit", "0", "--out", out,
+                                  "--fmu-dir", fmu_dir])
+    assert rc == 2 and "--quiet-from" in line, line
+    assert not out.exists()
+
+
+def test_sweep_json_is_strict_json(fmu_dir, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "sw"
+    rc, _ = _run_main(capsys, ["sweep", "fig11", "--run", "MIMC", "--grid", "plant.M=0.1,0.2",
+                               "--workers", "0", "--stop", "1", "--step", "0.05", "--limit",
+                               "0", "--out", out, "--fmu-dir", fmu_dir])
+    assert rc == 0
+    json.loads((out / "sweep.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+
+
+def test_provenance_stop_time_is_where_the_run_ended(fig11_ssp, tmp_path, capsys):
+    """A stop time off the step grid (0.05 at 0.03) ends the run at 0.03: the provenance said
+    stop 0.05."""
+    import json
+
+    out = tmp_path / "out"
+    rc, line = _run_main(capsys, ["run", fig11_ssp, "--out", out, "--stop", "0.05",
+                                  "--step", "0.03"])
+    assert rc == 0, line
+    prov = json.loads((out / "fig11_MIMC.json").read_text())
+    assert prov["stop_time"] == prov["end_time"] == 0.03
+    assert prov["requested_stop_time"] == 0.05

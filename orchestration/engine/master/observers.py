@@ -13,7 +13,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from orchestration.engine.master.execution import Execution, real_reader, typed_reader
-from orchestration.engine.system import split_name
+from orchestration.engine.system import SystemDescriptionError, csv_unsafe, split_name
 
 
 class Unstable(Exception):
@@ -91,6 +91,12 @@ class CSVRecorder(Observer):
         self._file = None
 
     def start(self, names, types, n_max):
+        for name in names:  # an FMU's variable name with a comma would shift every column
+            bad = csv_unsafe(name)
+            if bad:
+                raise SystemDescriptionError(
+                    f"recorded variable {name!r} holds {bad}, which would corrupt the header "
+                    f"of {self.path}; leave it out of the recorded variables")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "w", newline="", encoding="utf-8")
         self._file.write(",".join(["time", *names]) + "\n")

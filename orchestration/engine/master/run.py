@@ -215,6 +215,8 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
                          f"steps, more than the limit of {MAX_STEPS:,} steps per run")
     algo = _algorithm(algorithm, extrapolation, input_rates)
     n_total = _n_steps(start_time, stop_time, step)
+    grid_end = start_time + n_total * step
+    off_grid = abs(grid_end - stop_time) > 1e-9 * max(1.0, abs(stop_time), abs(start_time))
     if isinstance(guard, Guard):
         guard_obs = guard
     elif callable(guard):
@@ -251,9 +253,12 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
             "description": system.description,
             "algorithm": algo.name,
             "start_time": start_time,
-            "stop_time": stop_time,
+            # the end of the step grid, where the run ends (a stop time that is not
+            # start + n*step is cut to it): never a time the result does not reach
+            "stop_time": grid_end if off_grid else stop_time,
             "step": step,
             "n_steps": n_total,
+            **({"requested_stop_time": stop_time} if off_grid else {}),
             "components": {},
             "parameters": {f"{c.name}.{k}": v for c in system.components
                            for k, v in c.parameters.items()},
