@@ -27,6 +27,11 @@ import importlib.abc
 import importlib.util
 import sys
 
+# first: a Ctrl-C while the command line imports its modules is one line, not a traceback
+from orchestration.util import interrupts as _interrupts
+
+_interrupts.quiet_interrupt_at_start()
+
 # the event roles of the project's FMUs, for the master (which names no FMU)
 from orchestration.components import event_roles as _event_roles  # noqa: F401
 

@@ -297,7 +297,7 @@ def _cmd_run(args) -> int:
             metrics_path = out / "metrics.json"
             try:
                 existing = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
-            except ValueError:
+            except (ValueError, RecursionError):
                 existing = {}  # a damaged metrics.json is rewritten from what is known
             if not isinstance(existing, dict):
                 existing = {}
@@ -700,12 +700,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
-    parser = make_parser()
-    args = parser.parse_args(argv)
-    prefix = f"pza-cosim {args.command}"
-    interrupts.install()
-    threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
+    prefix = "pza-cosim"
     try:
+        parser = make_parser()
+        args = parser.parse_args(argv)
+        prefix = f"pza-cosim {args.command}"
+        interrupts.install()
+        threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",

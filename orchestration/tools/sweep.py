@@ -503,7 +503,14 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     for p in (cfg_path, csv_path):  # appended to and renamed over: regular files only
         check_replaceable(p, "sweep file")
     if csv_path.is_file() and cfg_path.is_file():
-        old = json.loads(cfg_path.read_text(encoding="utf-8"))
+        try:
+            old = json.loads(cfg_path.read_text(encoding="utf-8"))
+        except (ValueError, RecursionError) as exc:
+            raise SweepError(f"{cfg_path}: not the JSON of a sweep ({type(exc).__name__}); "
+                             "remove it or use another --out folder") from None
+        if not isinstance(old, dict):
+            raise SweepError(f"{cfg_path}: not the settings of a sweep; remove it or use "
+                             "another --out folder")
         if old.get("settings") != json.loads(json.dumps(clean(settings), default=str)):
             raise SweepError(f"{out} holds a sweep with other settings ({old.get('settings')}); "
                              "use another --out folder")

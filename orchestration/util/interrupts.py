@@ -11,11 +11,13 @@ own code runs.
 """
 from __future__ import annotations
 
+import os
 import re
 import signal
+import sys
 import threading
 
-__all__ = ["install", "in_fmu_code"]
+__all__ = ["install", "in_fmu_code", "quiet_interrupt_at_start"]
 
 #: the module names under which the FMUs pack their sources (orchestration.components.build.package_name)
 _FMU_MODULE = re.compile(r"pza_\w+_[0-9a-f]{16}(\.|$)|fmu_\w+_[0-9a-f]{16}$")
@@ -45,3 +47,33 @@ def install() -> None:
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _handler)
         signal.signal(signal.SIGALRM, _handler)
+
+
+def _is_command() -> bool:
+    """Whether this process is the ``pza-cosim`` command (the console script, or
+    ``python -m orchestration.cli``; ``-m`` while the package is being found)."""
+    argv0 = sys.argv[0] if sys.argv else ""
+    return os.path.basename(argv0) in ("pza-cosim", "-m") or \
+        argv0.replace(os.sep, "/").endswith("orchestration/cli.py")
+
+
+def _quiet_hook(previous):
+    def hook(tp, value, tb):
+        if issubclass(tp, KeyboardInterrupt) and _is_command() and "--debug" not in sys.argv:
+            # Ctrl-C while the command starts (importing numpy, fmpy, matplotlib: ~1 s), before
+            # main() has its own handler: one line, no traceback; Python then ends the process
+            # by SIGINT as for any unhandled interrupt (status 130 in a shell)
+            sys.stderr.write("pza-cosim: interrupted while starting; nothing was run\n")
+            return
+        previous(tp, value, tb)
+    hook._pza_quiet = True  # type: ignore[attr-defined]
+    return hook
+
+
+def quiet_interrupt_at_start() -> None:
+    """Make a Ctrl-C that comes before the command's own handler one line, not a traceback.
+
+    Only for the ``pza-cosim`` process (decided when the interrupt is reported, so importing
+    the package elsewhere, in a notebook or a test, changes nothing); idempotent."""
+    if not getattr(sys.excepthook, "_pza_quiet", False):
+        sys.excepthook = _quiet_hook(sys.excepthook)

@@ -380,3 +380,50 @@ def test_provenance_stop_time_is_where_the_run_ended(fig11_ssp, tmp_path, capsys
     prov = json.loads((out / "fig11_MIMC.json").read_text())
     assert prov["stop_time"] == prov["end_time"] == 0.03
     assert prov["requested_stop_time"] == 0.05
+
+
+# ====================================================================== class 5: internals
+@pytest.mark.parametrize("text", ["a = " + "[" * 100_000 + "]" * 100_000 + "\n",
+                                  "a = " + "{b=" * 5000 + "1" + "}" * 5000 + "\n"],
+                         ids=["arrays", "tables"])
+def test_deeply_nested_toml_is_bad_input(tmp_path, capsys, text):
+    spec = tmp_path / "deep.toml"
+    spec.write_text(text)
+    rc, line = _run_main(capsys, ["check", spec])
+    assert rc == 2, line
+    assert "deep.toml" in line and "nested too deeply" in line, line
+
+
+def test_deeply_nested_json_is_bad_input(tmp_path, capsys):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    rc, line = _run_main(capsys, ["run", "fig11", "--run", "MIMC", "--params", deep])
+    assert rc == 2 and "deep.json" in line, line
+
+
+def test_a_deeply_nested_sweep_json_is_bad_input(fmu_dir, tmp_path, capsys):
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / "sweep.csv").write_text("x\n")
+    (out / "sweep.json").write_text("[" * 100_000 + "]" * 100_000)
+    rc, line = _run_main(capsys, ["sweep", "fig11", "--run", "MIMC", "--grid", "plant.M=0.1",
+                                  "--workers", "0", "--stop", "1", "--step", "0.05", "--out",
+                                  out, "--fmu-dir", fmu_dir])
+    assert rc == 2 and "sweep.json" in line, line
+
+
+@pytest.mark.parametrize("delay", [0.15, 0.3, 0.45, 0.6, 0.8])
+def test_ctrl_c_while_the_command_starts_prints_no_traceback(tmp_path, delay):
+    import signal
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "list"], cwd=tmp_path,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=30)
+    assert "Traceback" not in err, err
+    assert p.returncode in (0, 130, -signal.SIGINT), (p.returncode, err)
+    if p.returncode != 0:
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) <= 1 and (not lines or "interrupted" in lines[0]), err

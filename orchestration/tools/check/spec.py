@@ -657,6 +657,9 @@ def load_spec(path: Union[str, Path], fmu_dir: Union[str, Path, None] = None,
         raise SpecError(f"cannot read the spec: {exc}", path) from None
     try:
         data = tomllib.loads(text)
+    except RecursionError:  # tomllib recurses per nesting level: bad input, not a bug
+        raise SpecError("not valid TOML: its arrays or tables are nested too deeply", path) \
+            from None
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
         raise SpecError(f"not valid TOML: {exc}", path, int(m.group(1)) if m else None) from None
