@@ -14,8 +14,29 @@ from typing import Any, Dict, Mapping, Union
 
 from orchestration.util.output import atomic_write_text
 from orchestration.util.limits import InputFileError, read_input
+from pza_fmu_src.fmu_piezo_actuator import PiezoActuator
 
-__all__ = ["ParamsError", "read_params", "write_params", "as_overrides"]
+__all__ = ["ParamsError", "read_params", "write_params", "as_overrides", "plant_range_problem"]
+
+#: the PiezoActuator FMU's own parameters: name -> its variable (min, max, checks)
+_PLANT_VARIABLES = {v.name: v for v in PiezoActuator.variables if v.causality == "parameter"}
+
+
+def plant_range_problem(name: str, value: float) -> str:
+    """Why the PiezoActuator FMU would refuse ``name = value`` (its declared ``min``/``max``
+    and the checks it runs at fmi2SetReal), or ``""`` when it accepts it, or the name is not
+    one of its parameters."""
+    var = _PLANT_VARIABLES.get(name)
+    if var is None or var.type != "Real":
+        return ""
+    if var.min is not None and value < var.min:
+        return f"must be >= {var.min:g}"
+    if var.max is not None and value > var.max:
+        return f"must be <= {var.max:g}"
+    for check, why in var.checks:
+        if not check(value):
+            return why
+    return ""
 
 #: a PARAMS.json larger than this is not a parameter file [bytes]
 MAX_BYTES = 1 << 20
@@ -55,6 +76,10 @@ def read_params(path: Union[str, Path]) -> Dict[str, float]:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
             raise ParamsError(f"{path}: parameter {name!r} = {value!r} is not a finite number")
+        bad = plant_range_problem(name, float(value))
+        if bad:  # refused here, before any FMU, rather than by the plant mid-run (exit 1)
+            raise ParamsError(f"{path}: parameter {name!r} = {value!r} is outside "
+                              f"PiezoActuator's range: {bad}")
         out[name] = float(value)
     return out
 
@@ -79,5 +104,9 @@ def write_params(path: Union[str, Path], params: Mapping[str, Any]) -> Path:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
             raise ParamsError(f"{path}: parameter {name!r} = {value!r} is not a finite number")
+        bad = plant_range_problem(name, float(value))
+        if bad:  # a file that `run --params` would refuse is never written
+            raise ParamsError(f"{path}: parameter {name!r} = {value!r} is outside "
+                              f"PiezoActuator's range: {bad}; nothing was written")
     atomic_write_text(Path(path), json.dumps(dict(params), indent=2) + "\n")
     return Path(path)

@@ -727,7 +727,18 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
 
     sd = np.sqrt(np.maximum(np.diag(JtJ_inv)[:3], 1e-300))
     corr = (JtJ_inv[:3, :3] / np.outer(sd, sd)).tolist()
-    scaled = _scale_parameters(k, tp, ts, fix)
+    with np.errstate(all="ignore"):  # an overflow is refused below, naming the parameters
+        scaled = _scale_parameters(k, tp, ts, fix)
+    tiny = np.finfo(float).tiny  # below it a double loses digits (subnormal)
+    bad = {p: v for p, v in scaled.items() if not (math.isfinite(v) and abs(v) >= tiny)}
+    if bad:  # --fix M=1e308: D and K overflow; the file would hold nulls
+        raise IdentificationError(
+            f"--fix {name}={value!r} scales the fit to "
+            + ", ".join(f"{p} = {float(v):g}" for p, v in scaled.items())
+            + f": {', '.join(bad)} "
+            + ("is not a finite normal number" if len(bad) == 1 else
+               "are not finite normal numbers")
+            + f"; nothing was written; fix {name} nearer the paper's {PAPER_SCALE[name]!r}")
     res_rms, res_rel, offs = [], [], 0
     for j, r in enumerate(recs):
         m = len(r.time)

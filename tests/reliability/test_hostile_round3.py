@@ -427,3 +427,52 @@ def test_ctrl_c_while_the_command_starts_prints_no_traceback(tmp_path, delay):
     if p.returncode != 0:
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) <= 1 and (not lines or "interrupted" in lines[0]), err
+
+
+# ====================================================================== identification
+def _record_of(capsys, fmu_dir, tmp_path, scenario, run, name):
+    import csv
+
+    out = tmp_path / f"run_{scenario}"
+    argv = ["run", scenario, "--out", out, "--fmu-dir", fmu_dir] + (["--run", run] if run else [])
+    rc, line = _run_main(capsys, argv)
+    assert rc == 0, line
+    src = out / f"{scenario}_{run or 'open-loop'}.csv"
+    rec = tmp_path / name
+    with open(src, newline="") as fin, open(rec, "w", newline="") as fout:
+        w = csv.writer(fout)
+        w.writerow(["time", "u", "x"])
+        for d in csv.DictReader(fin):
+            w.writerow([d["time"], d["reference.y"], d["plant.x"]])
+    return rec
+
+
+def test_identify_step_does_not_write_a_b0_the_fmu_refuses(fmu_dir, tmp_path, capsys):
+    """On the project's own fig7 record ``identify step`` wrote b0 = -5.22, which the plant
+    then refused mid-run (exit 1, a partial result)."""
+    rec = _record_of(capsys, fmu_dir, tmp_path, "fig7", None, "fig7.csv")
+    out = tmp_path / "p.json"
+    rc, line = _run_main(capsys, ["identify", "step", rec, "-o", out])
+    assert rc == 2, line
+    assert "'b0'" in line and "PiezoActuator's range" in line and ">= 0" in line, line
+    assert not out.exists()
+
+
+def test_run_params_outside_the_fmu_range_is_bad_input_before_any_run(tmp_path, capsys):
+    params = tmp_path / "p.json"
+    params.write_text('{"b0": -5.22}\n')
+    out = tmp_path / "out"
+    rc, line = _run_main(capsys, ["run", "fig11", "--run", "MIMC", "--params", params,
+                                  "--out", out])
+    assert rc == 2 and "'b0'" in line and ">= 0" in line, line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("fix", ["M=1e308", "T=1e308", "K=1e-308"])
+def test_identify_sine_refuses_a_scale_that_overflows(fmu_dir, tmp_path, capsys, fix):
+    rec = _record_of(capsys, fmu_dir, tmp_path, "sine", "10Hz-50Vpp", "sine.csv")
+    out = tmp_path / "p.json"
+    rc, line = _run_main(capsys, ["identify", "sine", rec, "-o", out, "--fix", fix])
+    assert rc == 2, line
+    assert line.startswith("pza-cosim identify: --fix") and "finite" in line, line
+    assert not out.exists()
