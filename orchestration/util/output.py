@@ -131,7 +131,7 @@ def check_replaceable(path: Union[str, Path], what: str = "output") -> Path:
     p = Path(path)
     try:
         st = os.lstat(p)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # (a file in the way: said by the caller)
         return p
     except OSError as exc:
         raise OutputError(f"{what} {p}: cannot be examined ({exc.strerror})") from None
