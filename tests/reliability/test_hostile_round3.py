@@ -326,6 +326,7 @@ def test_a_component_name_that_would_corrupt_the_csv_header_is_refused(fig11_ssp
             data = zin.read(info)
             if info.filename.endswith(".ssd"):
                 data = data.replace(b'"plant"', f'"{name}"'.encode())
+                data = data.replace(b'"plant.', f'"{name}.'.encode())  # recorded variables
             zout.writestr(info, data)
     out = tmp_path / "out"
     rc, line = _run_main(capsys, ["run", ssp, "--out", out])
