@@ -255,6 +255,12 @@ def _cmd_run(args) -> int:
     overrides.update(_load_plant_params(args.params))
     overrides.update(_parse_set(args.set))  # --set wins over --params and --preset
     out = check_out_dir(args.out)
+    # every file the runs will rename into place, before any of them runs (a FIFO or a folder
+    # at a result path is refused now, not after minutes of simulation)
+    for target in [out / "metrics.json", out / f"{scn.id}.png"] + [
+            out / f"{scn.id}_{name}{suffix}" for name in runs
+            for suffix in (".csv", ".json", "_reference.csv")]:
+        check_replaceable(target, "--out")
 
     for name in runs:  # a bad --set fails here, before any instance or output
         check_system(scn.system(name, overrides), args.fmu_dir)

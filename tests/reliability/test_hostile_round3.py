@@ -477,3 +477,18 @@ def test_identify_sine_refuses_a_scale_that_overflows(fmu_dir, tmp_path, capsys,
     assert rc == 2, line
     assert line.startswith("pza-cosim identify: --fix") and "finite" in line, line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["fig11_MIMC.csv", "metrics.json", "fig11.png",
+                                  "fig11_MIMC_reference.csv"])
+def test_run_refuses_a_fifo_at_a_result_path_before_it_runs(fmu_dir, tmp_path, capsys, name):
+    out = tmp_path / "out"
+    out.mkdir()
+    os.mkfifo(out / name)
+    t0 = time.monotonic()
+    rc, line = _run_main(capsys, ["run", "fig11", "--run", "MIMC", "--stop", "30", "--step",
+                                  "0.05", "--out", out, "--fmu-dir", fmu_dir])
+    assert rc == 2 and "--out" in line and name in line and "FIFO" in line, line
+    assert sorted(p.name for p in out.iterdir()) == [name]  # nothing run, nothing written
+    assert stat.S_ISFIFO(os.lstat(out / name).st_mode)
+    assert time.monotonic() - t0 < 10
