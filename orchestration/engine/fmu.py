@@ -27,7 +27,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
-from orchestration.util.archive import check_archive, extract_fmu
+from orchestration.util.archive import MAX_BYTES, check_archive, extract_fmu
+from orchestration.util.limits import InputFileError, check_input_file
 
 INT32_MIN, INT32_MAX = -2**31, 2**31 - 1  # fmi2Integer is a C int
 
@@ -150,8 +151,12 @@ class FMUPackage:
 
     def __init__(self, path: Path | str):
         self.path = Path(path)
-        if not self.path.is_file():
+        if not self.path.exists():
             raise FileNotFoundError(f"FMU file {self.path} does not exist")
+        try:  # a FIFO, a device or a folder named *.fmu: refused before it is opened
+            check_input_file(self.path, "FMU file", MAX_BYTES)
+        except InputFileError as exc:
+            raise FMUFileError(str(exc)) from None
         if zipfile.is_zipfile(self.path):  # its limits before fmpy reads anything of it
             check_archive(self.path, error=FMUFileError)
         try:

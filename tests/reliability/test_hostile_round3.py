@@ -492,3 +492,11 @@ def test_run_refuses_a_fifo_at_a_result_path_before_it_runs(fmu_dir, tmp_path, c
     assert sorted(p.name for p in out.iterdir()) == [name]  # nothing run, nothing written
     assert stat.S_ISFIFO(os.lstat(out / name).st_mode)
     assert time.monotonic() - t0 < 10
+
+
+def test_a_fifo_as_an_fmu_is_refused_by_its_kind(tmp_path):
+    from orchestration.engine.fmu import FMUFileError, FMUPackage
+
+    fifo = _fifo(tmp_path, "Sum.fmu")
+    with pytest.raises(FMUFileError, match="Sum.fmu: is a FIFO"):
+        FMUPackage(fifo)
