@@ -16,8 +16,8 @@ from orchestration.util import interrupts, threads
 from orchestration.components import build as _build
 from orchestration.engine.fmu import FMUError
 from orchestration.util.limits import LimitError, check_times
-from orchestration.util.output import (FolderLock, OutputError, RunFailed,
-                                  check_out_dir, check_out_file)
+from orchestration.util.output import (FolderLock, OutputError, RunFailed, check_out_dir,
+                                  check_out_file, check_replaceable)
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
 from orchestration.identification import step_readings as _ir
@@ -219,8 +219,21 @@ def _cmd_run(args) -> int:
     last line says which."""
 
     if str(args.scenario).lower().endswith((".ssp", ".ssd")):
-
+        # an option the SSP run does not apply is refused, never silently ignored: the
+        # archive's parameters are its own (.ssv), it has one system and no settling metrics
+        ignored = [opt for opt, given in (("--set", args.set), ("--params", args.params),
+                                          ("--preset", getattr(args, "preset", None)),
+                                          ("--run", args.run), ("--band", args.band))
+                   if given is not None]
+        if ignored:
+            raise ValueError(f"run {args.scenario}: {', '.join(ignored)} "
+                             f"{'is' if len(ignored) == 1 else 'are'} not applied to an SSP "
+                             "system (its parameters are the archive's .ssv, it has one run "
+                             "and no settling metrics); edit the archive or run a scenario")
         check_times(args.step, args.stop)
+        # --algorithm, --tolerance, --coupling, --extrapolation applied (or refused) as for
+        # a scenario
+        args.algorithm = _algorithm_spec(args, "run")
         return _ssp.run_ssp_command(args)
 
     algorithm = _algorithm_spec(args, "run")
@@ -240,6 +253,12 @@ def _cmd_run(args) -> int:
     overrides.update(_load_plant_params(args.params))
     overrides.update(_parse_set(args.set))  # --set wins over --params and --preset
     out = check_out_dir(args.out)
+    # every file the runs will rename into place, before any of them runs (a FIFO or a folder
+    # at a result path is refused now, not after minutes of simulation)
+    for target in [out / "metrics.json", out / f"{scn.id}.png"] + [
+            out / f"{scn.id}_{name}{suffix}" for name in runs
+            for suffix in (".csv", ".json", "_reference.csv")]:
+        check_replaceable(target, "--out")
 
     for name in runs:  # a bad --set fails here, before any instance or output
         check_system(scn.system(name, overrides), args.fmu_dir)
@@ -277,7 +296,7 @@ def _cmd_run(args) -> int:
             tmp_dir = Path(tempfile.mkdtemp(prefix=".plot-", dir=out))
             try:  # drawn aside, renamed into place
                 made = _report.plot_scenario(scn, results, tmp_dir)
-                os.replace(made, out / Path(made).name)
+                os.replace(made, check_replaceable(out / Path(made).name, "--out"))
             finally:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
             _runner.write_metrics(out / "metrics.json", {scn.id: results}, merge=True)
@@ -690,13 +709,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     # stderr from any command; results, warnings and errors are still printed
     quiet = "--quiet" in argv
     argv = [a for a in argv if a not in ("--debug", "--quiet")]
-    parser = make_parser()
-    args = parser.parse_args(argv)
-    args.quiet = quiet
-    prefix = f"pza-cosim {args.command}"
-    interrupts.install()
-    threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
+    prefix = "pza-cosim"
     try:
+        parser = make_parser()
+        args = parser.parse_args(argv)
+        args.quiet = quiet
+        prefix = f"pza-cosim {args.command}"
+        interrupts.install()
+        threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",

@@ -75,6 +75,7 @@ import numpy as np
 
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
+from orchestration.util.limits import InputFileError, check_input_file
 from orchestration.util.output import atomic_path, clean
 
 __all__ = [
@@ -143,8 +144,10 @@ class Record:
 def read_record(path: Path | str) -> Record:
     """Read a CSV record with the columns ``time`` [s], ``u`` [V], ``x`` [m] (more are ignored)."""
     path = Path(path)
-    if not path.is_file():
-        raise IdentificationError(f"{path}: no such file")
+    try:  # a FIFO or a device refused before it is opened, a file beyond the limit too
+        check_input_file(path)
+    except InputFileError as exc:
+        raise IdentificationError(str(exc)) from None
     try:
         return _read_record(path)
     except (UnicodeDecodeError, csv.Error) as exc:
@@ -713,7 +716,18 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
 
     sd = np.sqrt(np.maximum(np.diag(JtJ_inv)[:3], 1e-300))
     corr = (JtJ_inv[:3, :3] / np.outer(sd, sd)).tolist()
-    scaled = _scale_parameters(k, tp, ts, fix)
+    with np.errstate(all="ignore"):  # an overflow is refused below, naming the parameters
+        scaled = _scale_parameters(k, tp, ts, fix)
+    tiny = np.finfo(float).tiny  # below it a double loses digits (subnormal)
+    bad = {p: v for p, v in scaled.items() if not (math.isfinite(v) and abs(v) >= tiny)}
+    if bad:  # --fix M=1e308: D and K overflow; the file would hold nulls
+        raise IdentificationError(
+            f"--fix {name}={value!r} scales the fit to "
+            + ", ".join(f"{p} = {float(v):g}" for p, v in scaled.items())
+            + f": {', '.join(bad)} "
+            + ("is not a finite normal number" if len(bad) == 1 else
+               "are not finite normal numbers")
+            + f"; nothing was written; fix {name} nearer the paper's {PAPER_SCALE[name]!r}")
     res_rms, res_rel, offs = [], [], 0
     for j, r in enumerate(recs):
         m = len(r.time)

@@ -41,15 +41,17 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from orchestration.components import catalogue
-from orchestration.util.limits import MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError, check_times
+from orchestration.util.limits import (MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError, cap_workers,
+                                      check_times)
 from orchestration.paper.scenarios import get
 from orchestration.engine.master import package_versions
-from orchestration.util.output import atomic_write_text
+from orchestration.util.output import atomic_write_text, check_replaceable
 from orchestration.paper import metrics as M
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
 from orchestration.tools.runner import OUTPUT
 from orchestration.tools.runner import measure
+from orchestration.tools.runner import clean
 from orchestration.util.output import atomic_path
 from orchestration.engine.master import check_system
 
@@ -227,7 +229,11 @@ def _scenario(spec: SweepSpec):
         scn.window(spec.window)
         changes["primary"] = spec.window
     if spec.quiet_from is not None:
-        changes["quiet_from"] = float(spec.quiet_from)
+        q, stop = float(spec.quiet_from), changes.get("stop_time", scn.stop_time)
+        if not (math.isfinite(q) and 0.0 <= q < stop):
+            raise SweepError(f"--quiet-from = {spec.quiet_from!r} must be finite, >= 0 and "
+                             f"before the stop time ({stop:g} s)")
+        changes["quiet_from"] = q
     try:
         check_times(changes.get("step", scn.step), changes.get("stop_time", scn.stop_time),
                     step_name="--step" if spec.step is not None else f"the step of {scn.id}",
@@ -494,9 +500,18 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     settings = {"scenario": spec.settings(), "parameters": names}
     cfg_path = out / "sweep.json"
     csv_path = out / "sweep.csv"
+    for p in (cfg_path, csv_path):  # appended to and renamed over: regular files only
+        check_replaceable(p, "sweep file")
     if csv_path.is_file() and cfg_path.is_file():
-        old = json.loads(cfg_path.read_text(encoding="utf-8"))
-        if old.get("settings") != json.loads(json.dumps(settings, default=str)):
+        try:
+            old = json.loads(cfg_path.read_text(encoding="utf-8"))
+        except (ValueError, RecursionError) as exc:
+            raise SweepError(f"{cfg_path}: not the JSON of a sweep ({type(exc).__name__}); "
+                             "remove it or use another --out folder") from None
+        if not isinstance(old, dict):
+            raise SweepError(f"{cfg_path}: not the settings of a sweep; remove it or use "
+                             "another --out folder")
+        if old.get("settings") != json.loads(json.dumps(clean(settings), default=str)):
             raise SweepError(f"{out} holds a sweep with other settings ({old.get('settings')}); "
                              "use another --out folder")
     done = _existing(csv_path, names)
@@ -513,12 +528,15 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
         todo = todo[:max(0, int(limit))]
 
 
+    if not scheduler:  # at most one local worker per core and per point to run
+        workers = cap_workers(workers, len(todo))
     executor = _Sequential() if (workers == 0 and not scheduler) else _Dask(workers, scheduler)
 
-    atomic_write_text(cfg_path, json.dumps({"settings": settings, "fmu_dir": spec.fmu_dir,
-                                            "executor": executor.description,
-                                            "versions": package_versions()},
-                                           indent=2, default=str) + "\n")
+    # strict JSON: a non-finite value is null, never a bare NaN another reader refuses
+    atomic_write_text(cfg_path, json.dumps(clean({"settings": settings, "fmu_dir": spec.fmu_dir,
+                                                  "executor": executor.description,
+                                                  "versions": package_versions()}),
+                                           indent=2, default=str, allow_nan=False) + "\n")
     bar = None
     if progress:
         from tqdm import tqdm
