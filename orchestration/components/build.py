@@ -178,20 +178,27 @@ def _write_entry_script(model: str, script: str, package: str, dest_dir: Path,
 
 
 LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "fmu_loader.c"
+#: the FMI 3.0 loader: fmu_loader.c (which it includes) with the fmi3 API for pythonfmu3's binary
+LOADER3_SOURCE = LOADER_SOURCE.with_name("fmu3_loader.c")
+#: where each FMI version keeps its Linux binaries in the archive
+LINUX_BINARIES = {2: "binaries/linux64/", 3: "binaries/x86_64-linux/"}
 #: where pythonfmu's own binary goes beside the loader (the name fmu_loader.c looks for)
 IMPLEMENTATION = "libpythonfmu-export.so"
 _LOADERS: Dict[Tuple[str, str], bytes] = {}
 
 
-def compile_loader(python: Optional[str] = None) -> bytes:
+def compile_loader(python: Optional[str] = None, fmi: int = 2) -> bytes:
     """The native loader (``orchestration/components/native/fmu_loader.c``) compiled for this machine.
 
     ``python``: the interpreter recorded as the FMU's first choice after ``PZA_FMU_PYTHON``
-    (default: the one running the build; ``""`` records none)."""
+    (default: the one running the build; ``""`` records none).  ``fmi=3``: the FMI 3.0 loader
+    (``fmu3_loader.c``, which includes ``fmu_loader.c``)."""
     import fmpy
 
     python = sys.executable if python is None else python
-    key = (hashlib.sha256(LOADER_SOURCE.read_bytes()).hexdigest(), python)
+    source = LOADER3_SOURCE if fmi == 3 else LOADER_SOURCE
+    key = (hashlib.sha256(LOADER_SOURCE.read_bytes()).hexdigest(),
+           hashlib.sha256(source.read_bytes()).hexdigest(), python)
     if key not in _LOADERS:
         cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
         if not cc:
@@ -202,7 +209,7 @@ def compile_loader(python: Optional[str] = None) -> bytes:
             out = Path(tmp) / "loader.so"
             literal = '"' + python.replace("\\", "\\\\").replace('"', '\\"') + '"'
             cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", f"-I{headers}",
-                   f"-DPZA_BUILD_PYTHON={literal}", str(LOADER_SOURCE), "-o", str(out), "-ldl",
+                   f"-DPZA_BUILD_PYTHON={literal}", str(source), "-o", str(out), "-ldl",
                    "-lpthread"]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
@@ -218,8 +225,8 @@ def _repack(raw: Path, dest: Path, package: str, loader: Optional[bytes], fmi: i
     ``resources/pythonfmu`` (which would own the module name ``pythonfmu`` for the whole
     process) goes; pythonfmu's runtime is packed as ``resources/<package>/_pythonfmu``; on Linux
     the FMU's binary is the native loader, with pythonfmu's beside it.  ``fmi=3``: the same for
-    pythonfmu3 (``resources/pythonfmu3`` goes, its runtime is ``<package>/_pythonfmu3``); no
-    native loader yet (pythonfmu3's binary is the FMU's)."""
+    pythonfmu3 (``resources/pythonfmu3`` goes, its runtime is ``<package>/_pythonfmu3``; the
+    FMI 3.0 loader in ``binaries/x86_64-linux``, pythonfmu3's binary beside it)."""
     with zipfile.ZipFile(raw) as zf:
         entries = {info.filename: zf.read(info) for info in zf.infolist() if not info.is_dir()}
     runtime = "pythonfmu3" if fmi == 3 else "pythonfmu"
@@ -228,8 +235,9 @@ def _repack(raw: Path, dest: Path, package: str, loader: Optional[bytes], fmi: i
     for path in _pythonfmu_files(fmi):
         entries[f"resources/{package}/_{runtime}/{path.name}"] = path.read_bytes()
     if loader is not None:
-        for name in [n for n in entries if n.startswith("binaries/linux64/") and n.endswith(".so")]:
-            entries["binaries/linux64/" + IMPLEMENTATION] = entries[name]
+        folder = LINUX_BINARIES[fmi]
+        for name in [n for n in entries if n.startswith(folder) and n.endswith(".so")]:
+            entries[folder + IMPLEMENTATION] = entries[name]
             entries[name] = loader
     return write_fmu(entries, dest)
 
@@ -303,7 +311,7 @@ def build_script(script: Path, model: str, out_dir: Path = DEFAULT_OUT, *,
     package = package_name(model, extras, src, fmi)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    loader = compile_loader(python) if sys.platform.startswith("linux") and fmi == 2 else None
+    loader = compile_loader(python, fmi) if sys.platform.startswith("linux") else None
     with tempfile.TemporaryDirectory(prefix="pza_build_") as tmp:
         tmp = Path(tmp)
         stage = tmp / "stage"

@@ -29,6 +29,11 @@
  * When the FMU cannot run, fmi2Instantiate returns NULL after logging one line (category
  * logStatusError, whatever loggingOn) that says what to install or set.  Only libc and libdl
  * are used; the FMI types come from the standard headers.
+ *
+ * Everything up to the exported FMI 2.0 functions is shared with the FMI 3.0 loader
+ * (fmu3_loader.c, for pythonfmu3's binary), which defines PZA_FMI3, its FMI_FUNCTIONS and
+ * IMPLEMENTATION_NAME and includes this file; without PZA_FMI3 this file is the FMI 2.0 loader,
+ * compiled as it was before the FMI 3.0 one existed.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -45,7 +50,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#ifndef PZA_FMI3
 #include "fmi2Functions.h"
+#endif
 
 #ifndef PZA_BUILD_PYTHON
 #define PZA_BUILD_PYTHON ""
@@ -53,6 +60,10 @@
 
 #define EXPORT __attribute__((visibility("default")))
 #define IMPLEMENTATION "libpythonfmu-export.so"
+#ifndef PZA_FMI3
+#define IMPLEMENTATION_NAME "pythonfmu" /* in messages */
+#define FMI_NAME "FMI 2.0"
+#endif
 #define OVERRIDE_VARIABLE "PZA_FMU_PYTHON"
 /* the oldest Python the FMUs' sources run on (docs/fmus.md) */
 #define MIN_MAJOR 3
@@ -65,6 +76,8 @@ static void *implementation = NULL;
 static char problem[4096];
 
 /* ------------------------------------------------------------------ FMI functions of pythonfmu */
+#ifndef PZA_FMI3
+#define FMI_MISSING (!p_fmi2Instantiate || !p_fmi2FreeInstance || !p_fmi2DoStep)
 #define FMI_FUNCTIONS(X) \
     X(fmi2SetDebugLogging) X(fmi2Instantiate) X(fmi2FreeInstance) X(fmi2SetupExperiment) \
     X(fmi2EnterInitializationMode) X(fmi2ExitInitializationMode) X(fmi2Terminate) X(fmi2Reset) \
@@ -74,6 +87,7 @@ static char problem[4096];
     X(fmi2DeSerializeFMUstate) X(fmi2GetDirectionalDerivative) X(fmi2SetRealInputDerivatives) \
     X(fmi2GetRealOutputDerivatives) X(fmi2DoStep) X(fmi2CancelStep) X(fmi2GetStatus) \
     X(fmi2GetRealStatus) X(fmi2GetIntegerStatus) X(fmi2GetBooleanStatus) X(fmi2GetStringStatus)
+#endif
 
 #define DECLARE(name) static name##TYPE *p_##name = NULL;
 FMI_FUNCTIONS(DECLARE)
@@ -397,8 +411,8 @@ static int load(void)
     }
 #define RESOLVE(name) p_##name = (name##TYPE *)dlsym(handle, #name);
     FMI_FUNCTIONS(RESOLVE)
-    if (!p_fmi2Instantiate || !p_fmi2FreeInstance || !p_fmi2DoStep) {
-        fail("%s lacks the FMI 2.0 functions", path);
+    if (FMI_MISSING) {
+        fail("%s lacks the " FMI_NAME " functions", path);
         return 0;
     }
     implementation = handle;
@@ -639,6 +653,9 @@ static int valid_utf8(const unsigned char *s)
 static int survives_pythonfmu(const char *path)
 {
     if (strstr(path, "%20") || strlen(path) + 256 > PATH_MAX) return 0;
+#ifdef PZA_FMI3
+    if (strstr(path, "file://")) return 0; /* pythonfmu3 0.3.4 removes it wherever it is */
+#endif
     for (const unsigned char *p = (const unsigned char *)path; *p; ++p)
         if (*p >= 0x80) return fs_utf8 && valid_utf8((const unsigned char *)path);
     return 1;
@@ -660,7 +677,7 @@ struct entry {
     struct entry *next;
 };
 struct instance {
-    fmi2Component component;
+    void *component; /* the fmi2Component (fmi3Instance) */
     struct entry *entry;
     struct instance *next;
 };
@@ -719,7 +736,8 @@ static struct entry *entry_for(const char *resources, char *why, size_t size)
         char alias[64], module[256];
         snprintf(alias, sizeof alias, "/proc/self/fd/%d/resources", e->fd);
         if (e->fd < 0 || !holds_script(alias, module, sizeof module)) {
-            snprintf(why, size, "the FMU's folder cannot be passed to pythonfmu as it is (its "
+            snprintf(why, size, "the FMU's folder cannot be passed to " IMPLEMENTATION_NAME
+                     " as it is (its "
                      "name has '%%20', bytes that are not UTF-8 or not in the interpreter's "
                      "filesystem encoding, or is too long) and /proc/self/fd cannot stand in "
                      "for it (%s): unpack the FMU into another folder",
@@ -737,6 +755,7 @@ static struct entry *entry_for(const char *resources, char *why, size_t size)
 }
 
 /* ------------------------------------------------------------------ exported FMI 2.0 functions */
+#ifndef PZA_FMI3
 EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
 
@@ -746,9 +765,10 @@ static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, cons
         functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
                           "%s", why);
 }
+#endif
 
 /* The resources folder the host's location names, checked to hold the FMU's script */
-static char *resources_folder(fmi2String location, char *why, size_t size)
+static char *resources_folder(const char *location, char *why, size_t size)
 {
     char module[256];
     if (!location || !*location) {
@@ -769,6 +789,7 @@ static char *resources_folder(fmi2String location, char *why, size_t size)
     return NULL;
 }
 
+#ifndef PZA_FMI3
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                                      fmi2String fmuGUID, fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -908,3 +929,4 @@ FORWARD(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Bool
         (c, k, v))
 FORWARD(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v),
         (c, k, v))
+#endif /* PZA_FMI3 */
