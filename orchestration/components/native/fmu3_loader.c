@@ -14,8 +14,10 @@
  *     so a path it cannot read back unchanged (that substring, bytes that are not UTF-8 or not
  *     in the interpreter's filesystem encoding, a path near PATH_MAX) is passed as
  *     /proc/self/fd/N/resources, as for FMI 2.0;
- *   - pythonfmu3 logs nothing when an instantiation fails (its catch blocks do not log): the
- *     loader then imports the FMU's module itself and logs the exception, in one line;
+ *   - the loader imports the FMU's module before pythonfmu3 does and refuses one that fails
+ *     with its exception, in one line: pythonfmu3 0.3.4 then crashes the host (a NULL module
+ *     after PyErr_Print) or hangs it (an exception thrown with the GIL held), and logs
+ *     nothing for a failed instantiation (its catch blocks do not log);
  *   - fmi3InstantiateModelExchange and fmi3InstantiateScheduledExecution return NULL with a
  *     logged line (pythonfmu3 throws a C++ exception out of them, which ends the host);
  *   - every other fmi3 function pythonfmu3 exports is forwarded as it is.
@@ -62,32 +64,39 @@ static void refuse3(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, con
     if (log) log(env, fmi3Error, "logStatusError", why);
 }
 
-/* Why pythonfmu3 could not instantiate the model in `resources` (it logs nothing): the
- * exception of importing the FMU's module, or that it imports (GIL held) */
-static const char WHY_NOT[] =
+/* The FMU's module imported before pythonfmu3 imports it (GIL held): pythonfmu3 0.3.4 calls
+ * PyErr_Print when that import fails, which clears the error its check then looks for, and
+ * goes on with a NULL module (a segmentation fault in PyObject_GetAttr), or, when no module
+ * name could be read, throws with the GIL still held (the host hangs at its next Python call).
+ * Imported here first, a failing module is refused with its exception in one line; a module
+ * that imports is in sys.modules, where pythonfmu3's import finds it. */
+static const char IMPORT[] =
     "import importlib, sys\n"
     "folder, module = arg.split('\x1f', 1)\n"
     "sys.path.insert(0, folder)\n"
     "try:\n"
     "    importlib.import_module(module)\n"
-    "    result = 'its module ' + module + ' imports; the model class failed to instantiate'\n"
+    "    result = ''\n"
     "except BaseException as e:\n"
     "    result = ('importing its module %s raised %s: %s' % (module, type(e).__name__, e))"
     ".replace('\\n', ' ')\n"
     "finally:\n"
     "    sys.path.remove(folder)\n";
 
-static void explain(const char *path, char *why, size_t size)
+static int imports(const char *path, char *why, size_t size)
 {
-    char module[256], out[1536];
-    snprintf(why, size, IMPLEMENTATION_NAME " could not instantiate the model");
-    if (!holds_script(path, module, sizeof module)) return;
+    char module[256], out[2048];
+    if (!holds_script(path, module, sizeof module)) {
+        snprintf(why, size, "%s holds no slavemodule.txt and the script it names", path);
+        return 0;
+    }
     char *arg = malloc(strlen(path) + strlen(module) + 2);
     sprintf(arg, "%s\x1f%s", path, module);
-    run_python(WHY_NOT, arg, out, sizeof out);
+    int ran = run_python(IMPORT, arg, out, sizeof out);
     free(arg);
-    snprintf(why, size, IMPLEMENTATION_NAME " could not instantiate the model (it logs no "
-             "reason): %s", out);
+    if (ran && !out[0]) return 1;
+    snprintf(why, size, "the FMU's model cannot be loaded: %s", out);
+    return 0;
 }
 
 EXPORT fmi3Instance fmi3InstantiateCoSimulation(
@@ -118,6 +127,10 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     int gil = py.GILState_Ensure();
     struct entry *e = check_python(why, sizeof why) ? entry_for(resources, why, sizeof why)
                                                      : NULL;
+    if (e && !imports(e->path, why, sizeof why)) {
+        if (e->live == 0 && e->owed == 0) settle(e); /* a new record: dropped */
+        e = NULL;
+    }
     char *path = NULL;
     if (e) {
         if (e->owed > 0) settle(e);
@@ -142,7 +155,9 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     } else {
         e->live--;
         e->owed++; /* pythonfmu3 inserted the entry before it failed */
-        explain(path, why, sizeof why);
+        snprintf(why, sizeof why, IMPLEMENTATION_NAME " could not instantiate the model: its "
+                 "module imports, its class failed (" IMPLEMENTATION_NAME " 0.3.4 logs no "
+                 "reason for a failed instantiation)");
         if (e->live == 0) settle(e);
     }
     py.GILState_Release(gil);
