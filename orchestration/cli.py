@@ -552,8 +552,16 @@ def _cmd_export_ssp(args) -> int:
     step, stop = check_times(args.step if args.step is not None else scenario.step_of(run),
                              args.stop if args.stop is not None else scenario.stop_of(run))
     out = check_out_file(args.output)
+    try:
+        fmi = _build.parse_fmi_versions(args.fmi)
+    except _build.BuildError as exc:
+        raise ValueError(str(exc)) from None
+    if len(fmi) != 1:
+        raise ValueError(f"--fmi {args.fmi!r}: an archive holds one FMI version, 2 or 3")
+    # the FMI 3.0 components are the --fmu-dir's fmi3/ (pza-cosim build --fmi 3)
+    fmu_dir = _build.fmi_out_dir(Path(args.fmu_dir), fmi[0])
     # the run's own step and stop time, and the scenario's coupling unless one is chosen
-    path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=args.fmu_dir,
+    path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=fmu_dir,
                            algorithm=scenario_algorithm(scenario,
                                                         _algorithm_spec(args, "export-ssp")))
     print(f"exported {system.name} -> {path}")
@@ -661,6 +669,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
     p.add_argument("--fmu-dir", default=str(_build.DEFAULT_OUT),
                    help="where the built FMUs are (default: fmus/)")
+    p.add_argument("--fmi", default="2", metavar="2|3",
+                   help="the components' FMI version: 2 (default, the FMUs in --fmu-dir) or 3 "
+                        "(FMI 3.0, in its fmi3/: pza-cosim build --fmi 3)")
     _add_algorithm_options(p)  # written to the archive as the experiment's annotation
     p.set_defaults(func=_cmd_export_ssp)
 

@@ -36,6 +36,19 @@ _KINDS = {"input": "input", "output": "output", "parameter": "parameter",
 _SSC_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 
 
+#: SSP 1.0 connector types are FMI 2.0's: an FMI 3.0 component's Float64 and Int32 variables
+#: are its Real and Integer connectors (as the master names them, orchestration/engine/fmu.py)
+_SSP_TYPE_OF_FMI3 = {"Float64": "Real", "Int32": "Integer"}
+
+
+def _ssp_types(md):
+    """``md`` (fmpy's model description) with the variable types under their SSP 1.0 names."""
+    if str(md.fmiVersion).startswith("3"):
+        for var in md.modelVariables:
+            var.type = _SSP_TYPE_OF_FMI3.get(var.type, var.type)
+    return md
+
+
 def _parse_xml(path: Path):
     """Parse an SSP XML file; a file that is not well-formed XML is an :class:`SSPError`."""
     from lxml import etree

@@ -12,7 +12,7 @@ from orchestration.engine.ssp.common import (FMU_TYPE, NSMAP, OSP_ANNOTATION, OS
                                       PZA_EXPERIMENT,
                                       PZA_NS, PZA_SYSTEM, SSC_NS, SSD_NAME, SSD_NS, SSV_NS,
                                       SSPError, _KINDS, _copy, _num, _parser, _q, _schema_dir,
-                                      _variable_unit)
+                                      _ssp_types, _variable_unit)
 from orchestration.engine.system import System, run_times
 from orchestration.engine.system import check_value_type
 from orchestration.engine.master import DEFAULT_FMU_DIR
@@ -219,7 +219,7 @@ def export_ssp(system: System, path: Union[str, Path], step: float, stop_time: f
         data = fmu.read_bytes()
         digest = hashlib.sha256(data).hexdigest()
         if digest not in md_cache:
-            md_cache[digest] = read_model_description(str(fmu))
+            md_cache[digest] = _ssp_types(read_model_description(str(fmu)))
         md = md_cache[digest]
         if md.modelName != comp.model:
             raise SSPError(f"instance '{comp.name}': {fmu} holds model '{md.modelName}', "

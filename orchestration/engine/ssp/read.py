@@ -15,7 +15,7 @@ from orchestration.engine.ssp.common import (FMU_TYPE, OSP_ANNOTATION, OSP_NS, P
                                       PZA_SYSTEM, SSB_NS, SSC_NS, SSD_NAME, SSD_NS, SSM_NS,
                                       SSV_NS, SSV_TYPE, Experiment, SSPError, UnsafeArchive,
                                       UnsupportedSSPFeature, _KINDS, _SSC_TYPES, _copy, _local,
-                                      _parse_xml, _q, _validate,
+                                      _parse_xml, _q, _ssp_types, _validate,
                                       _variable_unit)
 from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
 
@@ -265,7 +265,7 @@ class _Reader:
         fmu = self.resolve(el, el.get("source"), self.base)
         if fmu not in md_cache:
             try:
-                md_cache[fmu] = read_model_description(str(fmu))
+                md_cache[fmu] = _ssp_types(read_model_description(str(fmu)))
             except Exception as exc:  # noqa: BLE001
                 raise SSPError(f"{self.where(el)}: component '{name}': {fmu.name} is not a "
                                f"readable FMU: {exc}") from exc
