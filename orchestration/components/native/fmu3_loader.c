@@ -20,7 +20,8 @@
  *     nothing for a failed instantiation (its catch blocks do not log);
  *   - fmi3InstantiateModelExchange and fmi3InstantiateScheduledExecution return NULL with a
  *     logged line (pythonfmu3 throws a C++ exception out of them, which ends the host);
- *   - every other fmi3 function pythonfmu3 exports is forwarded as it is.
+ *   - every other fmi3 function pythonfmu3 exports is forwarded as it is;
+ *   - pythonfmu3's binary is loaded with RTLD_NODELETE (below).
  */
 #define _GNU_SOURCE
 #include "fmi3Functions.h"
@@ -28,6 +29,12 @@
 #define PZA_FMI3 1
 #define IMPLEMENTATION_NAME "pythonfmu3" /* in messages */
 #define FMI_NAME "FMI 3.0"
+/* pythonfmu3's binary stays mapped after the host unloads the FMU: ecos 0.7.2, which unloads
+ * each simulation's FMUs and loads the next one's, died of a segmentation fault in a thread
+ * running code at an address no longer mapped in 5 of 20 processes that created three
+ * simulations one after the other (1 of 10 with pythonfmu3's binary alone), in 0 of 20 with
+ * RTLD_NODELETE (docs/ssp.md).  Its cost: one copy (370 kB) per FMU folder a process loads. */
+#define IMPLEMENTATION_FLAGS RTLD_NODELETE
 #define FMI_MISSING \
     (!p_fmi3InstantiateCoSimulation || !p_fmi3FreeInstance || !p_fmi3DoStep)
 /* the fmi3 functions of pythonfmu3 0.3.4's binary (all it exports but fmi3GetVersion and the

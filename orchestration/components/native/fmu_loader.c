@@ -63,6 +63,7 @@
 #ifndef PZA_FMI3
 #define IMPLEMENTATION_NAME "pythonfmu" /* in messages */
 #define FMI_NAME "FMI 2.0"
+#define IMPLEMENTATION_FLAGS 0 /* dlopen flags of pythonfmu's binary beyond RTLD_NOW|LOCAL */
 #endif
 #define OVERRIDE_VARIABLE "PZA_FMU_PYTHON"
 /* the oldest Python the FMUs' sources run on (docs/fmus.md) */
@@ -404,7 +405,7 @@ static int load(void)
     char *slash = strrchr(path, '/');
     if (slash) slash[1] = '\0'; else path[0] = '\0';
     strncat(path, IMPLEMENTATION, sizeof path - strlen(path) - 1);
-    void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    void *handle = dlopen(path, RTLD_NOW | RTLD_LOCAL | IMPLEMENTATION_FLAGS);
     if (!handle) {
         fail("cannot load the FMU's implementation %s: %s", path, dlerror());
         return 0;
