@@ -10,7 +10,8 @@ with linear transformations), instantiates every FMU with fmpy, and steps them w
 convention: every connection is transferred once per step, from the outputs read right after
 the step to the inputs of the next (in initialization mode, the transfers are repeated once per
 component so that start values reach the end of every chain).  Prints a JSON list with, per
-job, {"time": [...], "<instance.variable>": [...], "wall": seconds}.
+job, {"time": [...], "<instance.variable>": [...], "wall": seconds}.  FMI 3.0 components are
+driven through fmpy's FMU3Slave under the FMI 2.0 names (``_FMU3``).
 """
 import shutil
 import tempfile
@@ -20,12 +21,33 @@ from pathlib import Path
 
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 from _jobs import main
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
+
+
+class _FMU3(FMU3Slave):
+    """An FMI 3.0 component under the FMI 2.0 calls used below (Float64/Int32 for Real/Integer;
+    the start time goes to fmi3EnterInitializationMode)."""
+
+    def setupExperiment(self, startTime=0.0):
+        self._start = startTime
+
+    def enterInitializationMode(self):
+        super().enterInitializationMode(startTime=self._start)
+
+    def setReal(self, vr, values):
+        self.setFloat64(vr, values)
+
+    def getReal(self, vr):
+        return self.getFloat64(vr)
+
+    def setInteger(self, vr, values):
+        self.setInt32(vr, values)
 
 
 def run(path, stop, step, names):
@@ -40,7 +62,8 @@ def run(path, stop, step, names):
             name = comp.get("name")
             md = read_model_description(str(work / comp.get("source")))
             unzip = extract(str(work / comp.get("source")))
-            slave = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+            cls = _FMU3 if md.fmiVersion.startswith("3") else FMU2Slave
+            slave = cls(guid=md.guid, unzipDirectory=unzip,
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
             slave.instantiate(loggingOn=True)
             slaves[name], mds[name] = slave, {v.name: v for v in md.modelVariables}

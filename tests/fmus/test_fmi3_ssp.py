@@ -115,6 +115,24 @@ def test_ecos_runs_the_fmi3_archives_with_the_fmi2_archives_numbers(clean_python
         assert np.ptp(got["3"]["plant.x"]) > 0, key
 
 
+def test_a_minimal_fmpy_master_runs_the_fmi3_archives_with_the_fmi2_archives_numbers(
+        clean_python, archives, tmp_path):
+    """tests/clean_host/run_ssp_fmpy.py (fmpy's FMU3Slave for FMI 3.0 components), all six
+    archives in one process."""
+    jobs = [{"ssp": str(e[v]), "stop": e["stop"], "step": STEP, "names": e["names"]}
+            for e in archives.values() for v in ("2", "3")]
+    proc = _engine(clean_python, "run_ssp_fmpy.py", _jobs(tmp_path / "jobs.json", jobs),
+                   tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.splitlines()[-1])
+    for k, key in enumerate(archives):
+        got2, got3 = got[2 * k], got[2 * k + 1]
+        assert got3["time"] == got2["time"], key
+        for name in archives[key]["names"]:
+            assert got3[name] == got2[name], (key, name)
+        assert np.ptp(got3["plant.x"]) > 0, key
+
+
 def test_libcosim_does_not_host_fmi3_components(clean_python, archives, tmp_path):
     """libcosimpy 0.0.6 (the clean venv's) refuses an FMI 3.0 component; it runs the FMI 2.0
     archive of the same system (test_portable.py)."""

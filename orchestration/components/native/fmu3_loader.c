@@ -10,10 +10,10 @@
  * the fmi3 API in place of the fmi2 one:
  *   - fmi3InstantiateCoSimulation does what fmi2Instantiate does there, with FMI 3.0's
  *     resourcePath (a native path, "/" at its end; a file:// URI is taken too).  pythonfmu3
- *     0.3.4 strips the first "file://" it finds anywhere in that string and decodes nothing,
- *     so a path it cannot read back unchanged (that substring, bytes that are not UTF-8 or not
- *     in the interpreter's filesystem encoding, a path near PATH_MAX) is passed as
- *     /proc/self/fd/N/resources, as for FMI 2.0;
+ *     0.3.4 turns every "%20" into a space and strips the first "file://" it finds anywhere
+ *     in that string, so a path it cannot read back unchanged (those substrings, bytes that are
+ *     not UTF-8 or not in the interpreter's filesystem encoding, a path near PATH_MAX) is
+ *     passed as /proc/self/fd/N/resources, as for FMI 2.0;
  *   - the loader imports the FMU's module before pythonfmu3 does and refuses one that fails
  *     with its exception, in one line: pythonfmu3 0.3.4 then crashes the host (a NULL module
  *     after PyErr_Print) or hangs it (an exception thrown with the GIL held), and logs
