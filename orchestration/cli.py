@@ -235,8 +235,11 @@ def _cmd_run(args) -> int:
                 stop_name="--stop" if args.stop is not None else f"the stop time of {scn.id}")
     overrides = {}
     if getattr(args, "preset", None):  # a named parameter set shipped with the package
-
         overrides.update(_load_plant_params(_presets.path(args.preset)))
+        if any(c.name == "controller" for c in scn.system(runs[0]).components):
+            # a preset is a stack: the controller keeps to its voltage range (issue 23)
+            lo, hi = _presets.voltage_range(args.preset)
+            overrides.update({"controller.u_min": lo, "controller.u_max": hi})
     overrides.update(_load_plant_params(args.params))
     overrides.update(_parse_set(args.set))  # --set wins over --params and --preset
     out = check_out_dir(args.out)
@@ -418,7 +421,8 @@ def _add_scenario_commands(sub) -> None:
     p.add_argument("--preset", metavar="NAME",
                    help="plant parameters of a preset shipped with the package (e.g. "
                         "realistic_actuator: a 30 um stack with 12 %% hysteresis, see "
-                        "orchestration/presets); --params and --set override it")
+                        "orchestration/presets; a closed loop's controller is limited to "
+                        "the preset's voltage range, 0-100 V); --params and --set override it")
     _add_algorithm_options(p)
     p.add_argument("--extrapolation", choices=("linear", "quadratic"),
                    help="extrapolate the inputs over each step instead of holding them "

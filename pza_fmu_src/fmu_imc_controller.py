@@ -14,7 +14,7 @@ k_model/(tau_prod_model s^2 + tau_sum_model s + 1) while G_INV keeps k, tau_prod
 ``model_delay`` > 0 delays the internal model, exactly (``delay_model`` = 0: a buffer of past u,
 exact for any step) or by its Pade approximation of order ``delay_model`` (1: eq. 12).
 """
-from .core.controllers import MAX_PADE_ORDER, IMCCore
+from .core.controllers import MAX_PADE_ORDER, NO_LIMIT, IMCCore
 from .plant_model import NONZERO, model_parameters
 from .slave import PzaSlave, Var, positive, with_rates
 
@@ -48,6 +48,10 @@ class IMCController(PzaSlave):
                       checks=(positive,)),
         Var.parameter("model_delay", 0.0, "s", "delay of the internal model, y_model = "
                       "G_model e^(-model_delay s) u (0: no delay, as in Fig. 1)", min=0.0),
+        Var.parameter("u_min", -NO_LIMIT, "V", "lower output limit (-1e30: none); with a limit "
+                      "the output is clamped and the controller does not wind up "
+                      "(IMC: the internal model driven by the limited u, inputs held over a step)"),
+        Var.parameter("u_max", NO_LIMIT, "V", "upper output limit (+1e30: none)"),
         Var.parameter("delay_model", 0, None, "how model_delay is represented: 0 the exact "
                       f"delay (a buffer of past u), N = 1..{MAX_PADE_ORDER} its Pade "
                       "approximation of order N (1: first-order Pade of eq. 12)",
@@ -56,14 +60,14 @@ class IMCController(PzaSlave):
 
     core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "filter_order", "own_model",
                        "k_model", "tau_prod_model", "tau_sum_model", "model_delay",
-                       "delay_model")
+                       "delay_model", "u_min", "u_max")
 
     def make_core(self) -> IMCCore:
         model = ((self.k_model, self.tau_prod_model, self.tau_sum_model) if self.own_model
                  else None)
         return IMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.filter_order,
                        model=model, model_delay=self.model_delay, delay_model=self.delay_model,
-                       start_time=self.time)
+                       start_time=self.time, u_min=self.u_min, u_max=self.u_max)
 
     def output_u(self) -> float:
         return self._core.output(self.now("r"), self.now("y"))[0]

@@ -7,7 +7,7 @@ realized proper as ``Kp + Ki/s + Kd s/(Tf s+1) + Kdd s^2/(Tf s+1)^2`` acting on 
 (``design_delay`` = 0: eq. 8, Kdd = 0).  The gains are calculatedParameters.  Exact for any
 communication step; ``u`` depends directly on ``r`` and ``y``.
 """
-from .core.controllers import MIMCCore
+from .core.controllers import NO_LIMIT, MIMCCore
 from .plant_model import CoreGains, model_parameters
 from .slave import PzaSlave, Var, with_rates
 
@@ -30,6 +30,10 @@ class MIMCController(CoreGains, PzaSlave):
                       "design_delay > 0 the high-frequency gain Kdd/Tf^2 is held over each "
                       "communication step: use Tf >= ~1e-2 s when the step is >= 1 ms)",
                       min=0.0),
+        Var.parameter("u_min", -NO_LIMIT, "V", "lower output limit (-1e30: none); with a limit "
+                      "the output is clamped and the controller does not wind up "
+                      "(conditional integration, as the PID)"),
+        Var.parameter("u_max", NO_LIMIT, "V", "upper output limit (+1e30: none)"),
         Var.calculated("Kp", "V/m", "proportional gain (tau_sum + dT/2)/(k (alpha + dT/2))",
                        getter="calc_Kp"),
         Var.calculated("Ki", "V/(m.s)", "integral gain 1/(k (alpha + dT/2))", getter="calc_Ki"),
@@ -39,11 +43,12 @@ class MIMCController(CoreGains, PzaSlave):
                        " (0 when design_delay = 0)", getter="calc_Kdd"),
     ), "r", "y")
 
-    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "design_delay", "Tf")
+    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "design_delay", "Tf", "u_min",
+                       "u_max")
 
     def make_core(self) -> MIMCCore:
         return MIMCCore(self.k, self.tau_prod, self.tau_sum, self.alpha, self.design_delay,
-                        self.Tf)
+                        self.Tf, self.u_min, self.u_max)
 
     def output_u(self) -> float:
         return self._core.output(self.now("r"), self.now("y"))

@@ -10,7 +10,7 @@ the model delay is its Pade approximation of order ``delay_model`` = N (N = 1: t
 eq. 12), the whole controller then one exact linear system.  ``u`` depends directly on ``r`` and
 ``y``, ``y_pred`` on ``y``.  model_delay = 0 is the plain M-IMC.
 """
-from .core.controllers import MAX_PADE_ORDER, SmithPredictorCore
+from .core.controllers import MAX_PADE_ORDER, NO_LIMIT, SmithPredictorCore
 from .plant_model import CoreGains, model_parameters
 from .slave import PzaSlave, Var, with_rates
 
@@ -36,6 +36,10 @@ class SmithPredictorMIMC(CoreGains, PzaSlave):
                       max=MAX_PADE_ORDER),
         Var.parameter("Tf", 1e-4, "s", "derivative filter time constant of the M-IMC: "
                       "Kd s/(Tf s+1) (default 1e-4 s, well below alpha)", min=0.0),
+        Var.parameter("u_min", -NO_LIMIT, "V", "lower output limit (-1e30: none); with a limit "
+                      "the output is clamped and the controller does not wind up "
+                      "(the models driven by the limited u, conditional integration in the M-IMC)"),
+        Var.parameter("u_max", NO_LIMIT, "V", "upper output limit (+1e30: none)"),
         Var.calculated("Kp", "V/m", "proportional gain of the M-IMC, tau_sum/(k alpha)",
                        getter="calc_Kp"),
         Var.calculated("Ki", "V/(m.s)", "integral gain of the M-IMC, 1/(k alpha)",
@@ -44,11 +48,13 @@ class SmithPredictorMIMC(CoreGains, PzaSlave):
                        getter="calc_Kd"),
     ), "r", "y")
 
-    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "model_delay", "Tf", "delay_model")
+    core_parameters = ("k", "tau_prod", "tau_sum", "alpha", "model_delay", "Tf", "delay_model",
+                       "u_min", "u_max")
 
     def make_core(self) -> SmithPredictorCore:
         return SmithPredictorCore(self.k, self.tau_prod, self.tau_sum, self.alpha,
-                                  self.model_delay, self.Tf, delay_model=self.delay_model)
+                                  self.model_delay, self.Tf, delay_model=self.delay_model,
+                                  u_min=self.u_min, u_max=self.u_max)
 
     def output_u(self) -> float:
         return self._core.output(self.now("r"), self.now("y"))[0]

@@ -72,6 +72,14 @@ def _check_model(k: float, tau_prod: float, tau_sum: float, *, internal: bool) -
         raise _bad("tau_sum", tau_sum, "s", "must be >= 0")
 
 
+def _limits(u_min: float, u_max: float) -> Tuple[float, float, bool]:
+    """``(u_min, u_max, limited)``, checked; magnitudes >= :data:`NO_LIMIT` mean no limit."""
+    _finite(u_min=u_min, u_max=u_max)
+    if u_min > u_max:
+        raise _bad("u_min", u_min, "V", f"must be <= u_max = {u_max!r} V")
+    return float(u_min), float(u_max), u_min > -NO_LIMIT or u_max < NO_LIMIT
+
+
 def _check_alpha(alpha: float) -> None:
     _finite(alpha=alpha)
     if not alpha > 0.0:
@@ -314,7 +322,8 @@ class MIMCCore(PIDCore):
 
     ``u = Kp e + Ki/s e + Kd s/(Tf s + 1) e + Kdd s^2/(Tf s + 1)^2 e`` with the gains of
     :func:`mimc_gains`; ``Tf`` makes it proper (the loop with the matched model is then
-    ``1/(alpha s)`` up to the fast ``Tf`` filter).
+    ``1/(alpha s)`` up to the fast ``Tf`` filter).  ``u_min``/``u_max`` limit the output with
+    the PID's anti-windup by conditional integration (:class:`PIDCore`; none by default).
 
     Caution for co-simulation: the output at a communication point, ``C x + D e`` with
     ``D = Kp + Kd/Tf + Kdd/Tf^2``, is held by the plant over the whole step.  With
@@ -326,9 +335,9 @@ class MIMCCore(PIDCore):
 
     def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
                  tau_sum: float = TAU_SUM, alpha: float = ALPHA, design_delay: float = 0.0,
-                 Tf: float = 1e-4):
+                 Tf: float = 1e-4, u_min: float = -NO_LIMIT, u_max: float = NO_LIMIT):
         g = mimc_gains(k, tau_prod, tau_sum, alpha, design_delay)
-        super().__init__(g["Kp"], g["Ki"], g["Kd"], Tf, Kdd=g["Kdd"])
+        super().__init__(g["Kp"], g["Ki"], g["Kd"], Tf, u_min, u_max, Kdd=g["Kdd"])
 
 
 class IMCCore:
@@ -349,7 +358,9 @@ class IMCCore:
     def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
                  tau_sum: float = TAU_SUM, alpha: float = ALPHA, filter_order: int = 2,
                  model: Optional[Sequence[float]] = None, model_delay: float = 0.0,
-                 delay_model: int = 0, start_time: float = 0.0):
+                 delay_model: int = 0, start_time: float = 0.0, u_min: float = -NO_LIMIT,
+                 u_max: float = NO_LIMIT):
+        self.u_min, self.u_max, self.limited = _limits(u_min, u_max)
         km, tpm, tsm = (k, tau_prod, tau_sum) if model is None else (float(v) for v in model)
         if model is not None:
             try:
@@ -365,7 +376,7 @@ class IMCCore:
         self.delay_model = int(delay_model)
         self.exact_delay = self.model_delay > 0.0 and self.delay_model == 0
         self.t = float(start_time)
-        if not self.exact_delay:
+        if not self.exact_delay and not self.limited:
             m = None
             if self.model_delay > 0.0:
                 m = _delayed_model_realization(km, tpm, tsm, self.model_delay, self.delay_model)
@@ -373,15 +384,19 @@ class IMCCore:
                 m = Realization.from_tf([km], _poly([tpm, tsm, 1.0]))
             self.lti = LTI(imc_realization(k, tau_prod, tau_sum, alpha, filter_order, m))
             return
-        # exact delay: G_INV (input e_q = r - y + y_model) and the delayed model together,
-        # inputs (r - y, w), w = u(t - T_m) from the buffer
+        # exact delay, or limits: G_INV (input e_q = r - y + y_model) and the (delayed) model
+        # together, inputs (r - y, w); w = u(t - T_m) from the buffer (exact delay) or the
+        # limited u as the plant receives it, held over the step
         imc_realization(k, tau_prod, tau_sum, alpha, filter_order)  # the same parameter rules
         n = int(filter_order)
         filt = np.array([1.0])
         for _ in range(n):
             filt = np.polymul(filt, [alpha, 1.0])
         q = Realization.from_tf(_poly([tau_prod, tau_sum, 1.0]) / k, filt)
-        m = Realization.from_tf([km], _poly([tpm, tsm, 1.0]))
+        if self.model_delay > 0.0 and not self.exact_delay:
+            m = _delayed_model_realization(km, tpm, tsm, self.model_delay, self.delay_model)
+        else:
+            m = Realization.from_tf([km], _poly([tpm, tsm, 1.0]))
         nq, nm = q.n, m.n
         A = np.block([[q.A, q.B @ m.C], [np.zeros((nm, nq)), m.A]])
         B = np.block([[q.B, np.zeros((nq, 1))], [np.zeros((nm, 1)), m.B]])
@@ -393,9 +408,11 @@ class IMCCore:
         self.buffer: deque = deque()  # (t_j, u_j, du_j): u_j + du_j (t - t_j) from t_j on
 
     def output(self, r: float, y: float) -> Tuple[float, float]:
-        """``(u, y_model)`` from the current inputs."""
-        if self.exact_delay:
+        """``(u, y_model)`` from the current inputs (``u`` limited to ``[u_min, u_max]``)."""
+        if self.exact_delay or self.limited:
             u, ym = self.lti.output((r - y, 0.0))
+            if self.limited:
+                u = min(max(u, self.u_min), self.u_max)
             return u, ym
         u, ym = self.lti.output((r, y))
         return u, ym
@@ -403,7 +420,18 @@ class IMCCore:
     def step(self, r: float, y: float, h: float, r_rate: float = 0.0,
              y_rate: float = 0.0, t: Optional[float] = None) -> None:
         """Advance by ``h`` with ``r`` and ``y`` held, or ramping at ``r_rate``, ``y_rate``
-        (``t``: the communication time of the step's start, for the exact model delay)."""
+        (``t``: the communication time of the step's start, for the exact model delay).
+        With limits the inputs are held over the step (rates ignored: the limit is not
+        linear) and the model is driven by the limited ``u``, held, as the plant receives it:
+        the IMC's own anti-windup (G_INV and the model are stable, nothing integrates the
+        error the limit leaves)."""
+        if self.limited:
+            r_rate = y_rate = 0.0
+            if not self.exact_delay:
+                u0 = self.output(r, y)[0]
+                self.lti.advance((r - y, u0), h)
+                self.t = (self.t if t is None else float(t)) + h
+                return
         if not self.exact_delay:
             if r_rate == 0.0 and y_rate == 0.0:
                 self.lti.advance((r, y), h)
@@ -508,14 +536,16 @@ class SmithPredictorCore:
 
     def __init__(self, k: float = K_MODEL, tau_prod: float = TAU_PROD,
                  tau_sum: float = TAU_SUM, alpha: float = ALPHA, model_delay: float = 0.0,
-                 Tf: float = 1e-4, start_time: float = 0.0, delay_model: int = 0):
+                 Tf: float = 1e-4, start_time: float = 0.0, delay_model: int = 0,
+                 u_min: float = -NO_LIMIT, u_max: float = NO_LIMIT):
+        self.u_min, self.u_max, self.limited = _limits(u_min, u_max)
         _check_model(k, tau_prod, tau_sum, internal=True)
         _finite(model_delay=model_delay, start_time=start_time)
         if model_delay < 0.0:
             raise _bad("model_delay", model_delay, "s", "must be >= 0")
         _check_delay_model("model_delay", model_delay, delay_model)
         self.delay_model = int(delay_model)
-        self.controller = MIMCCore(k, tau_prod, tau_sum, alpha, 0.0, Tf)
+        self.controller = MIMCCore(k, tau_prod, tau_sum, alpha, 0.0, Tf, u_min, u_max)
         self.gains = self.controller.gains
         model = Realization.from_tf([k], _poly([tau_prod, tau_sum, 1.0]))
         #: Pade mode: the whole controller as one LTI, inputs (r, y), outputs (u, y_pred)
@@ -572,6 +602,8 @@ class SmithPredictorCore:
         """``(u, y_pred)`` from the current inputs (memoized until the next step)."""
         if self.pade is not None:
             u, y_pred = self.pade.output((r, y))
+            if self.limited:
+                u = min(max(u, self.u_min), self.u_max)
             return u, y_pred
         memo = self._memo
         if memo is not None and memo[0] == r and memo[1] == y:
@@ -593,13 +625,19 @@ class SmithPredictorCore:
         buffered as the ramp between its values at the step's ends, which the delayed model
         replays (second order in ``h``).  A ``model_delay`` shorter than the step replays the
         current step's part of ``u`` held.
+
+        With limits (``u_min``, ``u_max``) the inputs are held over the step (rates ignored:
+        the limit is not linear), the models are driven by the limited ``u`` and the primary
+        controller's integrator has the PID's conditional-integration anti-windup.
         """
         t = self.t if t is None else float(t)
+        if self.limited:
+            r_rate = y_rate = 0.0
         if self.pade is not None:
             if r_rate == 0.0 and y_rate == 0.0:
                 # as with the exact delay: e = r - y_pred and u held over the step, the model
                 # and its Pade-delayed copy driven by u as the plant receives it
-                u, y_pred = self.pade.output((r, y))
+                u, y_pred = self.output(r, y)
                 x = self.pade.x
                 nc, nm = len(self.controller.lti.x), len(self.model.x)
                 self.controller.lti.x = x[:nc]

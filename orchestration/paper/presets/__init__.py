@@ -43,7 +43,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -53,7 +53,7 @@ from pza_fmu_src.core.plant import PAPER_PARAMETERS
 from pza_fmu_src.core.plant import PiezoPlant
 from orchestration.util.output import atomic_write_text
 
-__all__ = ["PRESET_DIR", "names", "path", "load", "bouc_wen_loop", "quasi_static_x",
+__all__ = ["PRESET_DIR", "names", "path", "load", "voltage_range", "STACK_RANGE", "bouc_wen_loop", "quasi_static_x",
            "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive"]
 
 PRESET_DIR = Path(__file__).resolve().parent
@@ -78,6 +78,19 @@ def path(name: str) -> Path:
 def load(name: str) -> Dict[str, float]:
     """The PiezoActuator parameters of preset ``name`` (its ``_meta`` left out)."""
     return read_params(path(name))
+
+
+#: the stack's voltage range [V] (Table 1: 0-100 V) when a preset states none
+STACK_RANGE = (0.0, 100.0)
+
+
+def voltage_range(name: str) -> Tuple[float, float]:
+    """``(u_min, u_max)`` [V] the stack of preset ``name`` may be driven with: its
+    ``_meta.voltage_range``, or :data:`STACK_RANGE`."""
+    with open(path(name)) as f:
+        meta = json.load(f).get("_meta", {})
+    lo, hi = meta.get("voltage_range", STACK_RANGE)
+    return float(lo), float(hi)
 
 
 def drive(periods: int = 2, samples: int = 1000, vpp: float = 100.0) -> np.ndarray:

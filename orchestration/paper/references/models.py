@@ -165,20 +165,26 @@ def pid_controller(p: Mapping[str, float]) -> Lti:
 
 
 @model("MIMCController", k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
-       design_delay=0.0, Tf=1e-4)
+       design_delay=0.0, Tf=1e-4,
+       u_min=-1e30, u_max=1e30)
 def mimc_controller(p: Mapping[str, float]) -> Lti:
     """MIMCController: the PID form of eq. 8 / eq. 19 (:func:`mimc_gains_paper`)."""
+    if p["u_min"] > -1e29 or p["u_max"] < 1e29:
+        raise NotImplementedError("the linear reference has no output limits")
     g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], p["design_delay"])
     return _error_controller(_pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], g["Kdd"]))
 
 
 @model("IMCController", k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
        filter_order=2, own_model=False, k_model=2.8186e-7, tau_prod_model=1.5334e-6,
-       tau_sum_model=1.5951e-3, model_delay=0.0, delay_model=0)
+       tau_sum_model=1.5951e-3, model_delay=0.0, delay_model=0,
+       u_min=-1e30, u_max=1e30)
 def imc_controller(p: Mapping[str, float]) -> Lti:
     """IMCController (Fig. 1): ``u = Q (r - y + y_m)``, ``Q = G^-1/(alpha s + 1)^n``; the
     internal model the inverted one or its own (``own_model``), delayed by ``model_delay``
     exactly (a delay cut, as the TransportDelay) or by python-control's Pade polynomials."""
+    if p["u_min"] > -1e29 or p["u_max"] < 1e29:
+        raise NotImplementedError("the linear reference has no output limits")
     n = int(p["filter_order"])
     if n < 2:
         raise ValueError("filter_order < 2 makes Q = G^-1 G_f improper")
@@ -208,10 +214,13 @@ def imc_controller(p: Mapping[str, float]) -> Lti:
 
 
 @model("SmithPredictorMIMC", k=2.8186e-7, tau_prod=1.5334e-6, tau_sum=1.5951e-3, alpha=2.0,
-       model_delay=0.0, Tf=1e-4, delay_model=0)
+       model_delay=0.0, Tf=1e-4, delay_model=0,
+       u_min=-1e30, u_max=1e30)
 def smith_predictor_mimc(p: Mapping[str, float]) -> Lti:
     """SmithPredictorMIMC (Fig. 6c): ``u = C_M-IMC (r - y_pred)``,
     ``y_pred = y + yhat(t) - yhat(t - model_delay)``."""
+    if p["u_min"] > -1e29 or p["u_max"] < 1e29:
+        raise NotImplementedError("the linear reference has no output limits")
     g = mimc_gains_paper(p["k"], p["tau_prod"], p["tau_sum"], p["alpha"], 0.0)
     Cp = _pid_lti(g["Kp"], g["Ki"], g["Kd"], p["Tf"], 0.0, "e_c", "u")
     Gm = _model_lti(p["k"], p["tau_prod"], p["tau_sum"], "u_m", "z")

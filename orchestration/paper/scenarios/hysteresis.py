@@ -17,6 +17,7 @@ from orchestration.paper.scenarios.common import (HYSTERESIS_CHOICE, PLANT_VARIA
                                                    SINE_COUPLING, UNIT)
 from orchestration.engine.system import System
 from orchestration.paper.presets import load
+from orchestration.paper.presets import voltage_range
 from orchestration.paper.presets import hysteresis_width
 from orchestration.engine.master import read_csv
 
@@ -24,6 +25,42 @@ def realistic_plant() -> Dict[str, float]:
     """The PiezoActuator parameters of the realistic actuator preset."""
 
     return load("realistic_actuator")
+
+
+REALISTIC = "realistic_actuator"
+
+
+def with_stack_range(system: System, preset: str = REALISTIC) -> System:
+    """``system`` with its controller (if any) limited to the stack's voltage range (issue 23
+    item 5: a realistic actuator is never driven outside it by the controller)."""
+    if not any(c.name == "controller" for c in system.components):
+        return system
+    lo, hi = voltage_range(preset)
+    return system.with_parameters({"controller.u_min": lo, "controller.u_max": hi})
+
+
+def limit_metrics(system: System, result, preset: str = REALISTIC) -> Dict[str, object]:
+    """Time the controller's output spends at a limit of the stack's range, and the range of
+    the voltage the plant receives (``plant.u`` comes from the compensator when there is one,
+    which is not limited)."""
+    import numpy as np
+
+    lo, hi = voltage_range(preset)
+    t = np.asarray(result.time)
+    dt = np.diff(t)
+    out: Dict[str, object] = {"u_range_V": [lo, hi]}
+    names = {c.name for c in system.components}
+    if "controller" in names:
+        u = np.asarray(result.get("controller.u"))[:-1]
+        at_lo, at_hi = u <= lo, u >= hi
+        out["time_at_u_min_s"] = float(np.sum(dt[at_lo]))
+        out["time_at_u_max_s"] = float(np.sum(dt[at_hi]))
+        out["time_at_limit_fraction"] = float(np.sum(dt[at_lo | at_hi]) / (t[-1] - t[0]))
+    src = ("compensator.u_c" if "compensator" in names else
+           "controller.u" if "controller" in names else "reference.y")
+    up = np.asarray(result.get(src))
+    out["plant_u_min_V"], out["plant_u_max_V"] = float(up.min()), float(up.max())
+    return out
 
 
 def _last_period(result, f: float):
@@ -165,7 +202,8 @@ def _compensation_metrics(run, system, result, again):
     x0 = np.interp(result.time, lin.time, np.asarray(lin.get("plant.x")))
     err = float(np.sqrt(np.mean((x - x0) ** 2)))
     return {"hysteresis_error_rms": err,
-            "hysteresis_error_rms_relative": err / float(np.ptp(x0)) if np.ptp(x0) else None}
+            "hysteresis_error_rms_relative": err / float(np.ptp(x0)) if np.ptp(x0) else None,
+            **limit_metrics(system, result)}
 
 
 def _compensation() -> Scenario:
@@ -192,9 +230,10 @@ def _compensation() -> Scenario:
 
     def mimc(comp: Optional[float]) -> Callable[[], System]:
         def make() -> System:
-            s = dg.closed_loop("MIMC", plant=plant(), reference=r,
-                               description="M-IMC (eq. 8) on the realistic actuator, r = 15 um "
-                               "(1 - cos 2 pi 0.1 t)")
+            s = with_stack_range(dg.closed_loop(
+                "MIMC", plant=plant(), reference=r,
+                description="M-IMC (eq. 8) on the realistic actuator, r = 15 um "
+                "(1 - cos 2 pi 0.1 t), u within the stack's range"))
             return s if comp is None else dg.with_compensator(s, compensator_parameters(comp))
         return make
 
@@ -241,7 +280,7 @@ def _on_realistic(base: Scenario) -> Scenario:
             if base.id == "fig13":
                 for k, factor in PLANT_VARIATION.items():
                     p[k] *= factor
-            return s.with_parameters({f"plant.{k}": v for k, v in p.items()})
+            return with_stack_range(s.with_parameters({f"plant.{k}": v for k, v in p.items()}))
         return Run(run.name, make, run.note)
 
     def metrics(run, system, result, again):
@@ -251,7 +290,8 @@ def _on_realistic(base: Scenario) -> Scenario:
         y = np.asarray(result.get("output.y"))
         y0 = np.interp(result.time, lin.time, np.asarray(lin.get("output.y")))
         return {"hysteresis_error_rms": float(np.sqrt(np.mean((y - y0) ** 2))),
-                "hysteresis_error_max": float(np.max(np.abs(y - y0)))}
+                "hysteresis_error_max": float(np.max(np.abs(y - y0))),
+                **limit_metrics(system, result)}
 
     return dataclasses.replace(
         base, id=f"{base.id}-realistic", title=f"{base.title}, realistic actuator",
@@ -261,7 +301,11 @@ def _on_realistic(base: Scenario) -> Scenario:
             "actuator", "the realistic preset (orchestration/paper/presets/realistic_actuator.json)"
             + (" with the 10 % variation of fig13 applied to it" if base.id == "fig13" else ""),
             "Issue 14: the paper's controllers on an actuator with 12 % hysteresis; the "
-            "controllers keep the paper's model (eq. 9).")])
+            "controllers keep the paper's model (eq. 9)."), Choice(
+            "voltage range", "the controller's output limited to the stack's 0-100 V "
+            "(u_min, u_max, with anti-windup; the preset's _meta.voltage_range if it has one)",
+            "Issue 23: no stack takes voltage outside its range; metrics.json reports the time "
+            "spent at a limit.")])
 
 
 def _hysteresis_summary(p, m, ref) -> Tuple[str, str, str]:
