@@ -217,6 +217,22 @@ VARIANTS = {
                                             k_model=3.0e-7),
                       lambda: IMCCore(K, TP, TS, ALPHA, 2, model=(3.0e-7, TP, TS),
                                       model_delay=1.5, delay_model=2)),
+    # output limits with anti-windup (issue 23 item 5): the random inputs drive them to the
+    # limits; the FMU passes u_min, u_max to its core
+    "MIMC-limited": ("MIMCController", dict(Tf=1e-3, u_min=-0.005, u_max=0.004),
+                     lambda: MIMCCore(K, TP, TS, ALPHA, 0.0, 1e-3, -0.005, 0.004)),
+    "IMC-limited": ("IMCController", dict(u_min=-0.005, u_max=0.004),
+                    lambda: IMCCore(K, TP, TS, ALPHA, 2, u_min=-0.005, u_max=0.004)),
+    "IMC-exact-delay-limited": ("IMCController", dict(model_delay=0.0537, u_min=-0.005, u_max=0.004),
+                                lambda: IMCCore(K, TP, TS, ALPHA, 2, model_delay=0.0537,
+                                                u_min=-0.005, u_max=0.004)),
+    "SP-limited": ("SmithPredictorMIMC", dict(model_delay=0.0537, u_min=-0.005, u_max=0.004),
+                   lambda: SmithPredictorCore(K, TP, TS, ALPHA, 0.0537, 1e-4, u_min=-0.005,
+                                              u_max=0.004)),
+    "SP-pade1-limited": ("SmithPredictorMIMC", dict(model_delay=0.0537, delay_model=1,
+                                                    u_min=-0.005, u_max=0.004),
+                         lambda: SmithPredictorCore(K, TP, TS, ALPHA, 0.0537, 1e-4,
+                                                    delay_model=1, u_min=-0.005, u_max=0.004)),
 }
 
 
@@ -227,11 +243,17 @@ def test_delay_model_variants_reproduce_their_core_and_roll_back(fmu_instance, v
     core = make()
     r, y, hs = sequence(120, seed=7)
     got, t_end = run_fmu(inst, model, r[:80], y[:80], hs[:80])
+    if "limited" in variant:  # the limits are reached, and kept
+        u = [o[0] for o in got]
+        assert -0.005 <= min(u) and max(u) <= 0.004
+        assert sum(v in (-0.005, 0.004) for v in u) >= 5
     t = 0.0
     for (rk, yk, h), out in zip(zip(r, y, hs), got):
         assert out == core_outputs(core, rk, yk)
         if isinstance(core, SmithPredictorCore):
             core.step(rk, yk, h, t)
+        elif isinstance(core, MIMCCore):
+            core.step(rk, yk, h)
         else:
             core.step(rk, yk, h, t=t)
         t += h
@@ -251,6 +273,9 @@ def test_delay_model_variants_reproduce_their_core_and_roll_back(fmu_instance, v
     ("IMCController", {"model_delay": -0.5}, "model_delay", "-0.5"),
     ("IMCController", {"k_model": 0.0}, "k_model", "0.0"),
     ("IMCController", {"tau_sum_model": 0.0}, "tau_sum_model", "0.0"),
+    ("IMCController", {"u_min": 2.0, "u_max": 1.0}, "u_min", "2.0"),
+    ("MIMCController", {"u_min": 2.0, "u_max": 1.0}, "u_min", "2.0"),
+    ("SmithPredictorMIMC", {"u_min": 2.0, "u_max": 1.0}, "u_min", "2.0"),
 ], ids=lambda v: v if isinstance(v, str) else "")
 def test_delay_model_parameters_are_rejected_naming_them(fmu_package, model, params, name,
                                                           value):
