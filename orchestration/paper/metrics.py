@@ -408,6 +408,38 @@ def window_metrics(t, y, w: EventWindow) -> Dict[str, object]:
 
 
 # ====================================================================== for the report's text
+def loop_opening(u, x, inner: float = 0.05, bins: int = 400) -> float:
+    """The largest opening of one period's loop x(u) at equal u inside the stroke, relative to
+    the period's peak to peak of x (issue 23 item 4): x falling minus x rising, each branch
+    interpolated on a voltage grid over the range both cover less ``inner`` of it at each end
+    (where an unclosed period's start and end meet, the gap is :func:`loop_closure`, not
+    opening).  Signed: > 0 counter-clockwise (x falling above x rising), the largest in
+    magnitude."""
+    u = np.asarray(u, dtype=float)
+    x = np.asarray(x, dtype=float)
+    ptp = float(np.ptp(x))
+    du = np.diff(u)
+    um, xm = 0.5 * (u[1:] + u[:-1]), 0.5 * (x[1:] + x[:-1])
+    up, down = du > 0, du < 0
+    if up.sum() < 2 or down.sum() < 2 or ptp == 0.0:
+        return 0.0
+    ua, xa, ud, xd = um[up], xm[up], um[down], xm[down]
+    oa, od = np.argsort(ua), np.argsort(ud)
+    lo, hi = max(ua.min(), ud.min()), min(ua.max(), ud.max())
+    span = hi - lo
+    grid = np.linspace(lo + inner * span, hi - inner * span, bins)
+    w = np.interp(grid, ud[od], xd[od]) - np.interp(grid, ua[oa], xa[oa])
+    return float(w[np.argmax(np.abs(w))] / ptp)
+
+
+def loop_closure(x) -> float:
+    """``x(end) - x(start)`` of one period, relative to its peak to peak (0: the loop closes;
+    a ratchet's creep per period otherwise)."""
+    x = np.asarray(x, dtype=float)
+    ptp = float(np.ptp(x))
+    return float((x[-1] - x[0]) / ptp) if ptp else 0.0
+
+
 def fmt(value, spec: str = "{:.3g}", none: str = "-") -> str:
     """A metric as report text: ``none`` for None, yes/no for a boolean, ``spec`` for a number.
 

@@ -117,6 +117,15 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
         scenario's extra metrics.
     """
     wins = _banded(scn, band, run)
+    if len(t) and wins:
+        # a run longer than the scenario (--stop): its last window extends to the run's end,
+        # so final_value and every window metric come from the run that was made (issue 23)
+        last = max(range(len(wins)), key=lambda i: wins[i].end)
+        end = wins[last].end
+        if t[-1] > end + 1e-9 * max(1.0, abs(end)):  # (at the scenario's stop: unchanged)
+            wins = list(wins)
+            wins[last] = dataclasses.replace(
+                wins[last], end=float(t[-1] + 1e-8 * max(1.0, abs(t[-1]))))
     windows = {w.name: M.window_metrics(t, y, w) for w in wins}
     prim = windows[scn.primary]
     target_end = wins[-1].centre

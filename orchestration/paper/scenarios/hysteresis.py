@@ -11,14 +11,13 @@ from __future__ import annotations
 from typing import Callable, Dict, List, Optional, Tuple
 
 from orchestration.paper import diagrams as dg
-from orchestration.paper.metrics import EventWindow, fmt
+from orchestration.paper.metrics import EventWindow, fmt, loop_closure, loop_opening
 from orchestration.paper.scenario import Choice, Run, Scenario
 from orchestration.paper.scenarios.common import (HYSTERESIS_CHOICE, PLANT_VARIATION,
                                                    SINE_COUPLING, UNIT)
 from orchestration.engine.system import System
 from orchestration.paper.presets import load
 from orchestration.paper.presets import voltage_range
-from orchestration.paper.presets import hysteresis_width
 from orchestration.engine.master import read_csv
 
 def realistic_plant() -> Dict[str, float]:
@@ -77,9 +76,12 @@ def _hysteresis_metrics(f: float) -> Callable:
         u, x = _last_period(result, f)
         lin = again({"plant.hysteresis": False})
         u0, x0 = _last_period(lin, f)
-        width = hysteresis_width(u, x)
-        lag = hysteresis_width(u0, x0)
-        return {"hysteresis_width": width, "phase_lag_width": lag,
+        # issue 23 item 4: the opening at equal u inside the stroke, and the closure apart,
+        # so that a ratchet's creep is not counted as hysteresis
+        return {"hysteresis_width": abs(loop_opening(u, x)),
+                "hysteresis_opening_signed": loop_opening(u, x),
+                "closure": loop_closure(x),
+                "phase_lag_width": abs(loop_opening(u0, x0)),
                 "x_peak_to_peak": float(x.max() - x.min()),
                 "frequency": f}
     return metrics
@@ -167,9 +169,12 @@ def _hysteresis() -> Scenario:
                         "seconds, so every frequency gets the same number of periods (the "
                         "realistic preset creeps a few um per period, docs/hysteresis.md)."),
                  SINE_COUPLING,
-                 Choice("metric", "hysteresis_width: largest width of x(u) at equal u on the "
-                        "last period / peak-to-peak x; phase_lag_width: the same with "
-                        "hysteresis off (the linear dynamics' share)",
+                 Choice("metric", "hysteresis_width: largest opening of x(u) at equal u "
+                        "inside the stroke (the inner 90 % of the u range) on the last period "
+                        "/ its peak-to-peak x (hysteresis_opening_signed: > 0 "
+                        "counter-clockwise); closure: x(end) - x(start) of that period / its "
+                        "peak-to-peak (a ratchet's creep, not hysteresis); phase_lag_width: "
+                        "the opening with hysteresis off (the linear dynamics' share)",
                         "The linear part alone opens an elliptic loop from its phase lag, "
                         "growing with f; the Dahl loop is rate independent.  The difference "
                         "of the two is the hysteresis.")],
