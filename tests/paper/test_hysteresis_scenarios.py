@@ -35,8 +35,12 @@ def test_preset_ships_in_the_package_with_its_source():
     data = json.loads(path.read_text())
     assert "Bouc-Wen" in data["_meta"]["source"] and "synthetic" in data["_meta"]["source"]
     params = presets.load("realistic_actuator")
-    assert set(params) == {"M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p"}
+    assert set(params) == {"M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p", "hysteresis_law"}
+    assert params["hysteresis_law"] == 1  # the steady Dahl form (issue 23 item 3)
     PiezoPlant(**params)  # admissible
+    bw = presets.load("bouc_wen_stack")
+    assert bw["hysteresis_law"] == 2 and bw["T"] == pytest.approx(bw["K"] * bw["bw_d"])
+    PiezoPlant(**bw)
     with pytest.raises(KeyError, match="realistic_actuator"):
         presets.path("no_such_preset")
     # package data of a non-editable install
@@ -68,7 +72,10 @@ def test_realistic_actuator_is_a_30um_stack_with_10_to_15_percent_hysteresis():
 
 def test_identify_loop_recovers_the_parameters_of_a_dahl_loop():
     """The fit of the preset, on a loop that eq. 22-25 itself made: it returns its parameters."""
-    base = presets.load("realistic_actuator")
+    # the law-0 preset of issue 14 (eq. 22-25 as printed), typed here: identify_loop fits law 0
+    base = {"M": 0.1828, "D": 190.154, "K": 119206.85, "T": 0.03590923672562471,
+            "a1": 3193040.6249999977, "a2": 10489206.336453902, "b1": -814715071.2416737,
+            "b0": 0.0, "u_p": 30.0}
     u = presets.drive(2, 60)
     x = presets.quasi_static_x(u, base)
     start = dict(base, T=base["T"] * 1.1, a1=base["a1"] * 0.8, a2=base["a2"] * 1.3,

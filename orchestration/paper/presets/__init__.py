@@ -1,5 +1,15 @@
 r"""Named PiezoActuator parameter sets shipped with the package, and how they were made.
 
+Issue 23 item 3 (current): ``realistic_actuator.json`` is PiezoActuator's steady Dahl law
+(``hysteresis_law`` = 1) fitted by :func:`identify_steady_loop` to the last of three 0-100 V
+periods of a quasi-static Bouc-Wen stack (:data:`BOUC_WEN_STACK`, 30 um, 12.3 % loop), from
+docs/hysteresis.md 6.4's law-1 loop scaled exactly to that stroke (x -> c x: T c, a1/c, a2/c^2,
+b1/c, b0 unchanged); ``bouc_wen_stack.json`` is the Bouc-Wen stack itself (law 2, T = K d).
+Both carry ``_meta.voltage_range`` (0-100 V, :func:`voltage_range`).
+:func:`make_stack_presets` re-makes them.  What follows is the history: the law-0 recipe of
+issue 14 (:func:`make_realistic`, :func:`identify_loop`), kept for its tests, whose preset
+ratcheted.
+
 ``realistic_actuator.json``: a 30 um stack with about 12 % hysteresis in the Dahl model of eq.
 22-25.  No published Dahl identification of a piezo stack in the paper's (second-order,
 eq. 25) form is at hand, so the preset is *identified by this project from a synthetic
@@ -54,7 +64,8 @@ from pza_fmu_src.core.plant import PiezoPlant
 from orchestration.util.output import atomic_write_text
 
 __all__ = ["PRESET_DIR", "names", "path", "load", "voltage_range", "STACK_RANGE", "bouc_wen_loop", "quasi_static_x",
-           "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive"]
+           "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive",
+           "BOUC_WEN_STACK", "quasi_static_steady", "identify_steady_loop", "make_stack_presets"]
 
 PRESET_DIR = Path(__file__).resolve().parent
 
@@ -303,6 +314,163 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
         data = {"_meta": meta}
         data.update({k: p[k] for k in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")})
         atomic_write_text(PRESET_DIR / "realistic_actuator.json", json.dumps(data, indent=2) + "\n")
+    return result
+
+
+#: the synthetic measured stack of issue 23 (item 3): Bouc-Wen, 0.35 um/V (the existing
+#: BOUC_WEN loop, about 30 um of travel over 0-100 V with a 12 % loop)
+BOUC_WEN_STACK = dict(BOUC_WEN)
+
+#: start of the steady-Dahl fit: docs/hysteresis.md 6.4's set (a1 = 1e6, a2 = 1e11, b1 = 1.5e9,
+#: b0 = 1.5e3, 21.8 um, 12.6 %) scaled exactly to 30 um (x -> c x: T c, a1/c, a2/c^2, b1/c, b0)
+_STEADY_START = {"a1": 1e6, "a2": 1e11, "b1": 1.5e9, "b0": 1.5e3, "stroke_m": 21.84e-6}
+
+
+def quasi_static_steady(u: Sequence[float], params: Mapping[str, float]) -> np.ndarray:
+    """The rest position of PiezoActuator's law 1 (steady Dahl) for each voltage sample:
+    ``K x + b1 P1 + b0 P2 = T u``, the state advanced exactly in the path length along each
+    monotone piece (``dP/ds = A P + B u_p sgn(dx)``; :func:`dahl_step` with ``|dx|`` and
+    ``u_p sgn(dx)``), x by bisection on the branch (the residual increases with x for a
+    passive loop, b0 >= b1/a1)."""
+    K, T = params["K"], params["T"]
+    a1, a2, b1, b0, up = (params["a1"], params["a2"], params["b1"], params.get("b0", 0.0),
+                          params["u_p"])
+    rho = a1 + math.sqrt(a2)
+    x, p1, p2 = 0.0, 0.0, 0.0
+    out = np.empty(len(u))
+
+    def advance(xn):
+        if xn >= x:
+            return dahl_step(p1, p2, xn - x, a1, a2, up, rho)
+        return dahl_step(p1, p2, x - xn, a1, a2, -up, rho)
+
+    span = 4.0 * T * (np.max(np.abs(u)) + 1.0) / K
+    for k, uk in enumerate(np.asarray(u, dtype=float)):
+        target = T * uk
+        r0 = K * x + b1 * p1 + b0 * p2 - target
+        if r0 == 0.0:
+            out[k] = x
+            continue
+        lo, hi = (x - span, x) if r0 > 0 else (x, x + span)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            q1, q2 = advance(mid)
+            if K * mid + b1 * q1 + b0 * q2 - target > 0:
+                hi = mid
+            else:
+                lo = mid
+        xn = 0.5 * (lo + hi)
+        p1, p2 = advance(xn)
+        x = xn
+        out[k] = x
+    return out
+
+
+def identify_steady_loop(u: Sequence[float], x: Sequence[float], base: Mapping[str, float],
+                         start: Mapping[str, float], fit_from: int = 0,
+                         max_nfev: int = 60) -> Dict[str, object]:
+    """Fit ``T``, ``a1``, ``a2``, ``b1`` and ``b0 = q b1/a1`` (q >= 1: small loops stay
+    counter-clockwise, docs/hysteresis.md 6.2) of law 1 to a quasi-static loop ``x(u)``
+    (:func:`quasi_static_steady` from rest; residual from sample ``fit_from`` on, mean
+    removed: a recorded loop's zero is arbitrary).  Returns the parameters, the RMS and largest
+    residual relative to the peak-to-peak of x, and the optimizer's message."""
+    from scipy.optimize import least_squares
+
+    x = np.asarray(x, dtype=float)
+    scale = np.ptp(x[fit_from:])
+
+    def params(z):
+        T, a1, a2, b1, q = (float(math.exp(v)) for v in z)
+        p = dict(base)
+        p.update(T=T, a1=a1, a2=a2, b1=b1, b0=q * b1 / a1)
+        return p
+
+    def residual(z):
+        r = (quasi_static_steady(u, params(z))[fit_from:] - x[fit_from:]) / scale
+        return r - r.mean()
+
+    z0 = np.log([start["T"], start["a1"], start["a2"], start["b1"],
+                 max(start["b0"] * start["a1"] / start["b1"], 1.0)])
+    lo = z0 - math.log(10.0)
+    lo[4] = 0.0
+    hi = z0 + math.log(10.0)
+    hi[4] = max(hi[4], math.log(20.0))
+    z0[4] = min(max(z0[4], lo[4] + 1e-9), hi[4] - 1e-9)
+    sol = least_squares(residual, z0, bounds=(lo, hi), diff_step=1e-5, max_nfev=max_nfev)
+    p = params(sol.x)
+    return {"parameters": p, "rms_residual": float(np.sqrt(np.mean(sol.fun ** 2))),
+            "max_residual": float(np.max(np.abs(sol.fun))), "message": sol.message,
+            "nfev": int(sol.nfev)}
+
+
+def make_stack_presets(write: bool = True, samples: int = 100,
+                       max_nfev: int = 8) -> Dict[str, object]:
+    """The recipe of ``realistic_actuator.json`` (law 1, steady Dahl, fitted) and
+    ``bouc_wen_stack.json`` (law 2, the "measured" stack itself), issue 23 item 3.
+
+    1. The measured stack: Bouc-Wen with :data:`BOUC_WEN_STACK` (quasi-static, the voltage
+       domain), three periods of 0-100 V from rest; the last period is the loop.
+    2. Law 1 fitted to it by :func:`identify_steady_loop` (M, D, K, u_p of the paper kept),
+       from docs/hysteresis.md 6.4's loop scaled to the measured stroke.
+    The Bouc-Wen preset is PiezoActuator's law 2 with the same d, alpha, beta, gamma and
+    T = K d (its rest position is then x = d u - h, the measured loop).
+    """
+    u = drive(3, samples)
+    last = slice(2 * samples, None)
+    x_meas = bouc_wen_loop(u, **BOUC_WEN_STACK)
+    base = {k: PAPER_PARAMETERS[k] for k in ("M", "D", "K", "u_p")}
+    c = float(np.ptp(x_meas[last])) / _STEADY_START["stroke_m"]
+    st = _STEADY_START
+    start = {"T": PAPER_PARAMETERS["T"] * c, "a1": st["a1"] / c, "a2": st["a2"] / c ** 2,
+             "b1": st["b1"] / c, "b0": st["b0"]}
+    fit = identify_steady_loop(u, x_meas, base, start, fit_from=last.start, max_nfev=max_nfev)
+    p = fit["parameters"]
+    x_fit = quasi_static_steady(u, p)
+    result = {"parameters": p, "fit": {k: v for k, v in fit.items() if k != "parameters"},
+              "measured_width": hysteresis_width(u[last], x_meas[last]),
+              "fitted_width": hysteresis_width(u[last], x_fit[last]),
+              "measured_ptp_um": float(np.ptp(x_meas[last]) * 1e6),
+              "fitted_ptp_um": float(np.ptp(x_fit[last]) * 1e6)}
+    bw = BOUC_WEN_STACK
+    src = (f"a synthetic measured loop: a quasi-static Bouc-Wen stack (x = d u - h, dh = alpha d du - beta |du| h - gamma "
+           f"du |h|; d = {bw['d']:g} m/V, alpha = {bw['alpha']:g}, beta = {bw['beta']:g} 1/V, "
+           f"gamma = {bw['gamma']:g} 1/V: the standard piezo-stack model, parameters chosen by "
+           "pza-cosim for a 30 um stack with a 12 % loop over 0-100 V); not a measurement of a "
+           "real actuator")
+    if write:
+        meta = {
+            "what": "a 30 um piezo stack with a steady, counter-clockwise 12 % hysteresis loop: "
+                    "PiezoActuator's steady Dahl law (hysteresis_law = 1), M, D, K, u_p of "
+                    "eq. 31 kept",
+            "source": "identified by pza-cosim (orchestration.paper.presets."
+                      "identify_steady_loop) from the last of three periods of 0-100 V of "
+                      + src,
+            "fit_rms_residual": result["fit"]["rms_residual"],
+            "fit_max_residual": result["fit"]["max_residual"],
+            "fit_start": "docs/hysteresis.md 6.4's law-1 loop (a1 = 1e6, a2 = 1e11, b1 = 1.5e9, "
+                         "b0 = 1.5e3) scaled exactly to the measured stroke",
+            "fit_evaluations": result["fit"]["nfev"],
+            "fit_message": result["fit"]["message"],
+            "measured_width": result["measured_width"],
+            "fitted_width": result["fitted_width"],
+            "voltage_range": list(STACK_RANGE),
+            "remake": "python -m orchestration.paper.presets",
+        }
+        data: Dict[str, object] = {"_meta": meta}
+        data.update({k: p[k] for k in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")})
+        data["hysteresis_law"] = 1
+        atomic_write_text(PRESET_DIR / "realistic_actuator.json", json.dumps(data, indent=2) + "\n")
+        K = PAPER_PARAMETERS["K"]
+        bw_meta = {"what": "the synthetic measured stack itself: PiezoActuator's Bouc-Wen law "
+                           "(hysteresis_law = 2), T = K bw_d so that the rest position is "
+                           "x = d u - h; M, D, K of eq. 31",
+                   "source": src, "voltage_range": list(STACK_RANGE),
+                   "remake": "python -m orchestration.paper.presets"}
+        bdata: Dict[str, object] = {"_meta": bw_meta}
+        bdata.update({k: PAPER_PARAMETERS[k] for k in ("M", "D", "K")})
+        bdata.update({"T": K * bw["d"], "bw_d": bw["d"], "bw_alpha": bw["alpha"],
+                      "bw_beta": bw["beta"], "bw_gamma": bw["gamma"], "hysteresis_law": 2})
+        atomic_write_text(PRESET_DIR / "bouc_wen_stack.json", json.dumps(bdata, indent=2) + "\n")
     return result
 
 

@@ -1,9 +1,7 @@
-"""``python -m orchestration.paper.presets``: re-make realistic_actuator.json and its loop PNG."""
+"""``python -m orchestration.paper.presets``: re-make realistic_actuator.json (steady Dahl, fitted
+to the Bouc-Wen stack's loop) and bouc_wen_stack.json (issue 23 item 3)."""
 import json
-from pathlib import Path
 
-from orchestration.paper.presets import make_realistic, plot_realistic_loop
+from orchestration.paper.presets import make_stack_presets
 
-print(json.dumps(make_realistic(), indent=2, default=str))
-print(plot_realistic_loop(Path(__file__).resolve().parents[3] / "docs"
-                          / "realistic_actuator_loop.png"))
+print(json.dumps(make_stack_presets(), indent=2, default=str))

@@ -167,7 +167,8 @@ def _hysteresis() -> Scenario:
                         "is quasi-static, so its loop is hysteresis alone.  The Dahl model is "
                         "rate independent: its loop depends on the periods driven, not on the "
                         "seconds, so every frequency gets the same number of periods (the "
-                        "realistic preset creeps a few um per period, docs/hysteresis.md)."),
+                        "realistic preset is the steady Dahl law 1: its loop closes, "
+                        "docs/hysteresis.md 6)."),
                  SINE_COUPLING,
                  Choice("metric", "hysteresis_width: largest opening of x(u) at equal u "
                         "inside the stroke (the inner 90 % of the u range) on the last period "
@@ -178,7 +179,7 @@ def _hysteresis() -> Scenario:
                         "The linear part alone opens an elliptic loop from its phase lag, "
                         "growing with f; the Dahl loop is rate independent.  The difference "
                         "of the two is the hysteresis.")],
-        guard_bound=1e-2, growth_test=False, events=[],  # the realistic preset creeps
+        guard_bound=1e-2, growth_test=False, events=[],  # a loop, not a decay
         run_metrics=lambda run, system, result, again: metrics[run](run, system, result, again),
         plot_fn=_plot_hysteresis)
 
@@ -329,7 +330,8 @@ def _hysteresis_explain(m, facts) -> List[str]:
                  "widths add only roughly).")
     L.append("- Slow sines separate the two: the phase-lag loop grows with f, the Dahl loop does "
              "not.  With the paper's parameters the loop is phase lag alone.  The realistic "
-             "preset creeps a few um per period (eq. 25 has no steady loop; docs/hysteresis.md).")
+             "preset is the steady Dahl law (hysteresis_law = 1) fitted to a Bouc-Wen "
+             "stack: its loop closes (closure in metrics.json; docs/hysteresis.md 6).")
     return L
 
 
