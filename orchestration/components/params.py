@@ -24,6 +24,10 @@ class ParamsError(ValueError):
     """A PARAMS.json that cannot be read; the message names the file, the key and the value."""
 
 
+#: PiezoActuator parameters that are FMI Integers (read as int, everything else as float)
+INTEGER_PARAMETERS = frozenset({"hysteresis_law"})
+
+
 def read_params(path: Union[str, Path]) -> Dict[str, float]:
     """The parameters of a PARAMS.json file, keyed by PiezoActuator names (``_meta`` left out).
 
@@ -57,6 +61,11 @@ def read_params(path: Union[str, Path]) -> Dict[str, float]:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
             raise ParamsError(f"{path}: parameter {name!r} = {value!r} is not a finite number")
+        if name in INTEGER_PARAMETERS:  # PiezoActuator's FMI Integers
+            if value != int(value):
+                raise ParamsError(f"{path}: parameter {name!r} = {value!r} is not an integer")
+            out[name] = int(value)
+            continue
         out[name] = float(value)
     return out
 
