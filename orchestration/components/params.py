@@ -38,12 +38,17 @@ def plant_range_problem(name: str, value: float) -> str:
             return why
     return ""
 
+
 #: a PARAMS.json larger than this is not a parameter file [bytes]
 MAX_BYTES = 1 << 20
 
 
 class ParamsError(ValueError):
     """A PARAMS.json that cannot be read; the message names the file, the key and the value."""
+
+
+#: PiezoActuator parameters that are FMI Integers (read as int, everything else as float)
+INTEGER_PARAMETERS = frozenset({"hysteresis_law"})
 
 
 def read_params(path: Union[str, Path]) -> Dict[str, float]:
@@ -76,6 +81,11 @@ def read_params(path: Union[str, Path]) -> Dict[str, float]:
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
             raise ParamsError(f"{path}: parameter {name!r} = {value!r} is not a finite number")
+        if name in INTEGER_PARAMETERS:  # PiezoActuator's FMI Integers
+            if value != int(value):
+                raise ParamsError(f"{path}: parameter {name!r} = {value!r} is not an integer")
+            out[name] = int(value)
+            continue
         bad = plant_range_problem(name, float(value))
         if bad:  # refused here, before any FMU, rather than by the plant mid-run (exit 1)
             raise ParamsError(f"{path}: parameter {name!r} = {value!r} is outside "

@@ -11,19 +11,55 @@ from __future__ import annotations
 from typing import Callable, Dict, List, Optional, Tuple
 
 from orchestration.paper import diagrams as dg
-from orchestration.paper.metrics import EventWindow, fmt
+from orchestration.paper.metrics import EventWindow, fmt, loop_closure, loop_opening
 from orchestration.paper.scenario import Choice, Run, Scenario
 from orchestration.paper.scenarios.common import (HYSTERESIS_CHOICE, PLANT_VARIATION,
                                                    SINE_COUPLING, UNIT)
 from orchestration.engine.system import System
 from orchestration.paper.presets import load
-from orchestration.paper.presets import hysteresis_width
+from orchestration.paper.presets import voltage_range
 from orchestration.engine.master import read_csv
 
 def realistic_plant() -> Dict[str, float]:
     """The PiezoActuator parameters of the realistic actuator preset."""
 
     return load("realistic_actuator")
+
+
+REALISTIC = "realistic_actuator"
+
+
+def with_stack_range(system: System, preset: str = REALISTIC) -> System:
+    """``system`` with its controller (if any) limited to the stack's voltage range (issue 23
+    item 5: a realistic actuator is never driven outside it by the controller)."""
+    if not any(c.name == "controller" for c in system.components):
+        return system
+    lo, hi = voltage_range(preset)
+    return system.with_parameters({"controller.u_min": lo, "controller.u_max": hi})
+
+
+def limit_metrics(system: System, result, preset: str = REALISTIC) -> Dict[str, object]:
+    """Time the controller's output spends at a limit of the stack's range, and the range of
+    the voltage the plant receives (``plant.u`` comes from the compensator when there is one,
+    which is not limited)."""
+    import numpy as np
+
+    lo, hi = voltage_range(preset)
+    t = np.asarray(result.time)
+    dt = np.diff(t)
+    out: Dict[str, object] = {"u_range_V": [lo, hi]}
+    names = {c.name for c in system.components}
+    if "controller" in names:
+        u = np.asarray(result.get("controller.u"))[:-1]
+        at_lo, at_hi = u <= lo, u >= hi
+        out["time_at_u_min_s"] = float(np.sum(dt[at_lo]))
+        out["time_at_u_max_s"] = float(np.sum(dt[at_hi]))
+        out["time_at_limit_fraction"] = float(np.sum(dt[at_lo | at_hi]) / (t[-1] - t[0]))
+    src = ("compensator.u_c" if "compensator" in names else
+           "controller.u" if "controller" in names else "reference.y")
+    up = np.asarray(result.get(src))
+    out["plant_u_min_V"], out["plant_u_max_V"] = float(up.min()), float(up.max())
+    return out
 
 
 def _last_period(result, f: float):
@@ -40,9 +76,12 @@ def _hysteresis_metrics(f: float) -> Callable:
         u, x = _last_period(result, f)
         lin = again({"plant.hysteresis": False})
         u0, x0 = _last_period(lin, f)
-        width = hysteresis_width(u, x)
-        lag = hysteresis_width(u0, x0)
-        return {"hysteresis_width": width, "phase_lag_width": lag,
+        # issue 23 item 4: the opening at equal u inside the stroke, and the closure apart,
+        # so that a ratchet's creep is not counted as hysteresis
+        return {"hysteresis_width": abs(loop_opening(u, x)),
+                "hysteresis_opening_signed": loop_opening(u, x),
+                "closure": loop_closure(x),
+                "phase_lag_width": abs(loop_opening(u0, x0)),
                 "x_peak_to_peak": float(x.max() - x.min()),
                 "frequency": f}
     return metrics
@@ -128,15 +167,19 @@ def _hysteresis() -> Scenario:
                         "is quasi-static, so its loop is hysteresis alone.  The Dahl model is "
                         "rate independent: its loop depends on the periods driven, not on the "
                         "seconds, so every frequency gets the same number of periods (the "
-                        "realistic preset creeps a few um per period, docs/hysteresis.md)."),
+                        "realistic preset is the steady Dahl law 1: its loop closes, "
+                        "docs/hysteresis.md 6)."),
                  SINE_COUPLING,
-                 Choice("metric", "hysteresis_width: largest width of x(u) at equal u on the "
-                        "last period / peak-to-peak x; phase_lag_width: the same with "
-                        "hysteresis off (the linear dynamics' share)",
+                 Choice("metric", "hysteresis_width: largest opening of x(u) at equal u "
+                        "inside the stroke (the inner 90 % of the u range) on the last period "
+                        "/ its peak-to-peak x (hysteresis_opening_signed: > 0 "
+                        "counter-clockwise); closure: x(end) - x(start) of that period / its "
+                        "peak-to-peak (a ratchet's creep, not hysteresis); phase_lag_width: "
+                        "the opening with hysteresis off (the linear dynamics' share)",
                         "The linear part alone opens an elliptic loop from its phase lag, "
                         "growing with f; the Dahl loop is rate independent.  The difference "
                         "of the two is the hysteresis.")],
-        guard_bound=1e-2, growth_test=False, events=[],  # the realistic preset creeps
+        guard_bound=1e-2, growth_test=False, events=[],  # a loop, not a decay
         run_metrics=lambda run, system, result, again: metrics[run](run, system, result, again),
         plot_fn=_plot_hysteresis)
 
@@ -165,7 +208,8 @@ def _compensation_metrics(run, system, result, again):
     x0 = np.interp(result.time, lin.time, np.asarray(lin.get("plant.x")))
     err = float(np.sqrt(np.mean((x - x0) ** 2)))
     return {"hysteresis_error_rms": err,
-            "hysteresis_error_rms_relative": err / float(np.ptp(x0)) if np.ptp(x0) else None}
+            "hysteresis_error_rms_relative": err / float(np.ptp(x0)) if np.ptp(x0) else None,
+            **limit_metrics(system, result)}
 
 
 def _compensation() -> Scenario:
@@ -192,9 +236,10 @@ def _compensation() -> Scenario:
 
     def mimc(comp: Optional[float]) -> Callable[[], System]:
         def make() -> System:
-            s = dg.closed_loop("MIMC", plant=plant(), reference=r,
-                               description="M-IMC (eq. 8) on the realistic actuator, r = 15 um "
-                               "(1 - cos 2 pi 0.1 t)")
+            s = with_stack_range(dg.closed_loop(
+                "MIMC", plant=plant(), reference=r,
+                description="M-IMC (eq. 8) on the realistic actuator, r = 15 um "
+                "(1 - cos 2 pi 0.1 t), u within the stack's range"))
             return s if comp is None else dg.with_compensator(s, compensator_parameters(comp))
         return make
 
@@ -241,7 +286,7 @@ def _on_realistic(base: Scenario) -> Scenario:
             if base.id == "fig13":
                 for k, factor in PLANT_VARIATION.items():
                     p[k] *= factor
-            return s.with_parameters({f"plant.{k}": v for k, v in p.items()})
+            return with_stack_range(s.with_parameters({f"plant.{k}": v for k, v in p.items()}))
         return Run(run.name, make, run.note)
 
     def metrics(run, system, result, again):
@@ -251,7 +296,8 @@ def _on_realistic(base: Scenario) -> Scenario:
         y = np.asarray(result.get("output.y"))
         y0 = np.interp(result.time, lin.time, np.asarray(lin.get("output.y")))
         return {"hysteresis_error_rms": float(np.sqrt(np.mean((y - y0) ** 2))),
-                "hysteresis_error_max": float(np.max(np.abs(y - y0)))}
+                "hysteresis_error_max": float(np.max(np.abs(y - y0))),
+                **limit_metrics(system, result)}
 
     return dataclasses.replace(
         base, id=f"{base.id}-realistic", title=f"{base.title}, realistic actuator",
@@ -261,7 +307,11 @@ def _on_realistic(base: Scenario) -> Scenario:
             "actuator", "the realistic preset (orchestration/paper/presets/realistic_actuator.json)"
             + (" with the 10 % variation of fig13 applied to it" if base.id == "fig13" else ""),
             "Issue 14: the paper's controllers on an actuator with 12 % hysteresis; the "
-            "controllers keep the paper's model (eq. 9).")])
+            "controllers keep the paper's model (eq. 9)."), Choice(
+            "voltage range", "the controller's output limited to the stack's 0-100 V "
+            "(u_min, u_max, with anti-windup; the preset's _meta.voltage_range if it has one)",
+            "Issue 23: no stack takes voltage outside its range; metrics.json reports the time "
+            "spent at a limit.")])
 
 
 def _hysteresis_summary(p, m, ref) -> Tuple[str, str, str]:
@@ -280,7 +330,8 @@ def _hysteresis_explain(m, facts) -> List[str]:
                  "widths add only roughly).")
     L.append("- Slow sines separate the two: the phase-lag loop grows with f, the Dahl loop does "
              "not.  With the paper's parameters the loop is phase lag alone.  The realistic "
-             "preset creeps a few um per period (eq. 25 has no steady loop; docs/hysteresis.md).")
+             "preset is the steady Dahl law (hysteresis_law = 1) fitted to a Bouc-Wen "
+             "stack: its loop closes (closure in metrics.json; docs/hysteresis.md 6).")
     return L
 
 
