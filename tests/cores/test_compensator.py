@@ -22,6 +22,9 @@ from pza_fmu_src.core.plant import PiezoPlant
 
 M, D, K, T = 0.1828, 190.154, 119206.85, 0.0336
 REAL = load("realistic_actuator")
+#: the preset's parameters under the literal law (eq. 25 as printed), whose x-domain force
+#: dahl_x_domain integrates independently
+LITERAL = {**REAL, "hysteresis_law": 0}
 
 
 def dahl_x_domain(path, a1, a2, up):
@@ -40,7 +43,7 @@ def dahl_x_domain(path, a1, a2, up):
 def test_model_force_is_the_dahl_law_along_the_model_path():
     """A slow command up and down: the model's path is monotone in pieces; F_h_model is
     b1 p1 of the x-domain law integrated independently along it."""
-    comp = DahlCompensator(**REAL)
+    comp = DahlCompensator(**LITERAL)
     h = 1e-3
     u = np.concatenate([np.linspace(0, 100, 400), np.linspace(100, 30, 300)])
     xs = [0.0]

@@ -84,7 +84,7 @@ def test_every_command_runs_from_the_wheel(wheel_venv, tmp_path):
          "--H1", "28.6", "--H2", "26.4", "--Hs", "21.1", "--step", "75", "-o", "params.json")
     spec = tmp_path / "spec.toml"
     spec.write_text('step = 0.01\n\n[[system]]\nscenario = "fig11"\nrun = "MIMC"\n'
-                    'stop = 40.0\n\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "stable"\n'
+                    'stop = 60.0\n\n[[assert]]\nsystem = "fig11/MIMC"\nmetric = "stable"\n'
                     'equals = true\n')
     _run(wheel_venv, tmp_path, "check", str(spec), "--fmu-dir", str(fmus), "--workers", "0")
     _run(wheel_venv, tmp_path, "sweep", "fig11", "--run", "MIMC", "--grid",
