@@ -39,7 +39,7 @@ __all__ = ["Choice", "Run", "Scenario", "SCENARIOS", "get", *_common]
 SCENARIOS: Dict[str, Scenario] = {s.id: s for s in (
     fig7.SCENARIO, fig11.SCENARIO, fig12.SCENARIO, fig13.SCENARIO, fig14.SCENARIO,
     fig15.SCENARIO, fig16.SCENARIO, fig17.SCENARIO, sine.SCENARIO)}
-hysteresis.add_to(SCENARIOS)
+SCENARIOS.update({s.id: s for s in hysteresis.scenarios(SCENARIOS)})
 readings.add_to(SCENARIOS)
 
 

@@ -3,12 +3,15 @@
 ``hysteresis`` (x(u) and F_h(x) loops of slow and fast sines, paper's and realistic
 parameters), ``compensation`` (inverse Dahl feedforward on the realistic actuator) and the
 realistic-actuator copies of fig11, fig13 and fig17.  The realistic actuator is the preset of
-orchestration/presets (identified from a synthetic Bouc-Wen loop, see there).  Registered into
-:data:`orchestration.paper.scenarios.SCENARIOS` by :func:`add_to`.
+orchestration/paper/presets (see there).  :func:`scenarios` makes them as new objects from the
+base scenarios, which it reads and does not change; the registry
+(:data:`orchestration.paper.scenarios.SCENARIOS`) adds them.
 """
 from __future__ import annotations
 
-from typing import Callable, Dict, List, Optional, Tuple
+import dataclasses
+
+from typing import Callable, Dict, List, Mapping, Optional, Tuple
 
 from orchestration.paper import diagrams as dg
 from orchestration.paper.metrics import EventWindow, fmt, loop_closure, loop_opening
@@ -277,7 +280,6 @@ def _compensation() -> Scenario:
 def _on_realistic(base: Scenario) -> Scenario:
     """``base`` (fig11, fig13, fig17) with the realistic actuator: the same runs and windows;
     fig13's 10 % variation applied to the realistic parameters."""
-    import dataclasses
 
     def wrap(run: Run) -> Run:
         def make() -> System:
@@ -355,12 +357,12 @@ def _compensation_explain(m, facts) -> List[str]:
 
 
 
-def add_to(scenarios: Dict[str, Scenario]) -> None:
-    """Register the hysteresis scenarios and the realistic-actuator copies of fig11/13/17."""
-    scenarios.update({s.id: s for s in (_hysteresis(), _compensation())})
-    scenarios["hysteresis"].summary = _hysteresis_summary
-    scenarios["hysteresis"].explain = _hysteresis_explain
-    scenarios["compensation"].summary = _compensation_summary
-    scenarios["compensation"].explain = _compensation_explain
-    scenarios.update({s.id: s for s in (_on_realistic(scenarios[i]) for i in ("fig11", "fig13",
-                                                                                "fig17"))})
+def scenarios(base: Mapping[str, Scenario]) -> List[Scenario]:
+    """The hysteresis scenarios and the realistic-actuator copies of fig11, fig13 and fig17
+    (new Scenario objects: ``base`` is read, not changed)."""
+    hysteresis = dataclasses.replace(_hysteresis(), summary=_hysteresis_summary,
+                                     explain=_hysteresis_explain)
+    compensation = dataclasses.replace(_compensation(), summary=_compensation_summary,
+                                       explain=_compensation_explain)
+    return [hysteresis, compensation] + [_on_realistic(base[i])
+                                         for i in ("fig11", "fig13", "fig17")]
