@@ -29,6 +29,7 @@ from orchestration.engine.fmu import FMUPackage
 from orchestration.identification.fit import Record
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from pza_fmu_src.core import paper
+from orchestration.util.output import atomic_path
 
 __all__ = ["run_plant", "sine_experiment", "paper_sine_experiments", "step_experiment",
            "chirp_experiment", "add_measurement_noise", "plot_hysteresis_loop",
@@ -200,7 +201,8 @@ def plot_hysteresis_loop(records: Iterable[Record], path: Union[str, Path],
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="small")
         fig.tight_layout()
-        fig.savefig(path, dpi=120)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
     finally:
         plt.close(fig)
     return path

@@ -53,7 +53,7 @@ from orchestration.paper import references as R
 from orchestration.paper.scenarios import K_PLANT, UNIT, get
 from orchestration.tools.benchmarks import fmu_blocks, fmu_controllers, fmu_plant
 from orchestration.tools.runner import clean
-from orchestration.util.output import atomic_write_text
+from orchestration.util.output import atomic_path, atomic_write_text
 from orchestration.util.archive import extract_fmu
 
 __all__ = ["bare_loop_mimc", "bench_master", "bench_libcosim", "bench_reference",
@@ -535,7 +535,8 @@ def plot_convergence(conv: Mapping[str, Any], path: Union[str, Path]) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return path
 

@@ -23,7 +23,7 @@ from orchestration.engine.master import read_csv
 from orchestration.paper.scenarios import readings as RD
 from orchestration.paper import readings_table
 from orchestration.engine.master import package_versions
-from orchestration.util.output import atomic_write_text
+from orchestration.util.output import atomic_path, atomic_write_text
 
 __all__ = ["plot_scenario", "plot_loops", "write_report"]
 
@@ -60,7 +60,8 @@ def plot_loops(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Path]
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     path = Path(out_dir) / f"{scn.id}.png"
-    fig.savefig(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
 
@@ -139,7 +140,8 @@ def plot_scenario(scn: Scenario, runs: Mapping[str, Any], out_dir: Union[str, Pa
         _plot_attenuation(ax_s, runs)
     fig.tight_layout()
     path = out_dir / f"{scn.id}.png"
-    fig.savefig(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
 

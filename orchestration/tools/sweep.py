@@ -642,7 +642,8 @@ def plot_stability_map(rows, x: str, y, out_dir: Union[str, Path], *, title: str
         fig.tight_layout()
         stem = name or f"stability_{x}" + (f"_{ylab}" if y is not None else "")
         path = Path(out_dir) / f"{stem.replace('/', '_')}.png"
-        fig.savefig(path, dpi=120)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
         plt.close(fig)
         return path
     return Path(out_dir)
@@ -702,6 +703,7 @@ def delay_mismatch_map(out_dir: Union[str, Path], plant_delays: Sequence[float],
     fig.suptitle("stability: plant delay vs model-delay mismatch (green stable, red unstable)")
     fig.tight_layout()
     path = out / "stability_delay_mismatch.png"
-    fig.savefig(path, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
     return {"runs": results, "plot": str(path)}

@@ -61,7 +61,7 @@ from orchestration.components.params import read_params
 from pza_fmu_src.core.plant import dahl_step
 from pza_fmu_src.core.plant import PAPER_PARAMETERS
 from pza_fmu_src.core.plant import PiezoPlant
-from orchestration.util.output import atomic_write_text
+from orchestration.util.output import atomic_path, atomic_write_text
 
 __all__ = ["PRESET_DIR", "names", "path", "load", "voltage_range", "STACK_RANGE", "bouc_wen_loop", "quasi_static_x",
            "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive",
@@ -513,6 +513,7 @@ def plot_realistic_loop(out: Path) -> Path:
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     out = Path(out)
-    fig.savefig(out)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return out

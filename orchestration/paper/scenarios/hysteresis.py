@@ -22,6 +22,7 @@ from orchestration.engine.system import System
 from orchestration.paper.presets import load
 from orchestration.paper.presets import voltage_range
 from orchestration.engine.master import read_csv
+from orchestration.util.output import atomic_path
 
 def realistic_plant() -> Dict[str, float]:
     """The PiezoActuator parameters of the realistic actuator preset."""
@@ -119,7 +120,8 @@ def _plot_hysteresis(scn, runs, out_dir):
     fig.suptitle(f"{scn.id}: {scn.title}", fontsize=10)
     fig.tight_layout()
     path = Path(out_dir) / f"{scn.id}.png"
-    fig.savefig(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
 
