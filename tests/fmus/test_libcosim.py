@@ -178,10 +178,13 @@ def test_libcosim_runs_the_exported_ssp_as_our_master_in_its_convention(fmu_dir,
     assert np.ptp(result.get("output.y")) > 0.5e-6
 
 
-def _coupling_differences(system, lib, result, depths):
+def _coupling_differences(system, lib, result, depths, edges=(), step=STEP):
     """Per recorded variable: (max, mean) |libcosim - ours| / range, an output at the end of
     a feedthrough chain of ``d`` links compared ``d`` samples apart (libcosim samples it
-    before the inputs it depends on are updated, once per link)."""
+    before the inputs it depends on are updated, once per link). The max leaves out the two
+    samples after each source edge in ``edges``, where libcosim's single transfer delays the
+    edge by a step per feedthrough link on its way to the plant (the output Sum, the
+    controller): a plant that moves within a step differs there by its one-step response."""
     out = {}
     for name in system.record:
         steps, _, values = lib[name]
@@ -190,7 +193,11 @@ def _coupling_differences(system, lib, result, depths):
         mine, theirs = full[steps[d:] - d], values[d:]
         scale = np.ptp(full) or 1.0
         diff = np.abs(theirs - mine) / scale
-        out[name] = (float(diff.max()), float(diff.mean()))
+        t = result.time[steps[d:] - d]
+        keep = np.ones(len(t), dtype=bool)
+        for e in edges:
+            keep &= ~((t > e + 1e-9) & (t <= e + 2 * step * (1 + 1e-9)))
+        out[name] = (float(diff[keep].max()), float(diff.mean()))
     return out
 
 
@@ -200,8 +207,10 @@ def test_libcosim_vs_our_jacobi_and_gauss_seidel_within_the_coupling_error(
     system, lib, ours, feedthrough = _runs(scenario, run, fmu_dir, tmp_dir)
     for algo, mean_bound in (("jacobi", 1.5e-3), ("gauss-seidel", 2e-3)):
         assert ours[algo].ok
-        for name, (dmax, dmean) in _coupling_differences(system, lib, ours[algo],
-                                                         feedthrough).items():
+        # the Ziegler-Nichols PI (a reading run) moves the plant by 0.45-0.47 of its range
+        # within the steps after an edge (k Kp = 0.45 on a plant of millisecond modes)
+        for name, (dmax, dmean) in _coupling_differences(
+                system, lib, ours[algo], feedthrough, sc.get(scenario).events).items():
             assert dmean <= mean_bound, (algo, name, dmean)
             if feedthrough.get(name, 0) == 0:  # state outputs: no sampling ambiguity
                 assert dmax <= 0.4, (algo, name, dmax)
