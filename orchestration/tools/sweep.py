@@ -277,9 +277,11 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
                                    min_tail=scn.tail)
             if stab["stable"] is not None or extension == spec.extend:
                 break
-            # undecided: the same point with a tail twice as long after the last event
-            scn = dataclasses.replace(
-                scn, stop_time=scn.quiet_from + 2.0 * (scn.stop_time - scn.quiet_from))
+            # undecided: the same point with a tail twice as long after the last event, and at
+            # least the scenario's own tail (a --stop before the tail starts has none to double)
+            own_tail = get(spec.scenario).tail
+            scn = dataclasses.replace(scn, stop_time=scn.quiet_from + max(
+                2.0 * (scn.stop_time - scn.quiet_from), own_tail))
         master_log.setLevel(level)
         row["verdict"] = res.verdict
         if res.verdict == "error":

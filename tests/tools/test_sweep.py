@@ -142,3 +142,13 @@ def test_mimc_without_delay_design_loses_stability_at_pi_alpha_over_2(fmu_dir, t
     assert last_stable <= THETA_C <= first_unstable
     assert first_unstable - last_stable == pytest.approx(0.1)
     assert done["plots"] and done["plots"][0].endswith(".png")
+
+
+def test_a_stop_before_the_quiet_tail_extends_the_run_instead_of_failing(fmu_dir):
+    """fig11's tail starts at 40 s: with stop = 30 s the verdict is undecided, and the rerun
+    doubles the tail it has not got (it once computed a stop of 20 s, then 0 s, and failed
+    every point); it runs to at least the scenario's own tail (20 s after 40 s) and decides."""
+    spec = S.SweepSpec("fig11", "MIMC", {}, stop=30.0, step=0.02, fmu_dir=str(fmu_dir))
+    row = S.run_point(spec, {"controller.alpha": 2.0})
+    assert row["verdict"] == "ok", row.get("error")
+    assert row["stable"] is True and "run extended to 60 s" in row["why"], row
