@@ -27,7 +27,7 @@ from typing import Dict
 
 from orchestration.paper.scenario import UNIT, Choice, Run, Scenario
 from orchestration.paper.scenarios import (fig7, fig11, fig12, fig13, fig14, fig15, fig16, fig17,
-                                           hysteresis, readings, sine)
+                                           compensation, hysteresis, readings, sine)
 from orchestration.paper.scenarios.common import *  # noqa: F401,F403
 from orchestration.paper.scenarios.common import __all__ as _common
 
@@ -39,7 +39,8 @@ __all__ = ["Choice", "Run", "Scenario", "SCENARIOS", "get", *_common]
 SCENARIOS: Dict[str, Scenario] = {s.id: s for s in (
     fig7.SCENARIO, fig11.SCENARIO, fig12.SCENARIO, fig13.SCENARIO, fig14.SCENARIO,
     fig15.SCENARIO, fig16.SCENARIO, fig17.SCENARIO, sine.SCENARIO)}
-SCENARIOS.update({s.id: s for s in hysteresis.scenarios(SCENARIOS)})
+_hysteresis = hysteresis.scenarios(SCENARIOS)
+SCENARIOS.update({s.id: s for s in _hysteresis[:1] + [compensation.SCENARIO] + _hysteresis[1:]})
 readings.add_to(SCENARIOS)
 
 
