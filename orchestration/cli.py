@@ -154,13 +154,21 @@ def _cmd_identify(args) -> int:
                 raise _identify.IdentificationError(
                     f"--fix must be NAME=VALUE with NAME one of M, D, K, T and VALUE > 0, "
                     f"not {args.fix!r}")
-            result = _identify.identify_linear([read(d) for d in args.data], fix=fix)
+            hold = None if args.input_hold == "auto" else args.input_hold
+            result = _identify.identify_linear([read(d) for d in args.data], fix=fix,
+                                               input_hold=hold)
     except _identify.IdentificationError as exc:
         print(f"pza-cosim identify: {exc}", file=sys.stderr)
         return 2
     payload = result.to_json()
     payload["_meta"]["data"] = [str(d) for d in args.data]
-    write_params(out, payload)
+    write_params(out, payload)  # refuses a value outside PiezoActuator's range: exit 2
+    if args.method == "sine":
+        for rec, h, src in zip(result.records, result.input_holds, result.input_hold_sources):
+            if src.startswith("assumed"):
+                print(f"pza-cosim identify: note: {rec}: input hold {h} {src}", file=sys.stderr)
+    for warning in result.warnings:  # exit 0: written, with the intervals in _meta
+        print(f"pza-cosim identify: warning: {warning}", file=sys.stderr)
     print(", ".join(f"{k}={v:.6g}" for k, v in result.parameters().items()) + f" -> {out}")
     return 0
 
@@ -671,6 +679,13 @@ def make_parser() -> argparse.ArgumentParser:
                         "FMU default's convention)")
     p.add_argument("--fix", default="T=0.0336",
                    help="sine: the scale, one of M, D, K, T fixed (default T=0.0336 N/V, eq. 31)")
+    p.add_argument("--input-hold", choices=("auto",) + _identify.INPUT_HOLDS, default="auto",
+                   help="sine: how u varied between the samples: zoh held (a DAC, run's default "
+                        "coupling), foh linear to the next sample (a continuous drive sampled), "
+                        "extrapolated continuing the line through the last two samples (run's "
+                        "linear+rates on a backward connection, the sine scenario); auto "
+                        "(default): what the JSON beside the CSV says (a run's provenance), "
+                        "else foh")
     p.set_defaults(func=_cmd_identify)
 
     _add_scenario_commands(sub)

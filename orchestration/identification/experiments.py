@@ -1,7 +1,8 @@
 """The paper's identification experiments (section 4) run on the PiezoActuator FMU.
 
 Single-FMU runs: the voltage ``u`` is given per communication step (held over the step, as the
-FMU holds its input) and ``x`` is sampled at every communication point ``t_n = start + n h``.
+FMU holds its input; the record says so, ``meta["input_hold"] = "zoh"``, and
+:func:`~orchestration.identification.fit.write_record` writes that beside the CSV) and ``x`` is sampled at every communication point ``t_n = start + n h``.
 Each experiment returns an :class:`orchestration.identification.fit.Record` (``time`` [s], ``u`` [V],
 ``x`` [m]) that :func:`orchestration.identification.fit.write_record` writes as the CSV the
 ``pza-cosim identify`` command reads.
@@ -82,7 +83,8 @@ def run_plant(u: Sequence[float], step: float, parameters: Optional[Mapping[str,
         if close_pkg:
             pkg.cleanup()
     meta = {"fmu": pkg.model_name, "guid": guid, "step": step, "start": start,
-            "parameters": dict(parameters or {})}
+            "parameters": dict(parameters or {}),
+            "input_hold": "zoh", "input_hold_source": "run_plant: u[n] held over each step"}
     return Record(t, u, x, name=name, meta=meta)
 
 

@@ -66,6 +66,7 @@ are accepted and identify ``tau_prod`` much better.
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,13 +76,14 @@ import numpy as np
 
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
-from orchestration.util.limits import InputFileError, check_input_file
-from orchestration.util.output import atomic_path, clean
+from orchestration.util.limits import InputFileError, check_input_file, read_input
+from orchestration.util.output import atomic_path, atomic_write_text, clean
 
 __all__ = [
     "IdentificationError", "Record", "read_record", "write_record",
     "dahl_from_readings", "StepReadings", "StepIdentification", "identify_step",
     "LinearIdentification", "identify_linear", "simulate_linear", "PAPER_SCALE",
+    "INPUT_HOLDS", "DEFAULT_INPUT_HOLD", "record_input_hold", "sidecar_path",
 ]
 
 #: the paper's eq. 31 (used only as the default scale and as a unit reference)
@@ -141,32 +143,115 @@ class Record:
         return self
 
 
+def sidecar_path(path: Path | str) -> Path:
+    """The JSON file beside a CSV record that says how its u varied between the samples:
+    ``<stem>.json``, the provenance ``pza-cosim run`` writes beside each run's CSV, or the one
+    :func:`write_record` writes (``{"input_hold": ...}``)."""
+    return Path(path).with_suffix(".json")
+
+
+#: a sidecar larger than this is not one [bytes]
+_SIDECAR_BYTES = 16 << 20
+
+
+def _from_sidecar(path: Path) -> Dict[str, object]:
+    """What the file beside ``path`` says: ``input_hold`` (or ``input_hold_unknown``, why not)
+    and ``input_hold_source``; for a run's provenance also the columns of the plant's input and
+    displacement (``u_column``, ``x_column``) and the connection's gain and offset."""
+    side = sidecar_path(path)
+    if side == path or not side.is_file():
+        return {}
+    try:
+        data = json.loads(read_input(side, "", _SIDECAR_BYTES).decode("utf-8"))
+    except (InputFileError, OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return {}  # not ours to judge: the record is read as one that does not say
+    if not isinstance(data, dict):
+        return {}
+    if data.get("input_hold") in INPUT_HOLDS:
+        return {"input_hold": data["input_hold"], "input_hold_source": f"{side.name}"}
+    comps, cons = data.get("components"), data.get("connections")
+    if not (isinstance(comps, dict) and isinstance(cons, list)):
+        return {}
+    plants = [i for i, c in comps.items() if isinstance(c, dict)
+              and c.get("model") == "PiezoActuator"]
+    for con in cons:
+        if not (isinstance(con, dict) and isinstance(con.get("src"), str)
+                and con.get("dst") in [f"{i}.u" for i in plants]):
+            continue
+        inst = con["dst"][:-2]
+        link = f"{con['src']} -> {con['dst']}"
+        out: Dict[str, object] = {"u_column": con["src"], "x_column": f"{inst}.x",
+                                  "u_gain": con.get("gain", 1.0), "u_offset": con.get("offset", 0.0)}
+        details = data.get("algorithm_details") or {}
+        algorithm = data.get("algorithm")
+        coupling = details.get("coupling") if isinstance(details, dict) else None
+        ext = details.get("extrapolation") if isinstance(details, dict) else None
+        ext = ext if isinstance(ext, dict) else {}
+
+        def listed(key):
+            return any(isinstance(e, str) and (e == link or e.startswith(link + " "))
+                       for e in ext.get(key) or [])
+
+        where = f"{side.name}: {algorithm}, coupling {coupling!r} on {link}"
+        if algorithm not in ("gauss-seidel", "jacobi"):
+            out["input_hold_unknown"] = (f"the run that made it ({where}) changes u within "
+                                         f"the communication steps")
+        elif listed("rated") and not listed("backward"):
+            out.update(input_hold="foh", input_hold_source=where)
+        elif listed("rated") and ext.get("degree") == 1:
+            out.update(input_hold="extrapolated", input_hold_source=where)
+        elif coupling in (None, "zoh") and not ext:
+            out.update(input_hold="zoh", input_hold_source=where)
+        else:
+            out["input_hold_unknown"] = (f"the run that made it ({where}) drove the plant "
+                                         f"with an extrapolated u that is neither held nor "
+                                         f"linear between the samples")
+        return out
+    return {}
+
+
 def read_record(path: Path | str) -> Record:
-    """Read a CSV record with the columns ``time`` [s], ``u`` [V], ``x`` [m] (more are ignored)."""
+    """Read a CSV record with the columns ``time`` [s], ``u`` [V], ``x`` [m] (more are ignored).
+
+    The JSON file beside it (:func:`sidecar_path`) may say how u varied between the samples
+    (``meta["input_hold"]``, :func:`record_input_hold`); for the CSV of a ``pza-cosim run``,
+    whose provenance names the plant, ``u`` and ``x`` are the plant's input (its source column
+    through the connection's gain and offset) and ``<plant>.x``."""
     path = Path(path)
     try:  # a FIFO or a device refused before it is opened, a file beyond the limit too
         check_input_file(path)
     except InputFileError as exc:
         raise IdentificationError(str(exc)) from None
+    side = _from_sidecar(path)
     try:
-        return _read_record(path)
+        rec = _read_record(path, side)
     except (UnicodeDecodeError, csv.Error) as exc:
         raise IdentificationError(f"{path}: not a CSV text file ({exc})") from None
+    for key in ("input_hold", "input_hold_source", "input_hold_unknown"):
+        if key in side:
+            rec.meta[key] = side[key]
+    return rec
 
 
-def _read_record(path: Path) -> Record:
+def _read_record(path: Path, side: Dict[str, object]) -> Record:
     with path.open(newline="") as fh:
         reader = csv.reader(fh)
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
             raise IdentificationError(f"{path}: empty file (expected columns time, u, x)") from None
-        missing = [c for c in ("time", "u", "x") if c not in header]
+        names = ["time", "u", "x"]
+        gain, offset = 1.0, 0.0
+        if any(c not in header for c in names) and "u_column" in side \
+                and all(c in header for c in ("time", side["u_column"], side["x_column"])):
+            names = ["time", str(side["u_column"]), str(side["x_column"])]  # a run's own CSV
+            gain, offset = float(side["u_gain"]), float(side["u_offset"])
+        missing = [c for c in names if c not in header]
         if missing:
             raise IdentificationError(
                 f"{path}: missing column(s) {', '.join(repr(c) for c in missing)}; the header is "
                 f"{', '.join(header) or '(empty)'} (needed: time [s], u [V], x [m])")
-        idx = [header.index(c) for c in ("time", "u", "x")]
+        idx = [header.index(c) for c in names]
         rows = []
         for lineno, row in enumerate(reader, start=2):
             if not row or all(not c.strip() for c in row):
@@ -175,19 +260,24 @@ def _read_record(path: Path) -> Record:
                 rows.append([float(row[i]) for i in idx])
             except (ValueError, IndexError):
                 raise IdentificationError(f"{path}: line {lineno} is not numeric in columns "
-                                          f"time, u, x: {row!r}") from None
+                                          f"{', '.join(names)}: {row!r}") from None
     data = np.array(rows, dtype=float).reshape(-1, 3)
-    return Record(data[:, 0], data[:, 1], data[:, 2], name=str(path))
+    return Record(data[:, 0], gain * data[:, 1] + offset, data[:, 2], name=str(path))
 
 
 def write_record(path: Path | str, record: Record) -> Path:
-    """Write ``record`` as CSV with the columns time, u, x (full float precision)."""
+    """Write ``record`` as CSV with the columns time, u, x (full float precision), and, when
+    ``record.meta`` says how u varied between the samples, that beside it
+    (:func:`sidecar_path`), so that :func:`read_record` gives it back."""
     path = Path(path)
     with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["time", "u", "x"])
         for row in zip(record.time, record.u, record.x):
             w.writerow([repr(float(v)) for v in row])
+    hold = record.meta.get("input_hold") if isinstance(record.meta, dict) else None
+    if hold in INPUT_HOLDS:
+        atomic_write_text(sidecar_path(path), json.dumps({"input_hold": hold}) + "\n")
     return path
 
 
@@ -235,6 +325,7 @@ class StepIdentification:
     b1_units: str
     residual_rms: float
     std: Dict[str, float]
+    warnings: List[str] = field(default_factory=list)  # none yet: the sine method's have ci95
 
     def parameters(self) -> Dict[str, float]:
         return {"a1": self.a1, "a2": self.a2, "b1": self.b1, "b0": self.b0}
@@ -259,6 +350,8 @@ class StepIdentification:
             "period_s": self.readings.t2 - self.readings.t1,
             "fit_residual_rms_m": self.residual_rms,
             "std": self.std,
+            "ci95": {p: [getattr(self, p) - _Z95 * sd, getattr(self, p) + _Z95 * sd]
+                     for p, sd in self.std.items()},
         }
         return clean(out)
 
@@ -452,68 +545,133 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
 
 
 # ------------------------------------------------------------------------------ sine method
-def _zoh(k: float, tp: float, ts: float, dt: float) -> Tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH discretization (Ad, Bd) of x'' = (k u - ts x' - x)/tp, state [x, x'].
+#: the input models between the samples of a record: ``zoh`` holds u[n] over [t_n, t_n+1)
+#: (a DAC, the master's default coupling); ``foh`` is linear from u[n] to u[n+1] (a continuous
+#: drive sampled; the master's ``linear+rates`` coupling on a forward connection; MATLAB's
+#: c2d 'foh', scipy's lsim); ``extrapolated`` continues the line through u[n-1] and u[n] over
+#: [t_n, t_n+1) (``linear+rates`` on a backward connection, as the sine scenario drives the
+#: plant: its signal source steps after the plant)
+INPUT_HOLDS = ("zoh", "foh", "extrapolated")
 
-    Closed form of the 2x2 matrix exponential: with mu = tr(A)/2 and d^2 = mu^2 - det(A),
-    exp(A h) = exp(mu h) (cosh(d h) I + sinh(d h)/d (A - mu I)) (d complex when underdamped);
-    Bd = A^-1 (Ad - I) B.
-    """
+
+def _check_hold(hold: str) -> str:
+    if hold not in INPUT_HOLDS:
+        raise ValueError(f"the input hold is one of {', '.join(INPUT_HOLDS)}, not {hold!r}")
+    return hold
+
+
+def _discretize(k: float, tp: float, ts: float, dt: float
+                ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact discretization of x'' = (k u - ts x' - x)/tp, state X = [x, x'], over a step
+    ``dt`` for an input linear over the step, u(t_n + s) = u[n] + w s:
+    ``X[n+1] = Ad X[n] + G0 u[n] + G1 w`` (G1 = int_0^dt e^{A(dt-s)} B s ds).
+
+    Closed form of the 2x2 exponential, written so that it cannot overflow (both exponents of
+    an overdamped pair are negative; the form with cosh/sinh before overflowed for a strongly
+    overdamped trial point of the fit and turned its Jacobian NaN), and its Taylor series for
+    a step short against the dynamics, where A^-1 (Ad - I) would cancel.  Not
+    :func:`scipy.linalg.expm`: it costs 1.6 ms a call here against 30 us, and the fit calls it
+    at every evaluation."""
     A = np.array([[0.0, 1.0], [-1.0 / tp, -ts / tp]])
     B = np.array([0.0, k / tp])
+    if float(np.abs(A).sum(axis=1).max()) * dt < 0.1:
+        Ah, term = A * dt, np.eye(2)
+        Ad, S0, S1 = np.eye(2), np.zeros((2, 2)), np.zeros((2, 2))
+        for j in range(14):  # term = (A dt)^j / j!; error < 0.1^15 / 15!
+            S0 += term * (dt / (j + 1))               # A^j dt^(j+1) / (j+1)!
+            S1 += term * (dt * dt / ((j + 1) * (j + 2)))  # A^j dt^(j+2) / (j+2)!
+            term = term @ Ah / (j + 1)
+            Ad += term
+        return Ad, S0 @ B, S1 @ B
     mu = -ts / (2.0 * tp)
-    d = np.sqrt(complex(mu * mu - 1.0 / tp))
-    if abs(d * dt) < 1e-8:
-        c, s = 1.0, dt
+    disc = mu * mu - 1.0 / tp
+    if disc >= 0:  # real pair mu +- d, both < 0
+        d = math.sqrt(disc)
+        e1, e2 = math.exp((mu + d) * dt), math.exp((mu - d) * dt)
+        c = 0.5 * (e1 + e2)  # e^(mu dt) cosh(d dt)
+        sd = 0.5 * (e1 - e2) / d if d * dt > 1e-3 else \
+            math.exp(mu * dt) * dt * (1.0 + (d * dt) ** 2 / 6.0)  # e^(mu dt) sinh(d dt)/d
     else:
-        c, s = np.cosh(d * dt).real, (np.sinh(d * dt) / d).real
-    e = math.exp(mu * dt)
-    Ad = e * (c * np.eye(2) + s * (A - mu * np.eye(2)))
-    # A^-1 = [[-ts, -tp], [1, 0]]
+        w = math.sqrt(-disc)
+        e = math.exp(mu * dt)
+        c, sd = e * math.cos(w * dt), e * math.sin(w * dt) / w
+    Ad = c * np.eye(2) + sd * (A - mu * np.eye(2))
     Ainv = np.array([[-ts, -tp], [1.0, 0.0]])
-    Bd = Ainv @ ((Ad - np.eye(2)) @ B)
-    return Ad, Bd
+    G0 = Ainv @ ((Ad - np.eye(2)) @ B)
+    G1 = Ainv @ (G0 - dt * B)  # int_0^dt e^{Ar} (dt - r) dr B, by parts
+    return Ad, G0, G1
+
+
+def _free_response(Ad: np.ndarray, a: np.ndarray, X: np.ndarray, n: int) -> np.ndarray:
+    """x of X[j+1] = Ad X[j] from X[0] = X, j = 0 .. n-1 (``a``: det(zI - Ad) in 1/z)."""
+    from scipy import signal  # heavy: imported when used
+    out = np.zeros(n)
+    if n > 0:
+        out[0] = X[0]
+    if n > 1:
+        out[1] = Ad[0, 0] * X[0] + Ad[0, 1] * X[1]
+    if n > 2:
+        zi = signal.lfiltic([1.0], a, [out[1], out[0]])
+        out[2:] = signal.lfilter([1.0], a, np.zeros(n - 2), zi=zi)[0]
+    return out
 
 
 def simulate_linear(time: np.ndarray, u: np.ndarray, k: float, tau_prod: float, tau_sum: float,
-                    x0: float = 0.0, v0: float = 0.0) -> np.ndarray:
-    """x at the sample times of k/(tau_prod s^2 + tau_sum s + 1) driven by u held over each
-    sample interval (exact zero-order hold), from the state (x0, v0) at ``time[0]``."""
+                    x0: float = 0.0, v0: float = 0.0, hold: str = "zoh") -> np.ndarray:
+    """x at the sample times of k/(tau_prod s^2 + tau_sum s + 1) driven by u, from the state
+    (x0, v0) at ``time[0]``, exactly for the input model ``hold`` (:data:`INPUT_HOLDS`):
+    ``"zoh"`` (u[n] held over each sample interval, as the FMU receives it from the default
+    coupling), ``"foh"`` (u linear from sample to sample) or ``"extrapolated"`` (u continues
+    the line through the last two samples; the first interval is linear to the second
+    sample)."""
     from scipy import signal  # heavy: imported when used
+    _check_hold(hold)
     time = np.asarray(time, float)
     u = np.asarray(u, float)
+    n = len(u)
     dts = np.diff(time)
     dt = float(np.median(dts))
+    u_before = 2.0 * u[0] - u[1] if n > 1 else u[0]  # u[-1] of "extrapolated"
     if np.allclose(dts, dt, rtol=1e-6, atol=0):
-        Ad, Bd = _zoh(k, tau_prod, tau_sum, dt)
-        # transfer function of the discrete system: x[n] from u[n-1], u[n-2]
+        Ad, G0, G1 = _discretize(k, tau_prod, tau_sum, dt)
+        # X[n+1] = Ad X[n] + Bp u[n+1] + B0 u[n] + Bm u[n-1]
+        zero = np.zeros(2)
+        Bp, B0, Bm = {"zoh": (zero, G0, zero), "foh": (G1 / dt, G0 - G1 / dt, zero),
+                      "extrapolated": (zero, G0 + G1 / dt, -G1 / dt)}[hold]
+
+        def c(Bv):  # C adj(zI - Ad) Bv = c0 z + c1, C = [1, 0]
+            return Bv[0], Ad[0, 1] * Bv[1] - Ad[1, 1] * Bv[0]
+
+        cp, c0, cm = c(Bp), c(B0), c(Bm)
         a = np.array([1.0, -np.trace(Ad), np.linalg.det(Ad)])
-        b = np.array([0.0, Bd[0], Ad[0, 1] * Bd[1] - Ad[1, 1] * Bd[0]])
-        forced = signal.lfilter(b, a, u)
-        # free response from (x0, v0): y0 = x0, y1 = first row of Ad @ [x0, v0]
-        if x0 == 0.0 and v0 == 0.0:
-            return forced
-        y0, y1 = x0, Ad[0, 0] * x0 + Ad[0, 1] * v0
-        free = np.empty_like(u)
-        free[0] = y0
-        if len(u) > 1:
-            free[1] = y1
-        if len(u) > 2:
-            zi = signal.lfiltic([1.0], a, [y1, y0])
-            free[2:] = signal.lfilter([1.0], a, np.zeros(len(u) - 2), zi=zi)[0]
-        return forced + free
-    # non-uniform sampling: step the state with one exact ZOH map per interval
-    cache: Dict[float, Tuple[np.ndarray, np.ndarray]] = {}
+        b = np.array([cp[0], cp[1] + c0[0], c0[1] + cm[0], cm[1]])
+        out = signal.lfilter(b, a, u)
+        # lfilter starts from rest with u[j < 0] = 0: that put Bp u[0] into the state at
+        # time[0] and left Bm u[-1] out of the first step; free responses put both right
+        X = np.array([x0, v0]) - Bp * u[0]
+        if X.any():
+            out += _free_response(Ad, a, X, n)
+        if hold == "extrapolated" and n > 1 and u_before != 0.0:
+            out[1:] += _free_response(Ad, a, Bm * u_before, n - 1)
+        return out
+    # non-uniform sampling: step the state with one exact map per interval
+    cache: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     X = np.array([x0, v0])
     out = np.empty_like(u)
     out[0] = x0
-    for n, h in enumerate(dts):
+    for j, h in enumerate(dts):
         key = float(h)
         if key not in cache:
-            cache[key] = _zoh(k, tau_prod, tau_sum, key)
-        Ad, Bd = cache[key]
-        X = Ad @ X + Bd * u[n]
-        out[n + 1] = X[0]
+            cache[key] = _discretize(k, tau_prod, tau_sum, key)
+        Ad, G0, G1 = cache[key]
+        if hold == "zoh":
+            w = 0.0
+        elif hold == "foh" or j == 0:
+            w = (u[j + 1] - u[j]) / h
+        else:
+            w = (u[j] - u[j - 1]) / (time[j] - time[j - 1])
+        X = Ad @ X + G0 * u[j] + G1 * w
+        out[j + 1] = X[0]
     return out
 
 
@@ -537,6 +695,13 @@ class LinearIdentification:
     records: List[str]
     initial_states: List[Tuple[float, float]]
     noise_reference: float = 0.005
+    ci95: Dict[str, List[float]] = field(default_factory=dict)    # 95 % interval per parameter
+    rel_ci95: Dict[str, float] = field(default_factory=dict)      # its half-width / value
+    identified: Dict[str, bool] = field(default_factory=dict)     # rel_ci95 <= MAX_RELATIVE_CI
+    condition_number: float = math.nan   # of the fit's Jacobian, in the fit's variables
+    warnings: List[str] = field(default_factory=list)             # what the records cannot give
+    input_holds: List[str] = field(default_factory=list)          # per record (INPUT_HOLDS)
+    input_hold_sources: List[str] = field(default_factory=list)   # where that came from
 
     def parameters(self) -> Dict[str, float]:
         return {"M": self.M, "D": self.D, "K": self.K, "T": self.T}
@@ -554,7 +719,24 @@ class LinearIdentification:
         name, value = self.fixed
         out["_meta"] = {
             "method": "sine (any input): least squares of x = T/(M s^2 + D s + K) u, exact "
-                      "zero-order hold of the recorded u, initial state fitted",
+                      "for the input model of each record (input_hold), initial state fitted",
+            "input_hold": {rec: {"hold": h, "source": src} for rec, h, src in
+                           zip(self.records, self.input_holds, self.input_hold_sources)},
+            "identifiability": {
+                "ci95": self.ci95,
+                "relative_ci95_half_width": self.rel_ci95,
+                "identified": self.identified,
+                "max_relative_ci95": MAX_RELATIVE_CI,
+                "condition_number": self.condition_number,
+                "warnings": self.warnings,
+                "note": "95 % intervals from the Jacobian at the optimum, (J^T J)^-1 s^2 with s "
+                        "the larger of the fit's residual and the reference sensor noise "
+                        f"({self.noise_reference * 100:g} % of each record's range); a "
+                        "parameter is identified when the half-width is at most "
+                        f"{MAX_RELATIVE_CI * 100:g} % of its value; the condition number is "
+                        "that of the Jacobian in the fit's variables (log-parameters, initial "
+                        "states relative to each record's range)",
+            },
             "scale_convention": f"{name} fixed to {value!r} {_UNITS[name]}; only k = T/K, "
                                 f"tau_prod = M/K, tau_sum = D/K are identifiable from u and x",
             "normalized": {**self.normalized(),
@@ -601,15 +783,60 @@ _LOG_MAP = {
 }
 
 
+def record_input_hold(record: Record, input_hold: Optional[str] = None) -> Tuple[str, str]:
+    """The input model of ``record`` and where it comes from: ``input_hold`` when given (the
+    command's ``--input-hold``), else what the record says (``meta["input_hold"]``, read by
+    :func:`read_record` from the file beside the CSV), else :data:`DEFAULT_INPUT_HOLD`.
+
+    Raises :class:`IdentificationError` when the record says its input was neither held nor
+    linear between the samples (``meta["input_hold_unknown"]``, e.g. a run with the
+    ``linear`` coupling, which holds an extrapolated value) and no ``input_hold`` is given."""
+    if input_hold is not None:
+        return _check_hold(input_hold), "given (--input-hold)"
+    meta = record.meta if isinstance(record.meta, dict) else {}
+    if meta.get("input_hold") in INPUT_HOLDS:
+        return str(meta["input_hold"]), str(meta.get("input_hold_source", "the record"))
+    if meta.get("input_hold_unknown"):
+        raise IdentificationError(
+            f"{record.name}: {meta['input_hold_unknown']}; say how u varies between the "
+            f"samples with --input-hold zoh (held) or foh (linear)")
+    return DEFAULT_INPUT_HOLD, ("assumed: the record does not say (u linear between the "
+                                "samples; --input-hold zoh if it was held)")
+
+
+#: the input model of a record that does not say: a measured drive is continuous, and linear
+#: interpolation follows it to O(h^2) where a hold lags it by half a sample (a bias of
+#: h K / (2 D) in D: 31 % at 1 ms for eq. 31); it is also the project's sine scenario's
+DEFAULT_INPUT_HOLD = "foh"
+
+#: a parameter whose 95 % interval is wider than this fraction of its value is reported as
+#: not identified by the records (warning, and ``identified: false`` in the result)
+MAX_RELATIVE_CI = 0.5
+
+#: a condition number of the fit's Jacobian beyond this is reported (half the 16 digits of a
+#: double: the least determined direction then moves the residual by less than 1e-8)
+MAX_CONDITION = 1e8
+
+#: the two-sided 95 % quantile of the normal distribution
+_Z95 = 1.959963984540054
+
+
 def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PAPER_SCALE["T"]),
-                    noise_reference: float = 0.005) -> LinearIdentification:
+                    noise_reference: float = 0.005, input_hold: Optional[str] = None
+                    ) -> LinearIdentification:
     """M, D, K, T of eq. 31 from records of any input (the paper's sines, a chirp, a step).
 
     Least squares of the exact-ZOH simulation of ``k/(tau_prod s^2 + tau_sum s + 1)`` (in
     log-parameters) plus each record's initial state (x0, v0), each record weighted by
     1/range(x).  Started from the best point of a grid over natural frequency and damping (with
     the gain and the initial states solved linearly at each point), so no prior is needed.
-    ``fix = (name, value)`` sets the scale, see the module documentation.
+    ``fix = (name, value)`` sets the scale, see the module documentation.  ``input_hold``
+    (``"zoh"`` or ``"foh"``) is how u varies between the samples of every record; ``None``: what
+    each record says, else :data:`DEFAULT_INPUT_HOLD` (:func:`record_input_hold`).
+
+    The result carries the 95 % interval of each parameter and the condition number of the
+    fit, and a warning for each parameter that the records cannot give to within
+    :data:`MAX_RELATIVE_CI` (:attr:`LinearIdentification.warnings`).
     """
     from scipy import optimize  # heavy: imported when used
     if not records:
@@ -620,6 +847,7 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
     if not (math.isfinite(value) and value > 0):
         raise ValueError(f"the fixed {name} must be finite and > 0, not {value!r}")
     recs = [r.check() for r in records]
+    holds = [record_input_hold(r, input_hold) for r in recs]
     ranges = []
     for r in recs:
         xr = float(np.ptp(r.x))
@@ -629,12 +857,12 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
     dt_min = min(float(np.min(np.diff(r.time))) for r in recs)
     t_max = max(float(r.time[-1] - r.time[0]) for r in recs)
 
-    def basis(tp, ts, r):
+    def basis(tp, ts, r, hold):
         """Responses for k=1, x0=1, v0=1 (columns)."""
-        f = simulate_linear(r.time, r.u, 1.0, tp, ts)
+        f = simulate_linear(r.time, r.u, 1.0, tp, ts, hold=hold)
         z = np.zeros_like(r.u)
-        fx = simulate_linear(r.time, z, 1.0, tp, ts, x0=1.0)
-        fv = simulate_linear(r.time, z, 1.0, tp, ts, v0=1.0)
+        fx = simulate_linear(r.time, z, 1.0, tp, ts, x0=1.0, hold=hold)
+        fv = simulate_linear(r.time, z, 1.0, tp, ts, v0=1.0, hold=hold)
         return f, fx, fv
 
     # ---- grid start over natural frequency and damping
@@ -643,9 +871,9 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
     for wn in np.geomspace(w_lo, w_hi, 40):
         for zeta in (0.05, 0.15, 0.35, 0.7, 1.0, 2.0, 5.0):
             tp, ts = 1.0 / wn ** 2, 2 * zeta / wn
-            cols, rhs, blocks = [], [], []
+            blocks = []
             for j, r in enumerate(recs):
-                f, fx, fv = basis(tp, ts, r)
+                f, fx, fv = basis(tp, ts, r, holds[j][0])
                 blocks.append((f / ranges[j], fx / ranges[j], fv / ranges[j], r.x / ranges[j]))
             n_rec = len(recs)
             rows = sum(len(b[0]) for b in blocks)
@@ -686,7 +914,8 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
         for j, r in enumerate(recs):
             x0 = ics[2 * j] * ranges[j]
             v0 = ics[2 * j + 1] * ranges[j] * wn0
-            out.append((simulate_linear(r.time, r.u, k, tp, ts, x0, v0) - r.x) / ranges[j])
+            out.append((simulate_linear(r.time, r.u, k, tp, ts, x0, v0, holds[j][0]) - r.x)
+                       / ranges[j])
         return np.concatenate(out)
 
     q0 = np.concatenate([np.zeros(3), np.ravel([[ics0[2 * j], ics0[2 * j + 1] / wn0]
@@ -716,6 +945,11 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
 
     sd = np.sqrt(np.maximum(np.diag(JtJ_inv)[:3], 1e-300))
     corr = (JtJ_inv[:3, :3] / np.outer(sd, sd)).tolist()
+    # condition number of the Jacobian in the fit's own variables (log-parameters: relative
+    # changes; initial states relative to each record's range): large when a parameter
+    # hardly changes x (M at 1 Hz) or when two change it alike
+    with np.errstate(all="ignore"):
+        cond = float(np.linalg.cond(J)) if np.all(np.isfinite(J)) else math.inf
     with np.errstate(all="ignore"):  # an overflow is refused below, naming the parameters
         scaled = _scale_parameters(k, tp, ts, fix)
     tiny = np.finfo(float).tiny  # below it a double loses digits (subnormal)
@@ -735,9 +969,37 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
         offs += m
         res_rel.append(float(np.sqrt(np.mean(rr ** 2))))
         res_rms.append(res_rel[-1] * ranges[j])
+    rs, rs_ref = rel(cov), rel(cov_ref)
+    values = {**scaled, "k": float(k), "tau_sum": float(ts), "tau_prod": float(tp)}
+    # the 95 % interval of each parameter: from the fit's residual, or from the reference
+    # sensor noise where the record is cleaner than that (a noise-free record is not evidence
+    # that a real sensor would identify the parameter); the fit is in log-parameters, so the
+    # interval is value * exp(+-1.96 sigma)
+    sigma = {p: max(rs[p], rs_ref[p]) if all(map(math.isfinite, (rs[p], rs_ref[p])))
+             else math.inf for p in rs}
+    ci = {p: [values[p] * math.exp(-min(_Z95 * sg, 700.0)),
+              values[p] * math.exp(min(_Z95 * sg, 700.0))] for p, sg in sigma.items()}
+    rel_ci = {p: _Z95 * sg for p, sg in sigma.items()}  # relative half-width, linearized
+    identified = {p: bool(rel_ci[p] <= MAX_RELATIVE_CI) for p in rel_ci}
+    warnings: List[str] = []
+    for p in ("M", "D", "K", "T"):
+        if p != name and not identified[p]:
+            warnings.append(
+                f"{p} = {values[p]:.4g} {_UNITS[p]} is not identified by these records: its 95 % "
+                f"interval is {ci[p][0]:.3g} to {ci[p][1]:.3g} {_UNITS[p]} (+-"
+                f"{100 * rel_ci[p]:.3g} %, beyond {100 * MAX_RELATIVE_CI:g} %) with "
+                f"{100 * noise_reference:g} % sensor noise; a record that excites the dynamics "
+                f"(a chirp or a step through the resonance) identifies it")
+    if not cond <= MAX_CONDITION:
+        warnings.append(f"the fit is ill-conditioned: condition number {cond:.3g} of its "
+                        f"Jacobian (beyond {MAX_CONDITION:g}): two parameters change x alike, "
+                        f"or some combination of them hardly changes it")
     return LinearIdentification(
         k=float(k), tau_prod=float(tp), tau_sum=float(ts), **scaled, fixed=(name, float(value)),
-        rel_std=rel(cov), rel_std_at_noise=rel(cov_ref), correlation=corr,
+        rel_std=rs, rel_std_at_noise=rs_ref, correlation=corr,
+        ci95=ci, rel_ci95=rel_ci, identified=identified, condition_number=cond,
+        warnings=warnings, input_holds=[h for h, _ in holds],
+        input_hold_sources=[src for _, src in holds],
         residual_rms=res_rms, residual_rel=res_rel, records=[r.name for r in recs],
         initial_states=[(float(ics[2 * j] * ranges[j]), float(ics[2 * j + 1] * ranges[j] * wn0))
                         for j in range(len(recs))],
