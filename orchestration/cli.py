@@ -162,7 +162,20 @@ def _cmd_identify(args) -> int:
         return 2
     payload = result.to_json()
     payload["_meta"]["data"] = [str(d) for d in args.data]
-    write_params(out, payload)  # refuses a value outside PiezoActuator's range: exit 2
+    try:
+        write_params(out, payload)  # refuses a value outside PiezoActuator's range
+    except ParamsError as exc:
+        hint = ""
+        if args.method == "step" and not result.b0 >= 0:
+            # b0 is the fitted curve's initial slope S0: the same readings with the paper's
+            # S0 = 0 are one command away
+            rd, lf = result.readings, 1e6 if args.b1_units == "um/V" else 1.0
+            hint = (f" (b0 is the initial slope S0 of the fitted step response; the paper takes "
+                    f"S0 = 0: pza-cosim identify readings --t1 {rd.t1:.10g} --t2 {rd.t2:.10g} "
+                    f"--H1 {rd.H1 * lf:.10g} --H2 {rd.H2 * lf:.10g} --Hs {rd.Hs * lf:.10g} --step "
+                    f"{rd.step:g} -o {out})")
+        print(f"pza-cosim identify: {exc}{hint}", file=sys.stderr)
+        return 2
     if args.method == "sine":
         for rec, h, src in zip(result.records, result.input_holds, result.input_hold_sources):
             if src.startswith("assumed"):

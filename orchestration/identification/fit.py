@@ -43,8 +43,9 @@ the second peak is only 0.04 % of ``Hs`` above the steady state and disappears i
 sensor noise, while the whole-record fit still sees the decay.
 
 **Sine method (M, D, K, T of eq. 31).**  The linear model ``x = T/(M s^2 + D s + K) u`` is
-simulated for the recorded ``u`` (held constant over each sample interval, as the FMU receives
-it: exact zero-order-hold discretization) and fitted to ``x`` by
+simulated exactly for the recorded ``u`` and its model between the samples (held, linear, or
+extrapolated from the last two samples: :data:`INPUT_HOLDS`, read from the file beside the
+record where it says, :func:`record_input_hold`) and fitted to ``x`` by
 :func:`scipy.optimize.least_squares`.  From input and output only the ratios are identifiable,
 i.e. the normalized form of eq. 9/10,
 
@@ -58,9 +59,11 @@ so one of M, D, K, T must be fixed; the default fixes ``T`` to the paper's 0.033
 ``tau_sum`` and only ``M = tau_prod K`` carries ``tau_prod``'s.  Any other choice is one argument.
 At the paper's 1 Hz and 10 Hz the plant (resonance near 130 Hz) is nearly static: ``tau_prod``
 changes the 10 Hz response by only ``tau_prod omega^2 = 0.6 %``, so it is the weakly identified
-parameter; the result carries its standard deviation (from the Jacobian at the optimum) and the
-standard deviation that a 0.5 %-of-range white sensor noise would give, so that a weak experiment
-shows as such.  Records of any input (a chirp or a step, see :mod:`orchestration.identification.experiments`)
+parameter; the result carries its standard deviation (from the Jacobian at the optimum), the
+standard deviation that a 0.5 %-of-range white sensor noise would give, the 95 % interval of
+every parameter and the condition number, and a warning for each parameter the records cannot
+give to within 50 % (docs/identification.md), so that a weak experiment shows as such.
+Records of any input (a chirp or a step, see :mod:`orchestration.identification.experiments`)
 are accepted and identify ``tau_prod`` much better.
 """
 from __future__ import annotations
@@ -181,7 +184,8 @@ def _from_sidecar(path: Path) -> Dict[str, object]:
         inst = con["dst"][:-2]
         link = f"{con['src']} -> {con['dst']}"
         out: Dict[str, object] = {"u_column": con["src"], "x_column": f"{inst}.x",
-                                  "u_gain": con.get("gain", 1.0), "u_offset": con.get("offset", 0.0)}
+                                  "u_gain": con.get("gain", 1.0),
+                                  "u_offset": con.get("offset", 0.0)}
         details = data.get("algorithm_details") or {}
         algorithm = data.get("algorithm")
         coupling = details.get("coupling") if isinstance(details, dict) else None
@@ -196,7 +200,9 @@ def _from_sidecar(path: Path) -> Dict[str, object]:
         if algorithm not in ("gauss-seidel", "jacobi"):
             out["input_hold_unknown"] = (f"the run that made it ({where}) changes u within "
                                          f"the communication steps")
-        elif listed("rated") and not listed("backward"):
+        elif listed("rated") and not listed("backward") and algorithm != "jacobi":
+            # Gauss-Seidel's forward connection: the ramp ends at the source's actual value;
+            # Jacobi extrapolates every end value (no "backward" list in its provenance)
             out.update(input_hold="foh", input_hold_source=where)
         elif listed("rated") and ext.get("degree") == 1:
             out.update(input_hold="extrapolated", input_hold_source=where)
@@ -799,7 +805,8 @@ def record_input_hold(record: Record, input_hold: Optional[str] = None) -> Tuple
     if meta.get("input_hold_unknown"):
         raise IdentificationError(
             f"{record.name}: {meta['input_hold_unknown']}; say how u varies between the "
-            f"samples with --input-hold zoh (held) or foh (linear)")
+            f"samples with --input-hold zoh (held), foh (linear) or extrapolated (the line "
+            f"through the last two samples)")
     return DEFAULT_INPUT_HOLD, ("assumed: the record does not say (u linear between the "
                                 "samples; --input-hold zoh if it was held)")
 

@@ -266,6 +266,18 @@ def test_a_zoh_run_is_read_as_held(fmu_dir, tmp_path, capsys):
         assert rel(getattr(r, name), value) < 1e-2, name
 
 
+def test_a_jacobi_run_is_read_as_extrapolated(fmu_dir, tmp_path, capsys):
+    """Jacobi extrapolates every end value (its provenance has no 'backward' list): the
+    nearest of the three models; D and K to 1 % (M within 3 %: Jacobi's input differs from
+    the line through the last two samples by a residual of 1e-4 of the range, unexplained)."""
+    data = _run(capsys, fmu_dir, tmp_path, ["--algorithm", "jacobi"])
+    rec = read_record(data)
+    assert rec.meta["input_hold"] == "extrapolated", rec.meta
+    r = identify_linear([rec])
+    assert rel(r.D, EQ31["D"]) < 1e-2 and rel(r.K, EQ31["K"]) < 1e-2
+    assert rel(r.M, EQ31["M"]) < 3e-2
+
+
 def test_a_run_whose_input_is_neither_asks(fmu_dir, tmp_path, capsys):
     """coupling 'linear' holds an extrapolated value over each step: no model of the three;
     the command says so and asks for --input-hold (bad input, nothing written)."""

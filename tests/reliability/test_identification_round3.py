@@ -107,3 +107,25 @@ def test_the_10hz_record_does_not_warn(sine_runs, tmp_path, capsys):
                              "-o", out])
     assert rc == 0 and "warning" not in err, err
     assert all(json.loads(out.read_text())["_meta"]["identifiability"]["identified"].values())
+
+
+def test_fig7_step_refusal_gives_the_readings_command(fmu_dir, tmp_path, capsys):
+    """``identify step`` on fig7: b0 = -5.22 is refused (exit 2, nothing written, as before
+    this round) and the message now gives the same readings with the paper's S0 = 0, which
+    write a file ``run --params`` accepts, with a1 and a2 those of eq. 31 (D/M, K/M)."""
+    rc, err = _main(capsys, ["run", "fig7", "--out", tmp_path / "run", "--fmu-dir", fmu_dir])
+    assert rc == 0, err
+    out = tmp_path / "p.json"
+    rc, err = _main(capsys, ["identify", "step", tmp_path / "run" / "fig7_open-loop.csv",
+                             "-o", out])
+    line = err.strip().splitlines()[-1]
+    assert rc == 2 and "'b0'" in line and ">= 0" in line, line
+    assert not out.exists()
+    cmd = line.split("S0 = 0: pza-cosim ", 1)[1].rstrip(")").split()
+    assert cmd[:2] == ["identify", "readings"]
+    rc, err = _main(capsys, cmd)
+    assert rc == 0, err
+    p = json.loads(out.read_text())
+    assert p["b0"] == 0.0
+    assert _rel(p["a1"], EQ31["D"] / EQ31["M"]) < 1e-3
+    assert _rel(p["a2"], EQ31["K"] / EQ31["M"]) < 1e-2
