@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -127,6 +128,11 @@ def _cmd_identify_readings(args) -> int:
 def _cmd_identify(args) -> int:
     """``identify step|sine|readings``: the paper's section 4 identification; bad data exit 2."""
 
+    if args.method != "sine" and args.input_hold != "auto":  # not silently ignored
+        print(f"pza-cosim identify {args.method}: --input-hold {args.input_hold} applies to "
+              f"identify sine only (the step method fits the step response analytically)",
+              file=sys.stderr)
+        return 2
     if args.method == "readings":
         return _cmd_identify_readings(args)
     if not args.data:
@@ -173,7 +179,7 @@ def _cmd_identify(args) -> int:
             hint = (f" (b0 is the initial slope S0 of the fitted step response; the paper takes "
                     f"S0 = 0: pza-cosim identify readings --t1 {rd.t1:.10g} --t2 {rd.t2:.10g} "
                     f"--H1 {rd.H1 * lf:.10g} --H2 {rd.H2 * lf:.10g} --Hs {rd.Hs * lf:.10g} --step "
-                    f"{rd.step:g} -o {out})")
+                    f"{rd.step:g} -o {shlex.quote(str(out))})")
         print(f"pza-cosim identify: {exc}{hint}", file=sys.stderr)
         return 2
     if args.method == "sine":

@@ -231,6 +231,16 @@ class TestCommandLine:
         assert "--input-hold" in capsys.readouterr().err
 
 
+    @pytest.mark.parametrize("method", ["step", "readings"])
+    def test_input_hold_of_another_method_is_refused(self, method, tmp_path, capsys):
+        data = _csv(tmp_path / "held.csv", lsim_record(*sine(), interp=False))
+        out = tmp_path / "p.json"
+        assert cli.main(["identify", method, data, "-o", str(out), "--input-hold", "zoh"]) == 2
+        err = capsys.readouterr().err
+        assert "--input-hold zoh applies to identify sine only" in err, err
+        assert not out.exists()
+
+
 # ------------------------------------------------------------------ the project's own records
 def _run(capsys, fmu_dir, tmp_path, extra=()):
     out = tmp_path / "run"
