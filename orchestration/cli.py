@@ -485,6 +485,10 @@ def _cmd_sweep(args) -> int:
         raise _sweep.SweepError(f"--limit = {args.limit} must be >= 0")
     if args.workers < 0:
         raise _sweep.SweepError(f"--workers = {args.workers} must be >= 0")
+    if args.connect_timeout is not None and not (math.isfinite(args.connect_timeout)
+                                                 and args.connect_timeout > 0):
+        raise _sweep.SweepError(f"--connect-timeout = {args.connect_timeout!r} must be > 0 "
+                                "and finite")
     if not (math.isfinite(args.growth) and args.growth > 0):
         raise _sweep.SweepError(f"--growth = {args.growth!r} must be > 0 and finite")
     _sweep.check_point_count(grids, args.samples if ranges else 0)
@@ -501,7 +505,7 @@ def _cmd_sweep(args) -> int:
     with FolderLock(out):
         done = _sweep.sweep(spec, points, out, workers=args.workers,
                             scheduler=args.scheduler, limit=args.limit,
-                            progress=not _quiet(args))
+                            progress=not _quiet(args), connect_timeout=args.connect_timeout)
     rows = done["rows"]
     n_err = sum(1 for r in rows if r.get("verdict") == "error")
     n_unst = sum(1 for r in rows if r.get("stable") is False)
@@ -535,10 +539,14 @@ def _add_sweep_command(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random samples (default 0)")
     p.add_argument("--out", required=True, help="output folder (sweep.csv, sweep.json, PNG)")
     p.add_argument("--workers", type=int, default=2,
-                   help="LocalCluster worker processes (default 2); 0: sequential, no Dask")
+                   help="local worker processes (default 2, capped by the cores and the "
+                        "points); 0: one after the other in this process")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing Dask scheduler (tcp://host:port); no cluster is started. "
                         "Its workers need pza-cosim installed and the FMUs at --fmu-dir")
+    p.add_argument("--connect-timeout", type=float, metavar="SECONDS",
+                   help="seconds to reach the --scheduler and get its handshake (default 10, "
+                        "or $PZA_COSIM_CONNECT_TIMEOUT)")
     p.add_argument("--stop", type=float, help="stop time [s] (default: the scenario's)")
     p.add_argument("--step", type=float, help="communication step [s] (default: the scenario's)")
     p.add_argument("--window", help="event window whose metrics are reported (default: the "

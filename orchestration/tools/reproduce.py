@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Sequence, Union
 
@@ -17,7 +16,7 @@ from orchestration.tools.report import plot_scenario, write_report
 from orchestration.tools.runner import (RunResult, _banded, _reference_step, analysis, clean, run,
                                         write_metrics)
 from orchestration.util import threads
-from orchestration.util.limits import cap_workers
+from orchestration.util.executor import Executor
 from orchestration.util.output import atomic_write_text
 
 __all__ = ["reproduce", "reproduce_step", "REPRODUCE_STEP", "REPRODUCE_STEPS", "REPRODUCE_FAST",
@@ -139,7 +138,9 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
         return scn.stop_of(a[1]) * (again * 90e-6 / a[3] + 12e-6 / h_ref)
 
     tasks.sort(key=lambda a: -cost(a))  # longest first: the two workers end together
-    workers = cap_workers(workers, len(tasks))  # no more processes than cores or runs
+    # no more processes than cores or runs; 1: everything in this process
+    ex = Executor(0 if workers <= 1 else workers, tasks=len(tasks))
+    workers = max(1, ex.workers)
     t0 = time.perf_counter()
     results: Dict[str, Dict[str, RunResult]] = {sid: {} for sid in ids}
     bar = None
@@ -150,39 +151,35 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
         except ImportError:  # pragma: no cover
             bar = None
     facts = None
-    if workers <= 1:
-        with threads.blas_threads(1):
-            for a in tasks:
-                r = _task(a)
-                results[r.scenario][r.run] = r
-                if bar:
-                    bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=threads.worker_init) as pool:
-            # the analyses (references only) run beside the co-simulations, first
-            facts_future = pool.submit(analysis, ids)
-            futures = {pool.submit(_task, a): a for a in tasks}
-            plots = []
-            for fut in as_completed(futures):
-                r = fut.result()
-                results[r.scenario][r.run] = r
-                if len(results[r.scenario]) == len(get(r.scenario).run_names):
-                    # a scenario complete: its plot is drawn by a worker while the others run
-                    plots.append(pool.submit(_plot_task, r.scenario,
-                                             _in_run_order(r.scenario, results[r.scenario]),
-                                             str(out_dir)))
-                if bar:
-                    bar.update(1)
+    parallel = ex.kind != "here"
+    with ex, threads.blas_threads(1):
+        # the analyses (references only) run beside the co-simulations, first
+        facts_task = ex.submit(analysis, ids, label="the analyses") if parallel else None
+        runs = {ex.submit(_task, a, label=f"{a[0]}/{a[1]}"): a for a in tasks}
+        for d in ex.results():
+            if d.error is not None:
+                raise d.error
+            if d.task == facts_task:
+                facts = d.value
+                continue
+            if d.task not in runs:  # a plot
+                continue
+            r = d.value
+            results[r.scenario][r.run] = r
+            if parallel and len(results[r.scenario]) == len(get(r.scenario).run_names):
+                # a scenario complete: its plot is drawn by a worker while the others run
+                ex.submit(_plot_task, r.scenario, _in_run_order(r.scenario, results[r.scenario]),
+                          str(out_dir), label=f"the plot of {r.scenario}")
+            if bar:
+                bar.update(1)
+                if parallel:
                     bar.set_postfix_str(f"{r.scenario}/{r.run}")
-            facts = facts_future.result()
-            for fut in plots:
-                fut.result()
     if bar:
         bar.close()
     sim_wall = time.perf_counter() - t0
     # keep the declared run order
     results = {sid: _in_run_order(sid, results[sid]) for sid in ids}
-    if workers <= 1:
+    if not parallel:
         for sid in ids:
             plot_scenario(get(sid), results[sid], out_dir)
     if facts is None:

@@ -19,10 +19,13 @@ error text; the sweep goes on.
 are written repr-exact) are not run again.  ``DIR/sweep.json`` holds the sweep's fixed settings;
 a rerun with different settings is refused rather than mixed into the same file.
 
-Executors: ``workers=0`` runs the points one after the other in this process (the reference for
-the equivalence test); ``workers=N`` starts a ``dask.distributed.LocalCluster`` of N worker
-processes with one thread each, bound to 127.0.0.1 with no dashboard, and closes it at the end;
-``scheduler="tcp://host:port"`` uses an existing cluster (none is started).  The workers open the
+Executors (:class:`orchestration.util.executor.Executor`, as ``check`` and ``reproduce``):
+``workers=0`` runs the points one after the other in this process (the reference for the
+equivalence test); ``workers=N`` runs them on N local worker processes (capped by the cores and
+the points; a worker that dies costs its point, which is a row with the cause; the workers die
+with the sweep, and a Ctrl-C stops them at once); ``scheduler="tcp://host:port"`` uses an
+existing Dask cluster (none is started; a silent address or one that is not Dask is an error
+within the connect timeout).  The workers open the
 FMUs from ``fmu_dir`` *by path*: on a remote cluster the same folder must exist at the same path
 on every worker (a shared file system, or a copy), and the ``pza-cosim`` package must be installed
 there.  Uploading FMUs is not supported (``Client.upload_file`` ships Python modules, not FMUs).
@@ -41,7 +44,8 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from orchestration.components import catalogue
-from orchestration.util.limits import (MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError, cap_workers,
+from orchestration.util.executor import Executor, TaskLost
+from orchestration.util.limits import (MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitError,
                                       check_times)
 from orchestration.paper.scenarios import get
 from orchestration.engine.master import package_versions
@@ -391,61 +395,18 @@ _VERDICTS = ("ok", "unstable", "error")
 
 
 # ====================================================================== executors
-class _Sequential:
-    """Runs the points here, one after the other (``workers=0``)."""
-
-    def __init__(self):
-        self.description = {"executor": "sequential"}
-
-    def map(self, spec, points):
-        for i, p in enumerate(points):
-            yield i, run_point(spec, p)
-
-    def close(self):
-        pass
-
-
-class _Dask:
-    """dask.distributed: a LocalCluster of worker processes (started and closed here) or an
-    existing scheduler."""
-
-    def __init__(self, workers: int, scheduler: Optional[str]):
-        from distributed import Client, LocalCluster
-
-        self.cluster = None
-        if scheduler:
-            self.client = Client(scheduler)
-            self.description = {"executor": "dask", "scheduler": scheduler}
-        else:
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None,
-                                        silence_logs=40)
-            self.client = Client(self.cluster)
-            self.description = {"executor": "dask.LocalCluster", "workers": workers,
-                                "threads_per_worker": 1}
-
-    def map(self, spec, points):
-        from distributed import as_completed
-
-        futures = {}
-        for i, p in enumerate(points):
-            fut = self.client.submit(run_point, spec, p, pure=False, key=f"point-{i}-{id(p)}")
-            futures[fut] = i
-        for fut in as_completed(futures):
-            i = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a worker died, a pickling problem...
-                row = {k: None for k in METRIC_COLUMNS}
-                row.update(verdict="error", error=f"{type(exc).__name__}: {exc}")
-            yield i, row
-
-    def close(self):
-        try:
-            self.client.close()
-        finally:
-            if self.cluster is not None:
-                self.cluster.close()
+def _rows(executor: Executor, spec: SweepSpec, points: Sequence[Mapping[str, Any]]):
+    """``(index, row)`` as the points finish; a point whose task failed or whose worker
+    process died is a row with verdict ``error`` and the cause."""
+    for i, p in enumerate(points):
+        executor.submit(run_point, spec, p, label=f"point {i} {dict(p)}")
+    for d in executor.results():
+        row = d.value
+        if d.error is not None:  # a worker that died, a pickling problem...
+            row = {k: None for k in METRIC_COLUMNS}
+            row.update(verdict="error", error=str(d.error) if isinstance(d.error, TaskLost)
+                       else f"{type(d.error).__name__}: {d.error}")
+        yield d.task, row
 
 
 # ====================================================================== the sweep
@@ -486,9 +447,14 @@ def check_sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]]) -> List[st
 
 def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[str, Path], *,
           workers: int = 2, scheduler: Optional[str] = None, progress: bool = True,
-          plot: bool = True, limit: Optional[int] = None) -> Dict[str, Any]:
+          plot: bool = True, limit: Optional[int] = None,
+          connect_timeout: Optional[float] = None) -> Dict[str, Any]:
     """Run the points not yet in ``out_dir/sweep.csv`` and append their rows as they finish.
 
+    ``workers`` local worker processes (0: this process), or the workers of the Dask
+    ``scheduler`` (reached within ``connect_timeout`` s,
+    :func:`orchestration.util.executor.connect_timeout_s`); see
+    :class:`orchestration.util.executor.Executor`.
     ``limit`` runs at most that many of the missing points (then stops: a later call resumes).
     Returns ``{"csv", "run", "skipped", "rows", "plots", "wall_time_s"}`` with ``rows`` every
     row of the file (parsed, see :func:`read_rows`).
@@ -530,13 +496,13 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
         todo = todo[:max(0, int(limit))]
 
 
-    if not scheduler:  # at most one local worker per core and per point to run
-        workers = cap_workers(workers, len(todo))
-    executor = _Sequential() if (workers == 0 and not scheduler) else _Dask(workers, scheduler)
+    # at most one local worker per core and per point to run (the executor caps and says so)
+    executor = Executor(workers, scheduler, tasks=len(todo), connect_timeout=connect_timeout,
+                        unit="point")
 
     # strict JSON: a non-finite value is null, never a bare NaN another reader refuses
     atomic_write_text(cfg_path, json.dumps(clean({"settings": settings, "fmu_dir": spec.fmu_dir,
-                                                  "executor": executor.description,
+                                                  "executor": executor.summary,
                                                   "versions": package_versions()}),
                                            indent=2, default=str, allow_nan=False) + "\n")
     bar = None
@@ -551,17 +517,20 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
             if new_file:
                 writer.writerow(names + METRIC_COLUMNS)
                 fh.flush()
-            for i, row in executor.map(spec, todo):
+            for i, row in _rows(executor, spec, todo):
                 writer.writerow([_fmt(todo[i][n]) for n in names]
                                 + [_fmt(row.get(c)) for c in METRIC_COLUMNS])
                 fh.flush()
                 n_run += 1
                 if bar is not None:
                     bar.update(1)
+    except BaseException:
+        executor.close(abort=True)  # a Ctrl-C: the workers stop now, not after their points
+        raise
     finally:
         if bar is not None:
             bar.close()
-        executor.close()
+    executor.close()
     rows = read_rows(csv_path)
     plots: List[str] = []
     if plot and len(names) >= 1:

@@ -35,12 +35,12 @@ from orchestration.tools.check.outcomes import (Outcome, _against_reference, _me
 from orchestration.tools.check.junit import write_junit
 from orchestration.tools.check.lines import KeyLines, SpecError
 from orchestration.tools.check.model import METRICS, Assertion, Requires, Spec, SystemSpec, Window
-from orchestration.tools.check.execution import RunData, _Executor, reference_run, run_system
+from orchestration.tools.check.execution import RunData, reference_run, run_system, run_tasks
 from orchestration.tools.check.spec import (_ASSERT_KEYS, _REQUIRES_KEYS, _SYSTEM_KEYS, _TOP_KEYS,
                                        _WINDOW_KEYS, assertion, load_spec, spec_schema,
                                        system_spec)
 from orchestration.util.output import OutputError, check_out_dir, check_out_file
-from orchestration.util.limits import cap_workers
+from orchestration.util.executor import DEFAULT_CONNECT_TIMEOUT, CONNECT_TIMEOUT_ENV, Executor
 
 __all__ = ["SpecError", "KeyLines", "Window", "Requires", "SystemSpec", "Assertion", "Spec",
            "METRICS", "load_spec", "spec_schema", "system_spec", "assertion", "RunData",
@@ -97,17 +97,28 @@ def _stderr_progress(text: str) -> None:
     print(f"pza-cosim check: {text}", file=sys.stderr, flush=True)
 
 
+#: the default limit of one system's run (co-simulation or reference) in a child process [s]
+DEFAULT_TIMEOUT = 900.0
+
+
 def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[str] = None,
               plots: Union[str, Path, None] = None, with_reference: bool = True,
-              progress: Optional[Callable[[str], None]] = None) -> CheckReport:
+              progress: Optional[Callable[[str], None]] = None,
+              timeout: Optional[float] = DEFAULT_TIMEOUT,
+              connect_timeout: Optional[float] = None) -> CheckReport:
     """Run every system of ``spec`` and evaluate every assertion.
 
     Parameters
     ----------
-    workers : local worker processes (default: one per core, at most one per system);
-        ``0`` or ``1`` runs in this process.
+    workers : local worker processes, each system in one of them (default: one per core, at
+        most one per system, at least one: a system that crashes or ends its process is an
+        error of its assertions, not the end of the check); ``0`` runs in this process.
     scheduler : address of a Dask scheduler (its workers need pza-cosim and the FMUs at the
         spec's FMU folder); replaces the local processes.
+    timeout : seconds one run may take in a worker process before it is killed and its
+        assertions are errors (None or 0: no limit; not applied with ``workers=0``).
+    connect_timeout : seconds to reach the scheduler
+        (:func:`orchestration.util.executor.connect_timeout_s`).
     plots : folder for a PNG of every failed assertion.
     with_reference : evaluate failed assertions on the monolithic reference too.
     progress : called with one line of text as each run starts and ends (the command prints
@@ -116,11 +127,13 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
     if workers is None:
-        workers = min(os.cpu_count() or 1, len(spec.systems))
-    workers = cap_workers(workers, len(spec.systems))  # --workers 1000: not 1000 processes
+        workers = max(1, min(os.cpu_count() or 1, len(spec.systems)))
     need = _needed_signals(spec)
     fmu_dir = str(Path(spec.fmu_dir).resolve())
-    ex = _Executor(workers, scheduler)
+    # --workers 1000: not 1000 processes (the description says to what it was capped)
+    ex = Executor(workers, scheduler, tasks=len(spec.systems), connect_timeout=connect_timeout,
+                  unit="system")
+    limit = timeout or None
     try:
         names = list(spec.systems)
         ref_first = [n for n in names if any(a.metric == "max_reference_diff" and n in a.systems
@@ -134,7 +147,7 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
             say(f"[{k + 1}/{len(tasks)}] {d.source} {d.system}: {d.verdict}, "
                 f"{d.wall_time_s:.1f} s")
 
-        done = ex.map(tasks, ran)
+        done = run_tasks(ex, tasks, timeout=limit, done=ran)
         runs = {d.system: d for d in done[:len(names)]}
         refs = {d.system: d for d in done[len(names):]}
         outcomes = []
@@ -148,15 +161,19 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
                            for n in o.assertion.systems if n not in refs})
             if more:
                 say(f"{len(more)} reference(s) to judge the failures")
-            for d in ex.map([("reference", spec.systems[n], fmu_dir, need[n]) for n in more],
-                            lambda k, d: say(f"[{k + 1}/{len(more)}] reference {d.system}: "
-                                             f"{d.verdict}, {d.wall_time_s:.1f} s")):
+            for d in run_tasks(ex, [("reference", spec.systems[n], fmu_dir, need[n])
+                                    for n in more], timeout=limit,
+                               done=lambda k, d: say(f"[{k + 1}/{len(more)}] reference "
+                                                     f"{d.system}: {d.verdict}, "
+                                                     f"{d.wall_time_s:.1f} s")):
                 refs[d.system] = d
             for o in outcomes:
                 if o.status == "fail":
                     _against_reference(o, spec.systems, refs)
-    finally:
-        ex.close()
+    except BaseException:
+        ex.close(abort=True)  # a Ctrl-C: every worker stopped now, not after its run
+        raise
+    ex.close()
     charged = set()  # each system's runs count once: on the first assertion naming it
     for o in outcomes:
         for n in o.assertion.systems:
@@ -183,11 +200,20 @@ def add_command(sub) -> None:
     p.add_argument("--schema", action="store_true",
                    help="print the spec format as a JSON Schema and exit")
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML here")
-    p.add_argument("--workers", type=int, help="local worker processes (default: one per core, "
-                                               "at most one per system; 0: this process)")
+    p.add_argument("--workers", type=int,
+                   help="local worker processes, each system in a child process (default: "
+                        "one per core, at most one per system); 0: this process, where an FMU "
+                        "that crashes or exits ends the check and --timeout does not apply")
+    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, metavar="SECONDS",
+                   help=f"the longest one system's run may take in its worker process; past "
+                        f"it the process is killed and its assertions are errors (default "
+                        f"{DEFAULT_TIMEOUT:g}; 0: no limit)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a Dask scheduler (tcp://host:port) instead of local processes; its "
                         "workers need pza-cosim installed and the FMUs at the FMU folder")
+    p.add_argument("--connect-timeout", type=float, metavar="SECONDS",
+                   help=f"seconds to reach the --scheduler and get its handshake (default "
+                        f"{DEFAULT_CONNECT_TIMEOUT:g}, or ${CONNECT_TIMEOUT_ENV})")
     p.add_argument("--fmu-dir", help="where the FMUs are (default: the spec's fmu_dir, else "
                                      "the package's fmus/)")
     p.add_argument("--plots", metavar="DIR", help="a PNG of every failed assertion here")
@@ -219,6 +245,14 @@ def command(args) -> int:
     if args.workers is not None and args.workers < 0:
         print(f"pza-cosim check: --workers {args.workers} must be >= 0", file=sys.stderr)
         return 2
+    if not 0 <= args.timeout < float("inf"):
+        print(f"pza-cosim check: --timeout {args.timeout!r} must be a finite number of "
+              "seconds >= 0 (0: no limit)", file=sys.stderr)
+        return 2
+    if args.connect_timeout is not None and not 0 < args.connect_timeout < float("inf"):
+        print(f"pza-cosim check: --connect-timeout {args.connect_timeout!r} must be a finite "
+              "number of seconds > 0", file=sys.stderr)
+        return 2
     try:  # the output paths before anything runs: a regular file, a folder that can be made
         if args.junit:
             check_out_file(args.junit, "--junit")
@@ -229,7 +263,8 @@ def command(args) -> int:
         return 2
     report = run_check(spec, workers=args.workers, scheduler=args.scheduler, plots=args.plots,
                        with_reference=not args.no_reference,
-                       progress=None if getattr(args, "quiet", False) else _stderr_progress)
+                       progress=None if getattr(args, "quiet", False) else _stderr_progress,
+                       timeout=args.timeout, connect_timeout=args.connect_timeout)
     for run in report.run_errors:
         print(f"ERROR {run.system}: run failed: {run.error}")
     for o in report.outcomes:

@@ -1,5 +1,7 @@
-"""Running the systems of a spec: the one adapter to the runs, the references, the executors
-(this process, local worker processes, a Dask scheduler)."""
+"""Running the systems of a spec: the one adapter to the runs and the references, and
+:func:`run_tasks`, which hands them to the project's executor
+(:class:`orchestration.util.executor.Executor`: this process, a child process per system by
+default, a Dask scheduler)."""
 from __future__ import annotations
 
 import tempfile
@@ -18,9 +20,9 @@ from orchestration.engine.master import shared_factory
 from orchestration.paper import references as R
 from orchestration.paper.scenarios import get
 from orchestration.engine.ssp import load_ssp
-from orchestration.util.threads import worker_init
+from orchestration.util.executor import Executor, TaskLost
 
-__all__ = ["RunData", "run_system", "reference_run"]
+__all__ = ["RunData", "run_system", "reference_run", "run_tasks"]
 
 
 @dataclass
@@ -157,61 +159,31 @@ def _task(args) -> RunData:
     return run_system(s, fmu_dir, signals)
 
 
-class _Executor:
-    """Runs tasks here (``workers <= 1``), on local worker processes, or on a Dask
-    scheduler; results come back in the order of the tasks."""
-
-    def __init__(self, workers: int, scheduler: Optional[str] = None):
-        self.workers, self.scheduler = workers, scheduler
-        self.pool = self.client = None
-        if scheduler:
-            from distributed import Client
-
-            self.client = Client(scheduler)
-            self.description = f"dask scheduler {scheduler}"
-        elif workers > 1:
-            from concurrent.futures import ProcessPoolExecutor
-
-
-            self.pool = ProcessPoolExecutor(max_workers=workers, initializer=worker_init)
-            self.description = f"{workers} local worker processes"
+def run_tasks(ex: Executor, tasks: Sequence[Tuple[Any, ...]], *,
+              timeout: Optional[float] = None,
+              done: Optional[Callable[[int, RunData], None]] = None) -> List[RunData]:
+    """The tasks' results in the order of the tasks; ``done(k, result)`` as each one is
+    collected (the progress of ``check``).  A task whose process died or ran past
+    ``timeout`` [s] (:class:`orchestration.util.executor.TaskLost`), or that raised, is a
+    RunData with verdict ``"error"`` naming the cause."""
+    if not tasks:
+        return []
+    out: List[Optional[RunData]] = [None] * len(tasks)
+    for t in tasks:
+        what = f"system {t[1].name}" if t[0] != "reference" else \
+            f"the monolithic reference of system {t[1].name}"
+        ex.submit(_task, t, label=what, timeout=timeout)
+    n = 0
+    for d in ex.results():
+        kind, s = tasks[d.task][0], tasks[d.task][1]
+        if d.error is not None:
+            text = str(d.error) if isinstance(d.error, TaskLost) else \
+                f"{type(d.error).__name__}: {d.error}"
+            r = RunData(s.name, kind, "error", error=text, step=s.step, algorithm=s.algorithm)
         else:
-            self.description = "in this process"
-
-    def map(self, tasks: Sequence[Tuple[Any, ...]],
-            done: Optional[Callable[[int, RunData], None]] = None) -> List[RunData]:
-        """The tasks' results in order; ``done(k, result)`` as each one is collected (the
-        progress of ``check``)."""
-        if not tasks:
-            return []
-        out: List[RunData] = []
-
-        def collect(t, get) -> None:
-            try:
-                r = get()
-            except Exception as exc:  # noqa: BLE001 - a lost worker, a pickling problem
-                r = RunData(t[1].name, t[0], "error", error=f"{type(exc).__name__}: {exc}")
-            out.append(r)
-            if done is not None:
-                done(len(out) - 1, r)
-
-        if self.client is not None:
-            futures = [self.client.submit(_task, t, pure=False) for t in tasks]
-            for t, fut in zip(tasks, futures):
-                collect(t, fut.result)
-        elif self.pool is not None:
-            futures = [self.pool.submit(_task, t) for t in tasks]
-            for t, fut in zip(tasks, futures):
-                collect(t, fut.result)
-        else:
-            for t in tasks:
-                out.append(_task(t))  # in this process an error is raised, as before
-                if done is not None:
-                    done(len(out) - 1, out[-1])
-        return out
-
-    def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown()
-        if self.client is not None:
-            self.client.close()
+            r = d.value
+        out[d.task] = r
+        if done is not None:
+            done(n, r)
+        n += 1
+    return out
