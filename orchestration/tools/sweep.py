@@ -398,15 +398,15 @@ _VERDICTS = ("ok", "unstable", "error")
 def _rows(executor: Executor, spec: SweepSpec, points: Sequence[Mapping[str, Any]]):
     """``(index, row)`` as the points finish; a point whose task failed or whose worker
     process died is a row with verdict ``error`` and the cause."""
-    for i, p in enumerate(points):
-        executor.submit(run_point, spec, p, label=f"point {i} {dict(p)}")
+    index = {executor.submit(run_point, spec, p, label=f"point {i} {dict(p)}"): i
+             for i, p in enumerate(points)}
     for d in executor.results():
         row = d.value
         if d.error is not None:  # a worker that died, a pickling problem...
             row = {k: None for k in METRIC_COLUMNS}
             row.update(verdict="error", error=str(d.error) if isinstance(d.error, TaskLost)
                        else f"{type(d.error).__name__}: {d.error}")
-        yield d.task, row
+        yield index[d.task], row
 
 
 # ====================================================================== the sweep

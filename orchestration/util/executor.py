@@ -396,7 +396,7 @@ class _Dask:
         from distributed import Client
 
         what = f"Dask scheduler {address}"
-        self.client = _within(lambda: Client(address, timeout=timeout, set_as_default=False),
+        self.client = _within(lambda: Client(address, timeout=timeout),
                               timeout + 5.0, what)
         self.futures: Dict[Any, _Task] = {}
         self.ac = None
@@ -463,7 +463,7 @@ class Executor:
         if scheduler:
             self.kind, self.workers = "dask", 0
             self._dask = _Dask(scheduler, connect_timeout_s(connect_timeout))
-            self.description = f"on the Dask scheduler {scheduler}"
+            self.description = f"on the dask.distributed scheduler {scheduler}"
             self.summary = {"executor": "dask", "scheduler": scheduler}
         elif workers == 0:
             self.kind, self.workers = "here", 0

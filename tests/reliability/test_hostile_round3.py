@@ -227,25 +227,25 @@ def test_an_input_that_is_no_regular_file_is_refused_quickly(tmp_path, case):
 
 
 class _NoPool:
-    """Stands in for a process pool: records the worker count asked for, starts nothing."""
+    """Stands in for the local worker pool: records the worker count asked for, starts
+    nothing."""
     asked = []
 
-    def __init__(self, max_workers=None, **kw):
-        _NoPool.asked.append(max_workers)
+    def __init__(self, n, initializer=None):
+        _NoPool.asked.append(n)
         raise RuntimeError("no pool in this test")
 
 
 def test_check_workers_are_capped_by_cores_and_systems(fmu_dir, tmp_path, monkeypatch):
-    import concurrent.futures
-
     from orchestration.tools import check
+    from orchestration.util import executor
 
     spec = tmp_path / "spec.toml"
     spec.write_text("".join(f'[[system]]\nscenario = "fig11"\nrun = "MIMC"\nstep = 0.05\n'
                             f'stop = {s}\nname = "s{s}"\n' for s in (1, 2)) +
                     '[[assert]]\nsystem = "s1"\nmetric = "stable"\nequals = true\n')
     loaded = check.load_spec(spec, fmu_dir=str(fmu_dir))
-    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _NoPool)
+    monkeypatch.setattr(executor, "_Pool", _NoPool)
     _NoPool.asked.clear()
     with pytest.raises(RuntimeError, match="no pool"):
         check.run_check(loaded, workers=1000)
@@ -254,20 +254,15 @@ def test_check_workers_are_capped_by_cores_and_systems(fmu_dir, tmp_path, monkey
 
 def test_sweep_workers_are_capped_by_cores_and_points(fmu_dir, tmp_path, monkeypatch):
     from orchestration.tools import sweep as S
+    from orchestration.util import executor
 
-    asked = []
-
-    class NoDask:
-        def __init__(self, workers, scheduler):
-            asked.append(workers)
-            raise RuntimeError("no cluster in this test")
-
-    monkeypatch.setattr(S, "_Dask", NoDask)
+    monkeypatch.setattr(executor, "_Pool", _NoPool)
+    _NoPool.asked.clear()
     spec = S.SweepSpec("fig11", "MIMC", {}, stop=1.0, step=0.05, fmu_dir=str(fmu_dir))
-    with pytest.raises(RuntimeError, match="no cluster"):
+    with pytest.raises(RuntimeError, match="no pool"):
         S.sweep(spec, [{"plant.M": 0.1}, {"plant.M": 0.2}, {"plant.M": 0.3}],
                 tmp_path / "out", workers=1000, plot=False, progress=False)
-    assert asked and asked[0] <= min(3, os.cpu_count() or 1), asked
+    assert _NoPool.asked and _NoPool.asked[0] <= min(3, os.cpu_count() or 1), _NoPool.asked
 
 
 def _bomb_fmu(src: Path, dst: Path, size: int = 64 << 20) -> Path:

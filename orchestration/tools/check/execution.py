@@ -169,20 +169,22 @@ def run_tasks(ex: Executor, tasks: Sequence[Tuple[Any, ...]], *,
     if not tasks:
         return []
     out: List[Optional[RunData]] = [None] * len(tasks)
-    for t in tasks:
+    index = {}
+    for k, t in enumerate(tasks):
         what = f"system {t[1].name}" if t[0] != "reference" else \
             f"the monolithic reference of system {t[1].name}"
-        ex.submit(_task, t, label=what, timeout=timeout)
+        index[ex.submit(_task, t, label=what, timeout=timeout)] = k
     n = 0
     for d in ex.results():
-        kind, s = tasks[d.task][0], tasks[d.task][1]
+        k = index[d.task]
+        kind, s = tasks[k][0], tasks[k][1]
         if d.error is not None:
             text = str(d.error) if isinstance(d.error, TaskLost) else \
                 f"{type(d.error).__name__}: {d.error}"
             r = RunData(s.name, kind, "error", error=text, step=s.step, algorithm=s.algorithm)
         else:
             r = d.value
-        out[d.task] = r
+        out[k] = r
         if done is not None:
             done(n, r)
         n += 1
