@@ -332,3 +332,49 @@ def test_sweep_workers_are_capped_and_said(tmp_path, fmu_dir):
     assert done["run"] == 2 and all(r["verdict"] == "ok" for r in done["rows"])
     ex = json.loads((tmp_path / "out" / "sweep.json").read_text())["executor"]
     assert ex["workers"] == min(2, os.cpu_count() or 1) and ex["requested"] == 1000, ex
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and ps --ppid")
+@pytest.mark.parametrize("how", ["kill-9", "ctrl-c"])
+def test_a_sweep_takes_its_workers_with_it(fmu_dir, tmp_path, how):
+    """Before (a LocalCluster): one Ctrl-C took 5.2 s and printed the cluster's
+    tracebacks (CancelledError); a kill -9 already took the workers (Dask's nannies watch
+    their parent): now the same of the project's own workers."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "sweep", "fig11", "--run",
+                          "MIMC", "--grid", "plant.M=0.1,0.2,0.3,0.4", "--stop", "600",
+                          "--step", "0.001", "--out", str(tmp_path / "S"), "--fmu-dir",
+                          str(fmu_dir), "--workers", "2", "--quiet"], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    workers = []
+    while time.monotonic() < deadline and len(workers) < 2:
+        time.sleep(0.5)
+        workers = _children(p.pid)
+    assert len(workers) >= 2, "the sweep did not start its workers"
+    time.sleep(2.0)
+    t0 = time.monotonic()
+    if how == "kill-9":
+        p.kill()
+    else:
+        for pid in [p.pid] + workers:
+            try:
+                os.kill(pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+    try:
+        _, err = p.communicate(timeout=30)
+    finally:
+        p.kill()
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    wall = time.monotonic() - t0
+    left = [w for w in workers if _alive(w)]
+    for w in left:
+        os.kill(w, signal.SIGKILL)
+    assert not left, f"workers {left} outlived the sweep"
+    assert wall < 5.0, wall
+    if how == "ctrl-c":
+        assert p.returncode == 130 and "Traceback" not in err, err
+        assert err.strip().splitlines()[-1].startswith("pza-cosim sweep: interrupted"), err
