@@ -336,14 +336,18 @@ def test_sweep_workers_are_capped_and_said(tmp_path, fmu_dir):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc and ps --ppid")
 @pytest.mark.parametrize("how", ["kill-9", "ctrl-c"])
-def test_a_sweep_takes_its_workers_with_it(fmu_dir, tmp_path, how):
-    """Before (a LocalCluster): one Ctrl-C took 5.2 s and printed the cluster's
-    tracebacks (CancelledError); a kill -9 already took the workers (Dask's nannies watch
-    their parent): now the same of the project's own workers."""
+@pytest.mark.parametrize("command", ["sweep", "reproduce"])
+def test_sweep_and_reproduce_take_their_workers_with_them(fmu_dir, tmp_path, command, how):
+    """Before (measured at f4353bc): ``reproduce``'s ProcessPoolExecutor workers outlived a
+    kill -9, and one Ctrl-C left it running past 60 s; ``sweep``'s LocalCluster took 5.2 s
+    on one Ctrl-C and printed its tracebacks (CancelledError), though its nannies did follow
+    a kill -9."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-    p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "sweep", "fig11", "--run",
-                          "MIMC", "--grid", "plant.M=0.1,0.2,0.3,0.4", "--stop", "600",
-                          "--step", "0.001", "--out", str(tmp_path / "S"), "--fmu-dir",
+    argv = {"sweep": ["sweep", "fig11", "--run", "MIMC", "--grid", "plant.M=0.1,0.2,0.3,0.4",
+                      "--stop", "600", "--step", "0.001", "--out", str(tmp_path / "S")],
+            "reproduce": ["reproduce", "--out", str(tmp_path / "R"), "--step", "scenario",
+                          "fig14", "fig17"]}[command]
+    p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", *argv, "--fmu-dir",
                           str(fmu_dir), "--workers", "2", "--quiet"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
@@ -351,7 +355,7 @@ def test_a_sweep_takes_its_workers_with_it(fmu_dir, tmp_path, how):
     while time.monotonic() < deadline and len(workers) < 2:
         time.sleep(0.5)
         workers = _children(p.pid)
-    assert len(workers) >= 2, "the sweep did not start its workers"
+    assert len(workers) >= 2, f"the {command} did not start its workers"
     time.sleep(2.0)
     t0 = time.monotonic()
     if how == "kill-9":
@@ -373,8 +377,8 @@ def test_a_sweep_takes_its_workers_with_it(fmu_dir, tmp_path, how):
     left = [w for w in workers if _alive(w)]
     for w in left:
         os.kill(w, signal.SIGKILL)
-    assert not left, f"workers {left} outlived the sweep"
+    assert not left, f"workers {left} outlived the {command}"
     assert wall < 5.0, wall
     if how == "ctrl-c":
         assert p.returncode == 130 and "Traceback" not in err, err
-        assert err.strip().splitlines()[-1].startswith("pza-cosim sweep: interrupted"), err
+        assert err.strip().splitlines()[-1].startswith(f"pza-cosim {command}: interrupted"), err
