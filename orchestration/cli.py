@@ -511,7 +511,7 @@ def _cmd_sweep(args) -> int:
     n_unst = sum(1 for r in rows if r.get("stable") is False)
     print(f"sweep {args.scenario}/{args.run}: {done['run']} point(s) run, {done['skipped']} "
           f"already done; {len(rows)} row(s), {n_unst} unstable, {n_err} failed, "
-          f"{done['wall_time_s']:.1f} s -> {done['csv']}")
+          f"{done['wall_time_s']:.1f} s {done['executor']} -> {done['csv']}")
     for plot in done["plots"]:
         print(f"  map: {plot}")
     if rows and n_err == len(rows):

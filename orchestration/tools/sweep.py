@@ -456,8 +456,9 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     :func:`orchestration.util.executor.connect_timeout_s`); see
     :class:`orchestration.util.executor.Executor`.
     ``limit`` runs at most that many of the missing points (then stops: a later call resumes).
-    Returns ``{"csv", "run", "skipped", "rows", "plots", "wall_time_s"}`` with ``rows`` every
-    row of the file (parsed, see :func:`read_rows`).
+    Returns ``{"csv", "run", "skipped", "rows", "plots", "wall_time_s", "executor"}`` with
+    ``rows`` every row of the file (parsed, see :func:`read_rows`) and ``executor`` where the
+    points ran (and to how many workers ``workers`` was capped).
     """
     t_start = time.perf_counter()
     points = [dict(p) for p in points]
@@ -541,7 +542,8 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
         except Exception as exc:  # noqa: BLE001 - a plot never loses the rows
             plots.append(f"(no plot: {exc})")
     return {"csv": str(csv_path), "run": n_run, "skipped": skipped, "rows": rows,
-            "plots": plots, "wall_time_s": time.perf_counter() - t_start}
+            "plots": plots, "wall_time_s": time.perf_counter() - t_start,
+            "executor": executor.description}
 
 
 # ====================================================================== maps

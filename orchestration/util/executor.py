@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Deque, Dict, Iterator, List, Optional, Tuple
 
 from orchestration.util import threads
-from orchestration.util.limits import MAX_WORKERS
+from orchestration.util.limits import MAX_WORKERS, cap_workers
 
 __all__ = ["Executor", "Done", "TaskLost", "SchedulerError", "DEFAULT_CONNECT_TIMEOUT",
            "CONNECT_TIMEOUT_ENV", "connect_timeout_s", "process_end"]
@@ -471,8 +471,7 @@ class Executor:
             self.summary = {"executor": "this process"}
         else:
             cores = os.cpu_count() or 1
-            n = max(1, min(workers, cores, MAX_WORKERS,
-                           tasks if tasks is not None and tasks > 0 else workers))
+            n = cap_workers(workers, tasks if tasks is not None else workers)
             if n < workers:
                 why = [what for limit, what in ((cores, f"{cores} core(s)"),
                                                 (tasks, f"{tasks} {unit}(s)"),
