@@ -16,8 +16,8 @@ from orchestration.util import interrupts, threads
 from orchestration.components import build as _build
 from orchestration.engine.fmu import FMUError
 from orchestration.util.limits import LimitError, check_times
-from orchestration.util.output import (FolderLock, OutputError, RunFailed, check_out_dir,
-                                  check_out_file, check_replaceable)
+from orchestration.util.output import (FolderLock, Interrupted, OutputError, RunFailed,
+                                       check_out_dir, check_out_file, check_replaceable)
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
 from orchestration.identification import step_readings as _ir
@@ -267,44 +267,45 @@ def _cmd_run(args) -> int:
         check_system(scn.system(name, overrides), args.fmu_dir)
     results, failed, unstable = {}, [], []
     with FolderLock(out):
-        for name in runs:
-            try:
-                info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
-                                   overrides=overrides, algorithm=algorithm,
-                                   fmu_dir=args.fmu_dir, progress=not _quiet(args),
-                                   band=args.band)
-            except RunFailed as exc:
-                failed.append(name)
-                print(f"pza-cosim run: {_one_line(exc)} (partial output: "
-                      f"{out / f'{scn.id}_{name}.partial.csv'})", file=sys.stderr)
-                continue
-            results[name] = info.light()
-            m = info.metrics
-            if m.get("verdict") == "unstable":
-                unstable.append((name, m.get("guard") or {}))
-            st = m.get("settling_time")
-            ref = info.reference_metrics or {}
-            print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
-                  f"{'-' if st is None else f'{st:.3f} s'}, overshoot "
-                  f"{'-' if m.get('overshoot') is None else format(m['overshoot'], '.2f') + ' %'}"
-                  f" -> {info.csv}")
-            if ref.get("nonfinite"):  # a NaN/inf reference is an error, not a comparison
-                failed.append(name)
-                print(f"pza-cosim run: {_one_line(ref['error'])}", file=sys.stderr)
+        try:
+            _run_each(scn, runs, out, args, overrides, algorithm, results, failed, unstable)
+        except KeyboardInterrupt as exc:
+            # nothing lost: the runs that finished keep their metrics, and the line says
+            # what the interrupted one left (a partial, or a complete CSV without metrics)
+            what = _one_line(exc) if isinstance(exc, Interrupted) else "interrupted"
+            if results:
+                _runner.write_metrics(out / "metrics.json", {scn.id: results}, merge=True)
+                what += (f"; metrics.json holds the run(s) that finished: "
+                         f"{', '.join(results)}")
+            raise Interrupted(what) from None
+        plot_error = None
         if results:
-            # the plot and the metrics of the runs that finished, renamed into place
+            # the metrics first (a plot that fails never loses them), then the plot of the
+            # runs that finished, drawn aside and renamed into place
+            _runner.write_metrics(out / "metrics.json", {scn.id: results}, merge=True)
             import shutil
             import tempfile
 
             tmp_dir = Path(tempfile.mkdtemp(prefix=".plot-", dir=out))
-            try:  # drawn aside, renamed into place
+            try:
                 made = _report.plot_scenario(scn, results, tmp_dir)
                 os.replace(made, check_replaceable(out / Path(made).name, "--out"))
+            except (RunFailed, OutputError):
+                raise
+            except Exception as exc:  # noqa: BLE001 - a bug of the plot: the results stay
+                plot_error = (f"internal error: the plot {out / f'{scn.id}.png'} could not be "
+                              f"drawn ({type(exc).__name__}: {_one_line(exc)}); the runs' "
+                              "CSVs and metrics.json are written")
             finally:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
-            _runner.write_metrics(out / "metrics.json", {scn.id: results}, merge=True)
     if failed:
+        if plot_error:
+            print(f"pza-cosim run: {plot_error}", file=sys.stderr)
         return 1
+    if plot_error:
+        print(f"pza-cosim run: {plot_error} (run again with --debug for the traceback)",
+              file=sys.stderr)
+        return 3
     if unstable:
         for name, guard in unstable:
             at = guard.get("stopped_at")
@@ -314,6 +315,37 @@ def _cmd_run(args) -> int:
                   + f"; exit {EXIT_UNSTABLE}")
         return EXIT_UNSTABLE
     return 0
+
+
+def _run_each(scn, runs, out, args, overrides, algorithm, results, failed, unstable) -> None:
+    """The runs of ``run SCENARIO``, one after the other, into ``results`` (name ->
+    RunResult), ``failed`` (names) and ``unstable`` ((name, guard))."""
+    for name in runs:
+        try:
+            info = _runner.run(scn, name, out, step=args.step, stop=args.stop,
+                               overrides=overrides, algorithm=algorithm,
+                               fmu_dir=args.fmu_dir, progress=not _quiet(args),
+                               band=args.band)
+        except RunFailed as exc:
+            failed.append(name)
+            partial = out / f"{scn.id}_{name}.partial.csv"
+            print(f"pza-cosim run: {_one_line(exc)}" + (
+                f" (partial output: {partial})" if partial.exists() else ""),
+                file=sys.stderr)
+            continue
+        results[name] = info.light()
+        m = info.metrics
+        if m.get("verdict") == "unstable":
+            unstable.append((name, m.get("guard") or {}))
+        st = m.get("settling_time")
+        ref = info.reference_metrics or {}
+        print(f"{scn.id}/{name}: {m['verdict']}, stable={m['stable']}, settling "
+              f"{'-' if st is None else f'{st:.3f} s'}, overshoot "
+              f"{'-' if m.get('overshoot') is None else format(m['overshoot'], '.2f') + ' %'}"
+              f" -> {info.csv}")
+        if ref.get("nonfinite"):  # a NaN/inf reference is an error, not a comparison
+            failed.append(name)
+            print(f"pza-cosim run: {_one_line(ref['error'])}", file=sys.stderr)
 
 
 #: the exit status of ``run`` when every run finished and the guard stopped one as unstable
@@ -733,9 +765,12 @@ def main(argv: Optional[List[str]] = None) -> int:
         interrupts.install()
         threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",
-              file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        if isinstance(exc, Interrupted):  # it says what was kept
+            print(f"{prefix}: {_one_line(exc)}", file=sys.stderr)
+        else:
+            print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",
+                  file=sys.stderr)
         return 130
     except RunFailed as exc:
         _traceback(debug)

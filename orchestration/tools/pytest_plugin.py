@@ -27,6 +27,7 @@ from __future__ import annotations
 import fcntl
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -40,6 +41,9 @@ from orchestration.tools.check.junit import attachment
 __all__ = ["SystemRun", "build_missing", "assert_metric", "assert_signal", "assert_tracks", "assert_order"]
 
 _PLOT_DIR: Optional[Path] = None
+
+#: the runs the test now running asked ``pza_run`` for (its setup and call), None outside a test
+_ASKED: Optional[List["SystemRun"]] = None
 
 
 def pytest_addoption(parser) -> None:
@@ -65,16 +69,31 @@ def pytest_configure(config) -> None:
 
 
 # ====================================================================== the run object
+def _read_only(data):
+    """``data`` (a RunData) with its time and signal arrays made read-only: the session cache
+    hands one run to every test that asks for it, and a test that changed an array in place
+    would fail a later one (diagnosed as a coupling error).  A test that wants to change one
+    takes a copy (``run.get("plant.x").copy()``)."""
+    if data is not None:
+        for arr in [data.time, *data.signals.values()]:
+            if hasattr(arr, "flags"):
+                arr.flags.writeable = False
+    return data
+
+
 class SystemRun:
     """One co-simulated system: ``spec`` (:class:`~orchestration.tools.check.SystemSpec`),
-    ``data`` (:class:`~orchestration.tools.check.RunData`), with its metrics and reference."""
+    ``data`` (:class:`~orchestration.tools.check.RunData`), with its metrics and reference.
+    Its arrays are read-only (shared by the tests of a session)."""
 
     def __init__(self, spec, data, fmu_dir: Path):
-        self.spec, self.data, self.fmu_dir = spec, data, fmu_dir
+        self.spec, self.data, self.fmu_dir = spec, _read_only(data), fmu_dir
         self._reference = None
+        #: the tests (node ids) that read :attr:`verdict` or :attr:`error`: they took note of it
+        self.looked_at: set = set()
 
     def __repr__(self) -> str:
-        return (f"<SystemRun {self.name}: {self.verdict}, step {self.spec.step:g} s, "
+        return (f"<SystemRun {self.name}: {self.data.verdict}, step {self.spec.step:g} s, "
                 f"{self.spec.algorithm}>")
 
     @property
@@ -83,12 +102,20 @@ class SystemRun:
 
     @property
     def verdict(self) -> str:
-        """``"ok"``, ``"unstable"`` (stopped by the guard) or ``"error"``."""
+        """``"ok"``, ``"unstable"`` (stopped by the guard) or ``"error"``.  A test that reads
+        it (or :attr:`error`) may assert on a failed run; one that does not fails with the
+        run's error (:func:`pytest_runtest_makereport`)."""
+        self._looked_at()
         return self.data.verdict
 
     @property
     def error(self) -> Optional[str]:
+        self._looked_at()
         return self.data.error
+
+    def _looked_at(self) -> None:
+        if _CURRENT is not None:
+            self.looked_at.add(_CURRENT)
 
     @property
     def time(self):
@@ -105,7 +132,7 @@ class SystemRun:
         """The monolithic reference of the same diagram (:class:`RunData`, computed once)."""
         if self._reference is None:
 
-            self._reference = reference_run(self.spec, list(self.data.signals))
+            self._reference = _read_only(reference_run(self.spec, list(self.data.signals)))
         return self._reference
 
     def metric(self, name: str, window: Optional[str] = None) -> Any:
@@ -114,8 +141,8 @@ class SystemRun:
 
         if name not in check.METRICS:
             raise ValueError(f"unknown metric {name!r} (known: {', '.join(check.METRICS)})")
-        if self.verdict == "error":
-            raise RuntimeError(f"run {self.name} failed: {self.error}")
+        if self.data.verdict == "error":
+            raise RuntimeError(f"run {self.name} failed: {self.data.error}")
         win = None
         if name != "stable":
             key = window or self.spec.primary
@@ -181,16 +208,51 @@ def pza_run(pza_fmu_dir):
         if key not in cache:
             data = check.run_system(spec, pza_fmu_dir, list(spec.recorded))
             cache[key] = SystemRun(spec, data, pza_fmu_dir)
+        if _ASKED is not None:
+            _ASKED.append(cache[key])
         return cache[key]
 
     return run
 
 
+#: the node id of the test now running (setup, call), None outside a test
+_CURRENT: Optional[str] = None
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item):
+    global _ASKED, _CURRENT
+    _ASKED, _CURRENT = [], item.nodeid
+    return (yield)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A test that asked ``pza_run`` for a run that failed fails with the run's error, even
+    when it asserts nothing (a failed run never passes a test); one that read the run's
+    ``verdict`` or ``error`` judged it itself."""
+    global _ASKED, _CURRENT
+    report = yield
+    if call.when == "call" and report.passed and _ASKED and item.nodeid == _CURRENT:
+        failed = [r for r in dict.fromkeys(_ASKED)
+                  if r.data.verdict == "error" and item.nodeid not in r.looked_at]
+        if failed:
+            report.outcome = "failed"
+            report.longrepr = "\n".join(
+                f"pza_run: run {r.name} failed: {r.data.error} (a test that asks for a run "
+                "that failed fails; read run.verdict or run.error to assert on the failure)"
+                for r in failed)
+    if call.when == "teardown":
+        _ASKED, _CURRENT = None, None
+    return report
+
+
 class _Checker:
     """The assertion helpers of one test (plots named after it)."""
 
-    def __init__(self, nodeid: str):
+    def __init__(self, nodeid: str, folder: Optional[Path] = None):
         self.nodeid = nodeid
+        self.folder = folder  # the test file's folder: a relative expected CSV is found there
         self.count = 0
 
     def _plot(self) -> Optional[Path]:
@@ -210,6 +272,7 @@ class _Checker:
 
     def tracks(self, run: SystemRun, expected: Union[str, Path], **keys) -> Any:
         __tracebackhide__ = True
+        keys.setdefault("base", self.folder)
         return assert_tracks(run, expected, plot=self._plot(), **keys)
 
     def order(self, runs: Sequence[SystemRun], metric: str, **keys) -> Any:
@@ -220,7 +283,8 @@ class _Checker:
 @pytest.fixture
 def pza_check(request) -> _Checker:
     """Assertion helpers (``metric``, ``signal``, ``tracks``, ``order``) for this test."""
-    return _Checker(request.node.nodeid)
+    path = getattr(request.node, "path", None)
+    return _Checker(request.node.nodeid, Path(path).parent if path is not None else None)
 
 
 # ====================================================================== the helpers
@@ -289,13 +353,20 @@ def assert_tracks(run: SystemRun, expected: Union[str, Path], *, tolerance: floa
                   signal: Optional[str] = None, column: Optional[str] = None,
                   window: Optional[Tuple[float, float]] = None,
                   requires: Optional[Mapping[str, Any]] = None, plot: Optional[Path] = None,
-                  name: Optional[str] = None) -> Any:
+                  name: Optional[str] = None, base: Union[str, Path, None] = None) -> Any:
     """Assert max |signal - expected| <= tolerance at the times of the CSV ``expected``
     (columns ``time`` and ``column``, default the signal's name; ``signal`` defaults to the
-    system's output)."""
+    system's output).  A relative ``expected`` is found in ``base``: the test file's folder
+    (``pza_check.tracks``), else the folder of the file that calls this function, never the
+    working folder (which depends on where pytest was started)."""
     __tracebackhide__ = True
+    expected = Path(expected)
+    if not expected.is_absolute():
+        if base is None:
+            base = Path(sys._getframe(1).f_code.co_filename).resolve().parent
+        expected = Path(base) / expected
     return _assert([run], dict(system=run.name, signal=signal or run.spec.output,
-                               expected=str(Path(expected).resolve()), column=column,
+                               expected=str(expected.resolve()), column=column,
                                tolerance=tolerance, window=list(window) if window else None,
                                name=name, **_requires(requires)), plot)
 

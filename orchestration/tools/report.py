@@ -158,6 +158,9 @@ def _plot_attenuation(ax, runs: Mapping[str, Any]) -> None:
             continue
         d = read_csv(info.csv)
         t = d["time"]
+        if len(t) < 8:  # a run the guard stopped at once has no spectrum to speak of
+            ax.plot([], [], " ", label=f"{run}: {len(t)} sample(s), no spectrum")
+            continue
         fs = 1.0 / float(np.median(np.diff(t)))
         nper = min(len(t), int(round(20.0 * fs)))  # 20 s segments: 0.05 Hz resolution
         f, pyy = welch(d[OUTPUT], fs=fs, nperseg=nper)

@@ -24,9 +24,9 @@ import numpy as np
 
 from orchestration.paper import metrics as M
 from orchestration.paper import references as R
-from orchestration.util.output import (RunFailed, RunFiles, atomic_path, atomic_write_text, check_finite,
-                                       clean,
-                                       first_nonfinite)
+from orchestration.util.output import (Interrupted, RunFailed, RunFiles, atomic_path,
+                                       atomic_write_text, check_finite, clean, first_nonfinite,
+                                       write_failed)
 from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
 from orchestration.paper.scenarios import readings as RD
 from orchestration.engine.master import make_algorithm
@@ -372,12 +372,38 @@ def run(scenario: Union[str, Scenario], run_name: str,
         if res.verdict == "error":
             raise RunFailed(f"{scn.id}/{run_name}: {res.error}")
         check_finite(res.data, f"{scn.id}/{run_name}")
-    except BaseException as exc:
         if files is not None:
-            files.fail(f"{type(exc).__name__}: {exc}", res and res.provenance)
+            csv_path = res.csv_path = files.commit(res.provenance)
+    except BaseException as exc:
+        label = f"{scn.id}/{run_name}"
+        # a full disk is no bad input: a failed run (exit 1) naming the file, its partial kept
+        failed = write_failed(exc, files and files.partial_csv, label)
+        if files is not None:
+            files.fail(str(failed) if failed is not None else f"{type(exc).__name__}: {exc}",
+                       res and res.provenance)
+        if failed is not None and failed is not exc:
+            raise failed from exc
+        if isinstance(exc, KeyboardInterrupt) and not isinstance(exc, Interrupted):
+            kept = files is not None and files.partial_csv.exists()
+            raise Interrupted(f"{label} interrupted" + (
+                f"; its partial output is kept as {files.partial_csv}" if kept
+                else "; no partial output was left")) from None
         raise
-    if files is not None:
-        csv_path = res.csv_path = files.commit(res.provenance)
+    try:
+        return _measured(scn, run_name, system, res, csv_path, out_dir, t0, h, stop, bound,
+                         algorithm, band, with_reference, fmu_dir, factory, extrapolation,
+                         input_rates)
+    except KeyboardInterrupt:
+        if csv_path is None:
+            raise
+        raise Interrupted(f"{scn.id}/{run_name} interrupted after its result {csv_path} was "
+                          "complete, while it was measured: no partial output was left, and "
+                          "its metrics are not written") from None
+
+
+def _measured(scn, run_name, system, res, csv_path, out_dir, t0, h, stop, bound, algorithm,
+              band, with_reference, fmu_dir, factory, extrapolation, input_rates) -> RunResult:
+    """The rest of :func:`run` once the co-simulation is in: its metrics, its reference."""
     wall = time.perf_counter() - t0
     t = res.time
     y = res.get(OUTPUT)

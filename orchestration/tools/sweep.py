@@ -504,6 +504,12 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     csv_path = out / "sweep.csv"
     for p in (cfg_path, csv_path):  # appended to and renamed over: regular files only
         check_replaceable(p, "sweep file")
+    if csv_path.is_file() and csv_path.stat().st_size > 0 and not cfg_path.is_file():
+        # sweep.json is written before the first row: rows without it were computed with
+        # settings no one can tell, and are never reused as if they were this sweep's
+        raise SweepError(f"{csv_path} has no sweep.json beside it: the settings its rows were "
+                         "computed with are unknown, so they cannot be resumed; remove "
+                         "sweep.csv or use another --out folder")
     if csv_path.is_file() and cfg_path.is_file():
         try:
             old = json.loads(cfg_path.read_text(encoding="utf-8"))

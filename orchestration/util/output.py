@@ -33,7 +33,7 @@ from typing import Any, Dict, Iterator, Mapping, Optional, Union
 
 import numpy as np
 
-__all__ = ["RunFailed", "clean", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
+__all__ = ["RunFailed", "WriteFailed", "Interrupted", "write_failed", "clean", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
            "check_out_dir", "check_out_file", "check_replaceable", "atomic_write_text",
            "atomic_path", "RunFiles", "FolderLock", "LOCK_NAME"]
 
@@ -44,6 +44,40 @@ LOCK_NAME = ".pza-cosim.lock"
 class RunFailed(RuntimeError):
     """A run that did not give a finished result (an FMU error, a NaN recorded): its output
     stays partial; the message names the run and the culprit."""
+
+
+class WriteFailed(RunFailed):
+    """A result that could not be written for want of room or of a working device (disk full,
+    quota, I/O error): not bad input (exit 1, as a failed run, not 2); the message names the
+    file."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, with what it left: the message says whether a partial output was kept and which
+    results are complete (the command prints it and exits 130)."""
+
+
+#: the errors of a write that found no room or no working device (not the user's input)
+_WRITE_ERRNOS = frozenset(e for e in (getattr(errno, n, None) for n in (
+    "ENOSPC", "EDQUOT", "EIO", "EFBIG")) if e is not None)
+
+
+def write_failed(exc: BaseException, path: Union[str, Path, None] = None,
+                 label: str = "") -> Optional[WriteFailed]:
+    """A :class:`WriteFailed` naming ``path`` when ``exc`` (or an exception it was raised from)
+    is an OSError of :data:`_WRITE_ERRNOS`, else None."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, WriteFailed):
+            return exc
+        if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
+            name = errno.errorcode.get(exc.errno, str(exc.errno))
+            where = path if path is not None else exc.filename
+            return WriteFailed(f"{label + ': ' if label else ''}writing {where} failed: "
+                               f"{exc.strerror or exc} ({name})")
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def clean(obj):
@@ -210,11 +244,14 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
         yield Path(tmp)
         check_replaceable(path)  # again: it may have been made while the file was written
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        failed = write_failed(exc, path)  # a full disk names the file it could not write
+        if failed is not None and failed is not exc:
+            raise failed from exc
         raise
 
 
@@ -371,7 +408,24 @@ class RunFiles:
         try:
             prov = self._provenance(provenance)
             prov.update(partial=True, why=why, ended=_now())
-            atomic_write_text(self.partial_json, json.dumps(prov, indent=2, default=str) + "\n")
+            text = json.dumps(prov, indent=2, default=str) + "\n"
+            try:
+                atomic_write_text(self.partial_json, text)
+            except (OSError, WriteFailed):  # no room for a second file (disk full)
+                self._fail_in_place(text)
         finally:
             self._release()
         return self.partial_csv
+
+    def _fail_in_place(self, text: str) -> None:
+        """No room for a temporary file (disk full): overwrite ``<stem>.partial.json`` in
+        place (truncating frees its block first); if even that fails, remove it, so that no
+        file is left saying the run is still running."""
+        try:
+            with open(self.partial_json, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        except OSError:
+            try:
+                self.partial_json.unlink(missing_ok=True)
+            except OSError:
+                pass

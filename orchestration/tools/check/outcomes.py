@@ -20,8 +20,36 @@ __all__ = ["Outcome", "Undecided", "evaluate", "format_outcome", "plot_outcome"]
 
 
 class Undecided(str):
-    """A verdict the data cannot support (``stable`` on too short a tail): the text is why.
-    It satisfies no bound: the assertion fails with this reason."""
+    """A verdict the data cannot support (``stable`` on too short a tail, a window or expected
+    rows the run does not reach): the text is why.  It satisfies no bound: the assertion fails
+    with this reason."""
+
+
+def _run_end(run: RunData) -> str:
+    """How the run ends, for a reason: its last time, and the guard if it stopped the run."""
+    end = float(run.time[-1])
+    if run.verdict == "unstable":
+        return f"the guard stopped the run (unstable) at {end:g} s"
+    return f"the run ends at {end:g} s"
+
+
+def _not_covered(run: RunData, t0: float, t1: float, what: str) -> Optional[Undecided]:
+    """Why the run's samples do not cover ``[t0, t1)`` (None when they do): the window is
+    covered when the next sample after the run's last would lie at or beyond ``t1`` (and the
+    run starts at or before ``t0``).  An assertion on the part the run has would judge data
+    the run does not have (issue 26: no vacuous pass)."""
+    t = run.time
+    if t.size == 0:
+        return Undecided(f"the run has no samples, so none in {what}")
+    dt = float(t[-1] - t[-2]) if t.size > 1 else 0.0
+    eps = 1e-9 * max(1.0, abs(t1), abs(t0))
+    if float(t[-1]) + dt < t1 - eps:
+        where = "before" if float(t[-1]) < t0 - eps else "inside"
+        return Undecided(f"{_run_end(run)}, {where} {what}: it is judged only on data the "
+                         "run has")
+    if t0 < float(t[0]) - dt - eps:
+        return Undecided(f"the run starts at {float(t[0]):g} s, after the start of {what}")
+    return None
 
 
 @dataclass
@@ -49,7 +77,11 @@ class Outcome:
     def diagnosis(self) -> str:
         """Coupling error or regression, from the reference verdict."""
         values = self.measured.values() if isinstance(self.measured, dict) else [self.measured]
-        if self.status == "fail" and any(isinstance(v, Undecided) for v in values):
+        undecided = [v for v in values if isinstance(v, Undecided)]
+        if self.status == "fail" and undecided:
+            if any("the guard stopped the run" in v for v in undecided):
+                return ("too little data for a verdict: the loop is unstable, the guard "
+                        "stopped it before the data the assertion needs")
             return "too little data for a verdict: a longer run (stop) decides"
         if self.status != "fail" or self.reference is None:
             return self.reference_note
@@ -107,6 +139,10 @@ def _metric(s: SystemSpec, run: RunData, metric: str, window: Optional[Window],
             return Undecided(stab["why"])
         return bool(stab["stable"])
     assert window is not None
+    cut = _not_covered(run, window.start, window.end,
+                       f"the window {window.name!r} [{window.start:g}, {window.end:g}) s")
+    if cut is not None:
+        return cut
     if metric == "max_reference_diff":
         if reference is None or reference.verdict == "error":
             raise RuntimeError(reference.error if reference is not None
@@ -161,6 +197,11 @@ def _measure(a: Assertion, systems: Mapping[str, SystemSpec], runs: Mapping[str,
     s, run = systems[a.system], runs[a.system]
     t, y = run.time, run.get(a.signal)
     if a.kind == "signal":
+        if a.span:
+            cut = _not_covered(run, a.span[0], a.span[1],
+                               f"the window [{a.span[0]:g}, {a.span[1]:g}] s")
+            if cut is not None:
+                return False, cut
         m = _mask(t, *a.span) if a.span else np.ones(t.shape, bool)
         if a.span and a.span[1] >= t[-1]:
             m |= np.isclose(t, t[-1])  # the window's end at the stop time includes it
@@ -186,7 +227,16 @@ def _measure(a: Assertion, systems: Mapping[str, SystemSpec], runs: Mapping[str,
     # tracking
     te, ve = _read_expected_plain(a)
     m = _mask(te, *a.span) if a.span else np.ones(te.shape, bool)
-    m &= (te >= t[0] - 1e-9) & (te <= t[-1] + 1e-9)
+    eps = 1e-9 * max(1.0, abs(float(t[-1])))
+    outside = m & ((te < t[0] - eps) | (te > t[-1] + eps))
+    if np.any(outside):
+        # every expected row the assertion asks about must be judged, never dropped: a run
+        # that does not reach them cannot pass (issue 26: a 5 m error beyond the run passed)
+        to = te[outside]
+        return False, Undecided(
+            f"{int(outside.sum())} of the {int(m.sum())} rows of {Path(a.expected).name} "
+            f"(t = {to.min():g} ... {to.max():g} s) lie outside the run "
+            f"[{float(t[0]):g}, {float(t[-1]):g}] s ({_run_end(run)})")
     if not np.any(m):
         raise RuntimeError(f"no expected time of {Path(a.expected).name} lies within the run")
     err = np.abs(np.interp(te[m], t, y) - ve[m])

@@ -295,9 +295,14 @@ def _cut_warnings(spec: Spec, w: _Where) -> List[str]:
             win = s.windows[wn]
             if s.stop < win.end - 1e-9 * max(1.0, abs(win.end)):
                 out.append(f"{line}system {name!r}: stop = {s.stop:g} s cuts the window "
-                           f"{wn!r} [{win.start:g}, {win.end:g}) s: it is measured only up to "
-                           f"{s.stop:g} s (an output that has not settled by then is 'not "
-                           "settled')")
+                           f"{wn!r} [{win.start:g}, {win.end:g}) s: the run does not cover "
+                           "it, so its assertions on it fail")
+        for a in asserted:
+            if a.kind == "signal" and a.span and s.stop < a.span[1] - 1e-9 * max(1.0, abs(
+                    a.span[1])):
+                out.append(f"{line}system {name!r}: stop = {s.stop:g} s ends before the end "
+                           f"of the window [{a.span[0]:g}, {a.span[1]:g}] s of assertion "
+                           f"{a.name!r}: it fails (the run does not cover its window)")
         if any(a.metric == "stable" for a in asserted) and s.growth_test:
             if s.stop <= s.quiet_from:
                 out.append(f"{line}system {name!r}: stop = {s.stop:g} s ends before the quiet "
