@@ -23,6 +23,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from orchestration.paper import metrics as M
+from orchestration.util import interrupts
 from orchestration.paper import references as R
 from orchestration.util.output import (Interrupted, RunFailed, RunFiles, atomic_path,
                                        atomic_write_text, check_finite, clean, first_nonfinite,
@@ -35,7 +36,7 @@ from orchestration.engine.master.algorithms.base import parse_options
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
 
-__all__ = ["OUTPUT", "SETTLING_DEFINITION", "clean", "measure", "reference_verdict", "RunResult", "run", "analysis", "agrees_with_reference"]
+__all__ = ["OUTPUT", "SETTLING_DEFINITION", "clean", "measure", "window_cut", "reference_verdict", "RunResult", "run", "analysis", "agrees_with_reference"]
 
 #: the variable the paper plots and the metrics are measured on
 OUTPUT = "output.y"
@@ -51,6 +52,22 @@ SETTLING_DEFINITION = (
 
 
 # ====================================================================== measuring
+def window_cut(t: np.ndarray, name: str, window) -> Optional[str]:
+    """Why the metrics of the window ``name`` (``[start, end)`` [s]) are not the whole
+    window's when the run (its ``--stop``, or the guard) ends inside or before it (None when
+    the run's next sample would lie at or after its end), issue 26."""
+    if not window or len(t) == 0:
+        return None
+    dt = float(t[-1] - t[-2]) if len(t) > 1 else 0.0
+    start, end = float(window[0]), float(window[1])
+    if float(t[-1]) + dt >= end - 1e-9 * max(1.0, abs(end)):
+        return None
+    where = "before" if float(t[-1]) < start else "inside"
+    what = "are not measured" if where == "before" else "are of the part the run has"
+    return (f"the run ends at {float(t[-1]):g} s, {where} the window {name!r} [{start:g}, "
+            f"{end:g}) s: its settling time, overshoot, IAE and final value {what}")
+
+
 def _banded(scn: Scenario, band: Optional[float], run: Optional[str] = None):
     """The scenario's windows (as ``run`` is measured) with the settling band ``band`` (a
     fraction; None: their own, 2 %)."""
@@ -118,6 +135,11 @@ def measure(scn: Scenario, t: np.ndarray, y: np.ndarray, verdict: str = "ok",
         "stability": stab,
         "windows": windows,
     }
+    own = scn.stop_of(run) if run is not None else scn.stop_time
+    win = prim.get("window")  # as far as the run's own stop (a hysteresis run's 2 s of [0, 20))
+    cut = window_cut(t, scn.primary, win and [win[0], min(float(win[1]), float(own))])
+    if cut:  # what the run does not cover is said, never measured as if it were there
+        out["window_cut"] = cut
     if prim.get("kind") == "noise":
         out["rms"] = prim.get("rms")
     if scn.extra_metrics is not None:
@@ -364,11 +386,14 @@ def run(scenario: Union[str, Scenario], run_name: str,
         out_dir = Path(out_dir)
         files = RunFiles(out_dir, f"{scn.id}_{run_name}").begin()
     t0 = time.perf_counter()
+    n_interrupts = interrupts.raised()
     try:
         res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
                        csv_path=files and files.partial_csv, guard={OUTPUT: bound},
                        progress=progress, factory=factory, extrapolation=extrapolation,
                        input_rates=input_rates)
+        if res.verdict == "error" and interrupts.raised() > n_interrupts:
+            raise KeyboardInterrupt  # Ctrl-C inside an FMU call, returned as its error
         if res.verdict == "error":
             raise RunFailed(f"{scn.id}/{run_name}: {res.error}")
         check_finite(res.data, f"{scn.id}/{run_name}")

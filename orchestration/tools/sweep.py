@@ -51,6 +51,7 @@ from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
 from orchestration.tools.runner import OUTPUT
 from orchestration.tools.runner import measure
+from orchestration.tools.runner import window_cut
 from orchestration.tools.runner import clean
 from orchestration.util.output import atomic_path
 from orchestration.engine.master import check_system
@@ -290,6 +291,12 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
             why = res.reason if res.verdict == "unstable" else stab.get("why")
             if extension:
                 why = f"{why} (run extended to {scn.stop_time:g} s)"
+            # measured as far as the scenario's own stop (this scn's is the sweep's --stop)
+            win = met["windows"][scn.primary]["window"]
+            cut = window_cut(t, scn.primary, [win[0], min(float(win[1]), get(
+                spec.scenario).stop_of(spec.run))])
+            if cut:
+                why = f"{why}; {cut}" if why else cut
             row.update(settling_time=met["settling_time"], overshoot=met["overshoot"],
                        iae=met["iae"], stable=stab["stable"], why=why)
     except Exception as exc:  # noqa: BLE001 - a failed point is a row, not the end of the sweep

@@ -17,11 +17,20 @@ import signal
 import sys
 import threading
 
-__all__ = ["install", "in_fmu_code", "quiet_interrupt_at_start"]
+__all__ = ["install", "in_fmu_code", "quiet_interrupt_at_start", "raised"]
 
 #: the module names under which the FMUs pack their sources (orchestration.components.build.package_name)
 _FMU_MODULE = re.compile(r"pza_\w+_[0-9a-f]{16}(\.|$)|fmu_\w+_[0-9a-f]{16}$")
 _RETRY = 0.005
+_RAISED = [0]
+
+
+def raised() -> int:
+    """How many KeyboardInterrupts :func:`_handler` has raised in this process.  A run that
+    failed while the count grew failed because of Ctrl-C (a KeyboardInterrupt that landed in
+    code an FMU's native layer called, e.g. while it imports the FMU's module at instantiation,
+    comes back as that FMU's error): the caller reports an interruption, not a failed run."""
+    return _RAISED[0]
 
 
 def in_fmu_code(frame) -> bool:
@@ -37,6 +46,7 @@ def _handler(signum, frame):
     if in_fmu_code(frame):
         signal.setitimer(signal.ITIMER_REAL, _RETRY)
         return
+    _RAISED[0] += 1
     raise KeyboardInterrupt
 
 

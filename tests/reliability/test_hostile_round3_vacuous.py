@@ -438,3 +438,55 @@ def test_result_files_have_the_mode_open_gives(fmu_dir, tmp_path, capsys):
     assert {"fig11_MIMC.csv", "fig11_MIMC.json", "metrics.json", "fig11.png",
             "sweep.json", "sweep.csv"} <= set(modes)
     assert set(modes.values()) == {0o666 & ~mask}, modes
+
+
+def test_a_sweep_row_says_when_the_run_ends_inside_its_window(fmu_dir, tmp_path, capsys):
+    """fig11's window 'disturbance onset' is [20, 40) s; a sweep at --stop 25 measured the
+    settling time, overshoot and IAE of [20, 25) s without a word."""
+    from orchestration.tools import sweep as S
+
+    out = tmp_path / "sw"
+    rc, _, _ = _run_main(capsys, ["sweep", "fig11", "--run", "MIMC", "--grid", "plant.M=0.1",
+                                  "--workers", "0", "--stop", "25", "--quiet-from", "5",
+                                  "--step", "0.05", "--out", out, "--fmu-dir", fmu_dir,
+                                  "--quiet"])
+    assert rc == 0
+    (row,) = S.read_rows(out / "sweep.csv")
+    assert "the run ends at 25 s, inside the window 'disturbance onset' [20, 40) s" in row["why"]
+
+
+def test_a_run_failed_by_ctrl_c_inside_an_fmu_call_is_an_interruption(fmu_dir, tmp_path,
+                                                                      capsys, monkeypatch):
+    """Ctrl-C that lands in code an FMU's native layer runs (its module imported at
+    instantiation, ~1.8 s after the start under load) came back as the FMU's error: exit 1,
+    'fmi2Instantiate failed (Failed to instantiate model): KeyboardInterrupt()'.  The handler
+    counts what it raised; a run that failed while the count grew is an interruption."""
+    from orchestration.util import interrupts
+
+    real = _runner.simulate
+
+    def hit(*a, **k):
+        res = real(*a, **k)
+        interrupts._RAISED[0] += 1  # what interrupts._handler does as it raises
+        res.verdict, res.error = "error", "fmi2Instantiate failed: KeyboardInterrupt()"
+        return res
+
+    monkeypatch.setattr(_runner, "simulate", hit)
+    rc, _, line = _run_main(capsys, ["run", "fig11", "--run", "MIMC", "--stop", "1", "--step",
+                                     "0.05", "--fmu-dir", fmu_dir, "--out", tmp_path / "o",
+                                     "--quiet"])
+    assert rc == 130 and "fig11/MIMC interrupted" in line, line
+
+
+def test_run_metrics_say_when_the_stop_cuts_the_window(fmu_dir, tmp_path, capsys):
+    """fig7's window is [0, 0.05) s: at --stop 0.004 its overshoot (3.2 %) and IAE were
+    written to metrics.json as the window's, without a word; at its own stop nothing is said."""
+    for stop, out in (("0.004", tmp_path / "cut"), ("0.05", tmp_path / "whole")):
+        rc, _, _ = _run_main(capsys, ["run", "fig7", "--stop", stop, "--fmu-dir", fmu_dir,
+                                      "--out", out, "--quiet"])
+        assert rc == 0
+    cut = json.loads((tmp_path / "cut" / "metrics.json").read_text())["fig7"]["open-loop"]
+    assert cut["window_cut"].startswith("the run ends at 0.004 s, inside the window 'step' "
+                                        "[0, 0.05) s")
+    whole = json.loads((tmp_path / "whole" / "metrics.json").read_text())["fig7"]["open-loop"]
+    assert "window_cut" not in whole and whole["settling_time"] is not None
