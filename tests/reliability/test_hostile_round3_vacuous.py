@@ -490,3 +490,18 @@ def test_run_metrics_say_when_the_stop_cuts_the_window(fmu_dir, tmp_path, capsys
                                         "[0, 0.05) s")
     whole = json.loads((tmp_path / "whole" / "metrics.json").read_text())["fig7"]["open-loop"]
     assert "window_cut" not in whole and whole["settling_time"] is not None
+
+
+def test_max_reference_diff_against_a_reference_that_stops_early_fails():
+    """np.interp held a shorter reference's last value over the rest of the window: the same
+    response against a reference stopped at 2 s measured 4.5e-05 m (a pass of 1 m) over
+    [2, 10) s, where the reference has no data; now undecided, naming the reference."""
+    run = _first_order(stop=10.0)
+    ref = _first_order(stop=2.0)
+    ref = RunData("s", "reference", "ok", ref.time, ref.signals)
+    a = Assertion("d", "metric", ("s",), metric="max_reference_diff", window="w", max=1.0)
+    system = SystemSpec("s", scenario="fig11", run="MIMC", stop=10.0, step=0.01,
+                        windows=dict(_SYSTEM.windows), primary="w")
+    o = evaluate(a, {"s": system}, {"s": run}, {"s": ref})
+    line = check.format_outcome(o)
+    assert o.status == "fail" and "the monolithic reference: the run ends at 2 s" in line, line

@@ -147,6 +147,10 @@ def _metric(s: SystemSpec, run: RunData, metric: str, window: Optional[Window],
         if reference is None or reference.verdict == "error":
             raise RuntimeError(reference.error if reference is not None
                                else "no monolithic reference")
+        short = _not_covered(reference, window.start, window.end,
+                             f"the window {window.name!r} [{window.start:g}, {window.end:g}) s")
+        if short is not None:  # np.interp would hold the reference's last value beyond it
+            return Undecided(f"the monolithic reference: {short}")
         m = _mask(t, window.start, window.end)
         if not np.any(m):
             return None
