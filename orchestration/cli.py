@@ -17,7 +17,8 @@ from orchestration.components import build as _build
 from orchestration.engine.fmu import FMUError
 from orchestration.util.limits import LimitError, check_times
 from orchestration.util.output import (FolderLock, Interrupted, OutputError, RunFailed,
-                                       check_out_dir, check_out_file, check_replaceable)
+                                       check_out_dir, check_out_file, check_replaceable,
+                                       write_failed)
 from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
 from orchestration.identification import step_readings as _ir
@@ -778,6 +779,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 1
     except _BAD_INPUT as exc:
         _traceback(debug)
+        full = write_failed(exc) if isinstance(exc, OSError) else None
+        if full is not None:  # a full disk, a quota, an I/O error: not the user's input
+            print(f"{prefix}: {_one_line(full)}", file=sys.stderr)
+            return 1
         text = _one_line(exc)
         if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in text:
             text = f"{exc.filename}: {text}"

@@ -505,3 +505,18 @@ def test_max_reference_diff_against_a_reference_that_stops_early_fails():
     o = evaluate(a, {"s": system}, {"s": run}, {"s": ref})
     line = check.format_outcome(o)
     assert o.status == "fail" and "the monolithic reference: the run ends at 2 s" in line, line
+
+
+def test_a_full_disk_anywhere_is_not_bad_input(fmu_dir, tmp_path, capsys, monkeypatch):
+    """An ENOSPC from a write outside the atomic writer (here: the folder's lock file) was
+    exit 2, 'bad input'."""
+    from orchestration.util import output
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "o" / ".lock"))
+
+    monkeypatch.setattr(output, "_lock", full)
+    rc, _, line = _run_main(capsys, ["run", "fig11", "--run", "MIMC", "--stop", "1", "--step",
+                                     "0.05", "--fmu-dir", fmu_dir, "--out", tmp_path / "o",
+                                     "--quiet"])
+    assert rc == 1 and f"writing {tmp_path / 'o' / '.lock'} failed: No space left" in line, line
