@@ -770,8 +770,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         if isinstance(exc, Interrupted):  # it says what was kept
             print(f"{prefix}: {_one_line(exc)}", file=sys.stderr)
         else:
-            print(f"{prefix}: interrupted (a run in progress is left as <name>.partial.csv)",
-                  file=sys.stderr)
+            print(f"{prefix}: interrupted (a run in progress, if any, is left as "
+                  "<name>.partial.csv; finished results are complete)", file=sys.stderr)
         return 130
     except RunFailed as exc:
         _traceback(debug)
