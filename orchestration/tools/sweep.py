@@ -55,6 +55,7 @@ from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
 from orchestration.tools.runner import OUTPUT
 from orchestration.tools.runner import measure
+from orchestration.tools.runner import window_cut
 from orchestration.tools.runner import clean
 from orchestration.util.output import atomic_path
 from orchestration.engine.master import check_system
@@ -294,6 +295,12 @@ def run_point(spec: SweepSpec, point: Mapping[str, Any]) -> Dict[str, Any]:
             why = res.reason if res.verdict == "unstable" else stab.get("why")
             if extension:
                 why = f"{why} (run extended to {scn.stop_time:g} s)"
+            # measured as far as the scenario's own stop (this scn's is the sweep's --stop)
+            win = met["windows"][scn.primary]["window"]
+            cut = window_cut(t, scn.primary, [win[0], min(float(win[1]), get(
+                spec.scenario).stop_of(spec.run))])
+            if cut:
+                why = f"{why}; {cut}" if why else cut
             row.update(settling_time=met["settling_time"], overshoot=met["overshoot"],
                        iae=met["iae"], stable=stab["stable"], why=why)
     except Exception as exc:  # noqa: BLE001 - a failed point is a row, not the end of the sweep
@@ -471,6 +478,12 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
     csv_path = out / "sweep.csv"
     for p in (cfg_path, csv_path):  # appended to and renamed over: regular files only
         check_replaceable(p, "sweep file")
+    if csv_path.is_file() and csv_path.stat().st_size > 0 and not cfg_path.is_file():
+        # sweep.json is written before the first row: rows without it were computed with
+        # settings no one can tell, and are never reused as if they were this sweep's
+        raise SweepError(f"{csv_path} has no sweep.json beside it: the settings its rows were "
+                         "computed with are unknown, so they cannot be resumed; remove "
+                         "sweep.csv or use another --out folder")
     if csv_path.is_file() and cfg_path.is_file():
         try:
             old = json.loads(cfg_path.read_text(encoding="utf-8"))
