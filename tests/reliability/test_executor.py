@@ -316,8 +316,8 @@ def test_one_ctrl_c_ends_check_and_its_workers_within_5_s(rogue_ssps, fmu_dir, t
     assert not left
     lines = [x for x in err.splitlines() if x.strip() and not x.startswith("pza-cosim check: [")
              and "system(s)" not in x]
-    assert lines == ["pza-cosim check: interrupted (a run in progress is left as "
-                     "<name>.partial.csv)"], err
+    assert lines == ["pza-cosim check: interrupted (a run in progress, if any, is left as "
+                     "<name>.partial.csv; finished results are complete)"], err
     assert "Traceback" not in err
 
 
