@@ -53,7 +53,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
@@ -65,7 +65,8 @@ from orchestration.util.output import atomic_path, atomic_write_text
 
 __all__ = ["PRESET_DIR", "names", "path", "load", "voltage_range", "STACK_RANGE", "bouc_wen_loop", "quasi_static_x",
            "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive",
-           "BOUC_WEN_STACK", "quasi_static_steady", "identify_steady_loop", "make_stack_presets"]
+           "BOUC_WEN_STACK", "quasi_static_steady", "identify_steady_loop", "make_stack_presets",
+           "plot_realistic_loop"]
 
 PRESET_DIR = Path(__file__).resolve().parent
 
@@ -474,43 +475,63 @@ def make_stack_presets(write: bool = True, samples: int = 100,
     return result
 
 
+def _core_loop(params: Mapping[str, float], f: float = 1.0, periods: int = 3,
+               n: int = 1000) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """u, x, F_h of the PiezoActuator core under ``u = 50 (1 - cos 2 pi f t)`` V from rest
+    (first-order hold, ``n`` steps a period), last period."""
+    p = dict(params)
+    law = int(p.pop("hysteresis_law", 0))
+    plant = PiezoPlant(hysteresis_law=law, **p)
+    h = 1.0 / (f * n)
+    u = 50.0 * (1.0 - np.cos(2.0 * np.pi * np.arange(periods * n + 1) / n))
+    x, fh = [plant.x], [0.0]
+    for k in range(periods * n):
+        plant.step(float(u[k]), h, (u[k + 1] - u[k]) / h)
+        x.append(plant.x)
+        fh.append(plant.F_h)
+    last = slice((periods - 1) * n, None)
+    return u[last], np.array(x)[last], np.array(fh)[last]
+
+
 def plot_realistic_loop(out: Path) -> Path:
-    """``docs/realistic_actuator_loop.png``: the synthetic measured loop, the fitted quasi-static
-    Dahl loop, and the PiezoActuator core with the preset on a 1 Hz sine (last period)."""
+    """The loops of both stack presets (``docs/stack_loops.png``): x(u) and F_h(x) of the
+    last of three 0-100 V periods from rest.  Quasi-static curves from this module's own
+    integrations (the Bouc-Wen stack in the voltage domain, :func:`bouc_wen_loop`; law 1 by
+    :func:`quasi_static_steady`; at rest ``F_h = T u - K x``), and the PiezoActuator core on a
+    1 Hz sine (its ``F_h`` output), so that the figure also checks the core against them."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
-    u = drive(2, 200)
-    last = slice(len(u) // 2, None)
-    x_meas = bouc_wen_loop(u, **BOUC_WEN)
-    p = load("realistic_actuator")
-    x_fit = quasi_static_x(u, p)
-    off = float(np.mean(x_fit[last] - x_meas[last]))
-    plant = PiezoPlant(**p)
-    h, f = 1e-3, 1.0
-    n = int(round(2.0 / f / h))
-    ud = 50.0 * (1.0 - np.cos(2.0 * np.pi * f * h * np.arange(n)))
-    xd = []
-    for uk in ud:
-        plant.step(float(uk), h)
-        xd.append(plant.x)
-    xd = np.array(xd[n // 2:])
-    fig, ax = plt.subplots(figsize=(6.5, 5), dpi=110)
-    ax.plot(u[last], x_meas[last] * 1e6, lw=2.2, color="0.6",
-            label=f"synthetic measured loop (Bouc-Wen), width "
-                  f"{hysteresis_width(u[last], x_meas[last]):.1%}")
-    ax.plot(u[last], (x_fit[last] - off) * 1e6, "--", lw=1.3,
-            label=f"eq. 22-25 fitted, quasi-static, width "
-                  f"{hysteresis_width(u[last], x_fit[last]):.1%} (shifted {-off * 1e6:+.2f} um)")
-    ax.plot(ud[n // 2:], (xd - off) * 1e6, ":", lw=1.3,
-            label=f"PiezoActuator core, 1 Hz sine, width {hysteresis_width(ud[n // 2:], xd):.1%}")
-    ax.set_xlabel("voltage u [V]")
-    ax.set_ylabel("displacement x [um]")
-    ax.set_title("realistic_actuator preset: the loop it was identified from", fontsize=10)
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    u = drive(3, 200)
+    last = slice(2 * 200, None)
+    bw = load("bouc_wen_stack")
+    st = load("realistic_actuator")
+    x_bw = bouc_wen_loop(u, **BOUC_WEN_STACK)
+    x_st = quasi_static_steady(u, st)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.8), dpi=110)
+    curves = [("bouc_wen_stack (law 2), quasi-static", u[last], x_bw[last],
+               bw["T"] * u[last] - bw["K"] * x_bw[last], dict(lw=2.4, color="0.65")),
+              ("realistic_actuator (law 1), quasi-static", u[last], x_st[last],
+               st["T"] * u[last] - st["K"] * x_st[last], dict(lw=1.3, ls="--", color="C0"))]
+    for name, params, color in (("bouc_wen_stack", bw, "C3"), ("realistic_actuator", st, "C2")):
+        uc, xc, fc = _core_loop(params)
+        curves.append((f"{name}, PiezoActuator core, 1 Hz", uc, xc, fc,
+                       dict(lw=1.0, ls=":", color=color)))
+    for name, uu, xx, ff, style in curves:
+        w = hysteresis_width(uu, xx)
+        ax1.plot(uu, xx * 1e6, label=f"{name}: width {w:.1%}", **style)
+        ax2.plot(xx * 1e6, ff, label=name, **style)
+    ax1.set_xlabel("voltage u [V]")
+    ax1.set_ylabel("displacement x [um]")
+    ax1.set_title("x(u), last of three 0-100 V periods from rest", fontsize=10)
+    ax2.set_xlabel("displacement x [um]")
+    ax2.set_ylabel("hysteresis force F_h [N] (law 1: b1 P1 + b0 P2; law 2: K h)")
+    ax2.set_title("F_h(x): the force that opens the loop", fontsize=10)
+    for ax in (ax1, ax2):
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=6.5, loc="upper left")
+    fig.suptitle("the stack presets: counter-clockwise, closed, rate independent", fontsize=10)
     fig.tight_layout()
     out = Path(out)
     with atomic_path(out) as tmp:
