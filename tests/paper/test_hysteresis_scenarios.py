@@ -4,15 +4,13 @@ The loop widths are measured here from the recorded x(u) by an independent compu
 branch binned on a voltage grid), not by the project's ``hysteresis_width``."""
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from orchestration.paper import presets
-from orchestration.paper.scenarios import get
+from orchestration.paper.scenarios import UNIT, get
 from pza_fmu_src.core.plant import PiezoPlant
 
 
@@ -101,7 +99,7 @@ def test_hysteresis_scenario_metrics_and_plot(tmp_path, fmu_dir):
     from orchestration.tools import report, runner
 
     scn = get("hysteresis")
-    assert scn.run_names == [f"{p}-{f:g}Hz" for p in ("paper", "realistic")
+    assert scn.run_names == [f"{p}-{f:g}Hz" for p in ("paper", "realistic", "bouc-wen")
                              for f in (0.1, 1.0, 10.0)]
     runs = {}
     for name in ("paper-10Hz", "realistic-10Hz"):
@@ -153,3 +151,150 @@ def test_phase_lag_width_is_the_sine_of_the_linear_phase(run, f, fmu_dir):
     m = runner.run("hysteresis", run, None, fmu_dir=fmu_dir, with_reference=False).metrics
     assert m["phase_lag_width"] == pytest.approx(math.sin(phi), abs=1e-3)
     assert m["hysteresis_width"] == pytest.approx(math.sin(phi), abs=1e-3)
+
+
+# ====================================================================== issue 23 items 3, 7
+def _csv(path):
+    import csv
+
+    rows = list(csv.DictReader(open(path)))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+@pytest.mark.parametrize("run, quasi_static", [
+    ("realistic-0.1Hz", lambda u: presets.quasi_static_steady(u, presets.load("realistic_actuator"))),
+    ("bouc-wen-0.1Hz", lambda u: presets.bouc_wen_loop(u, **presets.BOUC_WEN_STACK))])
+def test_the_stack_loops_close_and_open_10_to_15_percent(run, quasi_static, tmp_path, fmu_dir):
+    """Both stack presets in the hysteresis scenario: the last period's loop closes (x back to
+    where it started, < 1e-3 of the travel: not a ratchet), opens 10-15 % counter-clockwise
+    (measured here by bins), and follows the quasi-static loop of the presets' own voltage-domain
+    integrations (a 0.1 Hz sine is quasi-static: the linear lag is 0.1 %)."""
+    from orchestration.tools import runner
+
+    r = runner.run("hysteresis", run, tmp_path, fmu_dir=fmu_dir, with_reference=False)
+    d = _csv(r.csv)
+    last = d["time"] >= d["time"][-1] - 10.0 + 1e-9
+    u, x = d["reference.y"][last], d["plant.x"][last]
+    ptp = np.ptp(x)
+    assert abs(x[-1] - x[0]) < 1e-3 * ptp
+    assert 0.10 <= width_by_bins(u, x) <= 0.15
+    assert r.metrics["closure"] < 1e-3 and 0.10 <= r.metrics["hysteresis_width"] <= 0.15
+    # counter-clockwise: x falling above x rising at mid stroke
+    half = len(u) // 2
+    assert np.interp(50.0, u[half:][::-1], x[half:][::-1]) > np.interp(50.0, u[:half], x[:half])
+    # the quasi-static loop: three periods from rest at 100 samples a period, its last period
+    uq = presets.drive(2, 1000)
+    xq = quasi_static(uq)[1000:]
+    assert np.max(np.abs(np.interp(d["time"][last], 10.0 + 10.0 * np.arange(1001) / 1000,
+                                   xq) - x)) < 0.01 * ptp
+
+
+STACK_COPIES = [f"{b}-{s}" for s in ("realistic", "bouc-wen") for b in ("fig11", "fig13", "fig17")]
+
+
+def test_the_stack_copies_are_made_from_their_base():
+    from orchestration.paper.scenarios import SCENARIOS
+    from orchestration.paper.scenarios.readings import is_reading
+
+    assert {c for c in SCENARIOS if c.endswith(("-realistic", "-bouc-wen"))} == set(STACK_COPIES)
+    for sid in STACK_COPIES:
+        scn, base = get(sid), get(sid.split("-")[0])
+        assert scn.in_reproduce == sid.endswith("-bouc-wen")
+        assert scn.paper_numbers == base.paper_numbers
+        assert scn.run_names == [r for r in base.run_names if not is_reading(base.id, r)]
+        preset = presets.load("realistic_actuator" if "realistic" in sid else "bouc_wen_stack")
+        for run in scn.run_names:
+            s = scn.system(run)
+            p = next(c for c in s.components if c.name == "plant").parameters
+            c = next(c for c in s.components if c.name == "controller").parameters
+            assert p["hysteresis_law"] == preset["hysteresis_law"]
+            assert (c["u_min"], c["u_max"]) == (-50.0, 50.0)  # 0-100 V around the 50 V bias
+            bias = next(c for c in s.components if c.name == "bias").parameters
+            assert bias["amplitude"] + c["u_min"] == 0.0 and bias["amplitude"] + c["u_max"] == 100.0
+
+
+def test_the_bouc_wen_operating_point_is_the_virgin_branch():
+    """The Bouc-Wen stack starts at rest on its virgin branch at 50 V: x = d u - h(u) of the
+    presets' RK2 voltage-domain integration from 0 V (independent of the exact solution the
+    copies use)."""
+    from orchestration.paper.scenarios.hysteresis import operating_point
+
+    bw = presets.load("bouc_wen_stack")
+    ref = presets.bouc_wen_loop(np.linspace(0.0, 50.0, 2001), **presets.BOUC_WEN_STACK)[-1]
+    assert operating_point(bw, 50.0) == pytest.approx(ref, rel=1e-6)
+    st = presets.load("realistic_actuator")
+    assert operating_point(st, 50.0) == pytest.approx(st["T"] * 50.0 / st["K"], rel=1e-15)
+
+
+def _linear_plant_run(sid, run, fmu_dir):
+    """The base loop (no bias, no limits) with the preset's plant and hysteresis off."""
+    from orchestration.engine.master import simulate
+    from orchestration.paper.scenarios.common import PLANT_VARIATION
+
+    base = get(sid.split("-")[0])
+    p = presets.load("realistic_actuator" if "realistic" in sid else "bouc_wen_stack")
+    if base.id == "fig13":
+        for k, f in PLANT_VARIATION.items():
+            p[k] *= f
+    system = base.system(run).with_parameters(
+        {**{f"plant.{k}": v for k, v in p.items()}, "plant.hysteresis": False})
+    return simulate(system, base.stop_time, 0.02, algorithm="refined-step", fmu_dir=fmu_dir)
+
+
+@pytest.mark.parametrize("sid", STACK_COPIES)
+def test_a_stack_copy_works_inside_the_stack_range(sid, tmp_path, fmu_dir):
+    """Each copy's M-IMC at reproduce's step: the plant receives 0-100 V only, the controller
+    is at a limit less than 1 % of the run (fig11 on 0 V: 59.98 of 60 s), the loop starts at
+    rest at its operating point, and with hysteresis off it is the paper's loop with the
+    preset's plant exactly (superposition: the bias only shifts the operating point)."""
+    from orchestration.paper.scenarios.hysteresis import _linear_overrides
+    from orchestration.engine.master import simulate
+    from orchestration.tools import runner
+
+    scn = get(sid)
+    r = runner.run(scn, "MIMC", tmp_path, step=0.02, algorithm="refined-step", fmu_dir=fmu_dir,
+                   with_reference=False)
+    d = _csv(r.csv)
+    assert d["drive.y"].min() >= 0.0 and d["drive.y"].max() <= 100.0
+    u = d["controller.u"][:-1]
+    at = (u <= -50.0 + 1e-9) | (u >= 50.0 - 1e-9)
+    frac = np.sum(np.diff(d["time"])[at]) / d["time"][-1]
+    assert frac < 0.01
+    assert r.metrics["time_at_limit_fraction"] == pytest.approx(frac, abs=1e-12)
+    assert r.metrics["plant_u_min_V"] == pytest.approx(d["drive.y"].min())
+    first = d["time"] < (20.0 if sid.startswith("fig11") else 0.0)
+    assert np.all(np.abs(d["output.y"][first]) < 1e-12)  # at rest at the operating point
+    # hysteresis on moves y by a fraction of the 1 um events, not by nothing
+    assert 1e-3 * UNIT < r.metrics["hysteresis_error_rms"] < 0.3 * UNIT
+    system = scn.system("MIMC")
+    lin = simulate(system.with_parameters(_linear_overrides(system)), scn.stop_time, 0.02,
+                   algorithm="refined-step", fmu_dir=fmu_dir)
+    plain = _linear_plant_run(sid, "MIMC", fmu_dir)
+    assert np.max(np.abs(np.asarray(lin.get("output.y")) - np.asarray(plain.get("output.y")))) \
+        < 1e-6 * UNIT
+
+
+def test_limit_metrics_reads_the_controller_limits_around_a_bias():
+    """Synthetic record: 1 s at the lower limit -50 V and 0.5 s at +50 V out of 4 s."""
+    from orchestration.paper.scenarios.hysteresis import limit_metrics
+
+    system = get("fig11-bouc-wen").system("MIMC")
+    t = np.linspace(0.0, 4.0, 401)
+    u = np.where(t < 1.0, -50.0, np.where(t >= 3.5, 50.0, 0.0))
+
+    class Rec:
+        time = t
+
+        def get(self, name):
+            return {"controller.u": u, "drive.y": u + 50.0}[name]
+
+    m = limit_metrics(system, Rec())
+    assert m["controller_u_range_V"] == [-50.0, 50.0] and m["u_range_V"] == [0.0, 100.0]
+    assert m["time_at_u_min_s"] == pytest.approx(1.0)
+    assert m["time_at_u_max_s"] == pytest.approx(0.5, abs=0.011)
+    assert (m["plant_u_min_V"], m["plant_u_max_V"]) == (0.0, 100.0)
+
+
+def test_presets_plot_both_loops(tmp_path):
+    png = presets.plot_realistic_loop(tmp_path / "loops.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 30_000

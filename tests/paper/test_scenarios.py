@@ -10,7 +10,6 @@ from orchestration.paper import references as R
 from orchestration.tools import report, reproduce, runner
 from orchestration.components.catalogue import CATALOGUE
 from orchestration.engine.master import simulate
-from orchestration.paper.metrics import EventWindow, window_metrics
 from orchestration.paper.scenarios import PID_TUNING, SCENARIOS, UNIT, get
 
 ALPHA = 2.0
@@ -39,6 +38,10 @@ def test_every_run_is_a_valid_diagram_of_catalogue_fmus(sid, fmu_package):
             if "compensator" in names:  # a HysteresisCompensator between controller and plant
                 assert {("controller.u", "compensator.u"),
                         ("compensator.u_c", "plant.u")} <= pairs
+                pairs |= {("controller.u", "plant.u")}
+            if "drive" in names:  # a stack copy around its bias: plant.u = bias + controller.u
+                assert {("controller.u", "drive.u1"), ("bias.y", "drive.u2"),
+                        ("drive.y", "plant.u")} <= pairs
                 pairs |= {("controller.u", "plant.u")}
             assert {("reference.y", "controller.r"), ("output.y", "controller.y"),
                     ("controller.u", "plant.u"), ("disturbance.y", "output.u2")} <= pairs

@@ -80,7 +80,9 @@ def test_every_explanation_reads_its_runs_without_the_analysis(sid):
     scn = get(sid)
     m = {run: runner.measure(scn, *_first_order(scn.stop_time)) for run in scn.run_names}
     lines = scn.explain(m, {})
-    assert lines and all(line.startswith("- ") for line in lines)
+    # bullets, and the rows of a markdown table (with the blank lines around it)
+    assert any(line.startswith("- ") for line in lines)
+    assert all(line.startswith(("- ", "| ", "|---")) or line == "" for line in lines), lines
 
 
 def test_reproduce_in_one_process_writes_metrics_report_and_plot(fmu_dir, tmp_path):

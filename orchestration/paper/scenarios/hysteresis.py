@@ -209,6 +209,13 @@ def _hysteresis() -> Scenario:
 #: the stack presets the paper's closed loops are copied onto: label (the copies' id suffix)
 #: -> preset name (orchestration/paper/presets)
 STACKS = {"realistic": REALISTIC, "bouc-wen": "bouc_wen_stack"}
+#: the copies in ``reproduce``'s default set: the Bouc-Wen stack's.  Its loop and the realistic
+#: preset's agree to 2.5e-4 of the stroke (the one is fitted to the other), and so do the
+#: conclusions; law 1's closed loops run on its integrator (strong coupling), about 4 times the
+#: Bouc-Wen copies' cost: with them the main job took twice its time (measured side by side,
+#: docs/hysteresis.md 7).  ``pza-cosim reproduce fig11-realistic fig13-realistic
+#: fig17-realistic`` runs the others.
+IN_REPRODUCE = ("bouc-wen",)
 
 
 def bias_voltage(preset: str) -> float:
@@ -327,7 +334,8 @@ def on_stack(base: Scenario, label: str = "realistic") -> Scenario:
     return dataclasses.replace(
         base, id=f"{base.id}-{label}", title=f"{base.title}, on the {label} stack around {u0:g} V",
         runs=[wrap(r) for r in base.runs], run_metrics=_stack_metrics(preset, base.window(base.primary)),
-        in_reproduce=True, summary=summary, explain=_stack_explain(base, label),
+        in_reproduce=label in IN_REPRODUCE, summary=summary,
+        explain=_stack_explain(base, label),
         analysis=None,
         choices=[c for c in base.choices if c is not HYSTERESIS_CHOICE] + [Choice(
             "actuator", f"the {preset} preset (orchestration/paper/presets/{preset}.json): {law}"
@@ -375,10 +383,14 @@ def _settling_summary(p, m, ref) -> Tuple[str, str, str]:
 def _stack_explain(base: Scenario, label: str) -> Callable:
     def explain(m, facts) -> List[str]:
         rows = [(rn, mm) for rn, mm in m.items() if mm.get("hysteresis_error_rms") is not None]
+        L = [f"- The paper's loop around a {bias_voltage(STACKS[label]):g} V bias on the "
+             f"{label} stack (see the choices): with hysteresis off it is the paper's loop "
+             "with the preset's linear part (its T/K differs from eq. 31's: the settling times "
+             "move by that too), so the hysteresis is the difference of the two columns."]
         if not rows:
-            return []
-        L = ["", f"Window '{base.primary}' (settling [s], overshoot [%]); the hysteresis error "
-             "over the whole run:", "",
+            return L
+        L += [f"- Window '{base.primary}' (settling [s], overshoot [%]) and the hysteresis "
+              "error over the whole run:", "",
              "| run | paper | hysteresis off: settling, OS | settling | OS | "
              "hysteresis error RMS [um] | max [um] | time at a limit [%] | plant u [V] |",
              "|---|---|---|---|---|---|---|---|---|"]
