@@ -3,7 +3,7 @@ r"""Named PiezoActuator parameter sets shipped with the package, and how they we
 Issue 23 item 3 (current): ``realistic_actuator.json`` is PiezoActuator's steady Dahl law
 (``hysteresis_law`` = 1) fitted by :func:`identify_steady_loop` to the last of three 0-100 V
 periods of a quasi-static Bouc-Wen stack (:data:`BOUC_WEN_STACK`, 30 um, 12.3 % loop), from
-docs/hysteresis.md 6.4's law-1 loop scaled exactly to that stroke (x -> c x: T c, a1/c, a2/c^2,
+docs/hysteresis.md 8.2's law-1 loop scaled exactly to that stroke (x -> c x: T c, a1/c, a2/c^2,
 b1/c, b0 unchanged); ``bouc_wen_stack.json`` is the Bouc-Wen stack itself (law 2, T = K d).
 Both carry ``_meta.voltage_range`` (0-100 V, :func:`voltage_range`).
 :func:`make_stack_presets` re-makes them.  What follows is the history: the law-0 recipe of
@@ -37,13 +37,16 @@ directions*, and ``p1`` is the integral of ``p2`` over x.  Hence eq. 22-25 has n
 hysteresis loop: with ``a2 > 0`` the loop of a repeated cycle fades as the state reaches the
 fixed point (then ``F_h = b1 u_p/a2`` whatever the direction), and with small ``a2`` ``p1``
 ratchets by about ``2 (u_p/a1)`` times the travel per cycle, so x creeps.  The fit keeps
-``a2`` small and ``a1`` large (a Dahl length ``1/a1`` of 0.3 um): its 12 % loop is mostly
-that creep within one period, a few um per period (``_meta.creep_per_period_m``), and the
-creep goes on for thousands of periods (until ``b1 p1 -> b1 u_p/a2``).  The preset is
-therefore realistic in its loop width over the first periods from rest, not as a stack
-cycled for long; a steady loop needs another reading of eq. 23-25 (e.g. the force on the
-classic Dahl variable ``p2``), which is not the paper's.  ``b1 < 0``: with the paper's sign
-(``b1 > 0``) eq. 25's loop turns clockwise in the (u, x) plane, against a stack's.
+``a2`` small and ``a1`` large (a Dahl length ``1/a1`` of 0.3 um): its 12 % opening is
+mostly that creep within one period, a few um per period (``_meta.creep_per_period_m``), and
+the creep goes on for thousands of periods (until ``b1 p1 -> b1 u_p/a2``): a ratchet, not a
+loop.  That preset matched the measured width over the first periods from rest only; a
+steady loop needs another reading of eq. 23-25, which law 1 is (docs/hysteresis.md 2 and 3).
+``b1 < 0``: with the paper's sign (``b1 > 0``) eq. 25's first-period curve turns clockwise in
+the (u, x) plane, against a stack's.
+
+``plot_realistic_loop`` (``python -m orchestration.paper.presets --plot PNG``) draws the loops
+of both shipped presets, x(u) and F_h(x) (docs/stack_loops.png).
 
 Use: ``pza-cosim run SCENARIO --params <path of the JSON>`` or ``--preset realistic_actuator``;
 from Python :func:`load` gives the parameters keyed by PiezoActuator names.
@@ -322,7 +325,7 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
 #: BOUC_WEN loop, about 30 um of travel over 0-100 V with a 12 % loop)
 BOUC_WEN_STACK = dict(BOUC_WEN)
 
-#: start of the steady-Dahl fit: docs/hysteresis.md 6.4's set (a1 = 1e6, a2 = 1e11, b1 = 1.5e9,
+#: start of the steady-Dahl fit: docs/hysteresis.md 8.2's set (a1 = 1e6, a2 = 1e11, b1 = 1.5e9,
 #: b0 = 1.5e3, 21.8 um, 12.6 %) scaled exactly to 30 um (x -> c x: T c, a1/c, a2/c^2, b1/c, b0)
 _STEADY_START = {"a1": 1e6, "a2": 1e11, "b1": 1.5e9, "b0": 1.5e3, "stroke_m": 21.84e-6}
 
@@ -371,7 +374,7 @@ def identify_steady_loop(u: Sequence[float], x: Sequence[float], base: Mapping[s
                          start: Mapping[str, float], fit_from: int = 0,
                          max_nfev: int = 60) -> Dict[str, object]:
     """Fit ``T``, ``a1``, ``a2``, ``b1`` and ``b0 = q b1/a1`` (q >= 1: small loops stay
-    counter-clockwise, docs/hysteresis.md 6.2) of law 1 to a quasi-static loop ``x(u)``
+    counter-clockwise, docs/hysteresis.md 3) of law 1 to a quasi-static loop ``x(u)``
     (:func:`quasi_static_steady` from rest; residual from sample ``fit_from`` on, mean
     removed: a recorded loop's zero is arbitrary).  Returns the parameters, the RMS and largest
     residual relative to the peak-to-peak of x, and the optimizer's message."""
@@ -412,7 +415,7 @@ def make_stack_presets(write: bool = True, samples: int = 100,
     1. The measured stack: Bouc-Wen with :data:`BOUC_WEN_STACK` (quasi-static, the voltage
        domain), three periods of 0-100 V from rest; the last period is the loop.
     2. Law 1 fitted to it by :func:`identify_steady_loop` (M, D, K, u_p of the paper kept),
-       from docs/hysteresis.md 6.4's loop scaled to the measured stroke.
+       from docs/hysteresis.md 8.2's loop scaled to the measured stroke.
     The Bouc-Wen preset is PiezoActuator's law 2 with the same d, alpha, beta, gamma and
     T = K d (its rest position is then x = d u - h, the measured loop).
     """
@@ -448,7 +451,7 @@ def make_stack_presets(write: bool = True, samples: int = 100,
                       + src,
             "fit_rms_residual": result["fit"]["rms_residual"],
             "fit_max_residual": result["fit"]["max_residual"],
-            "fit_start": "docs/hysteresis.md 6.4's law-1 loop (a1 = 1e6, a2 = 1e11, b1 = 1.5e9, "
+            "fit_start": "docs/hysteresis.md 8.2's law-1 loop (a1 = 1e6, a2 = 1e11, b1 = 1.5e9, "
                          "b0 = 1.5e3) scaled exactly to the measured stroke",
             "fit_evaluations": result["fit"]["nfev"],
             "fit_message": result["fit"]["message"],

@@ -190,7 +190,7 @@ def _hysteresis() -> Scenario:
                         "Bouc-Wen models are rate independent: its loop depends on the periods driven, not on the "
                         "seconds, so every frequency gets the same number of periods (both "
                         "stack presets close their loop within the second period: closure in "
-                        "metrics.json; docs/hysteresis.md 4)."),
+                        "metrics.json; docs/hysteresis.md 6)."),
                  SINE_COUPLING,
                  Choice("metric", "hysteresis_width: largest opening of x(u) at equal u "
                         "inside the stroke (the inner 90 % of the u range) on the last period "
@@ -445,7 +445,7 @@ def _hysteresis_explain(m, facts) -> List[str]:
     L.append("- realistic: the steady Dahl law (hysteresis_law = 1) fitted to the Bouc-Wen "
              "stack; bouc-wen: that stack itself (hysteresis_law = 2).  Both loops close "
              "(closure) and open 12-13 % at 0.1 and 1 Hz; the x(u) and F_h(x) loops are in the "
-             "plot (docs/hysteresis.md 4).")
+             "plot (docs/hysteresis.md 5 and 6).")
     return L
 
 
