@@ -352,8 +352,12 @@ def write_report(out_dir: Union[str, Path], results: Mapping[str, Mapping[str, A
              "summary's last column (max abs(co-sim - ref)).  Said plainly: with the paper's "
              "parameters (eq. 26-28) its hysteresis has no visible effect on any figure; the "
              "Dahl force is 8.2e-4 of the spring force at fig7's 21 um and ~4e-5 at the 1 um "
-             "of the closed loops.  Hysteresis that matters needs other Dahl parameters (the "
-             "realistic actuator preset that DESIGN.md plans).")
+             "of the closed loops.  Eq. 25 as printed has no steady loop with any parameters "
+             "(its state contracts to one fixed point: a loop fades, or x ratchets).  "
+             "Hysteresis that matters is in the scenarios beyond the paper: 'hysteresis' (x(u) "
+             "and F_h(x) of two 30 um stack presets with a steady 12 % loop), 'compensation', "
+             "and the paper's loops on a stack driven around 50 V (fig11-bouc-wen, "
+             "fig13-bouc-wen, fig17-bouc-wen; docs/hysteresis.md).")
     L.append("")
     L.append("## Delay margins from the references (exact delay, frequency response)")
     L.append("")
