@@ -13,6 +13,7 @@ import pytest
 
 from orchestration.engine.master import GaussSeidel, simulate
 from orchestration.engine.system import Component, Connection, System
+from orchestration.paper.scenarios.hysteresis import STACKS
 
 A, F, D, H = 1.0, 0.5, 0.3, 0.01
 
@@ -104,7 +105,12 @@ def _main_job_runs():
     # 1.2 times the band high, which the main job's step does not resolve (co-sim 5.66 s,
     # reference 8.01 s, max |co-sim - ref| a third of the band); the report flags it, and
     # tests/paper/test_readings_text.py pins both numbers against python-control
+    # the stack copies (fig11-bouc-wen, ...) have no linear reference (their controllers are
+    # limited, their plant hysteretic): tests/paper/test_hysteresis_scenarios.py checks them
+    # against the same loop with hysteresis off
+    stack = tuple(f"-{label}" for label in STACKS)
     return [(sid, run) for sid in REPRODUCE_STEPS if sid != "fig12"  # noise: no band
+            and not sid.endswith(stack)
             for run in get(sid).run_names if (sid, run) != ("fig16", "MIMC-Tf1ms")]
 
 
