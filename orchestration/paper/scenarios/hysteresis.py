@@ -331,6 +331,8 @@ def on_stack(base: Scenario, label: str = "realistic") -> Scenario:
 
     law = {REALISTIC: "the steady Dahl law (hysteresis_law = 1) fitted to a Bouc-Wen stack",
            "bouc_wen_stack": "the Bouc-Wen stack itself (hysteresis_law = 2)"}[preset]
+    # reproduce_step stays the base's (20 ms, refined-step): checked against 5 ms on the
+    # stacks, settling within 0.2 s and the hysteresis error within 0.2 % (docs/hysteresis.md 7)
     return dataclasses.replace(
         base, id=f"{base.id}-{label}", title=f"{base.title}, on the {label} stack around {u0:g} V",
         runs=[wrap(r) for r in base.runs], run_metrics=_stack_metrics(preset, base.window(base.primary)),
