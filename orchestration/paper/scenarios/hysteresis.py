@@ -324,10 +324,12 @@ def on_stack(base: Scenario, label: str = "realistic") -> Scenario:
         return Run(run.name, make, run.note)
 
     def summary(p, m, ref) -> Tuple[str, str, str]:
-        paper, ours, refc = (base.summary or _settling_summary)(p, m, ref)
-        ours += (f"; hysteresis error RMS {fmt((m.get('hysteresis_error_rms') or 0) / UNIT, '{:.4f}')}"
-                 f" um, at a limit {fmt(100 * (m.get('time_at_limit_fraction') or 0), '{:.1f}')} %")
-        return paper, ours, refc
+        paper, ours, _ = (base.summary or _settling_summary)(p, m, ref)
+        off = m.get("settling_time_hysteresis_off")
+        ours += (f" (hysteresis off: {fmt(off, '{:.2f} s', 'not settled')}); hysteresis error "
+                 f"RMS {fmt((m.get('hysteresis_error_rms') or 0) / UNIT, '{:.4f}')} um, at a "
+                 f"limit {fmt(100 * (m.get('time_at_limit_fraction') or 0), '{:.1f}')} %")
+        return paper, ours, "- (no linear reference: the controller is limited)"
 
     law = {REALISTIC: "the steady Dahl law (hysteresis_law = 1) fitted to a Bouc-Wen stack",
            "bouc_wen_stack": "the Bouc-Wen stack itself (hysteresis_law = 2)"}[preset]
@@ -377,9 +379,9 @@ def _settling_summary(p, m, ref) -> Tuple[str, str, str]:
     if "overshoot" in p:
         bits.append(f"OS {p['overshoot']} %")
     return (", ".join(bits) or "-",
-            f"settles {fmt(m.get('settling_time'), '{:.2f}', 'not settled')} s, OS "
-            f"{fmt(m.get('overshoot'), '{:.1f}')} %",
-            "- (limits: no linear reference)")
+            ("not settled" if m.get("settling_time") is None
+             else f"settles {m['settling_time']:.2f} s") +
+            f", OS {fmt(m.get('overshoot'), '{:.1f}')} %", "-")
 
 
 def _stack_explain(base: Scenario, label: str) -> Callable:
