@@ -298,3 +298,27 @@ def test_limit_metrics_reads_the_controller_limits_around_a_bias():
 def test_presets_plot_both_loops(tmp_path):
     png = presets.plot_realistic_loop(tmp_path / "loops.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 30_000
+
+
+def test_reproduce_report_carries_the_loops_and_the_stack_tables(tmp_path, fmu_dir):
+    """report.md and the self-contained report.html of ``reproduce``: the hysteresis plot and
+    its loop table (the closure of every run as metrics.json has it), a stack copy's plot and
+    its table beside the paper's numbers."""
+    from orchestration.tools import reproduce
+
+    reproduce.reproduce(tmp_path, scenarios=["hysteresis", "fig11-bouc-wen"], workers=1,
+                        fmu_dir=fmu_dir, progress=False)
+    md = (tmp_path / "report.md").read_text()
+    html = (tmp_path / "report.html").read_text()
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    for sid in ("hysteresis", "fig11-bouc-wen"):
+        assert f"![{sid}]({sid}.png)" in md
+    assert html.count("data:image/png;base64,") >= 2
+    assert "<th>closure (x end - start, last period)</th>" in html
+    for run in get("hysteresis").run_names:
+        closure = metrics["hysteresis"][run]["closure"]
+        assert f"| {run} | " in md and f"{closure:.1e}" in md
+    assert "<th>hysteresis error RMS [um]</th>" in html and "Suffers most" in html
+    for run, paper in (("PID", 36.0), ("IMC", 31.0), ("MIMC", 28.0)):
+        rms = metrics["fig11-bouc-wen"][run]["hysteresis_error_rms"] / UNIT
+        assert f"| {run} | {paper} | " in md and f"{rms:.4f}" in md

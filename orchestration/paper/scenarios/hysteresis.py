@@ -360,7 +360,7 @@ def on_stack(base: Scenario, label: str = "realistic") -> Scenario:
             "with hysteresis off the loop is the paper's loop shifted by (u0, x_op) exactly: "
             "the paper's numbers stay the comparison, and what differs is the hysteresis.  A "
             "reference offset instead (r = x_op + r_paper from x = 0) would start every run "
-            "with a 17 um step at the limit, on top of fig13's and fig17's step at t = 0."),
+            "with a 15-17 um step at the limit, on top of fig13's and fig17's step at t = 0."),
             Choice("voltage range", f"the controller's output limited to {lo - u0:g} ... "
                    f"{hi - u0:g} V around the bias (u_min, u_max, with anti-windup), so that the "
                    f"plant receives {lo:g}-{hi:g} V (_meta.voltage_range)",
