@@ -3,7 +3,7 @@ r"""Named PiezoActuator parameter sets shipped with the package, and how they we
 Issue 23 item 3 (current): ``realistic_actuator.json`` is PiezoActuator's steady Dahl law
 (``hysteresis_law`` = 1) fitted by :func:`identify_steady_loop` to the last of three 0-100 V
 periods of a quasi-static Bouc-Wen stack (:data:`BOUC_WEN_STACK`, 30 um, 12.3 % loop), from
-docs/hysteresis.md 6.4's law-1 loop scaled exactly to that stroke (x -> c x: T c, a1/c, a2/c^2,
+docs/hysteresis.md 8.2's law-1 loop scaled exactly to that stroke (x -> c x: T c, a1/c, a2/c^2,
 b1/c, b0 unchanged); ``bouc_wen_stack.json`` is the Bouc-Wen stack itself (law 2, T = K d).
 Both carry ``_meta.voltage_range`` (0-100 V, :func:`voltage_range`).
 :func:`make_stack_presets` re-makes them.  What follows is the history: the law-0 recipe of
@@ -37,13 +37,16 @@ directions*, and ``p1`` is the integral of ``p2`` over x.  Hence eq. 22-25 has n
 hysteresis loop: with ``a2 > 0`` the loop of a repeated cycle fades as the state reaches the
 fixed point (then ``F_h = b1 u_p/a2`` whatever the direction), and with small ``a2`` ``p1``
 ratchets by about ``2 (u_p/a1)`` times the travel per cycle, so x creeps.  The fit keeps
-``a2`` small and ``a1`` large (a Dahl length ``1/a1`` of 0.3 um): its 12 % loop is mostly
-that creep within one period, a few um per period (``_meta.creep_per_period_m``), and the
-creep goes on for thousands of periods (until ``b1 p1 -> b1 u_p/a2``).  The preset is
-therefore realistic in its loop width over the first periods from rest, not as a stack
-cycled for long; a steady loop needs another reading of eq. 23-25 (e.g. the force on the
-classic Dahl variable ``p2``), which is not the paper's.  ``b1 < 0``: with the paper's sign
-(``b1 > 0``) eq. 25's loop turns clockwise in the (u, x) plane, against a stack's.
+``a2`` small and ``a1`` large (a Dahl length ``1/a1`` of 0.3 um): its 12 % opening is
+mostly that creep within one period, a few um per period (``_meta.creep_per_period_m``), and
+the creep goes on for thousands of periods (until ``b1 p1 -> b1 u_p/a2``): a ratchet, not a
+loop.  That preset matched the measured width over the first periods from rest only; a
+steady loop needs another reading of eq. 23-25, which law 1 is (docs/hysteresis.md 2 and 3).
+``b1 < 0``: with the paper's sign (``b1 > 0``) eq. 25's first-period curve turns clockwise in
+the (u, x) plane, against a stack's.
+
+``plot_realistic_loop`` (``python -m orchestration.paper.presets --plot PNG``) draws the loops
+of both shipped presets, x(u) and F_h(x) (docs/stack_loops.png).
 
 Use: ``pza-cosim run SCENARIO --params <path of the JSON>`` or ``--preset realistic_actuator``;
 from Python :func:`load` gives the parameters keyed by PiezoActuator names.
@@ -53,7 +56,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
@@ -65,7 +68,8 @@ from orchestration.util.output import atomic_path, atomic_write_text
 
 __all__ = ["PRESET_DIR", "names", "path", "load", "voltage_range", "STACK_RANGE", "bouc_wen_loop", "quasi_static_x",
            "hysteresis_width", "identify_loop", "make_realistic", "BOUC_WEN", "drive",
-           "BOUC_WEN_STACK", "quasi_static_steady", "identify_steady_loop", "make_stack_presets"]
+           "BOUC_WEN_STACK", "quasi_static_steady", "identify_steady_loop", "make_stack_presets",
+           "plot_realistic_loop"]
 
 PRESET_DIR = Path(__file__).resolve().parent
 
@@ -321,7 +325,7 @@ def make_realistic(write: bool = True) -> Dict[str, object]:
 #: BOUC_WEN loop, about 30 um of travel over 0-100 V with a 12 % loop)
 BOUC_WEN_STACK = dict(BOUC_WEN)
 
-#: start of the steady-Dahl fit: docs/hysteresis.md 6.4's set (a1 = 1e6, a2 = 1e11, b1 = 1.5e9,
+#: start of the steady-Dahl fit: docs/hysteresis.md 8.2's set (a1 = 1e6, a2 = 1e11, b1 = 1.5e9,
 #: b0 = 1.5e3, 21.8 um, 12.6 %) scaled exactly to 30 um (x -> c x: T c, a1/c, a2/c^2, b1/c, b0)
 _STEADY_START = {"a1": 1e6, "a2": 1e11, "b1": 1.5e9, "b0": 1.5e3, "stroke_m": 21.84e-6}
 
@@ -370,7 +374,7 @@ def identify_steady_loop(u: Sequence[float], x: Sequence[float], base: Mapping[s
                          start: Mapping[str, float], fit_from: int = 0,
                          max_nfev: int = 60) -> Dict[str, object]:
     """Fit ``T``, ``a1``, ``a2``, ``b1`` and ``b0 = q b1/a1`` (q >= 1: small loops stay
-    counter-clockwise, docs/hysteresis.md 6.2) of law 1 to a quasi-static loop ``x(u)``
+    counter-clockwise, docs/hysteresis.md 3) of law 1 to a quasi-static loop ``x(u)``
     (:func:`quasi_static_steady` from rest; residual from sample ``fit_from`` on, mean
     removed: a recorded loop's zero is arbitrary).  Returns the parameters, the RMS and largest
     residual relative to the peak-to-peak of x, and the optimizer's message."""
@@ -411,7 +415,7 @@ def make_stack_presets(write: bool = True, samples: int = 100,
     1. The measured stack: Bouc-Wen with :data:`BOUC_WEN_STACK` (quasi-static, the voltage
        domain), three periods of 0-100 V from rest; the last period is the loop.
     2. Law 1 fitted to it by :func:`identify_steady_loop` (M, D, K, u_p of the paper kept),
-       from docs/hysteresis.md 6.4's loop scaled to the measured stroke.
+       from docs/hysteresis.md 8.2's loop scaled to the measured stroke.
     The Bouc-Wen preset is PiezoActuator's law 2 with the same d, alpha, beta, gamma and
     T = K d (its rest position is then x = d u - h, the measured loop).
     """
@@ -447,7 +451,7 @@ def make_stack_presets(write: bool = True, samples: int = 100,
                       + src,
             "fit_rms_residual": result["fit"]["rms_residual"],
             "fit_max_residual": result["fit"]["max_residual"],
-            "fit_start": "docs/hysteresis.md 6.4's law-1 loop (a1 = 1e6, a2 = 1e11, b1 = 1.5e9, "
+            "fit_start": "docs/hysteresis.md 8.2's law-1 loop (a1 = 1e6, a2 = 1e11, b1 = 1.5e9, "
                          "b0 = 1.5e3) scaled exactly to the measured stroke",
             "fit_evaluations": result["fit"]["nfev"],
             "fit_message": result["fit"]["message"],
@@ -474,43 +478,63 @@ def make_stack_presets(write: bool = True, samples: int = 100,
     return result
 
 
+def _core_loop(params: Mapping[str, float], f: float = 1.0, periods: int = 3,
+               n: int = 1000) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """u, x, F_h of the PiezoActuator core under ``u = 50 (1 - cos 2 pi f t)`` V from rest
+    (first-order hold, ``n`` steps a period), last period."""
+    p = dict(params)
+    law = int(p.pop("hysteresis_law", 0))
+    plant = PiezoPlant(hysteresis_law=law, **p)
+    h = 1.0 / (f * n)
+    u = 50.0 * (1.0 - np.cos(2.0 * np.pi * np.arange(periods * n + 1) / n))
+    x, fh = [plant.x], [0.0]
+    for k in range(periods * n):
+        plant.step(float(u[k]), h, (u[k + 1] - u[k]) / h)
+        x.append(plant.x)
+        fh.append(plant.F_h)
+    last = slice((periods - 1) * n, None)
+    return u[last], np.array(x)[last], np.array(fh)[last]
+
+
 def plot_realistic_loop(out: Path) -> Path:
-    """``docs/realistic_actuator_loop.png``: the synthetic measured loop, the fitted quasi-static
-    Dahl loop, and the PiezoActuator core with the preset on a 1 Hz sine (last period)."""
+    """The loops of both stack presets (``docs/stack_loops.png``): x(u) and F_h(x) of the
+    last of three 0-100 V periods from rest.  Quasi-static curves from this module's own
+    integrations (the Bouc-Wen stack in the voltage domain, :func:`bouc_wen_loop`; law 1 by
+    :func:`quasi_static_steady`; at rest ``F_h = T u - K x``), and the PiezoActuator core on a
+    1 Hz sine (its ``F_h`` output), so that the figure also checks the core against them."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
-    u = drive(2, 200)
-    last = slice(len(u) // 2, None)
-    x_meas = bouc_wen_loop(u, **BOUC_WEN)
-    p = load("realistic_actuator")
-    x_fit = quasi_static_x(u, p)
-    off = float(np.mean(x_fit[last] - x_meas[last]))
-    plant = PiezoPlant(**p)
-    h, f = 1e-3, 1.0
-    n = int(round(2.0 / f / h))
-    ud = 50.0 * (1.0 - np.cos(2.0 * np.pi * f * h * np.arange(n)))
-    xd = []
-    for uk in ud:
-        plant.step(float(uk), h)
-        xd.append(plant.x)
-    xd = np.array(xd[n // 2:])
-    fig, ax = plt.subplots(figsize=(6.5, 5), dpi=110)
-    ax.plot(u[last], x_meas[last] * 1e6, lw=2.2, color="0.6",
-            label=f"synthetic measured loop (Bouc-Wen), width "
-                  f"{hysteresis_width(u[last], x_meas[last]):.1%}")
-    ax.plot(u[last], (x_fit[last] - off) * 1e6, "--", lw=1.3,
-            label=f"eq. 22-25 fitted, quasi-static, width "
-                  f"{hysteresis_width(u[last], x_fit[last]):.1%} (shifted {-off * 1e6:+.2f} um)")
-    ax.plot(ud[n // 2:], (xd - off) * 1e6, ":", lw=1.3,
-            label=f"PiezoActuator core, 1 Hz sine, width {hysteresis_width(ud[n // 2:], xd):.1%}")
-    ax.set_xlabel("voltage u [V]")
-    ax.set_ylabel("displacement x [um]")
-    ax.set_title("realistic_actuator preset: the loop it was identified from", fontsize=10)
-    ax.grid(True, lw=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    u = drive(3, 200)
+    last = slice(2 * 200, None)
+    bw = load("bouc_wen_stack")
+    st = load("realistic_actuator")
+    x_bw = bouc_wen_loop(u, **BOUC_WEN_STACK)
+    x_st = quasi_static_steady(u, st)
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.8), dpi=110)
+    curves = [("bouc_wen_stack (law 2), quasi-static", u[last], x_bw[last],
+               bw["T"] * u[last] - bw["K"] * x_bw[last], dict(lw=2.4, color="0.65")),
+              ("realistic_actuator (law 1), quasi-static", u[last], x_st[last],
+               st["T"] * u[last] - st["K"] * x_st[last], dict(lw=1.3, ls="--", color="C0"))]
+    for name, params, color in (("bouc_wen_stack", bw, "C3"), ("realistic_actuator", st, "C2")):
+        uc, xc, fc = _core_loop(params)
+        curves.append((f"{name}, PiezoActuator core, 1 Hz", uc, xc, fc,
+                       dict(lw=1.0, ls=":", color=color)))
+    for name, uu, xx, ff, style in curves:
+        w = hysteresis_width(uu, xx)
+        ax1.plot(uu, xx * 1e6, label=f"{name}: width {w:.1%}", **style)
+        ax2.plot(xx * 1e6, ff, label=name, **style)
+    ax1.set_xlabel("voltage u [V]")
+    ax1.set_ylabel("displacement x [um]")
+    ax1.set_title("x(u), last of three 0-100 V periods from rest", fontsize=10)
+    ax2.set_xlabel("displacement x [um]")
+    ax2.set_ylabel("hysteresis force F_h [N] (law 1: b1 P1 + b0 P2; law 2: K h)")
+    ax2.set_title("F_h(x): the force that opens the loop", fontsize=10)
+    for ax in (ax1, ax2):
+        ax.grid(True, lw=0.3)
+        ax.legend(fontsize=6.5, loc="upper left")
+    fig.suptitle("the stack presets: counter-clockwise, closed, rate independent", fontsize=10)
     fig.tight_layout()
     out = Path(out)
     with atomic_path(out) as tmp:
