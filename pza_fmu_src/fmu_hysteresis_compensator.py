@@ -10,9 +10,11 @@ differ from the plant's (model mismatch).  ``u_c`` depends directly on ``u``; ``
 
 ``hysteresis_law`` selects the model of the actuator's hysteresis as in PiezoActuator: 0 eq. 25
 as printed (default), 1 the steady Dahl form, 2 Bouc-Wen (``u_c`` then solves
-``T u_c - K h(u_c) = T u``).
+``T u_c - K h(u_c) = T u``).  ``u_min``/``u_max`` clip ``u_c`` to the stack's voltage range
+(default: none).
 """
 from .core.compensator import DahlCompensator
+from .core.controllers import NO_LIMIT
 from .core.plant import PAPER_PARAMETERS as P
 from .plant_model import BW_NAMES, law_parameters
 from .slave import PzaSlave, Var, finite, nonnegative, positive, with_rates
@@ -27,7 +29,8 @@ class HysteresisCompensator(PzaSlave):
     variables = with_rates((
         Var.input("u", 0.0, "V", "voltage asked for by a linear design (held over each "
                   "communication step, or ramping at u_rate)"),
-        Var.output("u_c", "V", "compensated voltage to apply to the actuator, u + F_h_model/T",
+        Var.output("u_c", "V", "compensated voltage to apply to the actuator, u + F_h_model/T "
+                   "within [u_min, u_max]",
                    depends=("u",), getter="output_u_c"),
         Var.output("x_model", "m", "displacement of the linear actuator model driven by u "
                    "(where the actuator should be)", getter="output_x_model"),
@@ -52,12 +55,17 @@ class HysteresisCompensator(PzaSlave):
                       ">= 0)", min=0.0, checks=(nonnegative,)),
         Var.parameter("u_p", P["u_p"], "1", "Dahl model input gain of dx (eq. 23, 25)",
                       checks=(finite,)),
+        Var.parameter("u_min", -NO_LIMIT, "V", "lower limit of u_c: the stack's lowest voltage "
+                      "(-1e30: none)", checks=(finite,)),
+        Var.parameter("u_max", NO_LIMIT, "V", "upper limit of u_c: the stack's highest voltage "
+                      "(+1e30: none; >= u_min)", checks=(finite,)),
     ), "u") + law_parameters("the actuator model")
 
-    core_parameters = _PARAMETERS + ("hysteresis_law",) + BW_NAMES
+    core_parameters = _PARAMETERS + ("hysteresis_law", "u_min", "u_max") + BW_NAMES
 
     def make_core(self) -> DahlCompensator:
         return DahlCompensator(hysteresis_law=int(self.hysteresis_law),
+                               u_min=float(self.u_min), u_max=float(self.u_max),
                                **{name: float(getattr(self, name))
                                   for name in _PARAMETERS + BW_NAMES})
 

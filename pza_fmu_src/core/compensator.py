@@ -32,6 +32,12 @@ path, the space-domain law: :math:`\hat F_h = b_1 p_1 + b_0 p_2`), 2 Bouc-Wen.  
 function while :math:`K\, dh/du_c < T`, i.e. while the stack's static map is invertible).  The
 cancellation is then algebraic: the actuator's force :math:`T u_c - K h` is :math:`T u` at
 every communication point whatever its ``M``, ``D``, ``K`` dynamics.
+
+``u_min``, ``u_max`` [V] limit :math:`u_c` to the stack's voltage range (default: none,
+magnitudes >= :data:`~.controllers.NO_LIMIT`): the compensator never asks the actuator for a
+voltage it may not take.  A clipped :math:`u_c` cancels the hysteresis only in part there; the
+Bouc-Wen model's ``h`` follows the clipped :math:`u_c` (the voltage the actuator receives),
+the Dahl models' state the linear model's path as before (it does not depend on :math:`u_c`).
 """
 from __future__ import annotations
 
@@ -39,6 +45,7 @@ import math
 from typing import Dict, List, Mapping, Sequence
 
 from . import hysteresis_laws as laws
+from .controllers import NO_LIMIT
 from .plant import (BW_PARAMETERS, PAPER_PARAMETERS, PiezoPlant, dahl_step, _turning_point,
                     check_parameters)
 
@@ -55,10 +62,12 @@ class DahlCompensator:
 
     Keyword parameters are those of :data:`~.plant.PAPER_PARAMETERS` (paper defaults): the
     linear model ``M``, ``D``, ``K``, ``T`` and the Dahl model ``a1``, ``a2``, ``b1``, ``b0``,
-    ``u_p``.  ``T`` must be nonzero (it is divided by).
+    ``u_p``.  ``T`` must be nonzero (it is divided by).  ``u_min`` <= ``u_max`` [V]: the
+    range ``u_c`` is clipped to (default: none).
     """
 
-    def __init__(self, hysteresis_law: int = laws.LITERAL, **params: float):
+    def __init__(self, hysteresis_law: int = laws.LITERAL, u_min: float = -NO_LIMIT,
+                 u_max: float = NO_LIMIT, **params: float):
         unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
         if unknown:
             raise TypeError(f"unknown compensator parameter(s): {', '.join(sorted(unknown))}")
@@ -69,6 +78,14 @@ class DahlCompensator:
         self.law = laws.check_law(hysteresis_law, p)
         if p["T"] == 0.0:
             raise ValueError("parameter 'T' = 0.0 is invalid: must be nonzero (u_c = u + F_h/T)")
+        for name, value in (("u_min", u_min), ("u_max", u_max)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise ValueError(f"parameter {name!r} = {value!r} V is invalid: must be finite")
+        if u_min > u_max:
+            raise ValueError(f"parameter 'u_min' = {u_min!r} V is invalid: must be <= "
+                             f"u_max = {u_max!r} V")
+        self.u_min, self.u_max = float(u_min), float(u_max)
         self.params: Dict[str, float] = p
         self.model = PiezoPlant(hysteresis=False, **p)
         self._rho = p["a1"] + math.sqrt(p["a2"])
@@ -98,8 +115,12 @@ class DahlCompensator:
     def output(self, u: float) -> float:
         """``u_c`` [V] for the command ``u`` [V] at the current time."""
         if self.law == laws.BOUC_WEN:
-            return self._bouc_wen_inverse(u)[0]
-        return u + self.F_h / self.params["T"]
+            return self._clip(self._bouc_wen_inverse(u)[0])
+        return self._clip(u + self.F_h / self.params["T"])
+
+    def _clip(self, uc: float) -> float:
+        """``uc`` within ``[u_min, u_max]`` [V]."""
+        return min(max(uc, self.u_min), self.u_max)
 
     def _bouc_wen_inverse(self, u: float):
         """``(u_c, h)``: the voltage whose force ``T u_c - K h`` is ``T u``, and ``h`` there."""
@@ -145,7 +166,12 @@ class DahlCompensator:
         p = self.params
         if self.law == laws.BOUC_WEN:
             # the force cancels algebraically; the linear model only says where x should be
-            self._uc, self._h = self._bouc_wen_inverse(u + u_rate * h)
+            uc, hb = self._bouc_wen_inverse(u + u_rate * h)
+            clipped = self._clip(uc)
+            if clipped != uc:  # h follows the voltage the actuator receives
+                hb = laws.bouc_wen_advance(self._h, clipped - self._uc, p["bw_d"], p["bw_alpha"],
+                                           p["bw_beta"], p["bw_gamma"])
+            self._uc, self._h = clipped, hb
             self.model.step(u, h, u_rate)
             self.u = u + u_rate * h
             return

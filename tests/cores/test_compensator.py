@@ -323,3 +323,85 @@ def test_fmu_bad_law_parameter_names_instance_variable_value(fmu_package, name, 
         inst.close()
     text = str(info.value)
     assert "comp_law" in text and f"'{name}'" in text and repr(value) in text
+
+
+# -------------------------------------------------------------------------- u_c within u_min, u_max
+def test_clipped_bouc_wen_output_keeps_its_h_on_the_voltage_applied():
+    """Limited to 0-100 V, u_c never leaves the range, and the model's h is the Bouc-Wen law
+    integrated independently (solve_ivp in the voltage domain) along the clipped u_c: where
+    u_c is inside the range the force still cancels (T u_c - K h = T u)."""
+    h = 1e-2
+    t = np.arange(400) * h
+    u = 50.0 - 49.0 * np.cos(2 * np.pi * t)  # 1-99 V: the inverse asks for more at the ends
+    comp = DahlCompensator(hysteresis_law=2, u_min=0.0, u_max=100.0, **BW)
+    free = DahlCompensator(hysteresis_law=2, **BW)
+    hb, u_prev, at_lo, at_hi = 0.0, 0.0, 0, 0
+    for uk in u:
+        uc, uc_free = comp.output(uk), free.output(uk)
+        assert 0.0 <= uc <= 100.0
+        at_lo += uc_free < 0.0 and uc == 0.0
+        at_hi += uc_free > 100.0 and uc == 100.0
+        comp.step(uk, h)
+        free.step(uk, h)
+        if uc != u_prev:
+            s = 1.0 if uc > u_prev else -1.0
+            hb = solve_ivp(lambda _, y: [BW["bw_alpha"] * BW["bw_d"] - s * BW["bw_beta"] * y[0]
+                                         - BW["bw_gamma"] * abs(y[0])], (u_prev, uc), [hb],
+                           rtol=1e-12, atol=1e-22, method="DOP853").y[0, -1]
+        u_prev = uc
+        assert comp.F_h == pytest.approx(K * hb, abs=1e-9 * T * 100)
+        if 0.0 < uc < 100.0:
+            assert T * uc - K * hb == pytest.approx(T * uk, abs=1e-8 * T * 100)
+    assert at_lo > 5 and at_hi > 5  # the limit was reached, at both ends
+
+
+@pytest.mark.parametrize("law", [0, 1])
+def test_clipped_dahl_output_is_the_free_output_clipped(law):
+    """The Dahl models' state follows the linear model's path, which u_c does not change: a
+    limited compensator's u_c is the unlimited one's clipped, sample by sample."""
+    params = LITERAL if law == 0 else dict(REAL)
+    params = {k: v for k, v in params.items() if k != "hysteresis_law"}
+    lim = DahlCompensator(hysteresis_law=law, u_min=0.0, u_max=100.0, **params)
+    free = DahlCompensator(hysteresis_law=law, **params)
+    u = 50.0 - 50.0 * np.cos(2 * np.pi * np.arange(300) * 1e-2)
+    seen = []
+    for uk in u:
+        a, b = lim.output(uk), free.output(uk)
+        assert a == min(max(b, 0.0), 100.0)
+        seen.append(b)
+        lim.step(uk, 1e-2)
+        free.step(uk, 1e-2)
+    assert min(seen) < 0.0 or max(seen) > 100.0  # the free output left the range
+
+
+@pytest.mark.parametrize("kwargs,name", [({"u_min": 10.0, "u_max": 5.0}, "u_min"),
+                                         ({"u_max": math.nan}, "u_max"),
+                                         ({"u_min": math.inf}, "u_min")])
+def test_bad_limits_are_rejected_by_name(kwargs, name):
+    with pytest.raises(ValueError, match=rf"'{name}'"):
+        DahlCompensator(**kwargs)
+
+
+def test_fmu_limits_u_c_and_names_a_bad_range(fmu_package, fmu_instance):
+    names = {v.name: v for v in fmu_package("HysteresisCompensator").model_description
+             .modelVariables}
+    assert names["u_min"].unit == "V" and names["u_max"].unit == "V"
+    assert float(names["u_min"].start) <= -1e30 and float(names["u_max"].start) >= 1e30
+    params = {k: v for k, v in REAL.items()}
+    inst = fmu_instance("HysteresisCompensator", "comp_lim", u_min=0.0, u_max=100.0, **params)
+    core = DahlCompensator(u_min=0.0, u_max=100.0, **params)
+    u = 50.0 - 50.0 * np.cos(2 * np.pi * np.arange(200) * 1e-2)
+    got = [row[0] for row in _run(inst, u, 1e-2)]
+    want = []
+    for uk in u:
+        want.append(core.output(float(uk)))
+        core.step(float(uk), 1e-2)
+    assert got == want and min(got) >= 0.0 and max(got) <= 100.0
+    bad = fmu_package("HysteresisCompensator").instantiate("comp_range")
+    try:
+        with pytest.raises(FMUError) as info:
+            bad.initialize(parameters={"u_min": 10.0, "u_max": 5.0})
+    finally:
+        bad.close()
+    text = str(info.value)
+    assert "comp_range" in text and "'u_min'" in text and "10.0" in text
