@@ -22,6 +22,7 @@ from orchestration.engine.system import SystemDescriptionError
 from orchestration.components.params import ParamsError, as_overrides, read_params, write_params
 from orchestration.identification import step_readings as _ir
 from orchestration.identification import fit as _identify
+from orchestration.identification import loop as _loop
 from orchestration.paper.scenarios import SCENARIOS
 from orchestration.tools import report as _report
 from orchestration.tools import reproduce as _reproduce
@@ -124,11 +125,49 @@ def _cmd_identify_readings(args) -> int:
     return 0
 
 
+def _cmd_identify_loop(args) -> int:
+    """``identify loop LOOP.csv``: the steady Dahl form (law 1) fitted to a quasi-static x(u)
+    record (issue 23 item 6); a record without a loop, or parameters outside PiezoActuator's
+    ranges, exit 2 and write nothing."""
+    if len(args.data) != 1:
+        print(f"pza-cosim identify loop: give one CSV record, got {len(args.data)}",
+              file=sys.stderr)
+        return 2
+    out = check_out_file(args.output)
+    try:
+        if not args.max_evaluations >= 1:
+            raise _loop.LoopError(f"--max-evaluations = {args.max_evaluations!r} is invalid: "
+                                  "must be >= 1")
+        base = read_params(args.base) if args.base else None
+        u, x, ucol, xcol = _loop.read_loop(args.data[0], args.u_column, args.x_column)
+        result = _loop.identify_loop_record(u, x, base, max_nfev=args.max_evaluations,
+                                            source=str(args.data[0]))
+        write_params(out, _loop.params_document(result, str(args.data[0]), ucol, xcol))
+    except (_loop.LoopError, ParamsError) as exc:
+        print(f"pza-cosim identify loop: {exc}", file=sys.stderr)
+        return 2
+    p = result["parameters"]
+    print(", ".join(f"{k}={p[k]:.6g}" for k in _loop.FIT_NAMES) + " (hysteresis_law=1; "
+          f"u = {ucol}, x = {xcol}) -> {out}")
+    print(f"residual: rms {result['rms_residual']:.3g}, max {result['max_residual']:.3g} of the "
+          f"{result['stroke_m'] * 1e6:.4g} um stroke ({result['rms_residual_m'] * 1e9:.3g} nm "
+          f"rms); loop width {result['fitted_width']:.2%} fitted, "
+          f"{result['measured_width']:.2%} measured; {result['nfev']} evaluations, "
+          + ("converged" if result["converged"] else "NOT converged") + f": {result['message']}")
+    if not result["converged"]:
+        print("pza-cosim identify loop: warning: the fit stopped at --max-evaluations "
+              f"{args.max_evaluations} before converging", file=sys.stderr)
+    return 0
+
+
 def _cmd_identify(args) -> int:
-    """``identify step|sine|readings``: the paper's section 4 identification; bad data exit 2."""
+    """``identify step|sine|readings|loop``: the paper's section 4 identification, and the
+    steady Dahl loop; bad data exit 2."""
 
     if args.method == "readings":
         return _cmd_identify_readings(args)
+    if args.method == "loop":
+        return _cmd_identify_loop(args)
     if not args.data:
         print(f"pza-cosim identify {args.method}: give the CSV record(s)", file=sys.stderr)
         return 2
@@ -580,7 +619,8 @@ def _cmd_export_ssp(args) -> int:
     # the run's own step and stop time, and the scenario's coupling unless one is chosen
     path = _ssp.export_ssp(system, out, step=step, stop_time=stop, fmu_dir=fmu_dir,
                            algorithm=scenario_algorithm(scenario,
-                                                        _algorithm_spec(args, "export-ssp")))
+                                                        _algorithm_spec(args, "export-ssp"),
+                                                        run=run))
     print(f"exported {system.name} -> {path}")
     return 0
 
@@ -646,11 +686,14 @@ def make_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("identify", help="identify PiezoActuator parameters from measured records "
                                         "(paper section 4; CSV columns time [s], u [V], x [m])")
-    p.add_argument("method", choices=("step", "sine", "readings"),
+    p.add_argument("method", choices=("step", "sine", "readings", "loop"),
                    help="step: Dahl a1, a2, b1, b0 from a step response (eq. 26-28); sine: M, D, "
                         "K, T of eq. 31 by least squares (records of any input: sines, chirp); "
                         "readings: eq. 26-28 from the readings --t1 --t2 --H1 --H2 --Hs --step "
-                        "[--S0] [--pi], as the paper's eq. 27-28")
+                        "[--S0] [--pi], as the paper's eq. 27-28; loop: the steady Dahl law "
+                        "(hysteresis_law 1: T, a1, a2, b1, b0) fitted to a quasi-static x(u) "
+                        "record, e.g. the CSV of `pza-cosim run` of a slow open-loop sine "
+                        "(docs/compensation.md)")
     p.add_argument("data", nargs="*", help="CSV record(s) (step, sine)")
     for name, what in (("t1", "time of the first peak [s]"), ("t2", "time of the second peak "
                        "[s] (t2 - t1: the period)"), ("H1", "height of the first peak"),
@@ -669,6 +712,16 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--b1-units", choices=("um/V", "m/V"), default="um/V",
                    help="step: G_dc unit in b1 = G_dc a2 (default um/V, the paper's and the "
                         "FMU default's convention)")
+    p.add_argument("--u-column", default=None, metavar="NAME",
+                   help="loop: the voltage column [V] (default: the first of "
+                        + ", ".join(_loop.U_COLUMNS) + " in the header)")
+    p.add_argument("--x-column", default=None, metavar="NAME",
+                   help=f"loop: the displacement column [m] (default {_loop.X_COLUMN})")
+    p.add_argument("--base", default=None, metavar="PARAMS.json",
+                   help="loop: M, D, K, u_p to keep (e.g. from `identify sine`; default the "
+                        "paper's)")
+    p.add_argument("--max-evaluations", type=int, default=100,
+                   help="loop: the fit's largest number of evaluations (default 100)")
     p.add_argument("--fix", default="T=0.0336",
                    help="sine: the scale, one of M, D, K, T fixed (default T=0.0336 N/V, eq. 31)")
     p.set_defaults(func=_cmd_identify)

@@ -1,7 +1,9 @@
 r"""Named PiezoActuator parameter sets shipped with the package, and how they were made.
 
 Issue 23 item 3 (current): ``realistic_actuator.json`` is PiezoActuator's steady Dahl law
-(``hysteresis_law`` = 1) fitted by :func:`identify_steady_loop` to the last of three 0-100 V
+(``hysteresis_law`` = 1) fitted by :func:`identify_steady_loop` (since issue 23 item 6 in
+:mod:`orchestration.identification.loop`, with :func:`quasi_static_steady` and
+:func:`hysteresis_width`, re-exported here) to the last of three 0-100 V
 periods of a quasi-static Bouc-Wen stack (:data:`BOUC_WEN_STACK`, 30 um, 12.3 % loop), from
 docs/hysteresis.md 6.4's law-1 loop scaled exactly to that stroke (x -> c x: T c, a1/c, a2/c^2,
 b1/c, b0 unchanged); ``bouc_wen_stack.json`` is the Bouc-Wen stack itself (law 2, T = K d).
@@ -53,11 +55,13 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Dict, List, Mapping, Sequence, Tuple
 
 import numpy as np
 
 from orchestration.components.params import read_params
+from orchestration.identification.loop import (hysteresis_width, identify_steady_loop,
+                                              quasi_static_steady)
 from pza_fmu_src.core.plant import dahl_step
 from pza_fmu_src.core.plant import PAPER_PARAMETERS
 from pza_fmu_src.core.plant import PiezoPlant
@@ -187,27 +191,6 @@ def quasi_static_x(u: Sequence[float], params: Mapping[str, float]) -> np.ndarra
     return out
 
 
-def hysteresis_width(u: Sequence[float], x: Sequence[float], bins: int = 200) -> float:
-    """Largest width of the loop x(u) at equal u, relative to the peak-to-peak of x.
-
-    ``u``, ``x``: one period (rising and falling branches); each branch is interpolated on a
-    common voltage grid inside the range both cover."""
-    u = np.asarray(u, dtype=float)
-    x = np.asarray(x, dtype=float)
-    du = np.diff(u)
-    um, xm = 0.5 * (u[1:] + u[:-1]), 0.5 * (x[1:] + x[:-1])
-    up, down = du > 0, du < 0
-    if up.sum() < 2 or down.sum() < 2 or np.ptp(x) == 0.0:
-        return 0.0
-    ua, xa = um[up], xm[up]
-    ud, xd = um[down], xm[down]
-    oa, od = np.argsort(ua), np.argsort(ud)
-    lo, hi = max(ua.min(), ud.min()), min(ua.max(), ud.max())
-    grid = np.linspace(lo, hi, bins)
-    w = np.interp(grid, ud[od], xd[od]) - np.interp(grid, ua[oa], xa[oa])
-    return float(np.max(np.abs(w)) / np.ptp(x))
-
-
 def identify_loop(u: Sequence[float], x: Sequence[float], base: Mapping[str, float],
                   starts: Sequence[Mapping[str, float]], fit_from: int = 0) -> Dict[str, object]:
     """Fit ``T``, ``a1``, ``a2``, ``b1`` of eq. 22-25 to a quasi-static loop ``x(u)``.
@@ -324,83 +307,6 @@ BOUC_WEN_STACK = dict(BOUC_WEN)
 #: start of the steady-Dahl fit: docs/hysteresis.md 6.4's set (a1 = 1e6, a2 = 1e11, b1 = 1.5e9,
 #: b0 = 1.5e3, 21.8 um, 12.6 %) scaled exactly to 30 um (x -> c x: T c, a1/c, a2/c^2, b1/c, b0)
 _STEADY_START = {"a1": 1e6, "a2": 1e11, "b1": 1.5e9, "b0": 1.5e3, "stroke_m": 21.84e-6}
-
-
-def quasi_static_steady(u: Sequence[float], params: Mapping[str, float]) -> np.ndarray:
-    """The rest position of PiezoActuator's law 1 (steady Dahl) for each voltage sample:
-    ``K x + b1 P1 + b0 P2 = T u``, the state advanced exactly in the path length along each
-    monotone piece (``dP/ds = A P + B u_p sgn(dx)``; :func:`dahl_step` with ``|dx|`` and
-    ``u_p sgn(dx)``), x by bisection on the branch (the residual increases with x for a
-    passive loop, b0 >= b1/a1)."""
-    K, T = params["K"], params["T"]
-    a1, a2, b1, b0, up = (params["a1"], params["a2"], params["b1"], params.get("b0", 0.0),
-                          params["u_p"])
-    rho = a1 + math.sqrt(a2)
-    x, p1, p2 = 0.0, 0.0, 0.0
-    out = np.empty(len(u))
-
-    def advance(xn):
-        if xn >= x:
-            return dahl_step(p1, p2, xn - x, a1, a2, up, rho)
-        return dahl_step(p1, p2, x - xn, a1, a2, -up, rho)
-
-    span = 4.0 * T * (np.max(np.abs(u)) + 1.0) / K
-    for k, uk in enumerate(np.asarray(u, dtype=float)):
-        target = T * uk
-        r0 = K * x + b1 * p1 + b0 * p2 - target
-        if r0 == 0.0:
-            out[k] = x
-            continue
-        lo, hi = (x - span, x) if r0 > 0 else (x, x + span)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            q1, q2 = advance(mid)
-            if K * mid + b1 * q1 + b0 * q2 - target > 0:
-                hi = mid
-            else:
-                lo = mid
-        xn = 0.5 * (lo + hi)
-        p1, p2 = advance(xn)
-        x = xn
-        out[k] = x
-    return out
-
-
-def identify_steady_loop(u: Sequence[float], x: Sequence[float], base: Mapping[str, float],
-                         start: Mapping[str, float], fit_from: int = 0,
-                         max_nfev: int = 60) -> Dict[str, object]:
-    """Fit ``T``, ``a1``, ``a2``, ``b1`` and ``b0 = q b1/a1`` (q >= 1: small loops stay
-    counter-clockwise, docs/hysteresis.md 6.2) of law 1 to a quasi-static loop ``x(u)``
-    (:func:`quasi_static_steady` from rest; residual from sample ``fit_from`` on, mean
-    removed: a recorded loop's zero is arbitrary).  Returns the parameters, the RMS and largest
-    residual relative to the peak-to-peak of x, and the optimizer's message."""
-    from scipy.optimize import least_squares
-
-    x = np.asarray(x, dtype=float)
-    scale = np.ptp(x[fit_from:])
-
-    def params(z):
-        T, a1, a2, b1, q = (float(math.exp(v)) for v in z)
-        p = dict(base)
-        p.update(T=T, a1=a1, a2=a2, b1=b1, b0=q * b1 / a1)
-        return p
-
-    def residual(z):
-        r = (quasi_static_steady(u, params(z))[fit_from:] - x[fit_from:]) / scale
-        return r - r.mean()
-
-    z0 = np.log([start["T"], start["a1"], start["a2"], start["b1"],
-                 max(start["b0"] * start["a1"] / start["b1"], 1.0)])
-    lo = z0 - math.log(10.0)
-    lo[4] = 0.0
-    hi = z0 + math.log(10.0)
-    hi[4] = max(hi[4], math.log(20.0))
-    z0[4] = min(max(z0[4], lo[4] + 1e-9), hi[4] - 1e-9)
-    sol = least_squares(residual, z0, bounds=(lo, hi), diff_step=1e-5, max_nfev=max_nfev)
-    p = params(sol.x)
-    return {"parameters": p, "rms_residual": float(np.sqrt(np.mean(sol.fun ** 2))),
-            "max_residual": float(np.max(np.abs(sol.fun))), "message": sol.message,
-            "nfev": int(sol.nfev)}
 
 
 def make_stack_presets(write: bool = True, samples: int = 100,
