@@ -46,6 +46,9 @@ class Run:
     #: no integral action and that is not the set point (the analytic steady state of its
     #: reference); the other windows keep the scenario's centre
     converges_to: Optional[Mapping[str, float]] = None
+    #: the run's coupling where it differs from the scenario's (None: the scenario's): the
+    #: compensation scenario's PID loops, which a quadratic extrapolation makes unstable
+    coupling: Optional[str] = None
 
 
 @dataclass
@@ -127,6 +130,11 @@ class Scenario:
         """The stop time of ``run`` [s]: its own, else the scenario's."""
         r = self.run(run)
         return float(self.stop_time if r.stop_time is None else r.stop_time)
+
+    def coupling_of(self, run: Optional[str] = None) -> Optional[str]:
+        """The coupling of ``run`` when none is chosen: its own, else the scenario's."""
+        own = self.run(run).coupling if run is not None else None
+        return self.coupling if own is None else own
 
     def step_of(self, run: str) -> float:
         """The communication step of ``run`` [s]: its own, else the scenario's."""

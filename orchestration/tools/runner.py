@@ -193,8 +193,9 @@ class RunResult:
 
 
 def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = None,
-                       input_rates: bool = False):
+                       input_rates: bool = False, run: Optional[str] = None):
     """``algorithm`` with the scenario's :attr:`~orchestration.paper.scenario.Scenario.coupling`
+    (``run``'s own, :meth:`~orchestration.paper.scenario.Scenario.coupling_of`, when given)
     when the scenario has one and none was chosen (an algorithm given by name, without a
     ``coupling`` option, ``extrapolation`` or ``input_rates``), and the algorithm takes one.
 
@@ -211,7 +212,8 @@ def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = 
     -------
     str or Algorithm
     """
-    if scn.coupling is None or extrapolation is not None or input_rates or \
+    coupling = scn.coupling_of(run)
+    if coupling is None or extrapolation is not None or input_rates or \
             not isinstance(algorithm, str):
         return algorithm
 
@@ -223,7 +225,7 @@ def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = 
     chosen = parse_options(opts, f"algorithm {algorithm!r}") if opts.strip() else {}
     if "coupling" not in algorithm_options(cls) or "coupling" in chosen or "base" in chosen:
         return algorithm
-    return f"{name}:" + ",".join(filter(None, (opts.strip(), f"coupling={scn.coupling}")))
+    return f"{name}:" + ",".join(filter(None, (opts.strip(), f"coupling={coupling}")))
 
 
 def write_columns(path, names: Sequence[str], *columns: np.ndarray) -> None:
@@ -357,7 +359,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
     # 0 is an error of simulate, not a default
     h = float(scn.step_of(run_name) if step is None else step)
     stop = float(scn.stop_of(run_name) if stop is None else stop)
-    algorithm = scenario_algorithm(scn, algorithm, extrapolation, input_rates)
+    algorithm = scenario_algorithm(scn, algorithm, extrapolation, input_rates, run_name)
     bound = scn.guard_bound if guard is None else float(guard)
     csv_path = files = res = None
     if out_dir is not None:  # atomic: streamed to <stem>.partial.csv, renamed when finished
