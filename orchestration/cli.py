@@ -141,7 +141,8 @@ def _cmd_identify_loop(args) -> int:
         base = read_params(args.base) if args.base else None
         u, x, ucol, xcol = _loop.read_loop(args.data[0], args.u_column, args.x_column)
         result = _loop.identify_loop_record(u, x, base, max_nfev=args.max_evaluations,
-                                            source=str(args.data[0]))
+                                            source=str(args.data[0]),
+                                            free_offset=args.zero == "free")
         write_params(out, _loop.params_document(result, str(args.data[0]), ucol, xcol))
     except (_loop.LoopError, ParamsError) as exc:
         print(f"pza-cosim identify loop: {exc}", file=sys.stderr)
@@ -720,6 +721,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", default=None, metavar="PARAMS.json",
                    help="loop: M, D, K, u_p to keep (e.g. from `identify sine`; default the "
                         "paper's)")
+    p.add_argument("--zero", choices=("free", "rest"), default="free",
+                   help="loop: the record's zero is arbitrary, a sensor's (free: the fit may "
+                        "shift x, default), or x = 0 at rest at the first sample, as in a "
+                        "`pza-cosim run` record from rest (rest: no shift; what a compensator "
+                        "needs, docs/compensation.md)")
     p.add_argument("--max-evaluations", type=int, default=100,
                    help="loop: the fit's largest number of evaluations (default 100)")
     p.add_argument("--fix", default="T=0.0336",

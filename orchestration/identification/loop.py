@@ -14,7 +14,11 @@ length along each monotone piece, from rest at the first sample.  ``M``, ``D``, 
 ``T``, ``a1``, ``a2``, ``b1`` and ``b0 = q b1/a1`` with ``q >= 1`` (small loops stay
 counter-clockwise, docs/hysteresis.md 6.2), by :func:`scipy.optimize.least_squares` on the
 log-parameters, the residual x_model - x over the record relative to its peak-to-peak, mean
-removed (a recorded loop's zero is arbitrary; the removed mean is the reported offset).
+removed (a recorded loop's zero is arbitrary, a sensor's; the removed mean is the reported
+offset), or not (``free_offset=False``, ``--zero rest``: the record starts at rest at x = 0, as
+a ``pza-cosim run`` record does; a compensator applies the model in absolute terms, and an
+offset the fit was free to take is then an error: 12 nm rms instead of 19 on the Bouc-Wen
+stack's record).
 
 Start (:func:`steady_start`): docs/hysteresis.md 6.4's law-1 loop (21.8 um over 0-100 V, a
 12.6 % loop) scaled exactly to the record's stroke and voltage span (x -> c x: ``T c``,
@@ -140,12 +144,13 @@ def hysteresis_width(u: Sequence[float], x: Sequence[float], bins: int = 200) ->
 
 def identify_steady_loop(u: Sequence[float], x: Sequence[float], base: Mapping[str, float],
                          start: Mapping[str, float], fit_from: int = 0,
-                         max_nfev: int = 60, bound: float = 10.0) -> Dict[str, object]:
+                         max_nfev: int = 60, bound: float = 10.0,
+                         free_offset: bool = True) -> Dict[str, object]:
     """Fit ``T``, ``a1``, ``a2``, ``b1`` and ``b0 = q b1/a1`` (q >= 1: small loops stay
     counter-clockwise, docs/hysteresis.md 6.2) of law 1 to a quasi-static loop ``x(u)``
     (:func:`quasi_static_steady` from rest; residual from sample ``fit_from`` on, mean
-    removed: a recorded loop's zero is arbitrary), each log-parameter within a factor
-    ``bound`` of ``start``.  Returns the parameters, the RMS and largest residual relative to
+    removed unless not ``free_offset``: a recorded loop's zero is arbitrary), each
+    log-parameter within a factor ``bound`` of ``start``.  Returns the parameters, the RMS and largest residual relative to
     the peak-to-peak of x, the offset [m] (model minus record), the optimizer's message, its
     number of evaluations and whether it converged (False: it stopped at ``max_nfev``)."""
     from scipy.optimize import least_squares
@@ -161,7 +166,7 @@ def identify_steady_loop(u: Sequence[float], x: Sequence[float], base: Mapping[s
 
     def residual(z):
         r = (quasi_static_steady(u, params(z))[fit_from:] - x[fit_from:]) / scale
-        return r - r.mean()
+        return r - r.mean() if free_offset else r
 
     z0 = np.log([start["T"], start["a1"], start["a2"], start["b1"],
                  max(start["b0"] * start["a1"] / start["b1"], 1.0)])
@@ -301,12 +306,14 @@ def thin(u: np.ndarray, x: np.ndarray, max_samples: int) -> Tuple[np.ndarray, np
 def identify_loop_record(u: Sequence[float], x: Sequence[float],
                          base: Optional[Mapping[str, float]] = None, *,
                          max_nfev: int = 100, max_samples: int = 600,
-                         source: str = "record") -> Dict[str, object]:
+                         source: str = "record", free_offset: bool = True) -> Dict[str, object]:
     """Law 1 fitted to the quasi-static record ``(u [V], x [m])`` (the module docstring).
 
-    ``base``: ``M``, ``D``, ``K``, ``u_p`` kept (default the paper's).  Returns the fitted
+    ``base``: ``M``, ``D``, ``K``, ``u_p`` kept (default the paper's); ``free_offset``: the
+    record's zero is arbitrary (the residual's mean removed) or not.  Returns the fitted
     parameters (with ``hysteresis_law`` = 1), the residual (``rms_residual``,
-    ``max_residual``: relative to the record's peak-to-peak x; ``rms_residual_m``), the offset,
+    ``max_residual``: relative to the record's peak-to-peak x; ``rms_residual_m``; its mean
+    removed when ``free_offset``), the offset,
     the loop widths measured and fitted, the start, ``nfev``, ``converged`` and the message."""
     u = np.asarray(u, dtype=float)
     x = np.asarray(x, dtype=float)
@@ -315,12 +322,13 @@ def identify_loop_record(u: Sequence[float], x: Sequence[float],
     b.update({k: float(v) for k, v in (base or {}).items() if k in b})
     ut, xt = thin(u, x, max_samples)
     start = steady_start(ut, xt, b)
-    fit = identify_steady_loop(ut, xt, b, start, max_nfev=max_nfev)
+    fit = identify_steady_loop(ut, xt, b, start, max_nfev=max_nfev, free_offset=free_offset)
     p = dict(fit["parameters"])
     p["hysteresis_law"] = 1
     xm = quasi_static_steady(u, p)
     r = xm - x
-    r = r - r.mean()
+    if free_offset:
+        r = r - r.mean()
     ptp = float(np.ptp(x))
     return {"parameters": p, "start": start,
             "rms_residual": float(np.sqrt(np.mean(r ** 2))) / ptp,
@@ -328,7 +336,7 @@ def identify_loop_record(u: Sequence[float], x: Sequence[float],
             "rms_residual_m": float(np.sqrt(np.mean(r ** 2))),
             "offset_m": float(np.mean(xm - x)), "stroke_m": ptp,
             "measured_width": hysteresis_width(u, x), "fitted_width": hysteresis_width(u, xm),
-            "samples": int(len(u)), "samples_fitted": int(len(ut)),
+            "samples": int(len(u)), "samples_fitted": int(len(ut)), "free_offset": free_offset,
             "nfev": fit["nfev"], "converged": fit["converged"], "message": fit["message"],
             "at_bound": fit["at_bound"]}
 
@@ -342,10 +350,13 @@ def params_document(result: Mapping[str, object], source: str, u_column: str,
                     "quasi-static loop x(u); M, D, K, u_p kept",
             "source": f"pza-cosim identify loop {source} (columns {u_column}, {x_column})",
             "method": "orchestration.identification.loop: scipy.optimize.least_squares on the "
-                      "rest position K x + b1 P1 + b0 P2 = T u, residual mean removed",
+                      "rest position K x + b1 P1 + b0 P2 = T u, from rest at the first sample, "
+                      + ("residual mean removed (the record's zero free)"
+                         if result["free_offset"] else "x = 0 at rest (the record's zero)"),
             **{k: result[k] for k in ("rms_residual", "max_residual", "rms_residual_m",
                                       "offset_m", "stroke_m", "measured_width",
-                                      "fitted_width", "samples", "samples_fitted", "nfev",
+                                      "fitted_width", "samples", "samples_fitted",
+                                      "free_offset", "nfev",
                                       "converged", "message")}}
     doc: Dict[str, object] = {"_meta": meta}
     doc.update({k: p[k] for k in keys})

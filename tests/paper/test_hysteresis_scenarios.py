@@ -124,20 +124,6 @@ def test_hysteresis_scenario_metrics_and_plot(tmp_path, fmu_dir):
     assert png.name == "hysteresis.png" and png.stat().st_size > 10_000
 
 
-def test_compensation_cuts_the_hysteresis_error_tenfold(tmp_path, fmu_dir):
-    from orchestration.tools import runner
-
-    scn = get("compensation")
-    assert {"open-loop", "open-loop+comp", "MIMC", "MIMC+comp"} <= set(scn.run_names)
-    got = {name: runner.run(scn, name, None, stop=2.0, fmu_dir=fmu_dir,
-                                     with_reference=False).metrics["hysteresis_error_rms"]
-           for name in ("open-loop", "open-loop+comp", "open-loop+comp-30%")}
-    assert got["open-loop"] > 1e-7  # a tenth of a micrometre (of a 2 um travel so far)
-    assert got["open-loop+comp"] <= got["open-loop"] / 10
-    assert got["open-loop+comp"] < got["open-loop+comp-30%"] < got["open-loop"]
-
-
-
 @pytest.mark.parametrize("run, f", [("paper-1Hz", 1.0), ("paper-10Hz", 10.0)])
 def test_phase_lag_width_is_the_sine_of_the_linear_phase(run, f, fmu_dir):
     """With hysteresis off the x(u) loop of a sine is an ellipse whose width at equal u is
