@@ -150,3 +150,22 @@ def test_thinning_keeps_every_reversal():
     ut, xt = loop.thin(u, x, 50)
     assert len(ut) < 60 and ut.max() == 100.0 and ut[0] == 0.0 and ut[-1] == 60.0
     assert 0.0 in ut[1:-1]  # the minimum between the two rises
+
+
+def test_parameters_outside_the_fmu_range_are_not_written(tmp_path, capsys, monkeypatch):
+    """The fit's result goes through the PARAMS.json writer, which checks PiezoActuator's own
+    ranges: a fit that came out with a1 < 0 (forced here) writes nothing and exits 2."""
+    t, u, x = record(TRUTH, f=0.1, periods=1, steps=40)
+    path = write_csv(tmp_path / "ok.csv", t, u, x)
+    real = loop.identify_loop_record
+
+    def broken(*args, **kwargs):
+        r = real(*args, **dict(kwargs, max_nfev=1))
+        r["parameters"]["a1"] = -1.0
+        return r
+
+    monkeypatch.setattr(loop, "identify_loop_record", broken)
+    out = tmp_path / "p.json"
+    assert cli.main(["identify", "loop", str(path), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "'a1' = -1.0" in err and "nothing was written" in err and not out.exists()

@@ -104,3 +104,19 @@ def test_report_says_the_cuts_and_the_distance_to_matched(metrics):
     assert c["open-loop"]["from_matched"] > 1.0
     summary = get("compensation").summary({}, m["check-matched-open-loop"], {})
     assert "(check)" in summary[1]
+
+
+def test_pid_runs_keep_the_linear_coupling_at_their_own_step():
+    """A quadratic extrapolation makes the PID loops unstable (docs/performance.md): they have
+    their own coupling and step, which the algorithm the runner builds carries."""
+    scn = get("compensation")
+    assert runner.scenario_algorithm(scn, "refined-step", run="PID") == \
+        "refined-step:coupling=linear+rates"
+    assert runner.scenario_algorithm(scn, "gauss-seidel", run="open-loop+comp") == \
+        "gauss-seidel:coupling=quadratic+rates"
+    assert runner.scenario_algorithm(scn, "gauss-seidel:coupling=zoh", run="PID") == \
+        "gauss-seidel:coupling=zoh"  # a coupling chosen is kept
+    for name in scn.run_names:
+        pid = name.endswith("PID") or name.startswith("PID")
+        assert scn.step_of(name) == (comp.PID_STEP if pid else comp.STEP), name
+        assert scn.coupling_of(name) == ("linear+rates" if pid else "quadratic+rates"), name
