@@ -13,7 +13,7 @@ ends once the actuator is at rest) are in :mod:`pza_fmu_src.core.plant` and
 ``hysteresis_law`` selects the law: 0 eq. 22-25 as printed (default), 1 the steady Dahl form
 (Bliman-Sorine space domain), 2 Bouc-Wen through ``F_h = K h`` with ``bw_d``, ``bw_alpha``,
 ``bw_beta``, ``bw_gamma`` (:mod:`pza_fmu_src.core.hysteresis_laws`, docs/hysteresis.md
-section 6).  These parameters come after ``u_rate``, so the value references of the others
+sections 1-4).  These parameters come after ``u_rate``, so the value references of the others
 do not move.
 """
 from .core.paper import PLANT as P

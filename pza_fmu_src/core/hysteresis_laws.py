@@ -1,6 +1,6 @@
 r"""The PiezoActuator's hysteresis laws beside eq. 25 as printed: steady Dahl and Bouc-Wen.
 
-``hysteresis_law`` selects one (the derivations are in docs/hysteresis.md, section 6):
+``hysteresis_law`` selects one (the derivations are in docs/hysteresis.md, sections 1-4):
 
 0. ``LITERAL``: eq. 22-25 as printed (the paper's; the default), integrated by :mod:`.plant`
    and :mod:`.plant_strong`.

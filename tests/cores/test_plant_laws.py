@@ -1,7 +1,7 @@
 """The PiezoActuator core under its other hysteresis laws: steady Dahl and Bouc-Wen.
 
 References are written here from the laws' equations (pza_fmu_src/core/hysteresis_laws.py's
-docstring, docs/hysteresis.md section 6), never taken from the core:
+docstring, docs/hysteresis.md sections 1-4), never taken from the core:
 
 * steady Dahl (Bliman-Sorine space domain): ``solve_ivp`` (DOP853, rtol 1e-10) on
   ``p1' = |v| p2``, ``p2' = |v| (-a2 p1 - a1 p2) + u_p v``, ``F_h = b1 p1 + b0 p2``; the

@@ -190,7 +190,7 @@ def _hysteresis() -> Scenario:
                         "Bouc-Wen models are rate independent: its loop depends on the periods driven, not on the "
                         "seconds, so every frequency gets the same number of periods (both "
                         "stack presets close their loop within the second period: closure in "
-                        "metrics.json; docs/hysteresis.md 6)."),
+                        "metrics.json; docs/hysteresis.md 3)."),
                  SINE_COUPLING,
                  Choice("metric", "hysteresis_width: largest opening of x(u) at equal u "
                         "inside the stroke (the inner 90 % of the u range) on the last period "
