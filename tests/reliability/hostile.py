@@ -32,6 +32,9 @@ from typing import Any, Dict, List, Optional
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
+if str(HERE.parent) not in sys.path:  # tests/, for the seal of serialized states (the child)
+    sys.path.append(str(HERE.parent))
+from fmu_state_seal import seal, unseal  # noqa: E402
 
 
 # ====================================================================== parent side
@@ -283,7 +286,7 @@ def _c_deserialize_empty(r, ctx):
 
 def _c_deserialize_json_list(r, ctx):
     r.init()
-    return [r.set_serialized(b"[1, 2, 3]")], ["not an FMU state"]
+    return [r.set_serialized(seal(b"[1, 2, 3]"))], ["not an FMU state"]
 
 
 def _c_state_of_other_model(r, ctx):
@@ -312,23 +315,23 @@ def _c_memory_state_of_other_model(r, ctx):
 
 def _c_state_of_other_build(r, ctx):
     r.init()
-    state = json.loads(r.serialize())
+    state = json.loads(unseal(r.serialize()))
     state["fmu"]["guid"] = "{00000000-0000-0000-0000-000000000000}"
-    return [r.set_serialized(json.dumps(state).encode())], ["another build"]
+    return [r.set_serialized(seal(json.dumps(state).encode()))], ["another build"]
 
 
 def _c_state_of_other_version(r, ctx):
     r.init()
-    state = json.loads(r.serialize())
+    state = json.loads(unseal(r.serialize()))
     state["fmu"]["format"] = "pza-cosim-fmu-state/0"
-    return [r.set_serialized(json.dumps(state).encode())], ["of this version"]
+    return [r.set_serialized(seal(json.dumps(state).encode()))], ["of this version"]
 
 
 def _c_state_damaged(r, ctx):
     r.init()
-    state = json.loads(r.serialize())
+    state = json.loads(unseal(r.serialize()))
     state["values"].popitem()
-    return [r.set_serialized(json.dumps(state).encode())], ["damaged"]
+    return [r.set_serialized(seal(json.dumps(state).encode()))], ["damaged"]
 
 
 def _c_fixed_parameter_after_init(r, ctx):

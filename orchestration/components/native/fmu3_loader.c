@@ -29,6 +29,13 @@
 #define PZA_FMI3 1
 #define IMPLEMENTATION_NAME "pythonfmu3" /* in messages */
 #define FMI_NAME "FMI 3.0"
+#define INSTANTIATE_CALL "fmi3InstantiateCoSimulation"
+#define FREE_CALL "fmi3FreeInstance"
+#define GUID_ATTRIBUTE "instantiationToken" /* of the modelDescription */
+#define GUID_NAME "instantiationToken"      /* the argument, in messages */
+#define LOCATION_NAME "resourcePath"
+#define LOCATION_WANTED "the path of the resources folder of the unpacked FMU (with a '/' at " \
+    "its end)"
 /* pythonfmu3's binary stays mapped after the host unloads the FMU: ecos 0.7.2, which unloads
  * each simulation's FMUs and loads the next one's, died of a segmentation fault in a thread
  * running code at an address no longer mapped in 5 of 20 processes that created three
@@ -69,6 +76,12 @@ EXPORT const char *fmi3GetVersion(void) { return fmi3Version; }
 static void refuse3(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, const char *why)
 {
     if (log) log(env, fmi3Error, "logStatusError", why);
+}
+
+static void say(void *logger, void *env, const char *name, const char *why)
+{
+    (void)name; /* FMI 3.0's logger has no instance name: the host knows it by env */
+    ((fmi3LogMessageCallback)logger)(env, fmi3Error, "logStatusError", why);
 }
 
 /* The FMU's module imported before pythonfmu3 imports it (GIL held): pythonfmu3 0.3.4 calls
@@ -131,6 +144,11 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
 
     char *resources = resources_folder(resourcePath, why, sizeof why);
     if (!resources) { refuse3(instanceEnvironment, logMessage, why); return NULL; }
+    if (!same_guid(resources, instantiationToken, why, sizeof why)) {
+        free(resources);
+        refuse3(instanceEnvironment, logMessage, why);
+        return NULL;
+    }
     int gil = py.GILState_Ensure();
     struct entry *e = check_python(why, sizeof why) ? entry_for(resources, why, sizeof why)
                                                      : NULL;
@@ -154,11 +172,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
         instanceEnvironment, logMessage, intermediateUpdate);
     gil = py.GILState_Ensure();
     if (c) {
-        struct instance *inst = malloc(sizeof *inst);
-        inst->component = c;
-        inst->entry = e;
-        inst->next = instances;
-        instances = inst;
+        remember(c, e, instanceName, instanceEnvironment, (void *)logMessage);
     } else {
         e->live--;
         e->owed++; /* pythonfmu3 inserted the entry before it failed */
@@ -206,28 +220,86 @@ EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
 
 EXPORT void fmi3FreeInstance(fmi3Instance c)
 {
-    if (!p_fmi3FreeInstance) return;
+    if (!c) return;
+    if (!p_fmi3FreeInstance) { refuse_stale("fmi3FreeInstance", c); return; } /* no instance yet */ /* FMI 3.0: a NULL instance is ignored */
+    struct instance *inst = unlink_live(c);
+    if (!inst) { refuse_stale("fmi3FreeInstance", c); return; }
     p_fmi3FreeInstance(c);
-    if (!c || !python_alive()) return;
+    struct entry *e = inst->entry;
+    bury(inst);
+    if (!python_alive()) return;
     int gil = py.GILState_Ensure();
-    for (struct instance **p = &instances; *p; p = &(*p)->next) {
-        struct instance *inst = *p;
-        if (inst->component != c) continue;
-        *p = inst->next;
-        struct entry *e = inst->entry;
-        free(inst);
-        e->live--;
-        e->owed++;
-        if (e->live == 0) settle(e);
-        break;
-    }
+    e->live--;
+    e->owed++;
+    if (e->live == 0) settle(e);
     py.GILState_Release(gil);
 }
 
-/* every other function takes the instance that fmi3InstantiateCoSimulation returned
- * (generated from fmpy's fmi3FunctionTypes.h, the standard's header) */
+/* the serialized state, sealed (fmu_loader.c, "sealed serialized states") */
+EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState,
+                                             size_t *size)
+{
+    if (!p_fmi3SerializedFMUStateSize) return fmi3Error;
+    if (!lookup(instance, NULL)) {
+        refuse_stale("fmi3SerializedFMUStateSize", instance);
+        return fmi3Error;
+    }
+    fmi3Status status = p_fmi3SerializedFMUStateSize(instance, FMUState, size);
+    if (status <= fmi3Warning && size) *size += SEAL_SIZE;
+    return status;
+}
+
+EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
+                                        fmi3Byte serializedState[], size_t size)
+{
+    struct instance inst;
+    char why[256];
+    if (!p_fmi3SerializeFMUState) return fmi3Error;
+    if (!lookup(instance, &inst)) {
+        refuse_stale("fmi3SerializeFMUState", instance);
+        return fmi3Error;
+    }
+    if (!serializedState || size < SEAL_SIZE) {
+        snprintf(why, sizeof why, "fmi3SerializeFMUState: a buffer of %zu bytes cannot hold "
+                 "a state (pass the size fmi3SerializedFMUStateSize returned)", size);
+        log_error(&inst, why);
+        return fmi3Error;
+    }
+    fmi3Status status = p_fmi3SerializeFMUState(instance, FMUState,
+                                                serializedState + SEAL_SIZE, size - SEAL_SIZE);
+    if (status <= fmi3Warning) seal((unsigned char *)serializedState, size);
+    return status;
+}
+
+EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance instance,
+                                          const fmi3Byte serializedState[], size_t size,
+                                          fmi3FMUState *FMUState)
+{
+    struct instance inst;
+    char why[512], msg[600];
+    if (!p_fmi3DeserializeFMUState) return fmi3Error;
+    if (!lookup(instance, &inst)) {
+        refuse_stale("fmi3DeserializeFMUState", instance);
+        return fmi3Error;
+    }
+    if (!sealed((const unsigned char *)serializedState, size, why, sizeof why)) {
+        snprintf(msg, sizeof msg, "fmi3DeserializeFMUState: %s: the state is refused", why);
+        log_error(&inst, msg);
+        return fmi3Error;
+    }
+    return p_fmi3DeserializeFMUState(instance, serializedState + SEAL_SIZE, size - SEAL_SIZE,
+                                     FMUState);
+}
+
+/* every other function takes the instance that fmi3InstantiateCoSimulation returned: refused
+ * when it is no live instance (fmu_loader.c, "live instances"); generated from fmpy's
+ * fmi3FunctionTypes.h, the standard's header */
 #define FORWARD(name, params, args) \
-    EXPORT fmi3Status name params { return p_##name ? p_##name args : fmi3Error; }
+    EXPORT fmi3Status name params { \
+        if (!p_##name) return fmi3Error; \
+        if (!lookup(instance, NULL)) { refuse_stale(#name, instance); return fmi3Error; } \
+        return p_##name args; \
+    }
 
 FORWARD(fmi3SetDebugLogging, (fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories, const fmi3String categories[]),
         (instance, loggingOn, nCategories, categories))
@@ -307,12 +379,6 @@ FORWARD(fmi3SetFMUState, (fmi3Instance instance, fmi3FMUState FMUState),
         (instance, FMUState))
 FORWARD(fmi3FreeFMUState, (fmi3Instance instance, fmi3FMUState* FMUState),
         (instance, FMUState))
-FORWARD(fmi3SerializedFMUStateSize, (fmi3Instance instance, fmi3FMUState FMUState, size_t* size),
-        (instance, FMUState, size))
-FORWARD(fmi3SerializeFMUState, (fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size),
-        (instance, FMUState, serializedState, size))
-FORWARD(fmi3DeserializeFMUState, (fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState* FMUState),
-        (instance, serializedState, size, FMUState))
 FORWARD(fmi3GetDirectionalDerivative, (fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity),
         (instance, unknowns, nUnknowns, knowns, nKnowns, seed, nSeed, sensitivity, nSensitivity))
 FORWARD(fmi3GetAdjointDerivative, (fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity),

@@ -64,6 +64,12 @@
 #define IMPLEMENTATION_NAME "pythonfmu" /* in messages */
 #define FMI_NAME "FMI 2.0"
 #define IMPLEMENTATION_FLAGS 0 /* dlopen flags of pythonfmu's binary beyond RTLD_NOW|LOCAL */
+#define INSTANTIATE_CALL "fmi2Instantiate"
+#define FREE_CALL "fmi2FreeInstance"
+#define GUID_ATTRIBUTE "guid" /* of the modelDescription */
+#define GUID_NAME "fmuGUID"   /* the argument of fmi2Instantiate, in messages */
+#define LOCATION_NAME "fmuResourceLocation" /* its argument naming the resources folder */
+#define LOCATION_WANTED "the file:// URI of the resources folder of the unpacked FMU"
 #endif
 #define OVERRIDE_VARIABLE "PZA_FMU_PYTHON"
 /* the oldest Python the FMUs' sources run on (docs/fmus.md) */
@@ -677,13 +683,7 @@ struct entry {
     int live, owed;
     struct entry *next;
 };
-struct instance {
-    void *component; /* the fmi2Component (fmi3Instance) */
-    struct entry *entry;
-    struct instance *next;
-};
 static struct entry *entries = NULL;
-static struct instance *instances = NULL;
 
 static const char TAKE_BACK[] =
     "import sys\n"
@@ -755,16 +755,278 @@ static struct entry *entry_for(const char *resources, char *why, size_t size)
     return e;
 }
 
+/* ------------------------------------------------------------------ live instances
+ * pythonfmu 0.7.0 (and pythonfmu3 0.3.4) take any pointer a host passes as an instance: a
+ * second fmi2FreeInstance deletes its C++ object twice (glibc aborts: "double free detected"),
+ * a call on a freed instance reads freed memory (SIGSEGV).  The loader keeps the instances its
+ * fmi2Instantiate returned, and the last FREED_KEPT it freed (with the host's logger, to say
+ * why a call on one of them is refused); a call with any other pointer is refused before
+ * pythonfmu sees it.  The table has its own lock, never held while taking the GIL. */
+struct instance {
+    void *component; /* the fmi2Component (fmi3Instance) */
+    struct entry *entry;
+    char *name;      /* the instance name the host gave */
+    void *env;       /* the host's componentEnvironment (instanceEnvironment) */
+    void *logger;    /* its fmi2CallbackLogger (fmi3LogMessageCallback), or NULL */
+    struct instance *next;
+};
+#define FREED_KEPT 64
+static pthread_mutex_t table_lock = PTHREAD_MUTEX_INITIALIZER;
+static struct instance *instances = NULL;
+static struct instance freed[FREED_KEPT]; /* a ring of the last instances freed */
+static unsigned n_freed = 0;
+
+/* the host's logger, defined with the FMI version's types below */
+static void say(void *logger, void *env, const char *name, const char *why);
+
+/* The file name of this FMU's binary, for a message that has no instance to log through */
+static const char *own_name(void)
+{
+    Dl_info info;
+    if (dladdr((void *)own_name, &info) && info.dli_fname) return info.dli_fname;
+    return "a pza-cosim FMU";
+}
+
+static void remember(void *c, struct entry *e, const char *name, void *env, void *logger)
+{
+    struct instance *inst = calloc(1, sizeof *inst);
+    inst->component = c;
+    inst->entry = e;
+    inst->name = strdup(name ? name : "");
+    inst->env = env;
+    inst->logger = logger;
+    pthread_mutex_lock(&table_lock);
+    for (unsigned k = 0; k < FREED_KEPT; ++k) /* the address is an instance again */
+        if (freed[k].component == c) freed[k].component = NULL;
+    inst->next = instances;
+    instances = inst;
+    pthread_mutex_unlock(&table_lock);
+}
+
+/* The live instance c, taken out of the table (NULL when c is none) */
+static struct instance *unlink_live(void *c)
+{
+    struct instance *found = NULL;
+    pthread_mutex_lock(&table_lock);
+    for (struct instance **p = &instances; *p; p = &(*p)->next) {
+        if ((*p)->component != c) continue;
+        found = *p;
+        *p = found->next;
+        break;
+    }
+    pthread_mutex_unlock(&table_lock);
+    return found;
+}
+
+/* `inst` (unlinked, its pythonfmu instance freed) into the ring of freed ones */
+static void bury(struct instance *inst)
+{
+    pthread_mutex_lock(&table_lock);
+    struct instance *slot = &freed[n_freed++ % FREED_KEPT];
+    free(slot->name);
+    *slot = *inst;
+    slot->next = NULL;
+    slot->entry = NULL;
+    pthread_mutex_unlock(&table_lock);
+    free(inst);
+}
+
+/* Whether c is a live instance; with a copy of its record in *out (its name stays valid
+ * while it lives) */
+static int lookup(void *c, struct instance *out)
+{
+    int found = 0;
+    pthread_mutex_lock(&table_lock);
+    for (struct instance *i = instances; i; i = i->next) {
+        if (i->component != c) continue;
+        if (out) *out = *i;
+        found = 1;
+        break;
+    }
+    pthread_mutex_unlock(&table_lock);
+    return found;
+}
+
+/* Refuse `call` on c, which is no live instance: logged through the host's logger when c is
+ * an instance freed lately, else on stderr (a pointer this FMU never returned has no logger) */
+static void refuse_stale(const char *call, void *c)
+{
+    char why[1024], *name = NULL;
+    void *logger = NULL, *env = NULL;
+    pthread_mutex_lock(&table_lock);
+    for (unsigned k = 0; c && k < FREED_KEPT; ++k) {
+        if (freed[k].component != c) continue;
+        name = strdup(freed[k].name);
+        logger = freed[k].logger;
+        env = freed[k].env;
+        break;
+    }
+    pthread_mutex_unlock(&table_lock);
+    if (name) {
+        snprintf(why, sizeof why, "%s: the instance '%s' was freed already (its "
+                 FREE_CALL " was called before): the call is refused", call, name);
+        if (logger) say(logger, env, name, why);
+        else fprintf(stderr, "%s: %s\n", own_name(), why);
+        free(name);
+    } else {
+        fprintf(stderr, "%s: %s(%p): not an instance of this FMU (never returned by its "
+                INSTANTIATE_CALL "): the call is refused\n", own_name(), call, c);
+    }
+}
+
+/* A call with the record of a live instance: its reason logged through the host's logger */
+static void log_error(const struct instance *inst, const char *why)
+{
+    if (inst->logger) say(inst->logger, inst->env, inst->name, why);
+    else fprintf(stderr, "%s: %s: %s\n", own_name(), inst->name, why);
+}
+
+/* ------------------------------------------------------------------ the GUID */
+/* The GUID (FMI 3.0: instantiationToken) in the modelDescription.xml beside `resources`, the
+ * attribute GUID_ATTRIBUTE of its root element (malloc'ed); NULL with the reason in why.
+ * pythonfmu 0.7.0 and pythonfmu3 0.3.4 never look at the GUID a host passes: a host that
+ * read another FMU's modelDescription (or an older build's) instantiated this one. */
+static char *model_guid(const char *resources, char *why, size_t size)
+{
+    char *folder = strdup(resources), *slash = strrchr(folder, '/');
+    if (slash && slash != folder) *slash = '\0';
+    char *md = join(folder, "modelDescription.xml");
+    free(folder);
+    FILE *f = fopen(md, "rb");
+    if (!f) {
+        snprintf(why, size, "the FMU's modelDescription.xml is not beside its resources "
+                 "folder (%s: %s): unpack the whole FMU", md, strerror(errno));
+        free(md);
+        return NULL;
+    }
+    static const size_t cap = 1 << 16; /* the root element's attributes come first */
+    char *text = malloc(cap + 1);
+    size_t n = fread(text, 1, cap, f);
+    fclose(f);
+    text[n] = '\0';
+    char *guid = NULL, *root = strstr(text, "<fmiModelDescription");
+    char *end = root ? strchr(root, '>') : NULL;
+    if (end) {
+        *end = '\0';
+        for (char *a = strstr(root, GUID_ATTRIBUTE "=\""); a; a = strstr(a + 1, GUID_ATTRIBUTE "=\"")) {
+            if (a[-1] != ' ' && a[-1] != '\t' && a[-1] != '\n' && a[-1] != '\r') continue;
+            char *value = a + strlen(GUID_ATTRIBUTE) + 2, *close = strchr(value, '"');
+            if (close) guid = strndup(value, (size_t)(close - value));
+            break;
+        }
+    }
+    if (!guid)
+        snprintf(why, size, "%s has no " GUID_ATTRIBUTE " attribute in its fmiModelDescription "
+                 "element: the FMU is damaged", md);
+    free(text);
+    free(md);
+    return guid;
+}
+
+/* 1 when the host's GUID is the FMU's; else 0 with the reason in why */
+static int same_guid(const char *resources, const char *given, char *why, size_t size)
+{
+    char *mine = model_guid(resources, why, size);
+    if (!mine) return 0;
+    int same = given && strcmp(given, mine) == 0;
+    if (!same)
+        snprintf(why, size, GUID_NAME " %s%s%s is not this FMU's (%s, in its "
+                 "modelDescription.xml): the host read another FMU's modelDescription or an "
+                 "older build's; pass the " GUID_ATTRIBUTE " of this FMU's modelDescription.xml",
+                 given ? "'" : "", given ? given : "(null)", given ? "'" : "", mine);
+    free(mine);
+    return same;
+}
+
+/* ------------------------------------------------------------------ sealed serialized states
+ * pythonfmu's serialized state is this project's JSON (pza_fmu_src/slave.py): a flipped bit in
+ * a digit is another number, and the state was set as if it were the one saved.  The loader
+ * seals what pythonfmu serializes: SEAL_MAGIC (8 bytes), the length of pythonfmu's bytes and
+ * their 64-bit FNV-1a hash (8 bytes each, little-endian), then the bytes; a state whose seal
+ * does not match is refused at deserialization.  FNV-1a by hand: the loader links only libc
+ * and libdl (no zlib for a CRC); each of its steps (xor a byte, multiply by an odd number mod
+ * 2^64) is a bijection of the hash, so a change of any one byte always changes the hash. */
+#define SEAL_MAGIC "PZASTAT1"
+#define SEAL_SIZE 24
+
+static unsigned long long fnv1a64(const unsigned char *b, size_t n)
+{
+    unsigned long long h = 14695981039346656037ULL;
+    for (size_t k = 0; k < n; ++k) {
+        h ^= b[k];
+        h *= 1099511628211ULL;
+    }
+    return h;
+}
+
+static void put64(unsigned char *out, unsigned long long v)
+{
+    for (int k = 0; k < 8; ++k) out[k] = (unsigned char)(v >> (8 * k));
+}
+
+static unsigned long long get64(const unsigned char *in)
+{
+    unsigned long long v = 0;
+    for (int k = 7; k >= 0; --k) v = (v << 8) | in[k];
+    return v;
+}
+
+/* write the seal of the n - SEAL_SIZE bytes after it into b[0 .. SEAL_SIZE) */
+static void seal(unsigned char *b, size_t n)
+{
+    memcpy(b, SEAL_MAGIC, 8);
+    put64(b + 8, (unsigned long long)(n - SEAL_SIZE));
+    put64(b + 16, fnv1a64(b + SEAL_SIZE, n - SEAL_SIZE));
+}
+
+/* 1 when b[0 .. n) is a sealed state whose seal matches; else 0 with the reason in why */
+static int sealed(const unsigned char *b, size_t n, char *why, size_t size)
+{
+    if (!b || n < SEAL_SIZE || memcmp(b, SEAL_MAGIC, 8) != 0) {
+        snprintf(why, size, "the %zu bytes are not a serialized FMU state of pza-cosim (no "
+                 "'" SEAL_MAGIC "' seal at their start)", n);
+        return 0;
+    }
+    unsigned long long length = get64(b + 8), hash = get64(b + 16);
+    if (length != (unsigned long long)(n - SEAL_SIZE)) {
+        snprintf(why, size, "the serialized state is damaged: its seal says %llu bytes, %zu "
+                 "came", length, n - SEAL_SIZE);
+        return 0;
+    }
+    unsigned long long actual = fnv1a64(b + SEAL_SIZE, n - SEAL_SIZE);
+    if (actual != hash) {
+        snprintf(why, size, "the serialized state is damaged: the checksum (FNV-1a) of its %zu "
+                 "bytes is %016llx, its seal says %016llx", n - SEAL_SIZE, actual, hash);
+        return 0;
+    }
+    return 1;
+}
+
 /* ------------------------------------------------------------------ exported FMI 2.0 functions */
 #ifndef PZA_FMI3
 EXPORT const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 EXPORT const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* Log `why` through an fmi2CallbackLogger.  The message is the format itself, without
+ * arguments, as pythonfmu logs: a Python host's logger (ctypes has no varargs) shows the
+ * format as it is, so a "%s" with an argument reached fmpy and pza-cosim's master as "%s".
+ * A '%' in it (a path) is doubled, which a host that formats prints as one. */
+static void say(void *logger, void *env, const char *name, const char *why)
+{
+    char *format = malloc(2 * strlen(why) + 1), *o = format;
+    for (const char *p = why; *p; ++p) {
+        if (*p == '%') *o++ = '%';
+        *o++ = *p;
+    }
+    *o = '\0';
+    ((fmi2CallbackLogger)logger)(env, name, fmi2Error, "logStatusError", format);
+    free(format);
+}
+
 static void refuse(const fmi2CallbackFunctions *functions, fmi2String name, const char *why)
 {
     if (functions && functions->logger)
-        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                          "%s", why);
+        say((void *)functions->logger, functions->componentEnvironment, name, why);
 }
 #endif
 
@@ -773,8 +1035,7 @@ static char *resources_folder(const char *location, char *why, size_t size)
 {
     char module[256];
     if (!location || !*location) {
-        snprintf(why, size, "no fmuResourceLocation given: pass the file:// URI of the FMU's "
-                 "resources folder");
+        snprintf(why, size, "no " LOCATION_NAME " given: pass " LOCATION_WANTED);
         return NULL;
     }
     /* the URI decoded first (RFC 8089, as fmpy writes it), then as the bytes of a path (as
@@ -784,9 +1045,9 @@ static char *resources_folder(const char *location, char *why, size_t size)
         if (path && holds_script(path, module, sizeof module)) return path;
         free(path);
     }
-    snprintf(why, size, "fmuResourceLocation '%s' names no resources folder of this FMU (a "
-             "folder with slavemodule.txt and the script it names): pass the file:// URI of "
-             "the resources folder of the unpacked FMU", location);
+    snprintf(why, size, LOCATION_NAME " '%s' names no resources folder of this FMU (a "
+             "folder with slavemodule.txt and the script it names): pass " LOCATION_WANTED,
+             location);
     return NULL;
 }
 
@@ -814,6 +1075,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
 
     char *resources = resources_folder(fmuResourceLocation, why, sizeof why);
     if (!resources) { refuse(functions, instanceName, why); return NULL; }
+    if (!same_guid(resources, fmuGUID, why, sizeof why)) {
+        free(resources);
+        refuse(functions, instanceName, why);
+        return NULL;
+    }
     int gil = py.GILState_Ensure();
     struct entry *e = check_python(why, sizeof why) ? entry_for(resources, why, sizeof why)
                                                      : NULL;
@@ -835,11 +1101,8 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
     free(location);
     gil = py.GILState_Ensure();
     if (c) {
-        struct instance *inst = malloc(sizeof *inst);
-        inst->component = c;
-        inst->entry = e;
-        inst->next = instances;
-        instances = inst;
+        remember(c, e, instanceName, functions ? functions->componentEnvironment : NULL,
+                 functions ? (void *)functions->logger : NULL);
     } else {
         e->live--;
         e->owed++; /* pythonfmu inserted the entry before it failed */
@@ -854,27 +1117,29 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
 
 EXPORT void fmi2FreeInstance(fmi2Component c)
 {
-    if (!p_fmi2FreeInstance) return;
+    if (!c) return;
+    if (!p_fmi2FreeInstance) { refuse_stale("fmi2FreeInstance", c); return; } /* no instance yet */
+    struct instance *inst = unlink_live(c);
+    if (!inst) { refuse_stale("fmi2FreeInstance", c); return; }
     p_fmi2FreeInstance(c);
-    if (!c || !python_alive()) return;
+    struct entry *e = inst->entry;
+    bury(inst);
+    if (!python_alive()) return;
     int gil = py.GILState_Ensure();
-    for (struct instance **p = &instances; *p; p = &(*p)->next) {
-        struct instance *inst = *p;
-        if (inst->component != c) continue;
-        *p = inst->next;
-        struct entry *e = inst->entry;
-        free(inst);
-        e->live--;
-        e->owed++;
-        if (e->live == 0) settle(e);
-        break;
-    }
+    e->live--;
+    e->owed++;
+    if (e->live == 0) settle(e);
     py.GILState_Release(gil);
 }
 
-/* every other function takes the component that fmi2Instantiate returned */
+/* every other function takes the component that fmi2Instantiate returned: refused when it is
+ * no live instance (see "live instances") */
 #define FORWARD(name, params, args) \
-    EXPORT fmi2Status name params { return p_##name ? p_##name args : fmi2Error; }
+    EXPORT fmi2Status name params { \
+        if (!p_##name) return fmi2Error; \
+        if (!lookup(c, NULL)) { refuse_stale(#name, c); return fmi2Error; } \
+        return p_##name args; \
+    }
 
 FORWARD(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]),
         (c, on, n, cat))
@@ -904,11 +1169,48 @@ FORWARD(fmi2SetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n
 FORWARD(fmi2GetFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
 FORWARD(fmi2SetFMUstate, (fmi2Component c, fmi2FMUstate s), (c, s))
 FORWARD(fmi2FreeFMUstate, (fmi2Component c, fmi2FMUstate *s), (c, s))
-FORWARD(fmi2SerializedFMUstateSize, (fmi2Component c, fmi2FMUstate s, size_t *n), (c, s, n))
-FORWARD(fmi2SerializeFMUstate, (fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n),
-        (c, s, b, n))
-FORWARD(fmi2DeSerializeFMUstate, (fmi2Component c, const fmi2Byte b[], size_t n,
-                                  fmi2FMUstate *s), (c, b, n, s))
+
+/* the serialized state, sealed (see "sealed serialized states") */
+EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n)
+{
+    if (!p_fmi2SerializedFMUstateSize) return fmi2Error;
+    if (!lookup(c, NULL)) { refuse_stale("fmi2SerializedFMUstateSize", c); return fmi2Error; }
+    fmi2Status status = p_fmi2SerializedFMUstateSize(c, s, n);
+    if (status <= fmi2Warning && n) *n += SEAL_SIZE;
+    return status;
+}
+
+EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n)
+{
+    struct instance inst;
+    char why[256];
+    if (!p_fmi2SerializeFMUstate) return fmi2Error;
+    if (!lookup(c, &inst)) { refuse_stale("fmi2SerializeFMUstate", c); return fmi2Error; }
+    if (!b || n < SEAL_SIZE) {
+        snprintf(why, sizeof why, "fmi2SerializeFMUstate: a buffer of %zu bytes cannot hold "
+                 "a state (pass the size fmi2SerializedFMUstateSize returned)", n);
+        log_error(&inst, why);
+        return fmi2Error;
+    }
+    fmi2Status status = p_fmi2SerializeFMUstate(c, s, b + SEAL_SIZE, n - SEAL_SIZE);
+    if (status <= fmi2Warning) seal((unsigned char *)b, n);
+    return status;
+}
+
+EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n,
+                                          fmi2FMUstate *s)
+{
+    struct instance inst;
+    char why[512], msg[600];
+    if (!p_fmi2DeSerializeFMUstate) return fmi2Error;
+    if (!lookup(c, &inst)) { refuse_stale("fmi2DeSerializeFMUstate", c); return fmi2Error; }
+    if (!sealed((const unsigned char *)b, n, why, sizeof why)) {
+        snprintf(msg, sizeof msg, "fmi2DeSerializeFMUstate: %s: the state is refused", why);
+        log_error(&inst, msg);
+        return fmi2Error;
+    }
+    return p_fmi2DeSerializeFMUstate(c, b + SEAL_SIZE, n - SEAL_SIZE, s);
+}
 FORWARD(fmi2GetDirectionalDerivative, (fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                        const fmi2ValueReference z[], size_t nz,
                                        const fmi2Real dv[], fmi2Real dz[]),
