@@ -21,8 +21,9 @@ from fmpy.validation import validate_fmu
 from orchestration import cli
 from orchestration.components import build
 from orchestration.engine.fmu import FMUError, FMUPackage
-from orchestration.engine.master import GaussSeidel, VariableStep, simulate
-from orchestration.paper.scenarios import get
+from orchestration.engine.master import VariableStep, simulate
+from orchestration.paper.scenarios import SCENARIOS, get
+from orchestration.tools.runner import OUTPUT, scenario_algorithm
 
 MODELS = build.available_models()
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
@@ -268,10 +269,6 @@ def test_an_int64_call_is_refused_with_a_message(packages):
 # ====================================================================== the master
 #: (scenario, run, stop [s], algorithm, simulate keywords, output step [s])
 RUNS = {
-    "fig11/MIMC gauss-seidel": ("fig11", "MIMC", 25.0, lambda: GaussSeidel(order="feedthrough"),
-                                {}, 0.01),
-    "fig14/IMC gauss-seidel": ("fig14", "IMC", 12.0, lambda: GaussSeidel(order="feedthrough"),
-                               {}, 0.01),
     "fig17/SP-MIMC jacobi-rates": ("fig17", "SP-MIMC", 10.0, lambda: "jacobi",
                                    {"extrapolation": "linear", "input_rates": True}, 0.01),
     "fig11/MIMC variable-step": ("fig11", "MIMC", 25.0, lambda: VariableStep(tolerance=1e-3),
@@ -298,6 +295,51 @@ def test_the_scenarios_give_the_same_bits_with_the_fmi3_set(fmu_dir, fmi3_dir, c
     r3 = _simulate(system, case, fmi3_dir)
     assert r2.verdict == r3.verdict == "ok", (r2.error, r3.error)
     _same_bits(r2.data, r3.data)
+
+
+#: [s] every run is compared up to this long after its scenario's first event (or its start)
+#: has gone once through its loop's transport delay
+AFTER_EVENT = 1.0
+#: [s] where the disturbance starts in the comparison of a loop that is quiet until it starts
+#: (fig11 and fig14 and their copies: every signal is 0 until the pulse at 20 s)
+EARLY_ONSET = 0.5
+
+
+def _compared(scn, run):
+    """(system, stop [s]) of ``run`` as the comparison runs it: its own diagram, step and
+    coupling, over its delay (the ``delay`` instance's, if any) + AFTER_EVENT after the first
+    event; a loop quiet until a disturbance pulse at t_e > AFTER_EVENT has the pulse (its
+    onset) at EARLY_ONSET instead."""
+    first = min(scn.events, default=0.0)
+    system = scn.system(run)
+    if first > AFTER_EVENT:
+        source = next(c for c in system.components if c.name == "disturbance")
+        assert source.parameters["start_time"] == first  # the event is the pulse's onset
+        system, first = scn.system(run, {"disturbance.start_time": EARLY_ONSET}), EARLY_ONSET
+    delay = next((c.parameters.get("delay", 0.0) for c in system.components
+                  if c.name == "delay"), 0.0)
+    return system, min(scn.stop_of(run), first + delay + AFTER_EVENT)
+
+
+EVERY_RUN = [(sid, run) for sid, scn in SCENARIOS.items() for run in scn.run_names]
+
+
+@pytest.mark.parametrize("sid,run", EVERY_RUN, ids=[f"{s}/{r}" for s, r in EVERY_RUN])
+def test_every_run_of_every_scenario_gives_the_same_bits_with_the_fmi3_set(fmu_dir, fmi3_dir,
+                                                                            sid, run):
+    """Every run of :data:`SCENARIOS` as ``pza-cosim run`` makes it (its step, its coupling,
+    the guard), shortened by :func:`_compared`; every recorded signal the same to the last bit.
+    (Run to their full stop time once, by hand, all 58 were bit-identical: docs/fmus.md.)"""
+    scn = get(sid)
+    system, stop = _compared(scn, run)
+    h = scn.step_of(run)
+    results = [simulate(system, stop, h, algorithm=scenario_algorithm(scn, "gauss-seidel"),
+                        fmu_dir=d, guard={OUTPUT: scn.guard_bound}, on_message=None)
+               for d in (fmu_dir, fmi3_dir)]
+    assert [r.verdict for r in results] == ["ok", "ok"], [r.error for r in results]
+    assert results[0].data["time"][-1] == pytest.approx(stop)
+    assert np.any(results[0].data[OUTPUT] != 0.0), "nothing happens in the window compared"
+    _same_bits(results[0].data, results[1].data)
 
 
 def test_a_mixed_system_of_fmi2_and_fmi3_fmus(fmu_dir, fmi3_dir):
