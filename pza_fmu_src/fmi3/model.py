@@ -15,19 +15,22 @@ only what FMI 3.0 or pythonfmu3 0.3.4 does differently from FMI 2.0 and pythonfm
 * FMI 3.0 wants one ``independent`` variable: ``time`` [s], the instance's time, registered
   after every other variable (the value references of the others are those of FMI 2.0);
 * the fmi3Get/SetInt64/UInt64 calls (no such variables here) are refused with a message, never
-  an unguarded exception.
+  an unguarded exception;
+* the messages of the shared ``slave.py`` name the FMI 2.0 calls; :func:`fmi3_names` renames
+  them (``fmi2DoStep is not allowed ...`` is ``fmi3DoStep is not allowed ...`` here).
 
 Imported by the FMU's entry script, after the model (so after ``..slave``).
 """
 from __future__ import annotations
 
+import re
 from typing import Dict
 from xml.etree.ElementTree import Element, SubElement
 
 from . import Float64, Fmi3Causality, Fmi3SlaveBase, Fmi3Variability
 from ..slave import RATE_SUFFIX, UNITS, Var, _guarded
 
-__all__ = ["fmi3_model"]
+__all__ = ["fmi3_model", "fmi3_names"]
 
 _CLASSES: Dict[type, type] = {}
 #: an FMI 3.0 input derivative: a variable with the derivative attribute
@@ -36,6 +39,24 @@ _RATE_DESCRIPTION = ("derivative of the input {x} over the coming communication 
                      "0 holds {x}")
 _TIME = Var("time", "independent", unit="s", description="simulation time (the independent "
             "variable)")
+
+
+#: the FMI 2.0 calls of slave.py's messages whose FMI 3.0 name is not fmi3 + the rest
+_FMI3_CALL = {"fmi2SetupExperiment": "fmi3EnterInitializationMode",  # the experiment's start
+              "fmi2SetReal": "fmi3SetFloat64", "fmi2GetReal": "fmi3GetFloat64",
+              "fmi2SetInteger": "fmi3SetInt32", "fmi2GetInteger": "fmi3GetInt32",
+              "fmi2GetFMUstate": "fmi3GetFMUState", "fmi2SetFMUstate": "fmi3SetFMUState",
+              "fmi2FreeFMUstate": "fmi3FreeFMUState",
+              "fmi2DeSerializeFMUstate": "fmi3DeserializeFMUState"}
+_FMI2_CALL = re.compile(r"fmi2[A-Za-z]*")
+
+
+def fmi3_names(message: str) -> str:
+    """``message`` with each FMI 2.0 call named as FMI 3.0 names it (``fmi2Get/SetFMUstate``:
+    ``fmi3Get/SetFMUState``; ``fmi2Set*``: ``fmi3Set*``)."""
+    message = _FMI2_CALL.sub(lambda m: _FMI3_CALL.get(m.group(0), "fmi3" + m.group(0)[4:]),
+                             message)
+    return message.replace("/SetFMUstate", "/SetFMUState")
 
 
 def _num(value) -> str:
@@ -79,13 +100,16 @@ def fmi3_model(model: type) -> type:
             self.time = current_time  # the start time pythonfmu3 0.3.4 does not pass on
         return step(self, current_time, step_size)
 
+    def fail(self, message):
+        model.fail(self, fmi3_names(message))
+
     def refuse(typ):
         def refused(self, vrs, values=None):
             self.fail(f"fmi3Get/Set{typ}: this FMU has no {typ} variables (value references "
                       f"{list(vrs)}); its variables are Float64, Int32 and Boolean")
         return _guarded(refused)
 
-    namespace = {"__init__": __init__, "enter_initialization_mode": enter_initialization_mode, "do_step": do_step,
+    namespace = {"__init__": __init__, "enter_initialization_mode": enter_initialization_mode, "do_step": do_step, "fail": fail,
                  "to_xml": _to_xml, "__module__": model.__module__,
                  "__qualname__": model.__qualname__, "__doc__": model.__doc__}
     cls = type(model.__name__, (model,), namespace)  # guards its own callbacks (slave.py)

@@ -254,6 +254,22 @@ def test_a_non_finite_input_is_an_error_naming_the_variable_and_value(packages):
         inst.close()
 
 
+def test_a_call_out_of_order_names_the_fmi3_calls(packages):
+    """slave.py's messages are written with the FMI 2.0 names; the FMI 3.0 FMU says fmi3DoStep,
+    fmi3EnterInitializationMode, fmi3Set*/fmi3Get*, fmi3Get/SetFMUState, ..."""
+    _, p3 = packages("PIDController")
+    inst = p3.instantiate("controller")
+    try:
+        with pytest.raises(FMUError):
+            inst.do_step(0.0, 1e-3)
+        (text,) = [m.message for m in inst.messages if "not allowed" in m.message]
+        assert text == ("controller: fmi3DoStep is not allowed in the state 'instantiated'; "
+                        "allowed there: fmi3EnterInitializationMode, fmi3Set*/fmi3Get* (start "
+                        "values), fmi3Get/SetFMUState, fmi3FreeInstance")
+    finally:
+        inst.close()
+
+
 def test_an_int64_call_is_refused_with_a_message(packages):
     _, p3 = packages("SignalSource")
     inst = p3.instantiate("src")
