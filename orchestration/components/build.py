@@ -42,6 +42,10 @@ SCRIPTS: Dict[str, str] = _catalogue.scripts()
 
 #: the GUID of an FMI 2.0 modelDescription, the instantiationToken of an FMI 3.0 one
 _GUID_RE = re.compile(rb'(guid|instantiationToken)="[^"]*"')
+#: the GUID again, where the native loader reads the GUID a host must pass: the resources are
+#: unpacked by every host (fmpy's simulate_fmu unpacks no modelDescription.xml), and the GUID,
+#: derived from the archive's content (the loader's bytes too), cannot be compiled in
+GUID_RESOURCE = "resources/fmu_guid.txt"
 #: the FMI versions ``pza-cosim build --fmi`` builds
 FMI_VERSIONS = (2, 3)
 #: pythonfmu 0.7.0's API on pythonfmu3 (docs/fmus.md, "FMI 3.0"): packed into the FMI 3.0 FMUs
@@ -247,8 +251,10 @@ def _repack(raw: Path, dest: Path, package: str, loader: Optional[bytes], fmi: i
 def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
     """Write the FMU archive ``entries`` (name -> bytes) to ``dest`` reproducibly: entries
     sorted, fixed timestamps and permissions, and a GUID derived from the content (a UUID from
-    the SHA-256 of every entry but the GUID itself).  Returns the GUID."""
+    the SHA-256 of every entry but the GUID itself, which is also written to
+    :data:`GUID_RESOURCE` for the native loader).  Returns the GUID."""
     entries = dict(entries)
+    entries.pop(GUID_RESOURCE, None)
     md = entries["modelDescription.xml"]
     digest = hashlib.sha256()
     for name in sorted(entries):
@@ -258,6 +264,7 @@ def write_fmu(entries: Dict[str, bytes], dest: Path) -> str:
         digest.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
     guid = "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=5)) + "}"
     entries["modelDescription.xml"] = _GUID_RE.sub(rb'\1="' + guid.encode() + b'"', md, count=1)
+    entries[GUID_RESOURCE] = guid.encode()
     # the one deterministic zip writer (a temporary name of its own beside dest, renamed into
     # place: never a half-written FMU, and two processes building the same FMU, pytest-xdist
     # workers, never write into one file)

@@ -125,7 +125,8 @@ def test_a_wrong_guid_is_refused_naming_both(hosts, fmi, unpacked):
     proc = _run(hosts[fmi], "instantiate", folder, model, WRONG)
     assert proc.returncode == 0 and "instantiate refused" in proc.stdout, proc.stdout
     (line,) = _logged(proc)
-    assert f"{CALLS[fmi]['guid']} '{WRONG}' is not this FMU's ({guid}" in line
+    assert f"{CALLS[fmi]['guid']} '{WRONG}' is not this FMU's ({guid}, in {folder}/resources/" \
+        "fmu_guid.txt)" in line
     # the right one is accepted (the control)
     proc = _run(hosts[fmi], "instantiate", folder, model, guid)
     assert proc.returncode == 3 and "instantiate accepted" in proc.stdout, proc.stderr
@@ -156,6 +157,22 @@ def test_every_one_bit_flip_of_a_serialized_state_is_refused(hosts, fmi, unpacke
 
 
 # ====================================================================== through fmpy
+def test_fmpy_simulate_fmu_which_unpacks_no_model_description_runs(request, fmi):
+    """fmpy's simulate_fmu unpacks only the binaries and the resources: the GUID the loader
+    checks is the copy the build writes into the resources (build.GUID_RESOURCE)."""
+    import fmpy
+
+    folder = request.getfixturevalue("fmu_dir" if fmi == 2 else "fmi3_dir")
+    fmu = Path(folder) / "PiezoActuator.fmu"
+    with zipfile.ZipFile(fmu) as zf:
+        assert zf.read("resources/fmu_guid.txt").decode() == \
+            (lambda md: md.guid if fmi == 2 else md.instantiationToken)(
+                read_model_description(str(fmu)))
+    result = fmpy.simulate_fmu(str(fmu), stop_time=0.01, step_size=1e-3, output_interval=1e-3,
+                               start_values={"u": 10.0}, output=["x"])
+    assert len(result) == 11 and result["x"][-1] > 0.0  # [m] a positive voltage extends it
+
+
 @pytest.fixture
 def package(request, fmi):
     folder = request.getfixturevalue("fmu_dir" if fmi == 2 else "fmi3_dir")

@@ -882,23 +882,35 @@ static void log_error(const struct instance *inst, const char *why)
 }
 
 /* ------------------------------------------------------------------ the GUID */
-/* The GUID (FMI 3.0: instantiationToken) in the modelDescription.xml beside `resources`, the
- * attribute GUID_ATTRIBUTE of its root element (malloc'ed); NULL with the reason in why.
- * pythonfmu 0.7.0 and pythonfmu3 0.3.4 never look at the GUID a host passes: a host that
- * read another FMU's modelDescription (or an older build's) instantiated this one. */
-static char *model_guid(const char *resources, char *why, size_t size)
+/* pythonfmu 0.7.0 and pythonfmu3 0.3.4 never look at the GUID a host passes: a host that read
+ * another FMU's modelDescription (or an older build's) instantiated this one.  The build writes
+ * the GUID (FMI 3.0: instantiationToken) into <resources>/fmu_guid.txt (build.GUID_RESOURCE):
+ * it is derived from the archive's content, this loader's bytes included, so it cannot be
+ * compiled in, and a host may unpack no modelDescription.xml (fmpy's simulate_fmu unpacks only
+ * the binaries and the resources).  Without that file (an FMU repacked by another tool) the
+ * root element's GUID_ATTRIBUTE in a modelDescription.xml beside the resources folder is used;
+ * without either nothing is checked.  The GUID (malloc'ed), or NULL. */
+static char *model_guid(const char *resources, char *where, size_t size)
 {
+    char *path = join(resources, "fmu_guid.txt");
+    FILE *f = fopen(path, "rb");
+    if (f) {
+        char guid[256];
+        size_t n = fread(guid, 1, sizeof guid - 1, f);
+        fclose(f);
+        guid[n] = '\0';
+        guid[strcspn(guid, "\r\n")] = '\0';
+        snprintf(where, size, "%s", path);
+        free(path);
+        return strdup(guid);
+    }
+    free(path);
     char *folder = strdup(resources), *slash = strrchr(folder, '/');
     if (slash && slash != folder) *slash = '\0';
-    char *md = join(folder, "modelDescription.xml");
+    path = join(folder, "modelDescription.xml");
     free(folder);
-    FILE *f = fopen(md, "rb");
-    if (!f) {
-        snprintf(why, size, "the FMU's modelDescription.xml is not beside its resources "
-                 "folder (%s: %s): unpack the whole FMU", md, strerror(errno));
-        free(md);
-        return NULL;
-    }
+    f = fopen(path, "rb");
+    if (!f) { free(path); return NULL; }
     static const size_t cap = 1 << 16; /* the root element's attributes come first */
     char *text = malloc(cap + 1);
     size_t n = fread(text, 1, cap, f);
@@ -908,32 +920,33 @@ static char *model_guid(const char *resources, char *why, size_t size)
     char *end = root ? strchr(root, '>') : NULL;
     if (end) {
         *end = '\0';
-        for (char *a = strstr(root, GUID_ATTRIBUTE "=\""); a; a = strstr(a + 1, GUID_ATTRIBUTE "=\"")) {
+        for (char *a = strstr(root, GUID_ATTRIBUTE "=\""); a;
+             a = strstr(a + 1, GUID_ATTRIBUTE "=\"")) {
             if (a[-1] != ' ' && a[-1] != '\t' && a[-1] != '\n' && a[-1] != '\r') continue;
             char *value = a + strlen(GUID_ATTRIBUTE) + 2, *close = strchr(value, '"');
             if (close) guid = strndup(value, (size_t)(close - value));
             break;
         }
     }
-    if (!guid)
-        snprintf(why, size, "%s has no " GUID_ATTRIBUTE " attribute in its fmiModelDescription "
-                 "element: the FMU is damaged", md);
+    snprintf(where, size, "%s", path);
     free(text);
-    free(md);
+    free(path);
     return guid;
 }
 
-/* 1 when the host's GUID is the FMU's; else 0 with the reason in why */
+/* 1 when the host's GUID is the FMU's (or the FMU has none to compare); else 0 with the reason
+ * in why */
 static int same_guid(const char *resources, const char *given, char *why, size_t size)
 {
-    char *mine = model_guid(resources, why, size);
-    if (!mine) return 0;
+    char where[PATH_MAX + 64];
+    char *mine = model_guid(resources, where, sizeof where);
+    if (!mine) return 1;
     int same = given && strcmp(given, mine) == 0;
     if (!same)
-        snprintf(why, size, GUID_NAME " %s%s%s is not this FMU's (%s, in its "
-                 "modelDescription.xml): the host read another FMU's modelDescription or an "
-                 "older build's; pass the " GUID_ATTRIBUTE " of this FMU's modelDescription.xml",
-                 given ? "'" : "", given ? given : "(null)", given ? "'" : "", mine);
+        snprintf(why, size, GUID_NAME " %s%s%s is not this FMU's (%s, in %s): the host read "
+                 "another FMU's modelDescription or an older build's; pass the "
+                 GUID_ATTRIBUTE " of this FMU's modelDescription.xml",
+                 given ? "'" : "", given ? given : "(null)", given ? "'" : "", mine, where);
     free(mine);
     return same;
 }
