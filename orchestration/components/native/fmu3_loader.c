@@ -20,6 +20,8 @@
  *     nothing for a failed instantiation (its catch blocks do not log);
  *   - fmi3InstantiateModelExchange and fmi3InstantiateScheduledExecution return NULL with a
  *     logged line (pythonfmu3 throws a C++ exception out of them, which ends the host);
+ *   - the instantiationToken is checked, calls on an instance it did not return or freed
+ *     already are refused, serialized states are sealed, as fmu_loader.c does for FMI 2.0;
  *   - every other fmi3 function pythonfmu3 exports is forwarded as it is;
  *   - pythonfmu3's binary is loaded with RTLD_NODELETE (below).
  */

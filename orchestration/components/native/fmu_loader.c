@@ -25,7 +25,13 @@
  *      unencoded file:// URI too), checked to hold the FMU's script, and passed on as a path
  *      pythonfmu reads back unchanged (it decodes only "%20" and makes a str of UTF-8 bytes):
  *      the path itself, or /proc/self/fd/N of the FMU's folder when the path could not survive;
- *   6. the sys.path entry pythonfmu inserts for an instance is taken back when it is freed.
+ *   6. the sys.path entry pythonfmu inserts for an instance is taken back when it is freed;
+ *   7. the host's GUID must be the FMU's (resources/fmu_guid.txt, written by the build).
+ * And after it (issue 26: pythonfmu takes whatever it is given):
+ *   8. a call on an instance it did not return or freed already (a second fmi2FreeInstance
+ *      included) is refused with a logged reason, never passed on (see "live instances");
+ *   9. a serialized state is sealed with its length and a checksum, checked when it is
+ *      deserialized (see "sealed serialized states").
  * When the FMU cannot run, fmi2Instantiate returns NULL after logging one line (category
  * logStatusError, whatever loggingOn) that says what to install or set.  Only libc and libdl
  * are used; the FMI types come from the standard headers.
