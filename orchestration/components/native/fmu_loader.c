@@ -393,9 +393,8 @@ static void release_pythonfmu(void)
 {
     /* Registered after pythonfmu's binary was loaded, so it runs before that binary's C++ exit
      * handlers: finalizePythonInterpreter() releases the PyState while the shared_ptr is still
-     * alive.  Runs at the host's exit, or when the host unloads this library (then pythonfmu's
-     * binary, loaded for this FMU only, is unloaded with it: a host that loads an FMU many
-     * times does not accumulate copies). */
+     * alive.  Runs at the host's exit (this loader is never unloaded once it has loaded
+     * pythonfmu's binary: see load()). */
     if (!implementation) return;
     void (*finalize)(void) = (void (*)(void))dlsym(implementation, "finalizePythonInterpreter");
     if (finalize) finalize();
@@ -430,6 +429,14 @@ static int load(void)
     }
     implementation = handle;
     atexit(release_pythonfmu);
+    /* This loader then stays loaded (a reference never released, RTLD_NODELETE): ecos 0.7.2
+     * unloads an FMU's binary after instantiating one component of it and loads it again for
+     * the next, then calls the first instance through the new copy, whose table of live
+     * instances (below) would be empty: every call refused.  pythonfmu's binary stays loaded
+     * anyway (glibc never unloads it: its C++ STB_GNU_UNIQUE symbols), so the instance lived
+     * on; the loader now keeps its table with it.  The cost: one copy of this loader
+     * (~40 kB) per FMU folder a process loads, as for pythonfmu's binary. */
+    dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
     return 1;
 }
 
