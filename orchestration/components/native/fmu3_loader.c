@@ -228,13 +228,15 @@ EXPORT void fmi3FreeInstance(fmi3Instance c)
     if (!inst) { refuse_stale("fmi3FreeInstance", c); return; }
     p_fmi3FreeInstance(c);
     struct entry *e = inst->entry;
-    bury(inst);
-    if (!python_alive()) return;
-    int gil = py.GILState_Ensure();
-    e->live--;
-    e->owed++;
-    if (e->live == 0) settle(e);
-    py.GILState_Release(gil);
+    void *ref = bury(inst);
+    if (python_alive()) {
+        int gil = py.GILState_Ensure();
+        e->live--;
+        e->owed++;
+        if (e->live == 0) settle(e);
+        py.GILState_Release(gil);
+    }
+    if (ref) dlclose(ref);
 }
 
 /* the serialized state, sealed (fmu_loader.c, "sealed serialized states") */

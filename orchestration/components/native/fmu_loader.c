@@ -393,8 +393,9 @@ static void release_pythonfmu(void)
 {
     /* Registered after pythonfmu's binary was loaded, so it runs before that binary's C++ exit
      * handlers: finalizePythonInterpreter() releases the PyState while the shared_ptr is still
-     * alive.  Runs at the host's exit (this loader is never unloaded once it has loaded
-     * pythonfmu's binary: see load()). */
+     * alive.  Runs at the host's exit, or when the host unloads this library with no instance
+     * alive (then pythonfmu's binary, loaded for this FMU only, is unloaded with it: a host
+     * that loads an FMU many times does not accumulate copies; see hold_self). */
     if (!implementation) return;
     void (*finalize)(void) = (void (*)(void))dlsym(implementation, "finalizePythonInterpreter");
     if (finalize) finalize();
@@ -429,14 +430,6 @@ static int load(void)
     }
     implementation = handle;
     atexit(release_pythonfmu);
-    /* This loader then stays loaded (a reference never released, RTLD_NODELETE): ecos 0.7.2
-     * unloads an FMU's binary after instantiating one component of it and loads it again for
-     * the next, then calls the first instance through the new copy, whose table of live
-     * instances (below) would be empty: every call refused.  pythonfmu's binary stays loaded
-     * anyway (glibc never unloads it: its C++ STB_GNU_UNIQUE symbols), so the instance lived
-     * on; the loader now keeps its table with it.  The cost: one copy of this loader
-     * (~40 kB) per FMU folder a process loads, as for pythonfmu's binary. */
-    dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
     return 1;
 }
 
@@ -788,6 +781,31 @@ static pthread_mutex_t table_lock = PTHREAD_MUTEX_INITIALIZER;
 static struct instance *instances = NULL;
 static struct instance freed[FREED_KEPT]; /* a ring of the last instances freed */
 static unsigned n_freed = 0;
+/* A reference of this library to itself while an instance lives: ecos 0.7.2 unloads an FMU's
+ * binary after instantiating one component of it and loads it again for the next, then calls
+ * the first instance through the new copy, whose table would be empty (every call refused;
+ * before the table, pythonfmu's instance happened to survive the unload).  With the reference
+ * the host's unload leaves this copy, and its table, in place until the last instance is
+ * freed; a process that loads FMUs from many folders one after the other (each freed) keeps
+ * no copy of them (a RTLD_NODELETE pin kept 370 kB of pythonfmu's binary per folder:
+ * +102 MB over the 100 failing runs of tests/reliability/test_reliability.py). */
+static void *self_ref = NULL;
+
+static void hold_self(void) /* table_lock held */
+{
+    Dl_info info;
+    if (!self_ref && dladdr((void *)hold_self, &info) && info.dli_fname)
+        self_ref = dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD);
+}
+
+/* The reference to give back when the table is empty (table_lock held), else NULL; the caller
+ * dlcloses it after every use of the table (the host holds its own handle while it calls) */
+static void *release_self(void)
+{
+    void *ref = NULL;
+    if (!instances) { ref = self_ref; self_ref = NULL; }
+    return ref;
+}
 
 /* the host's logger, defined with the FMI version's types below */
 static void say(void *logger, void *env, const char *name, const char *why);
@@ -813,6 +831,7 @@ static void remember(void *c, struct entry *e, const char *name, void *env, void
         if (freed[k].component == c) freed[k].component = NULL;
     inst->next = instances;
     instances = inst;
+    hold_self();
     pthread_mutex_unlock(&table_lock);
 }
 
@@ -831,8 +850,9 @@ static struct instance *unlink_live(void *c)
     return found;
 }
 
-/* `inst` (unlinked, its pythonfmu instance freed) into the ring of freed ones */
-static void bury(struct instance *inst)
+/* `inst` (unlinked, its pythonfmu instance freed) into the ring of freed ones; returns the
+ * library's reference to itself when no instance is left (see release_self) */
+static void *bury(struct instance *inst)
 {
     pthread_mutex_lock(&table_lock);
     struct instance *slot = &freed[n_freed++ % FREED_KEPT];
@@ -840,8 +860,10 @@ static void bury(struct instance *inst)
     *slot = *inst;
     slot->next = NULL;
     slot->entry = NULL;
+    void *ref = release_self();
     pthread_mutex_unlock(&table_lock);
     free(inst);
+    return ref;
 }
 
 /* Whether c is a live instance; with a copy of its record in *out (its name stays valid
@@ -1149,13 +1171,15 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     if (!inst) { refuse_stale("fmi2FreeInstance", c); return; }
     p_fmi2FreeInstance(c);
     struct entry *e = inst->entry;
-    bury(inst);
-    if (!python_alive()) return;
-    int gil = py.GILState_Ensure();
-    e->live--;
-    e->owed++;
-    if (e->live == 0) settle(e);
-    py.GILState_Release(gil);
+    void *ref = bury(inst);
+    if (python_alive()) {
+        int gil = py.GILState_Ensure();
+        e->live--;
+        e->owed++;
+        if (e->live == 0) settle(e);
+        py.GILState_Release(gil);
+    }
+    if (ref) dlclose(ref);
 }
 
 /* every other function takes the component that fmi2Instantiate returned: refused when it is
