@@ -29,6 +29,7 @@ from orchestration.tools import runner as _runner
 from orchestration.paper.scenarios import get
 from orchestration.engine.master import check_system
 from orchestration.engine.master import COUPLINGS
+from orchestration.engine.master.coupling import legacy_coupling
 from orchestration.engine.master import algorithm_summaries
 from orchestration.engine.master import ALGORITHMS
 from orchestration.engine.master import algorithm_spec
@@ -231,8 +232,8 @@ def _cmd_run(args) -> int:
                              "system (its parameters are the archive's .ssv, it has one run "
                              "and no settling metrics); edit the archive or run a scenario")
         check_times(args.step, args.stop)
-        # --algorithm, --tolerance, --coupling, --extrapolation applied (or refused) as for
-        # a scenario
+        # --algorithm, --tolerance, --coupling (or its deprecated --extrapolation) applied (or
+        # refused) as for a scenario
         args.algorithm = _algorithm_spec(args, "run")
         return _ssp.run_ssp_command(args)
 
@@ -394,15 +395,19 @@ def _algorithm_spec(args, command: str) -> str:
     name = args.algorithm
     coupling = getattr(args, "coupling", None)
     extrapolation = getattr(args, "extrapolation", None)
-    if getattr(args, "input_rates", False):
+    input_rates = getattr(args, "input_rates", False)
+    if extrapolation or input_rates:  # the deprecated spelling of --coupling
         if not extrapolation:
-            raise ValueError("--input-rates needs --extrapolation linear or quadratic")
-        extrapolation = f"{extrapolation}+rates"
-    if extrapolation:
-        if coupling and coupling != extrapolation:
+            raise ValueError("--input-rates needs --extrapolation linear or quadratic "
+                             "(deprecated: give --coupling linear+rates)")
+        old = legacy_coupling(extrapolation, input_rates)
+        if coupling and coupling != old:
             raise ValueError(f"--coupling {coupling} and --extrapolation/--input-rates "
-                             f"({extrapolation}) disagree; give one")
-        coupling = extrapolation
+                             f"({old}) disagree; give one")
+        given = " ".join(["--extrapolation", extrapolation] + ["--input-rates"] * input_rates)
+        print(f"pza-cosim {command}: {given} is deprecated: give --coupling {old}",
+              file=sys.stderr)
+        coupling = old
     options = {}
     tol = getattr(args, "tolerance", None)
     if tol is not None:
@@ -446,12 +451,9 @@ def _add_scenario_commands(sub) -> None:
                         "the preset's voltage range, 0-100 V); --params and --set override it")
     _add_algorithm_options(p)
     p.add_argument("--extrapolation", choices=("linear", "quadratic"),
-                   help="extrapolate the inputs over each step instead of holding them "
-                        "(docs/performance.md)")
+                   help="deprecated: --coupling linear or --coupling quadratic")
     p.add_argument("--input-rates", action="store_true",
-                   help="with --extrapolation: a first-order hold through the FMUs' X_rate "
-                        "inputs instead of constant extrapolated inputs (second order; "
-                        "docs/performance.md, section 3a)")
+                   help="deprecated: with --extrapolation E, --coupling E+rates")
     p.add_argument("--band", type=_band, default=None, metavar="PERCENT", help=_BAND_HELP)
     p.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where the FMUs are")
     p.set_defaults(func=_cmd_run)

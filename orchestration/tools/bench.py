@@ -447,7 +447,8 @@ def bench_fmus(steps: int = 5000, repeat: int = 3) -> Dict[str, Any]:
 CONVERGENCE_LOOPS = (("fig11", "MIMC"), ("fig11", "PID"), ("fig13", "IMC"),
                      ("fig15", "SP-MIMC"), ("fig16", "MIMC"), ("fig17", "MIMC"))
 CONVERGENCE_STEPS = (0.1, 0.03, 0.01, 0.003, 0.001)
-#: (algorithm, extrapolation) of the order study; "+rates": through the FMUs' rate inputs
+#: (algorithm, coupling) of the order study (None: the zero-order hold); "+rates": through
+#: the FMUs' rate inputs
 CONVERGENCE_MODES = (("gauss-seidel", None), ("jacobi", None), ("gauss-seidel", "linear"),
                      ("gauss-seidel", "quadratic"), ("gauss-seidel", "linear+rates"),
                      ("jacobi", "linear+rates"), ("gauss-seidel", "quadratic+rates"),
@@ -462,18 +463,14 @@ def observed_order(steps: Sequence[float], errors: Sequence[float]) -> float:
 
 
 def max_error(system, stop: float, h: float, fmu_dir, *, algorithm: str = "gauss-seidel",
-              extrapolation: Optional[str] = None, ref=None) -> Tuple[float, float, Any]:
+              coupling: Optional[str] = None, ref=None) -> Tuple[float, float, Any]:
     """(max |y_cosim - y_ref| over the communication points [m], wall time [s], reference)."""
 
     if ref is None:
         ref = R.reference(system, stop, min(h, 1e-3) / 2 if h < 2e-3 else 1e-3, record=[OUTPUT])
-    kw: Dict[str, Any] = {}
-    if extrapolation and extrapolation.endswith("+rates"):
-        kw = {"extrapolation": extrapolation[:-len("+rates")], "input_rates": True}
-    elif extrapolation:
-        kw = {"extrapolation": extrapolation}
     t0 = time.perf_counter()
-    res = _simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algorithm, on_message=None, **kw)
+    res = _simulate(system, stop, h, fmu_dir=fmu_dir, algorithm=algorithm, on_message=None,
+                    coupling=coupling)
     wall = time.perf_counter() - t0
     err = np.abs(np.interp(res.time, ref.time, ref[OUTPUT]) - res[OUTPUT])
     return float(err.max()), wall, ref
@@ -483,9 +480,10 @@ def convergence(fmu_dir, loops=CONVERGENCE_LOOPS, steps=CONVERGENCE_STEPS,
                 stop: Optional[float] = None, modes=None) -> Dict[str, Any]:
     """Max error against the monolithic reference for each loop, step and master mode.
 
-    A mode is ``(algorithm, extrapolation)``; ``extrapolation`` ``"linear+rates"`` or
-    ``"quadratic+rates"`` is the first-order hold through the FMUs' rate inputs
-    (``simulate(..., input_rates=True)``)."""
+    A mode is ``(algorithm, coupling)``, a name of
+    :data:`~orchestration.engine.master.COUPLINGS` or None (the zero-order hold);
+    ``"linear+rates"`` or ``"quadratic+rates"`` is the first-order hold through the FMUs' rate
+    inputs (``simulate(..., coupling="linear+rates")``)."""
 
     modes = modes or CONVERGENCE_MODES
     out: Dict[str, Any] = {"steps": list(steps), "loops": {}}
@@ -502,7 +500,7 @@ def convergence(fmu_dir, loops=CONVERGENCE_LOOPS, steps=CONVERGENCE_STEPS,
             errs, walls = [], []
             for h in steps:
                 e, w, _ = max_error(system, t_stop, h, fmu_dir, algorithm=algo,
-                                    extrapolation=extra, ref=ref)
+                                    coupling=extra, ref=ref)
                 errs.append(e)
                 walls.append(w)
             entry["modes"][key] = {"max_abs_error_um": [e / UNIT for e in errs],

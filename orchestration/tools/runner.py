@@ -34,6 +34,7 @@ from orchestration.engine.master.algorithms.base import algorithm_options
 from orchestration.engine.master.algorithms.base import parse_options
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
+from orchestration.engine.master.coupling import coupling_argument
 
 __all__ = ["OUTPUT", "SETTLING_DEFINITION", "clean", "measure", "reference_verdict", "RunResult", "run", "analysis", "agrees_with_reference"]
 
@@ -192,11 +193,11 @@ class RunResult:
         return dataclasses.replace(self, result=None, reference=None)
 
 
-def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = None,
-                       input_rates: bool = False):
+def scenario_algorithm(scn: Scenario, algorithm, coupling: Optional[str] = None, *,
+                       extrapolation: Optional[str] = None, input_rates: bool = False):
     """``algorithm`` with the scenario's :attr:`~orchestration.paper.scenario.Scenario.coupling`
     when the scenario has one and none was chosen (an algorithm given by name, without a
-    ``coupling`` option, ``extrapolation`` or ``input_rates``), and the algorithm takes one.
+    ``coupling`` option, and no ``coupling``), and the algorithm takes one.
 
     Parameters
     ----------
@@ -204,15 +205,18 @@ def scenario_algorithm(scn: Scenario, algorithm, extrapolation: Optional[str] = 
     algorithm : str or Algorithm
         A spec (``"refined-step"``, ``"gauss-seidel:coupling=zoh"``) or an object (returned
         as it is).
+    coupling : str or None
+        As given to :func:`run`: a coupling chosen there.
     extrapolation, input_rates
-        As given to :func:`run`; either means a coupling was chosen.
+        Deprecated spellings of ``coupling`` (a :class:`DeprecationWarning`).
 
     Returns
     -------
     str or Algorithm
     """
-    if scn.coupling is None or extrapolation is not None or input_rates or \
-            not isinstance(algorithm, str):
+    coupling = coupling_argument(coupling, extrapolation, input_rates,
+                                 where="scenario_algorithm")
+    if scn.coupling is None or coupling is not None or not isinstance(algorithm, str):
         return algorithm
 
     try:  # the registry's own reading of the name (aliases, case, "_" for "-")
@@ -313,7 +317,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
         algorithm: str = "gauss-seidel", fmu_dir=None, progress=False,
         with_reference: bool = True, factory=None, extrapolation: Optional[str] = None,
         input_rates: bool = False, band: Optional[float] = None,
-        guard: Optional[float] = None) -> RunResult:
+        guard: Optional[float] = None, coupling: Optional[str] = None) -> RunResult:
     """Co-simulate one run of a scenario, measure it and compare it with its reference.
 
     Parameters
@@ -329,8 +333,11 @@ def run(scenario: Union[str, Scenario], run_name: str,
         Communication step and stop time [s] (default: the scenario's).
     overrides : mapping, optional
         ``{"instance.parameter": value}`` on top of the run's diagram.
-    algorithm, extrapolation, input_rates, factory, progress
-        Passed to :func:`orchestration.engine.master.simulate`.
+    algorithm, coupling, factory, progress
+        Passed to :func:`orchestration.engine.master.simulate` (``coupling``: a name of
+        :data:`~orchestration.engine.master.COUPLINGS`; None: the scenario's own, if any).
+    extrapolation, input_rates
+        Deprecated spellings of ``coupling`` (a :class:`DeprecationWarning`).
     fmu_dir : path, optional
         Where the FMUs are (default: the master's).
     guard : float, optional
@@ -357,7 +364,8 @@ def run(scenario: Union[str, Scenario], run_name: str,
     # 0 is an error of simulate, not a default
     h = float(scn.step_of(run_name) if step is None else step)
     stop = float(scn.stop_of(run_name) if stop is None else stop)
-    algorithm = scenario_algorithm(scn, algorithm, extrapolation, input_rates)
+    coupling = coupling_argument(coupling, extrapolation, input_rates, where="run")
+    algorithm = scenario_algorithm(scn, algorithm, coupling)
     bound = scn.guard_bound if guard is None else float(guard)
     csv_path = files = res = None
     if out_dir is not None:  # atomic: streamed to <stem>.partial.csv, renamed when finished
@@ -367,8 +375,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
     try:
         res = simulate(system, stop, h, algorithm=algorithm, fmu_dir=fmu_dir or DEFAULT_FMU_DIR,
                        csv_path=files and files.partial_csv, guard={OUTPUT: bound},
-                       progress=progress, factory=factory, extrapolation=extrapolation,
-                       input_rates=input_rates)
+                       progress=progress, factory=factory, coupling=coupling)
         if res.verdict == "error":
             raise RunFailed(f"{scn.id}/{run_name}: {res.error}")
         check_finite(res.data, f"{scn.id}/{run_name}")
@@ -386,7 +393,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
         def again(values):
             return simulate(system.with_parameters(values), stop, h, algorithm=algorithm,
                             fmu_dir=fmu_dir or DEFAULT_FMU_DIR, factory=factory,
-                            extrapolation=extrapolation, input_rates=input_rates)
+                            coupling=coupling)
         met.update(scn.run_metrics(run_name, system, res, again))
     if res.verdict == "unstable":  # what the guard saw and when: metrics.json says so
         met["guard"] = {"stopped_at": float(res.end_time), "reason": res.reason,

@@ -41,15 +41,15 @@ def test_zero_order_hold_is_first_order(fmu_dir, loop, algorithm):
     assert errors[-1] < 0.01 * UNIT
 
 
-@pytest.mark.parametrize("extrapolation", ["linear", "quadratic"])
-def test_extrapolation_reduces_the_error_at_large_steps(fmu_dir, loop, extrapolation):
+@pytest.mark.parametrize("coupling", ["linear", "quadratic"])
+def test_extrapolation_reduces_the_error_at_large_steps(fmu_dir, loop, coupling):
     """Not second order over these steps (see docs/performance.md: a floor G*tau_sum*|u'|
     that no held input can remove), but a smaller error where the hold dominates."""
     system, ref = loop
     h = STEPS[0]
     zoh = _error(simulate(system, STOP, h, fmu_dir=fmu_dir, on_message=None), ref)
     ext = _error(simulate(system, STOP, h, fmu_dir=fmu_dir, on_message=None,
-                          extrapolation=extrapolation), ref)
+                          coupling=coupling), ref)
     assert ext < 0.7 * zoh, (ext, zoh)
 
 
@@ -63,7 +63,7 @@ def test_input_rates_make_the_mimc_loop_second_order(fmu_dir, loop, algorithm):
     (docs/performance.md, section 3a)."""
     system, ref = loop
     errors = [_error(simulate(system, STOP, h, fmu_dir=fmu_dir, algorithm=algorithm,
-                              on_message=None, extrapolation="linear", input_rates=True), ref)
+                              on_message=None, coupling="linear+rates"), ref)
               for h in STEPS]
     assert observed_order(STEPS, errors) >= 1.8, errors
     assert errors[-1] < 1e-4 * UNIT
@@ -73,8 +73,8 @@ def test_input_rates_keep_the_recorded_values_consistent(fmu_dir, loop):
     system, _ = loop
     system = system.__class__.from_dict({**system.to_dict(), "record": [
         "controller.u", "plant.u", "output.y", "controller.y", "plant.u_rate"]})
-    res = simulate(system, 21.0, 0.02, fmu_dir=fmu_dir, on_message=None, extrapolation="linear",
-                   input_rates=True)
+    res = simulate(system, 21.0, 0.02, fmu_dir=fmu_dir, on_message=None,
+                   coupling="linear+rates")
     assert np.array_equal(res["controller.u"], res["plant.u"])
     assert np.array_equal(res["output.y"], res["controller.y"])
     assert np.any(res["plant.u_rate"] != 0.0)
@@ -84,6 +84,7 @@ def test_input_rates_keep_the_recorded_values_consistent(fmu_dir, loop):
 
 
 def test_input_rates_need_an_extrapolation(fmu_dir, loop):
+    """The deprecated spelling: input_rates alone names no extrapolation."""
     with pytest.raises(ValueError, match="input_rates"):
         simulate(loop[0], 1.0, 0.1, fmu_dir=fmu_dir, input_rates=True)
 
@@ -93,13 +94,15 @@ def test_extrapolation_keeps_the_recorded_values_consistent(fmu_dir, loop):
     system, _ = loop
     system = system.__class__.from_dict({**system.to_dict(), "record": [
         "controller.u", "plant.u", "output.y", "controller.y"]})
-    res = simulate(system, 21.0, 0.02, fmu_dir=fmu_dir, on_message=None, extrapolation="linear")
+    res = simulate(system, 21.0, 0.02, fmu_dir=fmu_dir, on_message=None, coupling="linear")
     assert np.array_equal(res["controller.u"], res["plant.u"])
     assert np.array_equal(res["output.y"], res["controller.y"])
 
 
 def test_unknown_extrapolation_is_an_error(fmu_dir, loop):
     with pytest.raises(ValueError, match="cubic"):
+        simulate(loop[0], 1.0, 0.1, fmu_dir=fmu_dir, coupling="cubic")
+    with pytest.raises(ValueError, match="cubic"):  # the deprecated spelling too
         simulate(loop[0], 1.0, 0.1, fmu_dir=fmu_dir, extrapolation="cubic")
 
 

@@ -3,6 +3,7 @@ event roles, the registry.  Mock slaves; the expected values are closed-form rec
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -65,22 +66,63 @@ def test_an_algorithm_that_takes_no_step_is_an_error():
 def test_an_algorithm_object_keeps_its_own_coupling():
     with pytest.raises(ValueError, match="give it its coupling"):
         simulate(decay_loop(), 1.0, 0.1, algorithm=GaussSeidel(), factory=MockFactory(),
-                 extrapolation="linear")
+                 coupling="linear")
     with pytest.raises(ValueError, match="'jacobi-single-transfer' does not extrapolate"):
         simulate(decay_loop(), 1.0, 0.1, algorithm="jacobi-single-transfer",
-                 factory=MockFactory(), extrapolation="linear")
+                 factory=MockFactory(), coupling="linear")
+    with pytest.raises(ValueError, match="coupling.* given twice"):
+        simulate(decay_loop(), 1.0, 0.1, algorithm="jacobi:coupling=zoh",
+                 factory=MockFactory(), coupling="linear")
 
 
 def test_couplings_by_name_and_their_errors():
     assert set(COUPLINGS) == {"zoh", "linear", "quadratic", "linear+rates", "quadratic+rates"}
     assert make_coupling("linear+rates").degree == 1
-    assert make_coupling(extrapolation="quadratic").name == "quadratic"
+    assert make_coupling().name == make_coupling("zoh").name == "zoh"
     with pytest.raises(ValueError, match="cubic"):
         make_coupling("cubic")
     with pytest.raises(ValueError, match="input_rates"):
         make_coupling(input_rates=True)
     with pytest.raises(ValueError, match="not both"):
         make_coupling("linear", extrapolation="linear")
+
+
+#: the deprecated keywords and the one name each spells (written out here, not derived)
+OLD_SPELLINGS = [({"extrapolation": "linear"}, "linear"),
+                 ({"extrapolation": "quadratic"}, "quadratic"),
+                 ({"extrapolation": "linear", "input_rates": True}, "linear+rates"),
+                 ({"extrapolation": "quadratic", "input_rates": True}, "quadratic+rates"),
+                 ({"extrapolation": "none"}, "zoh")]
+
+
+@pytest.mark.parametrize("old,name", OLD_SPELLINGS, ids=[n for _, n in OLD_SPELLINGS])
+def test_the_old_coupling_keywords_still_work_and_warn_with_the_new_name(old, name):
+    """extrapolation=/input_rates= are a deprecated spelling of coupling= for a release: each
+    warns naming coupling=<name> and gives the very coupling that name gives."""
+    hint = re.escape(f"give coupling={name!r}")
+    with pytest.warns(DeprecationWarning, match=hint):
+        assert make_coupling(**old).name == name
+    for cls in (GaussSeidel, Jacobi):
+        with pytest.warns(DeprecationWarning, match=hint):
+            assert cls(**old).coupling.name == name
+    with pytest.warns(DeprecationWarning, match=hint):
+        assert make_algorithm("jacobi", **old).coupling.name == name
+    with pytest.warns(DeprecationWarning, match=f"simulate: .*{hint}"):
+        before = simulate(decay_loop(), 1.0, 0.1, algorithm="jacobi", factory=MockFactory(),
+                          **old)
+    after = simulate(decay_loop(), 1.0, 0.1, algorithm="jacobi", factory=MockFactory(),
+                     coupling=name)
+    assert before.provenance["algorithm_details"]["coupling"] == name
+    assert before.data.tobytes() == after.data.tobytes()
+    with pytest.raises(ValueError, match="not both"):
+        simulate(decay_loop(), 1.0, 0.1, factory=MockFactory(), coupling=name, **old)
+
+
+def test_the_new_spelling_warns_nothing(recwarn):
+    simulate(decay_loop(), 1.0, 0.1, algorithm="gauss-seidel:order=feedthrough",
+             factory=MockFactory(), coupling="linear+rates")
+    GaussSeidel(coupling="linear")
+    assert not [w for w in recwarn if issubclass(w.category, DeprecationWarning)]
 
 
 def test_the_registry_names_every_algorithm_with_one_line():

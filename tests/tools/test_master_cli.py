@@ -39,6 +39,18 @@ def test_the_options_make_a_spec_of_the_registry(argv, spec):
     make_algorithm(spec)
 
 
+def test_the_old_coupling_options_say_which_option_replaces_them(capsys):
+    """--extrapolation/--input-rates are a deprecated spelling of --coupling: the same spec,
+    and a line on stderr naming the option to give instead."""
+    old = cli._algorithm_spec(_args("--extrapolation", "quadratic", "--input-rates"), "run")
+    assert old == cli._algorithm_spec(_args("--coupling", "quadratic+rates"), "run")
+    err = capsys.readouterr().err
+    assert "--extrapolation quadratic --input-rates is deprecated: give --coupling " \
+        "quadratic+rates" in err
+    cli._algorithm_spec(_args("--coupling", "linear"), "run")
+    assert "deprecated" not in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("argv,message", [
     (("--tolerance", "1e-3"), "--tolerance is for --algorithm variable-step"),
     (("--algorithm", "variable-step", "--tolerance", "0"), "must be > 0"),

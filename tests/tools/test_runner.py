@@ -106,7 +106,9 @@ def test_a_scenario_coupling_applies_only_when_none_is_chosen():
         "gauss-seidel:order=feedthrough,coupling=linear+rates"
     for chosen in ("gauss-seidel:coupling=zoh", "jacobi:coupling=linear"):
         assert scenario_algorithm(sine, chosen) == chosen
-    assert scenario_algorithm(sine, "refined-step", extrapolation="linear") == "refined-step"
+    assert scenario_algorithm(sine, "refined-step", coupling="linear") == "refined-step"
+    with pytest.warns(DeprecationWarning, match="give coupling='linear'"):
+        assert scenario_algorithm(sine, "refined-step", extrapolation="linear") == "refined-step"
     assert scenario_algorithm(sine, "variable-step") == "variable-step"  # takes no coupling
     assert scenario_algorithm(fig11, "refined-step") == "refined-step"
 

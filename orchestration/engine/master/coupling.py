@@ -18,6 +18,7 @@ strategy falls back to what is exact for an edge at the end of the step.
 """
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tuple
 
@@ -634,19 +635,78 @@ COUPLINGS: Dict[str, Tuple[Callable[[], Coupling], str]] = {
 }
 
 
+def legacy_coupling(extrapolation: Optional[str] = None,
+                    input_rates: bool = False) -> Optional[str]:
+    """The name in :data:`COUPLINGS` that the deprecated keywords spell, or None when neither
+    is given: ``extrapolation="linear", input_rates=True`` is ``"linear+rates"``,
+    ``extrapolation="quadratic"`` is ``"quadratic"``, ``extrapolation=None`` the zero-order hold.
+
+    Raises
+    ------
+    ValueError
+        For an unknown extrapolation, or ``input_rates`` without an extrapolation.
+    """
+    degree = extrapolation_degree(extrapolation)
+    if input_rates and not degree:
+        raise ValueError("input_rates=True needs extrapolation 'linear' or 'quadratic' (the "
+                         "slope of an input whose source has not stepped is taken towards its "
+                         "extrapolated end value); give coupling='linear+rates' instead")
+    if extrapolation is None and not input_rates:
+        return None
+    name = {0: "zoh", 1: "linear", 2: "quadratic"}[degree]
+    return f"{name}+rates" if input_rates else name
+
+
+def coupling_argument(coupling: Any = None, extrapolation: Optional[str] = None,
+                      input_rates: bool = False, *, where: str = "",
+                      stacklevel: int = 3) -> Any:
+    """The one spelling of a coupling: ``coupling`` as given (a :class:`Coupling`, a name of
+    :data:`COUPLINGS` or None), or the name that the deprecated keywords ``extrapolation`` and
+    ``input_rates`` spell (:func:`legacy_coupling`), with a :class:`DeprecationWarning` that
+    names the replacement (``coupling='linear+rates'``).
+
+    Every function that still takes the old keywords (``simulate``, ``run``, the sweep
+    algorithms, :func:`make_coupling`) passes them through here and nowhere else.
+
+    Parameters
+    ----------
+    where : str
+        The function's name, for the messages.
+    stacklevel : int
+        Of the warning: 3 points at the caller of the function that calls this one.
+
+    Raises
+    ------
+    ValueError
+        For both spellings at once, an unknown extrapolation, or ``input_rates`` without an
+        extrapolation.
+    """
+    old = legacy_coupling(extrapolation, input_rates)
+    if old is None:
+        return coupling
+    given = ", ".join(f"{k}={v!r}" for k, v in (("extrapolation", extrapolation),
+                                                ("input_rates", input_rates)) if v)
+    prefix = f"{where}: " if where else ""
+    if coupling is not None:
+        raise ValueError(f"{prefix}give coupling={coupling!r} or {given}, not both "
+                         f"({given} is the deprecated spelling of coupling={old!r})")
+    warnings.warn(f"{prefix}{given} is deprecated: give coupling={old!r}", DeprecationWarning,
+                  stacklevel=stacklevel)
+    return old
+
+
 def make_coupling(coupling: Any = None, *, extrapolation: Optional[str] = None,
                   input_rates: bool = False) -> Coupling:
-    """A :class:`Coupling` from a name of :data:`COUPLINGS`, or from the older keywords.
+    """A :class:`Coupling` from a name of :data:`COUPLINGS`.
 
     Parameters
     ----------
     coupling : Coupling, str or None
-        A coupling, or its name (``"zoh"``, ``"linear"``, ``"quadratic"``, ``"linear+rates"``,
-        ``"quadratic+rates"``); ``None``: from the keywords.
-    extrapolation : str or None
-        ``None`` (zero-order hold), ``"linear"`` or ``"quadratic"``.
-    input_rates : bool
-        With ``extrapolation``: the first-order hold through the rate inputs.
+        A coupling (returned as it is), or its name (``"zoh"``, ``"linear"``, ``"quadratic"``,
+        ``"linear+rates"``, ``"quadratic+rates"``); ``None``: the zero-order hold.
+    extrapolation, input_rates
+        Deprecated (a :class:`DeprecationWarning`): the older spelling of ``coupling``
+        (:func:`legacy_coupling`).
 
     Returns
     -------
@@ -655,24 +715,15 @@ def make_coupling(coupling: Any = None, *, extrapolation: Optional[str] = None,
     Raises
     ------
     ValueError
-        For an unknown name, or ``input_rates`` without an extrapolation.
+        For an unknown name, both spellings at once, or ``input_rates`` without an
+        extrapolation.
     """
+    coupling = coupling_argument(coupling, extrapolation, input_rates, where="make_coupling")
     if isinstance(coupling, Coupling):
-        if extrapolation is not None or input_rates:
-            raise ValueError("give a coupling or extrapolation/input_rates, not both")
         return coupling
-    if coupling is not None:
-        key = str(coupling).lower()
-        if key not in COUPLINGS:
-            raise ValueError(f"unknown coupling {coupling!r}; known: {', '.join(COUPLINGS)}")
-        if extrapolation is not None or input_rates:
-            raise ValueError("give a coupling or extrapolation/input_rates, not both")
-        return COUPLINGS[key][0]()
-    degree = extrapolation_degree(extrapolation)
-    if input_rates and not degree:
-        raise ValueError("input_rates=True needs extrapolation 'linear' or 'quadratic' (the "
-                         "slope of an input whose source has not stepped is taken towards its "
-                         "extrapolated end value)")
-    if not degree:
+    if coupling is None:
         return ZeroOrderHold()
-    return FirstOrderHold(degree) if input_rates else Extrapolation(degree)
+    key = str(coupling).lower()
+    if key not in COUPLINGS:
+        raise ValueError(f"unknown coupling {coupling!r}; known: {', '.join(COUPLINGS)}")
+    return COUPLINGS[key][0]()

@@ -11,8 +11,9 @@ from pathlib import Path
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Union
 
 from orchestration.engine.fmu import FMUError, LogMessage
-from orchestration.engine.master.algorithms import Algorithm, SweepAlgorithm, make_algorithm
-from orchestration.engine.master.coupling import make_coupling
+from orchestration.engine.master.algorithms import Algorithm, make_algorithm
+from orchestration.engine.master.algorithms.base import algorithm_options
+from orchestration.engine.master.coupling import coupling_argument, make_coupling
 from orchestration.engine.master.execution import Execution, RunError
 from orchestration.util.limits import MAX_STEPS, check_steps  # noqa: F401 (MAX_STEPS: its docs name it here)
 from orchestration.engine.master.factory import DEFAULT_FMU_DIR, FMUFactory, log_message
@@ -102,25 +103,25 @@ def _n_steps(start: float, stop: float, h: float) -> int:
 
 
 
-def _algorithm(algorithm: Union[str, Algorithm], extrapolation: Optional[str],
-               input_rates: bool) -> Algorithm:
-    """The algorithm of a run; the coupling keywords only with an algorithm given by name (an
-    algorithm object carries its own coupling and is not changed)."""
-    coupled = extrapolation is not None or bool(input_rates)
+def _algorithm(algorithm: Union[str, Algorithm], coupling) -> Algorithm:
+    """The algorithm of a run; ``coupling`` only with an algorithm given by name (an algorithm
+    object carries its own coupling and is not changed)."""
     if isinstance(algorithm, Algorithm):
-        if coupled:
+        if coupling is not None:
             raise ValueError(
                 f"algorithm {algorithm.name!r} was given as an object: give it its coupling "
-                "(e.g. GaussSeidel(coupling='linear')), not extrapolation/input_rates here")
+                f"(e.g. GaussSeidel(coupling={str(coupling)!r})), not coupling= here")
         return algorithm
     algo = make_algorithm(algorithm)  # an unknown name is an error before the coupling's
-    if not coupled:
+    if coupling is None:
         return algo
-    coupling = make_coupling(extrapolation=extrapolation, input_rates=input_rates)
-    if not isinstance(algo, SweepAlgorithm):
+    made = make_coupling(coupling)
+    if "coupling" not in algorithm_options(type(algo)):
         raise ValueError(f"algorithm {algo.name!r} does not extrapolate its inputs "
-                         f"(extrapolation={extrapolation!r}, input_rates={input_rates!r})")
-    return type(algo)(coupling=coupling)
+                         f"(coupling={made.name!r})")
+    # the spec's other options kept (``"gauss-seidel:order=feedthrough"``); a spec that names
+    # a coupling too is refused by make_algorithm ("given twice")
+    return make_algorithm(algorithm, coupling=made)
 
 
 def _finish_interval(algo: Algorithm, t: float, h: float, taken: float) -> None:
@@ -145,7 +146,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
              on_message: Optional[Callable[[LogMessage], None]] = log_message,
              factory=None, observers: Sequence[Observer] = (), raise_on_error: bool = False,
              csv_chunk_rows: int = 4096, extrapolation: Optional[str] = None,
-             input_rates: bool = False) -> Result:
+             input_rates: bool = False, coupling: Optional[str] = None) -> Result:
     """Co-simulate ``system`` from ``start_time`` to ``stop_time``, sampled every ``step``.
 
     Parameters
@@ -182,12 +183,16 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         (the CSV and provenance are written first either way).
     csv_chunk_rows : int
         Rows the CSV recorder buffers between writes.
-    extrapolation : str or None
-        With an algorithm given by name: ``None`` (zero-order hold), ``"linear"`` or
-        ``"quadratic"`` (:class:`~orchestration.engine.master.coupling.Extrapolation`).
-    input_rates : bool
-        With ``extrapolation``: the first-order hold through the FMUs' ``X_rate`` inputs
-        (:class:`~orchestration.engine.master.coupling.FirstOrderHold`).
+    coupling : str or None
+        With an algorithm given by name: how the inputs are held over a step, a name of
+        :data:`~orchestration.engine.master.coupling.COUPLINGS` (``"zoh"``, ``"linear"``,
+        ``"quadratic"``: :class:`~orchestration.engine.master.coupling.Extrapolation`;
+        ``"linear+rates"``, ``"quadratic+rates"``: the first-order hold through the FMUs'
+        ``X_rate`` inputs, :class:`~orchestration.engine.master.coupling.FirstOrderHold`);
+        None: the algorithm's own (the zero-order hold).
+    extrapolation, input_rates
+        Deprecated (a :class:`DeprecationWarning`): the older spelling of ``coupling``
+        (``extrapolation="linear", input_rates=True`` is ``coupling="linear+rates"``).
 
     Returns
     -------
@@ -207,7 +212,8 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
     """
     step, stop_time, start_time = run_times(step, stop_time, start_time)
     check_steps(step, stop_time, start_time, step_name="step", stop_name="stop time")
-    algo = _algorithm(algorithm, extrapolation, input_rates)
+    algo = _algorithm(algorithm, coupling_argument(coupling, extrapolation, input_rates,
+                                                   where="simulate"))
     n_total = _n_steps(start_time, stop_time, step)
     grid_end = start_time + n_total * step
     off_grid = abs(grid_end - stop_time) > 1e-9 * max(1.0, abs(stop_time), abs(start_time))

@@ -5,7 +5,8 @@ import inspect
 from abc import ABC, abstractmethod
 from typing import Any, Dict, List, Optional, Type, Union
 
-from orchestration.engine.master.coupling import Coupling, Sweep, make_coupling
+from orchestration.engine.master.coupling import (Coupling, Sweep, coupling_argument,
+                                                  make_coupling)
 from orchestration.engine.master.execution import Execution
 
 
@@ -47,14 +48,14 @@ class SweepAlgorithm(Algorithm):
         How the inputs are held over a step (see :func:`~orchestration.engine.master.coupling.make_coupling`);
         default the zero-order hold.
     extrapolation, input_rates
-        The same, by the older keywords (``extrapolation="linear", input_rates=True`` is
-        ``coupling="linear+rates"``).
+        Deprecated (a :class:`DeprecationWarning`): the older spelling of ``coupling``
+        (``extrapolation="linear", input_rates=True`` is ``coupling="linear+rates"``).
     """
 
     def __init__(self, coupling: Union[None, str, Coupling] = None, *,
                  extrapolation: Optional[str] = None, input_rates: bool = False):
-        self.coupling = make_coupling(coupling, extrapolation=extrapolation,
-                                      input_rates=input_rates)
+        self.coupling = make_coupling(coupling_argument(
+            coupling, extrapolation, input_rates, where=type(self).__name__))
 
     @abstractmethod
     def sweep(self, execution: Execution) -> Sweep:

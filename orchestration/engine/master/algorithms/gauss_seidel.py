@@ -4,7 +4,7 @@ from __future__ import annotations
 from typing import Any, Dict, List, Optional, Sequence, Union
 
 from orchestration.engine.master.algorithms.base import SweepAlgorithm, register
-from orchestration.engine.master.coupling import Coupling, Sweep
+from orchestration.engine.master.coupling import Coupling, Sweep, coupling_argument
 from orchestration.engine.master.events import exact_delay_order
 from orchestration.engine.master.execution import Execution
 from orchestration.engine.system import SystemDescriptionError
@@ -28,10 +28,12 @@ class GaussSeidel(SweepAlgorithm):
         no delay is shortened and no source edge comes a step early (in the feedthrough order
         a transport delay after its feeder is one step short).  Or the instance names in
         stepping order.
-    coupling, extrapolation, input_rates
+    coupling
         See :class:`~orchestration.engine.master.algorithms.base.SweepAlgorithm`: the backward
         connections (to an instance that stepped earlier) only have their value at ``t``; the
         forward ones have the source's new value.
+    extrapolation, input_rates
+        Deprecated spellings of ``coupling`` (a :class:`DeprecationWarning`).
     """
 
     name = "gauss-seidel"
@@ -40,7 +42,9 @@ class GaussSeidel(SweepAlgorithm):
     def __init__(self, order: Union[None, str, Sequence[str]] = None,
                  coupling: Union[None, str, Coupling] = None, *,
                  extrapolation: Optional[str] = None, input_rates: bool = False):
-        super().__init__(coupling, extrapolation=extrapolation, input_rates=input_rates)
+        # the deprecated keywords resolved here, so that their warning names the caller
+        super().__init__(coupling_argument(coupling, extrapolation, input_rates,
+                                           where=type(self).__name__))
         if order is None:
             order = "exact-delay"
         if isinstance(order, str):

@@ -21,7 +21,7 @@ class Jacobi(SweepAlgorithm):
 
     Parameters
     ----------
-    coupling, extrapolation, input_rates
+    coupling
         See :class:`~orchestration.engine.master.algorithms.base.SweepAlgorithm`.
     """
 
