@@ -56,6 +56,30 @@ def test_paper_runs_of_design_md():
     assert PID_TUNING["Kp"] > 0 and PID_TUNING["Ki"] > 0
 
 
+def test_the_reading_runs_are_made_with_the_registry_not_appended_to_a_scenario():
+    """readings.with_readings returns new scenarios: the figure modules' own scenarios keep
+    their main runs only, and the registry's carry the readings after them (DESIGN.md:
+    fig14, fig15, fig17 SP-MIMC-pade, fig17 MIMC-eq8); the realistic copies have none."""
+    from orchestration.paper.scenarios import (fig11, fig13, fig14, fig15, fig16, fig17,
+                                               readings)
+
+    assert fig14.SCENARIO.run_names == ["SP-MIMC", "IMC"]
+    assert get("fig14").run_names[2:] == ["SP-MIMC-pade", "IMC-n1"]
+    assert {"SP-MIMC-pade", "MIMC-eq8"} <= set(get("fig17").run_names[4:])
+    assert "SP-MIMC-pade" in get("fig15").run_names
+    assert get("fig17-realistic").run_names == ["PID", "IMC", "MIMC", "SP-MIMC"]
+    own = [m.SCENARIO for m in (fig11, fig13, fig14, fig15, fig16, fig17)]
+    before = [s.run_names for s in own]
+    again = {s.id: s for s in readings.with_readings(own)}
+    assert [s.run_names for s in own] == before  # nothing given is changed
+    assert all(again[s.id].run_names == get(s.id).run_names for s in own)
+    with pytest.raises(ValueError, match="has a run of that name already"):
+        readings.with_readings([get(i) for i in ("fig11", "fig13", "fig14", "fig15", "fig16",
+                                                 "fig17")])
+    with pytest.raises(ValueError, match="fig16"):
+        readings.with_readings([fig14.SCENARIO])
+
+
 def test_mimc_delay_free_unit_step_within_1e3_of_first_order(fmu_dir):
     s = dg.closed_loop("MIMC", reference=dg.step(UNIT), plant={"hysteresis": False})
     res = simulate(s, 6.0, 1e-3, fmu_dir=fmu_dir)

@@ -33,15 +33,18 @@ from orchestration.paper.scenarios.common import __all__ as _common
 
 __all__ = ["Choice", "Run", "Scenario", "SCENARIOS", "get", *_common]
 
-#: every scenario by id: the paper's figures in order, the sine tests, then the scenarios beyond
-#: the paper and the realistic-actuator copies (hysteresis.py); every scenario then gains its
-#: reading runs (readings.py)
+_PAPER = (fig7.SCENARIO, fig11.SCENARIO, fig12.SCENARIO, fig13.SCENARIO, fig14.SCENARIO,
+          fig15.SCENARIO, fig16.SCENARIO, fig17.SCENARIO, sine.SCENARIO)
+#: the hysteresis scenario and the realistic-actuator copies of fig11, fig13 and fig17, made from
+#: the main runs only (a copy has no reading runs)
+_hysteresis = hysteresis.scenarios({s.id: s for s in _PAPER})
+
+#: every scenario by id: the paper's figures in order, each with its reading runs after its main
+#: runs (readings.py), the sine tests, then the scenarios beyond the paper and the
+#: realistic-actuator copies (hysteresis.py).  Each module makes its own scenarios; none
+#: changes another's.
 SCENARIOS: Dict[str, Scenario] = {s.id: s for s in (
-    fig7.SCENARIO, fig11.SCENARIO, fig12.SCENARIO, fig13.SCENARIO, fig14.SCENARIO,
-    fig15.SCENARIO, fig16.SCENARIO, fig17.SCENARIO, sine.SCENARIO)}
-_hysteresis = hysteresis.scenarios(SCENARIOS)
-SCENARIOS.update({s.id: s for s in _hysteresis[:1] + [compensation.SCENARIO] + _hysteresis[1:]})
-readings.add_to(SCENARIOS)
+    *readings.with_readings(_PAPER), *_hysteresis[:1], compensation.SCENARIO, *_hysteresis[1:])}
 
 
 def get(scenario_id: str) -> Scenario:

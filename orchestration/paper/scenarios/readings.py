@@ -33,7 +33,8 @@ fig17     ``PID-rivera-whole`` the Rivera rule of the main run with tau_F filter
 reaches confirms the paper) or from a choice the paper leaves open (then it is a match only: a
 rule the paper does not name can be made to fit).
 
-:func:`add_to` appends the runs to the scenarios (called once by :mod:`orchestration.paper.scenarios`);
+:func:`with_readings` returns the scenarios with these runs after their main runs (new
+objects, called once by :mod:`orchestration.paper.scenarios` when it makes the registry);
 :func:`~orchestration.paper.readings_table.readings_rows` and
 :func:`~orchestration.paper.readings_table.readings_table` compare every number the paper quotes with the
 main run and the reading runs of the same controller.  Nothing here is fitted: each reading is
@@ -41,17 +42,18 @@ argued from the paper's text, and the table reports whatever the runs give.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple
 
 from orchestration.paper import diagrams as dg
-from orchestration.paper.scenario import Run
+from orchestration.paper.scenario import Run, Scenario
 from orchestration.paper.scenarios.common import (_NOMINAL_PLANT, PID_RIVERA_WHOLE,
                                                    PID_ZN_THETA, PID_ZN_TUNING,
                                                    PLANT_VARIATION,
                                                    TF_DELAY_DESIGN, UNIT)
 
-__all__ = ["Reading", "READINGS", "add_to", "is_reading", "reading_of"]
+__all__ = ["Reading", "READINGS", "with_readings", "is_reading", "reading_of"]
 
 #: one paper unit [m]
 _UNIT = UNIT
@@ -232,16 +234,39 @@ READINGS += [
 _BY_KEY: Dict[Tuple[str, str], Reading] = {(r.scenario, r.run): r for r in READINGS}
 
 
-def add_to(scenarios: Mapping[str, Any]) -> None:
-    """Append every reading run to its scenario (after the main runs; idempotent)."""
-    for r in READINGS:
-        scn = scenarios[r.scenario]
-        if r.run in scn.run_names:
-            continue
-        if r.of not in scn.run_names:
-            raise ValueError(f"reading {r.scenario}/{r.run}: the scenario has no run {r.of!r}")
-        scn.runs.append(Run(r.run, r.build, f"reading of {r.of}: {r.what}",
-                            converges_to=r.converges_to))
+def with_readings(scenarios: Iterable[Scenario]) -> List[Scenario]:
+    """``scenarios`` with their reading runs after their main runs: a new
+    :class:`~orchestration.paper.scenario.Scenario` (``dataclasses.replace``) for each one that
+    has readings, the same object for the others; nothing given is changed.
+
+    Raises
+    ------
+    ValueError
+        For a reading of a scenario that is not given, of a run the scenario does not have, or
+        under the name of one of its runs.
+    """
+    scenarios = list(scenarios)
+    ids = {s.id for s in scenarios}
+    unknown = sorted({r.scenario for r in READINGS} - ids)
+    if unknown:
+        raise ValueError(f"readings of scenario(s) {', '.join(unknown)}, which are not among "
+                         f"{', '.join(sorted(ids))}")
+    out = []
+    for scn in scenarios:
+        extra = []
+        for r in READINGS:
+            if r.scenario != scn.id:
+                continue
+            if r.of not in scn.run_names:
+                raise ValueError(f"reading {r.scenario}/{r.run}: the scenario has no run "
+                                 f"{r.of!r}")
+            if r.run in scn.run_names or r.run in [x.name for x in extra]:
+                raise ValueError(f"reading {r.scenario}/{r.run}: the scenario has a run of "
+                                 "that name already")
+            extra.append(Run(r.run, r.build, f"reading of {r.of}: {r.what}",
+                             converges_to=r.converges_to))
+        out.append(dataclasses.replace(scn, runs=[*scn.runs, *extra]) if extra else scn)
+    return out
 
 
 def is_reading(scenario: str, run: str) -> bool:
