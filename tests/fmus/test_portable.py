@@ -23,7 +23,6 @@ from fmpy import read_model_description, simulate_fmu
 
 from orchestration.components import build
 from orchestration.paper import scenarios as sc
-from orchestration.engine.master import simulate
 from orchestration.engine.ssp import export_ssp
 
 HERE = Path(__file__).resolve().parents[1]  # tests/: clean_host/, native/
@@ -74,9 +73,41 @@ def run_clean(python: Path, script: str, *args, cwd: Path):
     proc = subprocess.run([str(python), str(CLEAN / script), *map(str, args)],
                           capture_output=True, text=True, cwd=cwd, env=_clean_env(),
                           timeout=600)
-    assert proc.returncode == 0, (f"{script} exited {proc.returncode}:\n"
-                                  f"{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}")
-    return json.loads(proc.stdout.splitlines()[-1])
+    return _clean_output(script, proc.returncode, proc.stdout, proc.stderr)
+
+
+def _clean_output(script: str, returncode: int, stdout: str, stderr: str):
+    assert returncode == 0, (f"{script} exited {returncode}:\n"
+                             f"{stdout[-2000:]}\n{stderr[-4000:]}")
+    return json.loads(stdout.splitlines()[-1])
+
+
+class _CleanProcess:
+    """``tests/clean_host/<script>`` started in the clean environment and left to run (its
+    output to files, so that a full pipe never stalls it); :meth:`result` waits for it."""
+
+    def __init__(self, python: Path, script: str, *args, cwd: Path):
+        self.script = script
+        self.out, self.err = (cwd / f"{Path(script).stem}.{s}" for s in ("stdout", "stderr"))
+        with open(self.out, "w") as out, open(self.err, "w") as err:
+            self.proc = subprocess.Popen([str(python), str(CLEAN / script), *map(str, args)],
+                                         stdout=out, stderr=err, text=True, cwd=cwd,
+                                         env=_clean_env())
+
+    def result(self, timeout: float):
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            pytest.fail(f"{self.script} did not finish within {timeout} s")
+        return _clean_output(self.script, self.proc.returncode, self.out.read_text(),
+                             self.err.read_text())
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
 
 
 @pytest.fixture(scope="session")
@@ -254,8 +285,21 @@ def test_c_host_names_a_python_without_numpy(c_host, unrecorded_fmus, tmp_path):
 # ====================================================================== 2. SSP in clean hosts
 ALL_RUNS = [(s.id, r) for s in sc.SCENARIOS.values() for r in s.run_names]
 STEP = 0.01
-#: long enough for each scenario's first event and the response to it
-STOP = 30.0
+#: how long the archives run after their scenario's first event (t = 0 for a scenario without
+#: a marked event: a noise or a sine from the start) [s]: the event, the longest delay of any
+#: loop (5 s, fig14) and the response after it, where every connection has carried a signal
+#: and a wrong parameter, connection, start value or transfer shows; the samples are compared
+#: one by one (to 1e-9 of the range), not a settling time.  It was 30 s for every scenario
+#: (still so for fig11 and fig14, whose first event is at 20 s); what came after repeated the
+#: loops' dynamics and was half of this fixture's time
+RESPONSE = 10.0
+
+
+def _stop(scenario: str) -> float:
+    """The stop time of a scenario's exported archives [s]: its first event plus
+    :data:`RESPONSE`, at most the scenario's own stop time."""
+    scn = sc.get(scenario)
+    return min(scn.stop_time, (min(scn.events) if scn.events else 0.0) + RESPONSE)
 
 
 @pytest.fixture(scope="module")
@@ -278,22 +322,44 @@ def _jobs(path: Path, jobs):
 
 
 @pytest.fixture(scope="module")
-def clean_ssp_runs(clean_python, fmu_dir, ssp_dir):
-    """Every run of every scenario exported as SSP and run by each engine of the clean
-    environment, all archives in one process per engine: {(scenario, run): (names, results)}."""
+def ssp_runs(clean_python, fmu_dir, ssp_dir):
+    """Every run of every scenario exported as SSP (once) and run by each engine of the clean
+    environment, all archives in one process per engine, the engines' processes at the same
+    time (each is a process of its own, independent of the others); meanwhile this process runs
+    every archive with ``pza-cosim run FILE.ssp``'s function (:func:`run_ssp`) under libcosim's
+    transfer convention (jacobi-single-transfer).
+
+    Returns ``({(scenario, run): (job, {engine: results})}, {(scenario, run): Result})``."""
+    from orchestration.engine.ssp import run_ssp
+
     jobs, keys = [], []
     for scenario, run in ALL_RUNS:
         system = sc.get(scenario).system(run)
-        stop = min(STOP, sc.get(scenario).stop_time)
+        stop = _stop(scenario)
         path = export_ssp(system, ssp_dir / f"{scenario}_{run}.ssp", STEP, stop,
                           fmu_dir=fmu_dir)
         jobs.append({"ssp": str(path), "stop": stop, "step": STEP, "names": list(system.record)})
         keys.append((scenario, run))
     jobs_file = _jobs(ssp_dir / "jobs.json", jobs)
-    results = {engine: run_clean(clean_python, engine, jobs_file, cwd=ssp_dir)
-               for engine in ENGINES if _engine_available(clean_python, engine)}
-    return {key: (job, {e: results[e][k] for e in results})
-            for k, (key, job) in enumerate(zip(keys, jobs))}
+    engines = [e for e in ENGINES if _engine_available(clean_python, e)]
+    started = [_CleanProcess(clean_python, e, jobs_file, cwd=ssp_dir) for e in engines]
+    try:
+        ours = {}
+        for key, job in zip(keys, jobs):
+            ours[key] = run_ssp(job["ssp"], algorithm="jacobi-single-transfer", on_message=None)
+            assert ours[key].ok, (key, ours[key].error)
+        results = {p.script: p.result(timeout=1200) for p in started}
+    finally:
+        for p in started:
+            p.stop()
+    return ({key: (job, {e: results[e][k] for e in results})
+             for k, (key, job) in enumerate(zip(keys, jobs))}, ours)
+
+
+@pytest.fixture(scope="module")
+def clean_ssp_runs(ssp_runs):
+    """{(scenario, run): (job, {engine: results})} of :func:`ssp_runs`."""
+    return ssp_runs[0]
 
 
 def _state_outputs(system, fmu_dir):
@@ -319,16 +385,11 @@ def _compare(got, ours, names, n):
 
 
 @pytest.fixture(scope="module")
-def convention_runs(fmu_dir, clean_ssp_runs):
+def convention_runs(ssp_runs):
     """``pza-cosim run FILE.ssp`` of every exported archive (:func:`run_ssp`, the command's
-    function) with libcosim's transfer convention (jacobi-single-transfer)."""
-    from orchestration.engine.ssp import run_ssp
-
-    out = {}
-    for key, (job, _) in clean_ssp_runs.items():
-        out[key] = run_ssp(job["ssp"], algorithm="jacobi-single-transfer", on_message=None)
-        assert out[key].ok, out[key].error
-    return out
+    function) with libcosim's transfer convention (jacobi-single-transfer), made by
+    :func:`ssp_runs` while the clean engines ran."""
+    return ssp_runs[1]
 
 
 @pytest.mark.parametrize("scenario,run", ALL_RUNS, ids=[f"{s}-{r}" for s, r in ALL_RUNS])
