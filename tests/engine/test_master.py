@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import tracemalloc
 
 import numpy as np
 import pytest
 
 from cosim_mocks import MockFactory
-from orchestration.components.build import build_fmu
 from orchestration.engine.fmu import FMUError
 from orchestration.engine.master import CSVRecorder, FMUFactory, check_system, GaussSeidel, read_csv, simulate
 from orchestration.engine.system import Component, Connection, System, SystemDescriptionError
@@ -392,9 +392,10 @@ def test_progress_callback():
 
 # ---------------------------------------------------------------- the real Sum FMU
 @pytest.fixture(scope="module")
-def sum_dir(tmp_path_factory):
+def sum_dir(fmu_dir, tmp_path_factory):
+    """A folder with only Sum.fmu: the session's build of it (conftest.py), copied."""
     out = tmp_path_factory.mktemp("fmus")
-    build_fmu("Sum", out)
+    shutil.copy2(fmu_dir / "Sum.fmu", out)
     return out
 
 

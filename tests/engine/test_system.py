@@ -7,7 +7,6 @@ import pytest
 from fmpy import read_model_description
 
 from cosim_mocks import make_md
-from orchestration.components.build import build_fmu
 from orchestration.engine.system import (Component, Connection, System, SystemDescriptionError,
                                   output_dependencies)
 
@@ -238,9 +237,9 @@ def test_round_trip_through_a_dict():
 
 # ---------------------------------------------------------------- the real Sum FMU
 @pytest.fixture(scope="module")
-def sum_md(tmp_path_factory):
-    path = build_fmu("Sum", tmp_path_factory.mktemp("sum"))
-    return read_model_description(str(path))
+def sum_md(fmu_dir):
+    """The Sum of the session's build (conftest.py: every FMU is built once per session)."""
+    return read_model_description(str(fmu_dir / "Sum.fmu"))
 
 
 def test_sum_fmu_description(sum_md):
