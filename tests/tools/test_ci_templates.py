@@ -18,6 +18,7 @@ import subprocess
 import sys
 import sysconfig
 import xml.etree.ElementTree as ET
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -36,17 +37,6 @@ def _env() -> dict:
                          "PZA_FMU_DIR")}
 
 
-@pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("dist")
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                            "--disable-pip-version-check", "-w", str(out), str(ROOT)],
-                           capture_output=True, text=True, env=_env())
-    assert built.returncode == 0, built.stderr[-3000:]
-    (whl,) = out.glob("pza_cosim-*.whl")
-    return whl
-
-
 def _commands(name: str):
     """``(commands, one_shell)`` of a template, in its order."""
     data = yaml.safe_load((EXAMPLES / name).read_text())
@@ -56,12 +46,16 @@ def _commands(name: str):
     return list(data["cosim-checks"]["script"]), True
 
 
-@pytest.mark.parametrize("name", ["github-actions.yml", "gitlab-ci.yml"])
-def test_the_template_installs_and_checks_in_a_scratch_repository(name, wheel, tmp_path):
-    repo = tmp_path / "user-project"
+TEMPLATES = ("github-actions.yml", "gitlab-ci.yml")
+
+
+def _run_template(name: str, wheel: Path, tmp: Path):
+    """Every command of the template ``name`` in a scratch repository and a fresh venv of its
+    own under ``tmp``, up to the first that fails: ``(repo, venv, env, [(script, done)])``."""
+    repo = tmp / "user-project"
     shutil.copytree(EXAMPLES, repo / "examples" / "ci")
     subprocess.run(["git", "init", "-q", str(repo)], check=True)
-    venv = tmp_path / "venv"
+    venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     site = next((venv / "lib").glob("python3*/site-packages"))
     (site / "machine.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
@@ -71,10 +65,34 @@ def test_the_template_installs_and_checks_in_a_scratch_repository(name, wheel, t
     commands, one_shell = _commands(name)
     assert commands[0].startswith('python -m pip install "$PZA_COSIM"')
     scripts = ["set -e\n" + "\n".join(commands)] if one_shell else commands
+    done = []
     for script in scripts:
-        done = subprocess.run(["bash", "-c", script], cwd=repo, env=env, capture_output=True,
-                              text=True, timeout=900)
-        assert done.returncode == 0, f"{script}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+        done.append((script, subprocess.run(["bash", "-c", script], cwd=repo, env=env,
+                                            capture_output=True, text=True, timeout=900)))
+        if done[-1][1].returncode != 0:
+            break
+    return repo, venv, env, done
+
+
+@pytest.fixture(scope="module")
+def template_runs(checkout_wheel, tmp_path_factory):
+    """Both templates run at the same time, each in a repository, a venv and processes of its
+    own (they share nothing but the wheel they install; waiting on subprocesses, the two
+    threads do not contend for the interpreter): {name: what :func:`_run_template` gives}."""
+    dirs = {name: tmp_path_factory.mktemp(name.split(".")[0]) for name in TEMPLATES}
+    with ThreadPoolExecutor(len(TEMPLATES)) as pool:
+        futures = {name: pool.submit(_run_template, name, checkout_wheel, dirs[name])
+                   for name in TEMPLATES}
+        return {name: f.result() for name, f in futures.items()}
+
+
+@pytest.mark.parametrize("name", TEMPLATES)
+def test_the_template_installs_and_checks_in_a_scratch_repository(name, template_runs):
+    repo, venv, env, done = template_runs[name]
+    commands, one_shell = _commands(name)
+    for script, proc in done:
+        assert proc.returncode == 0, f"{script}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    assert len(done) == (1 if one_shell else len(commands))  # every step ran
     # pza-cosim came from the wheel in the venv, not from this checkout
     where = subprocess.run([str(venv / "bin" / "python"), "-c",
                             "import orchestration; print(orchestration.__file__)"],

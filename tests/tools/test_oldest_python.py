@@ -12,7 +12,6 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -42,14 +41,11 @@ def test_requires_python_is_the_version_tested_here():
     assert "tomli>=1.1; python_version < '3.11'" in text
 
 
-def test_check_runs_on_python_3_10_from_a_wheel(tmp_path):
+def test_check_runs_on_python_3_10_from_a_wheel(checkout_wheel, tmp_path):
     py = _python310()
     if py is None:
         pytest.skip("no Python 3.10 on this machine")
-    dist = tmp_path / "dist"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "-w",
-                    str(dist), str(ROOT)], check=True, env=_env())
-    (wheel,) = dist.glob("pza_cosim-*.whl")
+    wheel = checkout_wheel  # pure Python (py3-none-any): the same wheel as for 3.11
     venv = tmp_path / "v310"
     subprocess.run([py, "-m", "venv", str(venv)], check=True)
     inst = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet",

@@ -26,15 +26,10 @@ def _env():
 
 
 @pytest.fixture(scope="module")
-def wheel_venv(tmp_path_factory) -> Path:
+def wheel_venv(checkout_wheel, tmp_path_factory) -> Path:
     """bin/ of a venv with the wheel of this checkout installed (non-editable)."""
     tmp = tmp_path_factory.mktemp("wheel")
-    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps",
-                            "--disable-pip-version-check", "-w",
-                            str(tmp / "dist"), str(ROOT)], capture_output=True, text=True,
-                           env=_env())
-    assert built.returncode == 0, built.stderr[-3000:]
-    (wheel,) = (tmp / "dist").glob("pza_cosim-*.whl")
+    wheel = checkout_wheel
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     site = next((venv / "lib").glob("python3*/site-packages"))
@@ -91,7 +86,7 @@ def test_every_command_runs_from_the_wheel(wheel_venv, tmp_path):
          "controller.alpha=1.5:2.5:2", "--out", "sweep", "--fmu-dir", str(fmus), "--stop", "30",
          "--workers", "1")
     assert (tmp_path / "sweep" / "sweep.csv").is_file()
-    bench = _run(wheel_venv, tmp_path, "bench", "--quick", "--fmu-dir", str(fmus), "--out",
-                 "bench.json", timeout=900)
+    _run(wheel_venv, tmp_path, "bench", "--quick", "--fmu-dir", str(fmus), "--out",
+         "bench.json", timeout=900)
     figures = (tmp_path / "bench.json").read_text()
     assert "skipped" not in figures and "doStep_us" in figures, figures[:2000]
