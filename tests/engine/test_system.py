@@ -1,7 +1,6 @@
 """System descriptions: every check of System.check, the derived order and levels, --set."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import pytest
 from fmpy import read_model_description

@@ -10,7 +10,6 @@ from orchestration.paper import references as R
 from orchestration.tools import report, reproduce, runner
 from orchestration.components.catalogue import CATALOGUE
 from orchestration.engine.master import simulate
-from orchestration.paper.metrics import EventWindow, window_metrics
 from orchestration.paper.scenarios import PID_TUNING, SCENARIOS, UNIT, get
 
 ALPHA = 2.0
