@@ -286,7 +286,7 @@ def test_an_int64_call_is_refused_with_a_message(packages):
 #: (scenario, run, stop [s], algorithm, simulate keywords, output step [s])
 RUNS = {
     "fig17/SP-MIMC jacobi-rates": ("fig17", "SP-MIMC", 10.0, lambda: "jacobi",
-                                   {"extrapolation": "linear", "input_rates": True}, 0.01),
+                                   {"coupling": "linear+rates"}, 0.01),
     "fig11/MIMC variable-step": ("fig11", "MIMC", 25.0, lambda: VariableStep(tolerance=1e-3),
                                  {}, 0.05),
 }
