@@ -77,6 +77,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from orchestration.components.catalogue import model_for_role
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
 from orchestration.util.limits import InputFileError, check_input_file, read_input
@@ -176,7 +177,7 @@ def _from_sidecar(path: Path) -> Dict[str, object]:
     if not (isinstance(comps, dict) and isinstance(cons, list)):
         return {}
     plants = [i for i, c in comps.items() if isinstance(c, dict)
-              and c.get("model") == "PiezoActuator"]
+              and c.get("model") == model_for_role("plant")]
     for con in cons:
         if not (isinstance(con, dict) and isinstance(con.get("src"), str)
                 and con.get("dst") in [f"{i}.u" for i in plants]):

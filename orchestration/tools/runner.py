@@ -426,8 +426,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
         raise
     try:
         return _measured(scn, run_name, system, res, csv_path, out_dir, t0, h, stop, bound,
-                         algorithm, band, with_reference, fmu_dir, factory, extrapolation,
-                         input_rates)
+                         algorithm, band, with_reference, fmu_dir, factory, coupling)
     except KeyboardInterrupt:
         if csv_path is None:
             raise
@@ -437,7 +436,7 @@ def run(scenario: Union[str, Scenario], run_name: str,
 
 
 def _measured(scn, run_name, system, res, csv_path, out_dir, t0, h, stop, bound, algorithm,
-              band, with_reference, fmu_dir, factory, extrapolation, input_rates) -> RunResult:
+              band, with_reference, fmu_dir, factory, coupling) -> RunResult:
     """The rest of :func:`run` once the co-simulation is in: its metrics, its reference."""
     wall = time.perf_counter() - t0
     t = res.time

@@ -168,7 +168,17 @@ def _worker_main(conn, parent_pid: int, initializer: Optional[Callable[[], None]
                 conn.send((tid, False, RuntimeError(
                     f"the task's result could not be sent back: {type(exc).__name__}: {exc}")))
     except KeyboardInterrupt:  # the parent stops everything and says so: no traceback here
-        return
+        pass
+    finally:
+        # a SIGINT (or the retry timer of interrupts._handler) that lands once the loop has
+        # ended would raise in multiprocessing's bootstrap, which prints it as a traceback
+        try:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGALRM, signal.SIG_IGN)
+        except KeyboardInterrupt:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGALRM, signal.SIG_IGN)
 
 
 # ====================================================================== parent side

@@ -2,6 +2,7 @@
 exit codes, the coupling-or-regression diagnosis, the example spec of examples/ci/."""
 from __future__ import annotations
 
+import re
 import math
 import textwrap
 import xml.etree.ElementTree as ET
@@ -554,8 +555,13 @@ def test_progress_on_stderr_quiet_and_junit_times_once_per_system(tmp_path, fmu_
     assert "[1/2] co-simulation fig11/MIMC: ok" in err and "[2/2] co-simulation fig11/IMC" in err
     suite = ET.parse(junit).getroot().find("testsuite")
     t = {c.get("name"): float(c.get("time")) for c in suite.findall("testcase")}
-    assert t["first on MIMC"] > 0.2 and t["first on IMC"] > 0.2
-    assert t["second on MIMC"] < 0.05
+    # the run's time (as the progress line prints it, to 0.1 s) is on its first assertion only;
+    # relative to the run itself, so that a fast machine does not fail it
+    printed = {m.group(1): float(m.group(2))
+               for m in re.finditer(r"co-simulation (\S+): ok, ([0-9.]+) s", err)}
+    for first, system in (("first on MIMC", "fig11/MIMC"), ("first on IMC", "fig11/IMC")):
+        assert t[first] > 0 and t[first] >= 0.5 * printed[system] - 0.05, (t, printed)
+    assert t["second on MIMC"] < 0.25 * t["first on MIMC"], t
     assert sum(t.values()) <= float(suite.get("time")) + 0.01
 
     assert main(["check", "--quiet", str(spec), "--fmu-dir", str(fmu_dir), "--workers",
