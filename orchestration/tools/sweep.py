@@ -49,7 +49,7 @@ from orchestration.util.limits import (MAX_GRID_VALUES, MAX_SWEEP_POINTS, LimitE
                                       check_times)
 from orchestration.paper.scenarios import get
 from orchestration.engine.master import package_versions
-from orchestration.util.output import atomic_write_text, check_replaceable
+from orchestration.util.output import atomic_write_text, check_replaceable, write_failed
 from orchestration.paper import metrics as M
 from orchestration.engine.master import DEFAULT_FMU_DIR
 from orchestration.engine.master import simulate
@@ -538,8 +538,11 @@ def sweep(spec: SweepSpec, points: Sequence[Mapping[str, Any]], out_dir: Union[s
                 n_run += 1
                 if bar is not None:
                     bar.update(1)
-    except BaseException:
+    except BaseException as exc:
         executor.close(abort=True)  # a Ctrl-C: the workers stop now, not after their points
+        failed = write_failed(exc, csv_path)  # a full disk names the file (a write has none)
+        if failed is not None:
+            raise failed from exc
         raise
     finally:
         if bar is not None:

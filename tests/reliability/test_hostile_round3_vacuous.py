@@ -296,6 +296,30 @@ def test_disk_full_is_a_failed_run_naming_the_file(fmu_dir, tmp_path):
         subprocess.run(["umount", str(full)], check=False)
 
 
+def test_disk_full_during_a_sweep_names_its_csv(fmu_dir, tmp_path):
+    """A tmpfs all but full: before, ``writing None failed`` (a row's write carries no file
+    name), exit 1; now the line names sweep.csv."""
+    full = tmp_path / "full"
+    full.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(full)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("no tmpfs can be mounted here (needs root)")
+    try:
+        (full / "filler").write_bytes(b"\0" * 296_000)
+        env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+        p = subprocess.run([sys.executable, "-m", "orchestration.cli", "sweep", "fig11", "--run",
+                            "MIMC", "--grid", "plant.M=0.1:0.2:2", "--fmu-dir", str(fmu_dir),
+                            "--out", str(full / "sw"), "--quiet"],
+                           env=env, capture_output=True, text=True, timeout=300)
+        assert "Traceback" not in p.stderr, p.stderr
+        assert p.returncode == 1, p.stderr
+        csv_path = full / "sw" / "sweep.csv"
+        assert f"writing {csv_path} failed: No space left on device (ENOSPC)" in \
+            _last_line(p.stderr), p.stderr
+    finally:
+        subprocess.run(["umount", str(full)], check=False)
+
+
 def _enospc(*args, **kwargs):
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
