@@ -35,7 +35,7 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Dict, Mapping, Optional, Sequence, Tuple, Union
+from typing import Callable, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -45,7 +45,8 @@ from pza_fmu_src.core.plant import PAPER_PARAMETERS, dahl_step
 
 __all__ = ["LoopError", "quasi_static_steady", "identify_steady_loop", "hysteresis_width",
            "steady_start", "read_loop", "check_loop", "thin", "identify_loop_record",
-           "params_document", "U_COLUMNS", "X_COLUMN", "MIN_SAMPLES", "FIT_NAMES"]
+           "params_document", "U_COLUMNS", "X_COLUMN", "MIN_SAMPLES", "FIT_NAMES",
+           "newton_in_bracket"]
 
 #: the voltage columns tried in turn when none is named (a ``pza-cosim run`` CSV)
 U_COLUMNS = ("plant.u", "compensator.u_c", "controller.u", "reference.y")
@@ -100,25 +101,41 @@ def quasi_static_steady(u: Sequence[float], params: Mapping[str, float]) -> np.n
             out[k] = x
             continue
         lo, hi = (x - span, x) if r0 > 0 else (x, x + span)
-        xn = min(max(x - r0 / K, lo), hi)
-        q1, q2 = p1, p2
-        for _ in range(100):
-            r, dr, q1, q2 = g(xn)
-            if r > 0:
-                hi = xn
-            else:
-                lo = xn
-            nxt = xn - r / dr if dr > 0 else 0.5 * (lo + hi)
-            if not lo <= nxt <= hi:
-                nxt = 0.5 * (lo + hi)
-            if abs(nxt - xn) <= tol or hi - lo <= tol:
-                xn = nxt
-                break
-            xn = nxt
+        xn = newton_in_bracket(g, min(max(x - r0 / K, lo), hi), lo, hi, atol=tol,
+                               max_iter=100)
         _, _, q1, q2 = g(xn)
         x, p1, p2 = xn, q1, q2
         out[k] = x
     return out
+
+
+def newton_in_bracket(g: Callable[[float], Tuple[float, ...]], x: float, lo: float, hi: float,
+                      *, atol: float = 0.0, rtol: float = 0.0, floor: float = 0.0,
+                      max_iter: int = 100, closed: bool = True) -> float:
+    """The zero of an increasing residual inside ``[lo, hi]`` (its sign changes there): Newton's
+    method from ``x`` with the slope ``g`` gives, each step shrinking the bracket to the side
+    of the zero, a step that leaves the bracket (``closed``: ``[lo, hi]``, else ``(lo, hi)``)
+    or a non-positive slope replaced by bisection.  ``g(x)`` returns ``(residual, slope, ...)``.
+    Stops when a step is at most ``atol + rtol * max(|x|, floor)`` or the bracket at most
+    ``atol`` wide, else after ``max_iter`` steps; returns the last point.
+
+    The rest position of both quasi-static models, :func:`quasi_static_steady` (law 1) and
+    :func:`orchestration.paper.presets.quasi_static_x` (eq. 22-25), one sample at a time.
+    Hand-written, not :func:`scipy.optimize.newton` or ``brentq``: those take no bracket and
+    a slope together, and this runs once per sample of every fit evaluation."""
+    for _ in range(max_iter):
+        r, dr = g(x)[:2]
+        if r > 0:
+            hi = x
+        else:
+            lo = x
+        nxt = x - r / dr if dr > 0 else 0.5 * (lo + hi)
+        if not ((lo <= nxt <= hi) if closed else (lo < nxt < hi)):
+            nxt = 0.5 * (lo + hi)
+        if abs(nxt - x) <= atol + rtol * max(abs(x), floor) or hi - lo <= atol:
+            return nxt
+        x = nxt
+    return x
 
 
 def hysteresis_width(u: Sequence[float], x: Sequence[float], bins: int = 200) -> float:

@@ -64,6 +64,7 @@ import numpy as np
 
 from orchestration.components.params import read_params
 from orchestration.identification.loop import (hysteresis_width, identify_steady_loop,
+                                              newton_in_bracket,
                                               quasi_static_steady)
 from pza_fmu_src.core.plant import dahl_step
 from pza_fmu_src.core.plant import PAPER_PARAMETERS
@@ -175,20 +176,8 @@ def quasi_static_x(u: Sequence[float], params: Mapping[str, float]) -> np.ndarra
                 hi += 2 * (hi - lo)
             else:
                 lo -= 2 * (hi - lo)
-        xn = x + step
-        for _ in range(60):
-            r, dr, q1, q2 = g(xn)
-            if r > 0:
-                hi = xn
-            else:
-                lo = xn
-            nxt = xn - r / dr if dr > 0 else 0.5 * (lo + hi)
-            if not lo < nxt < hi:
-                nxt = 0.5 * (lo + hi)
-            if abs(nxt - xn) <= 1e-15 * max(abs(xn), 1e-12):
-                xn = nxt
-                break
-            xn = nxt
+        xn = newton_in_bracket(g, x + step, lo, hi, rtol=1e-15, floor=1e-12, max_iter=60,
+                               closed=False)
         q1, q2 = dahl_step(p1, p2, xn - x, a1, a2, up, rho)
         x, p1, p2 = xn, q1, q2
         out[k] = x
