@@ -210,6 +210,13 @@ def _cmd_identify(args) -> int:
         return 2
     payload = result.to_json()
     payload["_meta"]["data"] = [str(d) for d in args.data]
+    if args.method == "sine":
+        for rec, h, src in zip(result.records, result.input_holds, result.input_hold_sources):
+            if src.startswith("assumed"):
+                print(f"pza-cosim identify: note: {rec}: input hold {h} {src}", file=sys.stderr)
+    # what the records cannot give (fit.identifiability), also when the file is refused below
+    for warning in result.warnings:  # exit 0 when written: the intervals are in _meta
+        print(f"pza-cosim identify: warning: {warning}", file=sys.stderr)
     try:
         write_params(out, payload)  # refuses a value outside PiezoActuator's range
     except ParamsError as exc:
@@ -224,12 +231,6 @@ def _cmd_identify(args) -> int:
                     f"{rd.step:g} -o {shlex.quote(str(out))})")
         print(f"pza-cosim identify: {exc}{hint}", file=sys.stderr)
         return 2
-    if args.method == "sine":
-        for rec, h, src in zip(result.records, result.input_holds, result.input_hold_sources):
-            if src.startswith("assumed"):
-                print(f"pza-cosim identify: note: {rec}: input hold {h} {src}", file=sys.stderr)
-    for warning in result.warnings:  # exit 0: written, with the intervals in _meta
-        print(f"pza-cosim identify: warning: {warning}", file=sys.stderr)
     print(", ".join(f"{k}={v:.6g}" for k, v in result.parameters().items()) + f" -> {out}")
     return 0
 

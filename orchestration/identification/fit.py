@@ -332,7 +332,12 @@ class StepIdentification:
     b1_units: str
     residual_rms: float
     std: Dict[str, float]
-    warnings: List[str] = field(default_factory=list)  # none yet: the sine method's have ci95
+    warnings: List[str] = field(default_factory=list)  # what the record cannot give
+    noise_reference: float = 0.005       # the reference sensor noise, fraction of the range
+    ci95: Dict[str, List[float]] = field(default_factory=dict)    # with that noise at least
+    rel_ci95: Dict[str, float] = field(default_factory=dict)      # half-width / value (or scale)
+    identified: Dict[str, bool] = field(default_factory=dict)     # rel_ci95 <= MAX_RELATIVE_CI
+    condition_number: float = math.nan   # of the fit's Jacobian, in its relative variables
 
     def parameters(self) -> Dict[str, float]:
         return {"a1": self.a1, "a2": self.a2, "b1": self.b1, "b0": self.b0}
@@ -359,6 +364,25 @@ class StepIdentification:
             "std": self.std,
             "ci95": {p: [getattr(self, p) - _Z95 * sd, getattr(self, p) + _Z95 * sd]
                      for p, sd in self.std.items()},
+            "identifiability": {
+                "ci95": self.ci95,
+                "relative_ci95_half_width": self.rel_ci95,
+                "identified": self.identified,
+                "max_relative_ci95": MAX_RELATIVE_CI,
+                "condition_number": self.condition_number,
+                "warnings": self.warnings,
+                "note": "95 % intervals from the Jacobian of the step-response fit at the "
+                        "optimum, (J^T J)^-1 s^2 with s the larger of the fit's residual and "
+                        f"the reference sensor noise ({self.noise_reference * 100:g} % of the "
+                        "record's range); the half-width relative to the parameter (b0, whose "
+                        "value is 0 for a second-order step: relative to |Hs| sqrt(a2), the "
+                        "slope that reaches the steady state in 1/omega_n); identified when at "
+                        f"most {MAX_RELATIVE_CI * 100:g} %; the condition number is that of the "
+                        "Jacobian in the fit's variables (parameters relative to their start, "
+                        "residual relative to the range)"
+                        + ("; the peak readings give a1, a2, b1 no interval (--readings fit "
+                           "does)" if self.method == "peaks" else ""),
+            },
         }
         return clean(out)
 
@@ -382,9 +406,9 @@ def _detect_step(rec: Record) -> Tuple[int, float, float]:
     return i, before, step
 
 
-def _peak_readings(rec: Record, i0: int, step: float) -> Tuple[StepReadings, float]:
-    """Readings from the samples (smoothing, find_peaks, local quartic refinement) and the
-    standard error of the initial slope."""
+def _peak_readings(rec: Record, i0: int, step: float) -> Tuple[StepReadings, float, float]:
+    """Readings from the samples (smoothing, find_peaks, local quartic refinement), the
+    standard error of the initial slope, and that error for a white noise of 1 m."""
     from scipy import signal  # heavy: imported when used
     t = rec.time[i0:] - rec.time[i0]
     baseline = float(np.median(rec.x[:i0])) if i0 > 1 else float(rec.x[max(i0 - 1, 0)])
@@ -434,10 +458,11 @@ def _peak_readings(rec: Record, i0: int, step: float) -> Tuple[StepReadings, flo
     coef, *_ = np.linalg.lstsq(X, y[:m], rcond=None)
     S0 = float(coef[0] / t[m - 1])
     s2 = float(np.sum((X @ coef - y[:m]) ** 2)) / max(m - 4, 1)
-    S0_std = float(math.sqrt(max(s2 * np.linalg.pinv(X.T @ X)[0, 0], 0.0)) / t[m - 1])
+    S0_unit = float(math.sqrt(max(np.linalg.pinv(X.T @ X)[0, 0], 0.0)) / t[m - 1])
+    S0_std = float(math.sqrt(max(s2, 0.0))) * S0_unit
     return StepReadings(step=step, t_step=float(rec.time[i0]), t1=float(t1), t2=float(t2),
                         H1=float(H1), H2=float(H2), Hs=Hs, S0=S0, baseline=baseline,
-                        noise_sigma=sigma), S0_std
+                        noise_sigma=sigma), S0_std, S0_unit
 
 
 def _step_model(tau: np.ndarray, a1: float, a2: float, Hs: float, S0: float) -> np.ndarray:
@@ -449,8 +474,8 @@ def _step_model(tau: np.ndarray, a1: float, a2: float, Hs: float, S0: float) -> 
     return Hs * (1.0 - e * (c + sig / wd * s)) + S0 * e * s / wd
 
 
-def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
-                  ) -> StepIdentification:
+def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V",
+                  noise_reference: float = 0.005) -> StepIdentification:
     """Dahl parameters ``a1, a2, b1, b0`` from an open-loop step response (eq. 26-28).
 
     ``method="peaks"`` reads t1, t2, H1, H2 off the (smoothed) samples; ``method="fit"``
@@ -458,6 +483,11 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
     readings, and reads them off the fitted curve.  ``b1_units`` is ``"um/V"`` (the paper's and
     the FMU default's convention) or ``"m/V"``.  Raises :class:`IdentificationError` for
     unusable data.
+
+    The result carries the 95 % interval of each parameter (from the residual, or from
+    ``noise_reference`` times the record's range where the record is cleaner) and the condition
+    number of the fit, and a warning for each parameter the record cannot give to within
+    :data:`MAX_RELATIVE_CI` (:func:`identifiability`, the rule of ``identify sine`` too).
     """
     from scipy import optimize  # heavy: imported when used
     if method not in ("fit", "peaks"):
@@ -466,7 +496,7 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
         raise ValueError(f"b1_units must be 'um/V' or 'm/V', not {b1_units!r}")
     rec = record.check(step_at_start=True)
     i0, _, step = _detect_step(rec)
-    pr, S0_std = _peak_readings(rec, i0, step)
+    pr, S0_std, S0_unit = _peak_readings(rec, i0, step)
     tau = rec.time[i0:] - rec.time[i0]
     y = rec.x[i0:] - pr.baseline
     std: Dict[str, float] = {}
@@ -533,22 +563,63 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V"
         # confidence of a1, a2 from the Jacobian at the optimum (residual taken as white)
         J = sol.jac  # d(res)/d(q), q = parameters / scale
         dof = max(len(y) - len(x0), 1)
-        cov_q = np.linalg.pinv(J.T @ J) * float(np.sum(sol.fun ** 2) / dof)
+        JtJ_inv = np.linalg.pinv(J.T @ J)
+        cov_q = JtJ_inv * float(np.sum(sol.fun ** 2) / dof)
+        with np.errstate(all="ignore"):
+            cond = float(np.linalg.cond(J)) if np.all(np.isfinite(J)) else math.inf
     lf = 1e6 if b1_units == "um/V" else 1.0
+
+    def stds(cq):
+        cov = cq * np.outer(scale, scale)  # of a1, a2, Hs, S0, c
+        g_b1 = np.array([0.0, Hsf, a2f, 0.0, 0.0]) * lf / step  # b1 = Hs lf / step * a2
+        return {"a1": float(math.sqrt(max(cov[0, 0], 0.0))),
+                "a2": float(math.sqrt(max(cov[1, 1], 0.0))),
+                "b1": float(math.sqrt(max(g_b1 @ cov @ g_b1, 0.0))),
+                "b0": float(math.sqrt(max(cov[3, 3], 0.0)) * lf)}
+
     if method == "peaks":
         std = {"b0": S0_std * lf}  # a1, a2 of the peak readings carry no regression std
+        sd_ref = {"b0": S0_unit * lf * noise_reference * float(np.ptp(y))}
+        cond = math.nan
     else:
-        cov = cov_q * np.outer(scale, scale)  # of a1, a2, Hs, S0, c
-        g_b1 = np.array([0.0, Hsf, a2f, 0.0, 0.0]) * lf / step  # b1 = Hs lf / step * a2
-        std = {"a1": float(math.sqrt(max(cov[0, 0], 0.0))),
-               "a2": float(math.sqrt(max(cov[1, 1], 0.0))),
-               "b1": float(math.sqrt(max(g_b1 @ cov @ g_b1, 0.0))),
-               "b0": float(math.sqrt(max(cov[3, 3], 0.0)) * lf)}
+        std = stds(cov_q)
+        sd_ref = stds(JtJ_inv * noise_reference ** 2)
     d = dahl_from_readings(readings.t1, readings.t2, readings.H1 * lf, readings.H2 * lf,
                            readings.Hs * lf, step, readings.S0 * lf)
+    # the 95 % interval with at least the reference sensor noise (as identify sine's); b0 = S0
+    # is 0 for a second-order step, so its half-width is measured against the slope scale
+    # |Hs| sqrt(a2) (the initial slope that would reach Hs in 1/omega_n), not against b0
+    sigma = {p: max(std[p], sd_ref[p]) for p in std}
+    ref = {p: abs(d[p]) for p in ("a1", "a2", "b1")}
+    ref["b0"] = max(abs(d["b0"]), abs(readings.Hs) * lf * math.sqrt(abs(d["a2"])))
+    ci = {p: [d[p] - _Z95 * sg, d[p] + _Z95 * sg] for p, sg in sigma.items()}
+    rel_ci = {p: _Z95 * sg / ref[p] if ref[p] > 0 else math.inf for p, sg in sigma.items()}
+    units = {"a1": "1/s", "a2": "1/s2", "b1": f"{'um' if lf != 1.0 else 'm'}/(V s2)",
+             "b0": f"{'um' if lf != 1.0 else 'm'}/s"}
+    identified, warnings = identifiability(
+        {p: d[p] for p in ("a1", "a2", "b1", "b0") if p in rel_ci}, ci, rel_ci, units, cond,
+        noise_reference, {"": _step_remedy(tau[-1], d["a1"] / 2.0, std, sd_ref)},
+        scale_of={"b0": f"|Hs| sqrt(a2) = {ref['b0']:.3g} {units['b0']}"})
     return StepIdentification(a1=d["a1"], a2=d["a2"], b1=d["b1"], b0=d["b0"],
                               G_dc=d["G_dc"] / lf, readings=readings, peak_readings=pr,
-                              method=method, b1_units=b1_units, residual_rms=resid, std=std)
+                              method=method, b1_units=b1_units, residual_rms=resid, std=std,
+                              warnings=warnings, noise_reference=noise_reference, ci95=ci,
+                              rel_ci95=rel_ci, identified=identified, condition_number=cond)
+
+
+def _step_remedy(duration: float, decay: float, std: Dict[str, float],
+                 sd_ref: Dict[str, float]) -> str:
+    """Why a step record cannot give a parameter, and what would: ``duration`` [s] after the
+    step, ``decay`` = a1/2 [1/s]."""
+    if duration * decay < 3.0:
+        return (f"the record is too short to show the decay: it ends {duration:.3g} s after "
+                f"the step, where the oscillation has decayed by "
+                f"{100 * -math.expm1(-duration * decay):.2g} % (1/sigma = {1 / decay:.3g} s); "
+                f"a longer record identifies it")
+    if any(std[p] > sd_ref[p] for p in std):
+        return ("the record's own noise (the fit's residual) is above the reference sensor's: "
+                "a larger step or a quieter sensor identifies it")
+    return "a longer record at a finer sampling identifies it"
 
 
 # ------------------------------------------------------------------------------ sine method
@@ -829,6 +900,40 @@ MAX_CONDITION = 1e8
 _Z95 = 1.959963984540054
 
 
+def identifiability(values: Dict[str, float], ci: Dict[str, List[float]],
+                    rel_ci: Dict[str, float], units: Dict[str, str], condition: float,
+                    noise_reference: float, remedy: Dict[str, str],
+                    skip: Sequence[str] = (), scale_of: Optional[Dict[str, str]] = None
+                    ) -> Tuple[Dict[str, bool], List[str]]:
+    """The rule of every ``identify`` method: which parameters the records identify, and the
+    warnings (docs/identification.md).
+
+    ``ci``: the 95 % interval of each parameter; ``rel_ci``: its half-width relative to the
+    parameter (or to the scale ``scale_of[p]`` names, for a parameter whose value may be 0);
+    ``condition``: of the fit's Jacobian in its own, relative variables.  A parameter is
+    identified when ``rel_ci`` is at most :data:`MAX_RELATIVE_CI`; each one that is not (and
+    not in ``skip``, a parameter fixed by the caller) gives a warning naming its value, its
+    interval, the half-width and why (``remedy[p]``, else ``remedy[""]``); a condition number
+    beyond :data:`MAX_CONDITION` gives one more (NaN: not computed).  Returns ``(identified, warnings)``."""
+    scale_of = scale_of or {}
+    identified = {p: bool(rel_ci[p] <= MAX_RELATIVE_CI) for p in rel_ci}
+    warnings: List[str] = []
+    for p, v in values.items():
+        if p in skip or identified.get(p, True):
+            continue
+        of = f" of {scale_of[p]}" if p in scale_of else ""
+        warnings.append(
+            f"{p} = {v:.4g} {units[p]} is not identified by these records: its 95 % "
+            f"interval is {ci[p][0]:.3g} to {ci[p][1]:.3g} {units[p]} (+-"
+            f"{100 * rel_ci[p]:.3g} %{of}, beyond {100 * MAX_RELATIVE_CI:g} %) with "
+            f"{100 * noise_reference:g} % sensor noise; {remedy.get(p, remedy.get('', ''))}")
+    if not (math.isnan(condition) or condition <= MAX_CONDITION):  # nan: not computed
+        warnings.append(f"the fit is ill-conditioned: condition number {condition:.3g} of its "
+                        f"Jacobian (beyond {MAX_CONDITION:g}): two parameters change x alike, "
+                        f"or some combination of them hardly changes it")
+    return identified, warnings
+
+
 def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PAPER_SCALE["T"]),
                     noise_reference: float = 0.005, input_hold: Optional[str] = None
                     ) -> LinearIdentification:
@@ -988,20 +1093,10 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
     ci = {p: [values[p] * math.exp(-min(_Z95 * sg, 700.0)),
               values[p] * math.exp(min(_Z95 * sg, 700.0))] for p, sg in sigma.items()}
     rel_ci = {p: _Z95 * sg for p, sg in sigma.items()}  # relative half-width, linearized
-    identified = {p: bool(rel_ci[p] <= MAX_RELATIVE_CI) for p in rel_ci}
-    warnings: List[str] = []
-    for p in ("M", "D", "K", "T"):
-        if p != name and not identified[p]:
-            warnings.append(
-                f"{p} = {values[p]:.4g} {_UNITS[p]} is not identified by these records: its 95 % "
-                f"interval is {ci[p][0]:.3g} to {ci[p][1]:.3g} {_UNITS[p]} (+-"
-                f"{100 * rel_ci[p]:.3g} %, beyond {100 * MAX_RELATIVE_CI:g} %) with "
-                f"{100 * noise_reference:g} % sensor noise; a record that excites the dynamics "
-                f"(a chirp or a step through the resonance) identifies it")
-    if not cond <= MAX_CONDITION:
-        warnings.append(f"the fit is ill-conditioned: condition number {cond:.3g} of its "
-                        f"Jacobian (beyond {MAX_CONDITION:g}): two parameters change x alike, "
-                        f"or some combination of them hardly changes it")
+    identified, warnings = identifiability(
+        {p: values[p] for p in ("M", "D", "K", "T")}, ci, rel_ci, _UNITS, cond, noise_reference,
+        {"": "a record that excites the dynamics (a chirp or a step through the resonance) "
+             "identifies it"}, skip=(name,))
     return LinearIdentification(
         k=float(k), tau_prod=float(tp), tau_sum=float(ts), **scaled, fixed=(name, float(value)),
         rel_std=rs, rel_std_at_noise=rs_ref, correlation=corr,

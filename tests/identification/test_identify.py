@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import signal
 from scipy.integrate import solve_ivp
 
 from orchestration import cli
@@ -209,6 +210,84 @@ class TestStepRoundTrip:
         ref = second_order(EQ31)
         for name in ("a1", "a2", "G_dc"):
             assert rel(getattr(r, name), ref[name]) < 5e-3, name
+
+
+# ------------------------------------------------------------------ what a step record cannot give
+def step_crb_half_width(p, step, duration, h, noise=NOISE):
+    """Independent of the code under test: the Cramer-Rao 95 % half-width of a1 = D/M (relative)
+    from a step record of eq. 22 without hysteresis, sampled every ``h`` s for ``duration`` s
+    after a step of ``step`` V from rest, with white noise of ``noise`` times the range.  The
+    model is scipy's step response of (S0 s + G U a2)/(s^2 + a1 s + a2) plus an offset, the five
+    unknowns of eq. 26's fit; its Jacobian by central differences."""
+    tau = np.arange(0.0, duration + h / 2, h)
+    theta = np.array([p["D"] / p["M"], p["K"] / p["M"], p["T"] / p["K"] * step, 0.0, 0.0])
+
+    def x(th):
+        a1, a2, hs, s0, c = th
+        den = [1.0, a1, a2]
+        return (c + signal.lti([hs * a2], den).step(T=tau)[1]
+                + s0 * signal.lti([1.0], den).impulse(T=tau)[1])
+
+    base = x(theta)
+    dth = np.maximum(np.abs(theta) * 1e-6, [0, 0, 0, 1e-6 * base.max() * 807.0,
+                                             1e-6 * base.max()])
+    J = np.column_stack([(x(theta + dth[i] * e) - x(theta - dth[i] * e)) / (2 * dth[i])
+                         for i, e in enumerate(np.eye(5))])
+    cov = np.linalg.inv(J.T @ J) * (noise * np.ptp(base)) ** 2
+    return 1.959964 * math.sqrt(cov[0, 0]) / theta[0]
+
+
+class TestStepIdentifiability:
+    """identify step says, as identify sine does, when a record cannot give a parameter.
+
+    Not identifiable: eq. 31 with D = 0.02 N.s/m (zeta = 7e-5, 1/sigma = 18 s) recorded for
+    0.025 s (3.2 periods of 7.8 ms: long enough for the step method's own check).  Over the
+    record the oscillation decays by 1 - exp(-sigma 0.025 s) = 0.14 % of its amplitude, below
+    the 0.5 % sensor noise: a1 = 2 sigma cannot be told from 0 (the independent Cramer-Rao
+    bound below gives +-199 %).  Identifiable: eq. 31 itself (zeta = 0.64), 0.06 s (the
+    bound: +-0.6 %); and the same light damping recorded for 0.5 s (+-2 %)."""
+
+    LIGHT = {**LINEAR, **EQ31, "D": 0.02}
+
+    def _identify(self, plant, tmp_path, capsys, par, duration):
+        rec = ex.step_experiment(75.0, duration=duration, step=2e-5, parameters=par, fmu=plant)
+        data = write_record(tmp_path / "step.csv", rec)
+        out = tmp_path / "p.json"
+        rc = cli.main(["identify", "step", str(data), "-o", str(out)])
+        err = capsys.readouterr().err
+        # noise-free, b0 = S0 comes out 0 to round-off, of either sign: a negative one is
+        # refused (exit 2, the last line names b0; the warnings come before it)
+        if rc == 2:
+            assert "'b0'" in err.strip().splitlines()[-1] and not out.exists(), err
+            return identify_step(rec).to_json()["_meta"]["identifiability"], err
+        assert rc == 0, err
+        return json.loads(out.read_text())["_meta"]["identifiability"], err
+
+    def test_too_short_to_show_the_decay_warns_about_a1(self, plant, tmp_path, capsys):
+        crb = step_crb_half_width(self.LIGHT, 75.0, 0.025, 2e-5)
+        assert crb > 0.5  # the record really cannot give a1 (independent bound)
+        ident, err = self._identify(plant, tmp_path, capsys, self.LIGHT, 0.025)
+        assert ident["identified"]["a1"] is False
+        # the fit's own interval agrees with the independent bound
+        assert ident["relative_ci95_half_width"]["a1"] == pytest.approx(crb, rel=0.2)
+        assert all(ident["identified"][p] for p in ("a2", "b1", "b0")), ident
+        lines = [ln for ln in err.splitlines() if "warning" in ln]
+        assert len(lines) == 1, err
+        assert lines[0].startswith("pza-cosim identify: warning: a1 = "), lines
+        assert "not identified" in lines[0] and "too short to show the decay" in lines[0]
+        assert f"+-{100 * ident['relative_ci95_half_width']['a1']:.3g} %" in lines[0]
+        assert ident["warnings"] == [lines[0][len("pza-cosim identify: warning: "):]]
+
+    @pytest.mark.parametrize("case", ["eq31", "light-long"])
+    def test_an_identifying_record_does_not_warn(self, case, plant, tmp_path, capsys):
+        par, duration = ({**LINEAR, **EQ31}, 0.06) if case == "eq31" else (self.LIGHT, 0.5)
+        crb = step_crb_half_width(par, 75.0, duration, 2e-5)
+        assert crb < 0.05
+        ident, err = self._identify(plant, tmp_path, capsys, par, duration)
+        assert "warning" not in err and ident["warnings"] == []
+        assert all(ident["identified"].values()), ident
+        assert ident["relative_ci95_half_width"]["a1"] == pytest.approx(crb, rel=0.2)
+        assert ident["condition_number"] < 1e8
 
 
 # ------------------------------------------------------------------ sine method round trips
