@@ -78,6 +78,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from orchestration.components.catalogue import model_for_role
+from orchestration.engine.master.coupling import extrapolation_restarts, is_jump
 from orchestration.identification.step_readings import IdentificationError, dahl_from_readings
 from pza_fmu_src.core import paper
 from orchestration.util.limits import InputFileError, check_input_file, read_input
@@ -207,6 +208,18 @@ def _from_sidecar(path: Path) -> Dict[str, object]:
             out.update(input_hold="foh", input_hold_source=where)
         elif listed("rated") and ext.get("degree") == 1:
             out.update(input_hold="extrapolated", input_hold_source=where)
+            # where the master's history showed a jump it made a predictor-corrector step
+            # instead (engine.master.coupling.extrapolation_restarts): the connections whose
+            # history its jump test reads, Jacobi every one, Gauss-Seidel the backward ones
+            tested = [c for c in cons if isinstance(c, dict) and isinstance(c.get("src"), str)
+                      and (algorithm == "jacobi" or any(
+                          isinstance(e, str) and (e == f"{c['src']} -> {c.get('dst')}"
+                                                  or e.startswith(f"{c['src']} -> "
+                                                                  f"{c.get('dst')} "))
+                          for e in ext.get("backward") or []))]
+            if len(tested) == ext.get("inputs") or algorithm != "jacobi":
+                out["restart_links"] = [(c["src"], float(c.get("gain", 1.0)),
+                                         float(c.get("offset", 0.0))) for c in tested]
         elif coupling in (None, "zoh") and not ext:
             out.update(input_hold="zoh", input_hold_source=where)
         else:
@@ -234,9 +247,14 @@ def read_record(path: Path | str) -> Record:
         rec = _read_record(path, side)
     except (UnicodeDecodeError, csv.Error) as exc:
         raise IdentificationError(f"{path}: not a CSV text file ({exc})") from None
-    for key in ("input_hold", "input_hold_source", "input_hold_unknown"):
+    for key in ("input_hold", "input_hold_source", "input_hold_unknown", "restarts"):
         if key in side:
             rec.meta[key] = side[key]
+    if "restarts" in side:
+        rec.meta["input_hold_source"] = (
+            f"{rec.meta['input_hold_source']}; the master restarted the extrapolation "
+            f"(a predictor-corrector step) at {len(side['restarts'])} of "
+            f"{len(rec.time) - 1} steps, where its history showed a jump")
     return rec
 
 
@@ -258,7 +276,11 @@ def _read_record(path: Path, side: Dict[str, object]) -> Record:
             raise IdentificationError(
                 f"{path}: missing column(s) {', '.join(repr(c) for c in missing)}; the header is "
                 f"{', '.join(header) or '(empty)'} (needed: time [s], u [V], x [m])")
-        idx = [header.index(c) for c in names]
+        # the columns the master's jump test read (a run's own CSV that has them all)
+        links = side.get("restart_links") if names[1] != "u" else None
+        links = links if links and all(c in header for c, _, _ in links) else []
+        cols = names + [c for c, _, _ in links]
+        idx = [header.index(c) for c in cols]
         rows = []
         for lineno, row in enumerate(reader, start=2):
             if not row or all(not c.strip() for c in row):
@@ -267,8 +289,12 @@ def _read_record(path: Path, side: Dict[str, object]) -> Record:
                 rows.append([float(row[i]) for i in idx])
             except (ValueError, IndexError):
                 raise IdentificationError(f"{path}: line {lineno} is not numeric in columns "
-                                          f"{', '.join(names)}: {row!r}") from None
-    data = np.array(rows, dtype=float).reshape(-1, 3)
+                                          f"{', '.join(cols)}: {row!r}") from None
+    data = np.array(rows, dtype=float).reshape(-1, len(cols))
+    if links:
+        received = data[:, 3:] * np.array([g for _, g, _ in links]) \
+            + np.array([o for _, _, o in links])
+        side["restarts"] = extrapolation_restarts(received.tolist())
     return Record(data[:, 0], gain * data[:, 1] + offset, data[:, 2], name=str(path))
 
 
@@ -694,14 +720,51 @@ def _free_response(Ad: np.ndarray, a: np.ndarray, X: np.ndarray, n: int) -> np.n
     return out
 
 
+def _restarted_input(time: np.ndarray, u: np.ndarray, restarts: Sequence[int]
+                     ) -> Tuple[np.ndarray, np.ndarray]:
+    """u over each interval of the ``extrapolated`` model as the master makes it: the value
+    ``v[n]`` at ``t_n`` and the slope ``w[n]``.  The line through the last two samples, except
+    at the steps in ``restarts`` (:func:`~orchestration.engine.master.coupling.\
+extrapolation_restarts`), where the master stepped with u held over two half steps and then
+    drove the line through the values at ``t_n + h/2`` and ``t_n+1``
+    (:meth:`~orchestration.engine.master.coupling.InputRates.step`); the value at the middle,
+    which the record does not hold, is the cubic through the four nearest samples (after a
+    jump of u itself: through the four from ``t_n`` on), an error of h^4 (d4u/dt4) / 128."""
+    n = len(u)
+    h = np.diff(time)
+    v = u[:-1].copy()
+    w = np.empty(n - 1)
+    w[1:] = (u[1:-1] - u[:-2]) / h[:-1]
+    w[0] = (u[1] - u[0]) / h[0]
+    for j in restarts:
+        if not 0 <= j < n - 1:
+            continue
+        after_jump = j >= 2 and is_jump(u[j - 2], u[j - 1], u[j])
+        lo = min(max(j if after_jump else j - 1, 0), max(n - 4, 0))
+        pts = range(lo, min(lo + 4, n))
+        tm = time[j] + 0.5 * h[j]
+        mid = 0.0
+        for i in pts:  # Lagrange weights of the cubic at tm
+            wi = 1.0
+            for m in pts:
+                if m != i:
+                    wi *= (tm - time[m]) / (time[i] - time[m])
+            mid += wi * u[i]
+        v[j] = 2.0 * mid - u[j + 1]
+        w[j] = 2.0 * (u[j + 1] - mid) / h[j]
+    return v, w
+
+
 def simulate_linear(time: np.ndarray, u: np.ndarray, k: float, tau_prod: float, tau_sum: float,
-                    x0: float = 0.0, v0: float = 0.0, hold: str = "zoh") -> np.ndarray:
+                    x0: float = 0.0, v0: float = 0.0, hold: str = "zoh",
+                    restarts: Optional[Sequence[int]] = None) -> np.ndarray:
     """x at the sample times of k/(tau_prod s^2 + tau_sum s + 1) driven by u, from the state
     (x0, v0) at ``time[0]``, exactly for the input model ``hold`` (:data:`INPUT_HOLDS`):
     ``"zoh"`` (u[n] held over each sample interval, as the FMU receives it from the default
     coupling), ``"foh"`` (u linear from sample to sample) or ``"extrapolated"`` (u continues
     the line through the last two samples; the first interval is linear to the second
-    sample)."""
+    sample).  ``restarts`` (``"extrapolated"`` only): the steps at which the master that made
+    the record restarted its extrapolation (:func:`_restarted_input`)."""
     from scipy import signal  # heavy: imported when used
     _check_hold(hold)
     time = np.asarray(time, float)
@@ -709,6 +772,31 @@ def simulate_linear(time: np.ndarray, u: np.ndarray, k: float, tau_prod: float, 
     n = len(u)
     dts = np.diff(time)
     dt = float(np.median(dts))
+    if restarts is not None and hold == "extrapolated" and n > 1:
+        v, w = _restarted_input(time, u, restarts)
+        if np.allclose(dts, dt, rtol=1e-6, atol=0):
+            # X[n+1] = Ad X[n] + G0 v[n] + G1 w[n]: x = C (zI - Ad)^-1 (G0 V + G1 W)
+            Ad, G0, G1 = _discretize(k, tau_prod, tau_sum, dt)
+            a = np.array([1.0, -np.trace(Ad), np.linalg.det(Ad)])
+            out = np.zeros(n)
+            for Bv, q in ((G0, v), (G1, w)):
+                b = np.array([0.0, Bv[0], Ad[0, 1] * Bv[1] - Ad[1, 1] * Bv[0]])
+                out += signal.lfilter(b, a, np.append(q, 0.0))
+            if x0 or v0:
+                out += _free_response(Ad, a, np.array([x0, v0]), n)
+            return out
+        cache_r: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        X = np.array([x0, v0])
+        out = np.empty(n)
+        out[0] = x0
+        for j, hj in enumerate(dts):
+            key = float(hj)
+            if key not in cache_r:
+                cache_r[key] = _discretize(k, tau_prod, tau_sum, key)
+            Ad, G0, G1 = cache_r[key]
+            X = Ad @ X + G0 * v[j] + G1 * w[j]
+            out[j + 1] = X[0]
+        return out
     u_before = 2.0 * u[0] - u[1] if n > 1 else u[0]  # u[-1] of "extrapolated"
     if np.allclose(dts, dt, rtol=1e-6, atol=0):
         Ad, G0, G1 = _discretize(k, tau_prod, tau_sum, dt)
@@ -961,6 +1049,9 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
         raise ValueError(f"the fixed {name} must be finite and > 0, not {value!r}")
     recs = [r.check() for r in records]
     holds = [record_input_hold(r, input_hold) for r in recs]
+    # the steps where the master that made a record restarted its extrapolation (read_record)
+    restarts = [r.meta.get("restarts") if h == "extrapolated" and isinstance(r.meta, dict)
+                else None for r, (h, _) in zip(recs, holds)]
     ranges = []
     for r in recs:
         xr = float(np.ptp(r.x))
@@ -970,12 +1061,12 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
     dt_min = min(float(np.min(np.diff(r.time))) for r in recs)
     t_max = max(float(r.time[-1] - r.time[0]) for r in recs)
 
-    def basis(tp, ts, r, hold):
+    def basis(tp, ts, r, hold, rs):
         """Responses for k=1, x0=1, v0=1 (columns)."""
-        f = simulate_linear(r.time, r.u, 1.0, tp, ts, hold=hold)
+        f = simulate_linear(r.time, r.u, 1.0, tp, ts, hold=hold, restarts=rs)
         z = np.zeros_like(r.u)
-        fx = simulate_linear(r.time, z, 1.0, tp, ts, x0=1.0, hold=hold)
-        fv = simulate_linear(r.time, z, 1.0, tp, ts, v0=1.0, hold=hold)
+        fx = simulate_linear(r.time, z, 1.0, tp, ts, x0=1.0, hold=hold, restarts=rs)
+        fv = simulate_linear(r.time, z, 1.0, tp, ts, v0=1.0, hold=hold, restarts=rs)
         return f, fx, fv
 
     # ---- grid start over natural frequency and damping
@@ -986,7 +1077,7 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
             tp, ts = 1.0 / wn ** 2, 2 * zeta / wn
             blocks = []
             for j, r in enumerate(recs):
-                f, fx, fv = basis(tp, ts, r, holds[j][0])
+                f, fx, fv = basis(tp, ts, r, holds[j][0], restarts[j])
                 blocks.append((f / ranges[j], fx / ranges[j], fv / ranges[j], r.x / ranges[j]))
             n_rec = len(recs)
             rows = sum(len(b[0]) for b in blocks)
@@ -1027,8 +1118,8 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
         for j, r in enumerate(recs):
             x0 = ics[2 * j] * ranges[j]
             v0 = ics[2 * j + 1] * ranges[j] * wn0
-            out.append((simulate_linear(r.time, r.u, k, tp, ts, x0, v0, holds[j][0]) - r.x)
-                       / ranges[j])
+            out.append((simulate_linear(r.time, r.u, k, tp, ts, x0, v0, holds[j][0],
+                                        restarts[j]) - r.x) / ranges[j])
         return np.concatenate(out)
 
     q0 = np.concatenate([np.zeros(3), np.ravel([[ics0[2 * j], ics0[2 * j + 1] / wn0]

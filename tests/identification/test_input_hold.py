@@ -16,6 +16,7 @@ from scipy import signal
 from scipy.integrate import solve_ivp
 
 from orchestration import cli
+from orchestration.engine.master.coupling import extrapolation_restarts
 from orchestration.components.params import read_params
 from orchestration.identification.fit import (IdentificationError, Record, identify_linear,
                                               read_record, simulate_linear, write_record)
@@ -276,16 +277,64 @@ def test_a_zoh_run_is_read_as_held(fmu_dir, tmp_path, capsys):
         assert rel(getattr(r, name), value) < 1e-2, name
 
 
-def test_a_jacobi_run_is_read_as_extrapolated(fmu_dir, tmp_path, capsys):
-    """Jacobi extrapolates every end value (its provenance has no 'backward' list): the
-    nearest of the three models; D and K to 1 % (M within 3 %: Jacobi's input differs from
-    the line through the last two samples by a residual of 1e-4 of the range, unexplained)."""
+def _exact_piecewise_linear(t, v, w):
+    """x of eq. 31 from rest for u = v[n] + w[n] (t - t_n) on each [t_n, t_n+1): the exact
+    map of each interval by scipy's expm of the augmented system (Van Loan), independent of
+    fit.py's closed form."""
+    from scipy.linalg import expm
+    A = np.array([[0.0, 1.0], [-EQ31["K"] / EQ31["M"], -EQ31["D"] / EQ31["M"]]])
+    B = np.array([0.0, EQ31["T"] / EQ31["M"]])
+    X, out, cache = np.zeros(2), [0.0], {}
+    for n in range(len(t) - 1):
+        h = round(t[n + 1] - t[n], 15)
+        if h not in cache:
+            Z = np.zeros((4, 4))
+            Z[:2, :2], Z[:2, 2], Z[2, 3] = A, B, 1.0  # states x, v, u, du/dt
+            cache[h] = expm(Z * h)
+        E = cache[h]
+        X = E[:2, :2] @ X + E[:2, 2] * v[n] + E[:2, 3] * w[n]
+        out.append(X[0])
+    return np.array(out)
+
+
+def test_a_jacobi_run_restarts_its_extrapolation_where_an_output_turns(fmu_dir, tmp_path,
+                                                                      capsys):
+    """Why a Jacobi record did not read as "extrapolated" (M 1.9 % low): Jacobi's jump test
+    reads every connection's history, plant.x -> output.u1 too, and plant.x at its extremum
+    (its differences: small, then more than 4 times larger) looks like a jump; the master then
+    makes a predictor-corrector step (u held over two half steps, then the line through the
+    values at t + h/2 and t + h), twice, 80 times in 2 s.  Replayed from the record's columns
+    (extrapolation_restarts) with the sine's exact value at the middle, the plant's x is
+    reproduced to round-off; without the restarts it is off by 5e-4 of the range."""
+    data = _run(capsys, fmu_dir, tmp_path, ["--algorithm", "jacobi"])
+    cols = np.genfromtxt(data, delimiter=",", names=True)
+    t, u, x = cols["time"], cols["referencey"], cols["plantx"]
+    pc = extrapolation_restarts(np.c_[u, x].tolist())
+    assert pc[:3] == [0, 2, 3] and len(pc) == 81  # the first step, and 2 after each "jump"
+    h = np.diff(t)
+    v, w = u[:-1].copy(), np.r_[(u[1] - u[0]) / h[0], np.diff(u)[:-1] / h[1:]]
+    plain = _exact_piecewise_linear(t, v, w)
+    source = lambda tt: 25.0 * (1 - np.cos(2 * np.pi * 10.0 * tt))  # the run's SignalSource
+    for n in pc:
+        mid, end = source(t[n] + h[n] / 2), u[n + 1]
+        v[n], w[n] = 2 * mid - end, 2 * (end - mid) / h[n]
+    assert np.max(np.abs(_exact_piecewise_linear(t, v, w) - x)) < 1e-12 * np.ptp(x)
+    assert np.max(np.abs(plain - x)) > 1e-4 * np.ptp(x)
+
+
+def test_a_jacobi_run_is_read_as_extrapolated_with_its_restarts(fmu_dir, tmp_path, capsys):
+    """The record read with the master's restarts (auto, from its provenance): eq. 31 back to
+    0.001 %, what the other models reach on their noise-free records (docs/identification.md;
+    measured: M 5e-6, D 4e-8, against the Gauss-Seidel record's 8e-9; before: M 1.9 % and D
+    0.02 % low)."""
     data = _run(capsys, fmu_dir, tmp_path, ["--algorithm", "jacobi"])
     rec = read_record(data)
     assert rec.meta["input_hold"] == "extrapolated", rec.meta
+    assert len(rec.meta["restarts"]) == 81
     r = identify_linear([rec])
-    assert rel(r.D, EQ31["D"]) < 1e-2 and rel(r.K, EQ31["K"]) < 1e-2
-    assert rel(r.M, EQ31["M"]) < 3e-2
+    assert "restarted the extrapolation" in r.input_hold_sources[0]
+    assert rel(r.M, EQ31["M"]) < 1e-5
+    assert rel(r.D, EQ31["D"]) < 1e-6 and rel(r.K, EQ31["K"]) < 1e-6
 
 
 def test_a_run_whose_input_is_neither_asks(fmu_dir, tmp_path, capsys):

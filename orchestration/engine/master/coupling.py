@@ -223,6 +223,38 @@ class InputExtrapolator:
 
 
 
+def extrapolation_restarts(values: Sequence[Sequence[float]], degree: int = 1) -> List[int]:
+    """The steps at which :class:`InputExtrapolator` cannot extrapolate, replayed from a record.
+
+    ``values[n]``: what the connections whose history the jump test reads received at the
+    communication point ``t_n`` (Jacobi: every connection; Gauss-Seidel: the backward ones).
+    Returns each ``n`` whose step ``[t_n, t_n+1]`` the coupling makes as a predictor-corrector
+    step (:func:`extrapolated_step`, :meth:`InputRates.step`): the first, and the two after
+    every jump (:meth:`InputExtrapolator.ready` restarts the history at the point after it,
+    :meth:`InputExtrapolator.observe` then clears it once).  The same rule as those methods,
+    for a fixed-step run that was not rolled back; ``pza-cosim identify`` reads a run's input
+    with it (a smooth output at its extremum can look like a jump: the last difference more
+    than :data:`JUMP` times the one before)."""
+    hist: List[int] = [0]
+    restart = False
+    out: List[int] = []
+    for n in range(len(values) - 1):
+        ready = len(hist) >= 2
+        if len(hist) >= 3:
+            a, b, c = (values[i] for i in hist[-3:])
+            if any(is_jump(a[j], b[j], c[j]) for j in range(len(a))):
+                del hist[:-1]
+                restart, ready = True, False
+        if not ready:
+            out.append(n)
+        if restart:
+            restart = False
+            hist.clear()
+        hist.append(n + 1)
+        del hist[:-(degree + 2)]
+    return out
+
+
 def extrapolated_step(execution: "Execution", ext: "InputExtrapolator", sweep, t: float,
                        h: float, only=None) -> None:
     """One step with extrapolated inputs (those of the connections in ``only``, default all),
