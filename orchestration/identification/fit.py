@@ -173,7 +173,12 @@ def _from_sidecar(path: Path) -> Dict[str, object]:
     if not isinstance(data, dict):
         return {}
     if data.get("input_hold") in INPUT_HOLDS:
-        return {"input_hold": data["input_hold"], "input_hold_source": f"{side.name}"}
+        out = {"input_hold": data["input_hold"], "input_hold_source": f"{side.name}"}
+        rs = data.get("restarts")
+        if data["input_hold"] == "extrapolated" and isinstance(rs, list) \
+                and all(isinstance(i, int) and not isinstance(i, bool) for i in rs):
+            out["restarts"] = rs
+        return out
     comps, cons = data.get("components"), data.get("connections")
     if not (isinstance(comps, dict) and isinstance(cons, list)):
         return {}
@@ -310,7 +315,10 @@ def write_record(path: Path | str, record: Record) -> Path:
             w.writerow([repr(float(v)) for v in row])
     hold = record.meta.get("input_hold") if isinstance(record.meta, dict) else None
     if hold in INPUT_HOLDS:
-        atomic_write_text(sidecar_path(path), json.dumps({"input_hold": hold}) + "\n")
+        side: Dict[str, object] = {"input_hold": hold}
+        if hold == "extrapolated" and record.meta.get("restarts") is not None:
+            side["restarts"] = [int(i) for i in record.meta["restarts"]]  # the master's
+        atomic_write_text(sidecar_path(path), json.dumps(side) + "\n")
     return path
 
 

@@ -335,6 +335,10 @@ def test_a_jacobi_run_is_read_as_extrapolated_with_its_restarts(fmu_dir, tmp_pat
     assert "restarted the extrapolation" in r.input_hold_sources[0]
     assert rel(r.M, EQ31["M"]) < 1e-5
     assert rel(r.D, EQ31["D"]) < 1e-6 and rel(r.K, EQ31["K"]) < 1e-6
+    # written as a plain record, the restarts go with it
+    again = read_record(write_record(tmp_path / "copy.csv", rec))
+    assert again.meta["restarts"] == rec.meta["restarts"]
+    assert identify_linear([again]).M == r.M
 
 
 def test_a_run_whose_input_is_neither_asks(fmu_dir, tmp_path, capsys):
