@@ -597,7 +597,7 @@ def identify_step(record: Record, method: str = "fit", b1_units: str = "um/V",
         # confidence of a1, a2 from the Jacobian at the optimum (residual taken as white)
         J = sol.jac  # d(res)/d(q), q = parameters / scale
         dof = max(len(y) - len(x0), 1)
-        JtJ_inv = np.linalg.pinv(J.T @ J)
+        JtJ_inv = normal_inverse(J)
         cov_q = JtJ_inv * float(np.sum(sol.fun ** 2) / dof)
         with np.errstate(all="ignore"):
             cond = float(np.linalg.cond(J)) if np.all(np.isfinite(J)) else math.inf
@@ -996,6 +996,26 @@ MAX_CONDITION = 1e8
 _Z95 = 1.959963984540054
 
 
+def normal_inverse(J: np.ndarray) -> np.ndarray:
+    """``(J^T J)^-1`` of a fit's Jacobian, for its parameters' covariance: from the singular
+    values of ``J`` with no cutoff (a zero one gives inf).  Not ``pinv(J^T J)``: its cutoff
+    (1e-15 of the largest eigenvalue) drops exactly the direction a record cannot see and
+    reports it as known; on the sine scenario's 1 Hz record of the paper plant, log tau_prod's
+    singular value is 7e-10 of the largest, and pinv gave M +-40 % instead of +-5e7 %."""
+    try:
+        _, S, Vt = np.linalg.svd(J, full_matrices=False)
+    except np.linalg.LinAlgError:  # pragma: no cover (NaN in J)
+        return np.full((J.shape[1],) * 2, np.inf)
+    with np.errstate(divide="ignore", over="ignore"):
+        inv = np.where(S > 0, 1.0 / S ** 2, np.inf)
+    lost = ~np.isfinite(inv)
+    out = (Vt.T * np.where(lost, 0.0, inv)) @ Vt
+    if lost.any():  # the parameters that a direction of no information reaches: unbounded
+        reach = (Vt[lost] != 0).any(axis=0)
+        out[np.ix_(reach, reach)] = np.inf
+    return out
+
+
 def identifiability(values: Dict[str, float], ci: Dict[str, List[float]],
                     rel_ci: Dict[str, float], units: Dict[str, str], condition: float,
                     noise_reference: float, remedy: Dict[str, str],
@@ -1138,10 +1158,7 @@ def identify_linear(records: Sequence[Record], fix: Tuple[str, float] = ("T", PA
     r_all = sol.fun
     J = sol.jac
     dof = max(len(r_all) - len(sol.x), 1)
-    try:
-        JtJ_inv = np.linalg.pinv(J.T @ J)
-    except np.linalg.LinAlgError:  # pragma: no cover
-        JtJ_inv = np.full((len(sol.x),) * 2, np.inf)
+    JtJ_inv = normal_inverse(J)
     cov = JtJ_inv * float(np.sum(r_all ** 2) / dof)
     cov_ref = JtJ_inv * noise_reference ** 2
     names3 = ("k", "tau_sum", "tau_prod")
