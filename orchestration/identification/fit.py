@@ -89,6 +89,7 @@ __all__ = [
     "dahl_from_readings", "StepReadings", "StepIdentification", "identify_step",
     "LinearIdentification", "identify_linear", "simulate_linear", "PAPER_SCALE",
     "INPUT_HOLDS", "DEFAULT_INPUT_HOLD", "record_input_hold", "sidecar_path",
+    "identifiability", "normal_inverse",
 ]
 
 #: the paper's eq. 31 (used only as the default scale and as a unit reference)

@@ -19,7 +19,8 @@ from orchestration import cli
 from orchestration.engine.master.coupling import extrapolation_restarts
 from orchestration.components.params import read_params
 from orchestration.identification.fit import (IdentificationError, Record, identify_linear,
-                                              read_record, simulate_linear, write_record)
+                                              normal_inverse, read_record, simulate_linear,
+                                              write_record)
 
 EQ31 = {"M": 0.1828, "D": 190.154, "K": 119206.85, "T": 0.0336}  # the paper's eq. 31
 K_, TP, TS = EQ31["T"] / EQ31["K"], EQ31["M"] / EQ31["K"], EQ31["D"] / EQ31["K"]
@@ -240,6 +241,21 @@ class TestCommandLine:
         err = capsys.readouterr().err
         assert "--input-hold zoh applies to identify sine only" in err, err
         assert not out.exists()
+
+
+def test_normal_inverse_keeps_the_direction_a_record_cannot_see():
+    """(J^T J)^-1 against numpy's inv where J is well conditioned; a column scaled by 1e-9 (a
+    parameter that hardly changes the residual, as M at 1 Hz) keeps its variance 1e18 times
+    the unscaled one, where pinv(J^T J) cut it to 0; a zero column is unbounded."""
+    J = np.random.default_rng(1).normal(size=(200, 3))
+    assert np.allclose(normal_inverse(J), np.linalg.inv(J.T @ J), rtol=1e-12, atol=0)
+    weak = J * [1.0, 1.0, 1e-9]
+    ref = np.linalg.inv(J.T @ J)[2, 2] * 1e18
+    assert normal_inverse(weak)[2, 2] == pytest.approx(ref, rel=1e-6)
+    assert np.linalg.pinv(weak.T @ weak)[2, 2] < 1e-6 * ref  # what was used before
+    zero = J * [1.0, 1.0, 0.0]
+    d = np.diag(normal_inverse(zero))
+    assert np.isinf(d[2]) and np.allclose(d[:2], np.diag(np.linalg.inv(J[:, :2].T @ J[:, :2])))
 
 
 # ------------------------------------------------------------------ the project's own records
