@@ -741,10 +741,7 @@ extrapolation_restarts`), where the master stepped with u held over two half ste
     jump of u itself: through the four from ``t_n`` on), an error of h^4 (d4u/dt4) / 128."""
     n = len(u)
     h = np.diff(time)
-    v = u[:-1].copy()
-    w = np.empty(n - 1)
-    w[1:] = (u[1:-1] - u[:-2]) / h[:-1]
-    w[0] = (u[1] - u[0]) / h[0]
+    v, w = _interval_input(time, u, "extrapolated")
     for j in restarts:
         if not 0 <= j < n - 1:
             continue
@@ -794,18 +791,7 @@ def simulate_linear(time: np.ndarray, u: np.ndarray, k: float, tau_prod: float, 
             if x0 or v0:
                 out += _free_response(Ad, a, np.array([x0, v0]), n)
             return out
-        cache_r: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        X = np.array([x0, v0])
-        out = np.empty(n)
-        out[0] = x0
-        for j, hj in enumerate(dts):
-            key = float(hj)
-            if key not in cache_r:
-                cache_r[key] = _discretize(k, tau_prod, tau_sum, key)
-            Ad, G0, G1 = cache_r[key]
-            X = Ad @ X + G0 * v[j] + G1 * w[j]
-            out[j + 1] = X[0]
-        return out
+        return _step_intervals(dts, v, w, k, tau_prod, tau_sum, x0, v0)
     u_before = 2.0 * u[0] - u[1] if n > 1 else u[0]  # u[-1] of "extrapolated"
     if np.allclose(dts, dt, rtol=1e-6, atol=0):
         Ad, G0, G1 = _discretize(k, tau_prod, tau_sum, dt)
@@ -830,22 +816,41 @@ def simulate_linear(time: np.ndarray, u: np.ndarray, k: float, tau_prod: float, 
             out[1:] += _free_response(Ad, a, Bm * u_before, n - 1)
         return out
     # non-uniform sampling: step the state with one exact map per interval
+    if n < 2:
+        return np.full(n, float(x0))
+    v, w = _interval_input(time, u, hold)
+    return _step_intervals(dts, v, w, k, tau_prod, tau_sum, x0, v0)
+
+
+def _interval_input(time: np.ndarray, u: np.ndarray, hold: str
+                    ) -> Tuple[np.ndarray, np.ndarray]:
+    """u over each interval ``[t_n, t_n+1)`` of the model ``hold``: its value ``v[n]`` at
+    ``t_n`` and its slope ``w[n]`` (``extrapolated``: linear to the second sample over the
+    first interval)."""
+    h = np.diff(time)
+    w = np.zeros(len(u) - 1)
+    if hold == "foh":
+        w = (u[1:] - u[:-1]) / h
+    elif hold == "extrapolated":
+        w[0] = (u[1] - u[0]) / h[0]
+        w[1:] = (u[1:-1] - u[:-2]) / h[:-1]
+    return u[:-1].copy(), w
+
+
+def _step_intervals(dts: np.ndarray, v: np.ndarray, w: np.ndarray, k: float, tau_prod: float,
+                    tau_sum: float, x0: float, v0: float) -> np.ndarray:
+    """x at the sample times for u = v[n] + w[n] (t - t_n) on each interval, from (x0, v0):
+    one exact map per interval (:func:`_discretize`, cached by the interval's length)."""
     cache: Dict[float, Tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     X = np.array([x0, v0])
-    out = np.empty_like(u)
+    out = np.empty(len(v) + 1)
     out[0] = x0
     for j, h in enumerate(dts):
         key = float(h)
         if key not in cache:
             cache[key] = _discretize(k, tau_prod, tau_sum, key)
         Ad, G0, G1 = cache[key]
-        if hold == "zoh":
-            w = 0.0
-        elif hold == "foh" or j == 0:
-            w = (u[j + 1] - u[j]) / h
-        else:
-            w = (u[j] - u[j - 1]) / (time[j] - time[j - 1])
-        X = Ad @ X + G0 * u[j] + G1 * w
+        X = Ad @ X + G0 * v[j] + G1 * w[j]
         out[j + 1] = X[0]
     return out
 
