@@ -6,8 +6,10 @@ the work itself lives in the modules of :mod:`orchestration`, so that the comman
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
+import select
 import shlex
 import sys
 from pathlib import Path
@@ -853,51 +855,143 @@ _BAD_INPUT = (SystemDescriptionError, FMUError, LimitError, OutputError, KeyErro
 def main(argv: Optional[List[str]] = None) -> int:
     """The ``pza-cosim`` command: every error ends in one line on stderr naming the culprit
     and a non-zero exit (1: a run failed, 2: bad input, 3: a bug of pza-cosim, 130:
-    interrupted); ``--debug`` (anywhere on the line) shows the traceback as well."""
+    interrupted); ``--debug`` (anywhere on the line) shows the traceback as well.
+
+    In the ``pza-cosim`` process itself, a Ctrl-C after the outcome is decided (the output
+    flushed) changes nothing: the command ends with its own status and line
+    (:func:`orchestration.util.interrupts.ending`)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     # --quiet, like --debug, anywhere on the line: no progress (bars, per-run lines) on
     # stderr from any command; results, warnings and errors are still printed
     quiet = "--quiet" in argv
     argv = [a for a in argv if a not in ("--debug", "--quiet")]
-    prefix = "pza-cosim"
+    command = interrupts.is_command()  # not main() called in a test or a notebook
+    state = {"prefix": "pza-cosim"}
+    try:
+        try:
+            rc, line = _outcome(argv, quiet, debug, state, command)
+        except SystemExit:  # argparse: --help, or its own usage error (two lines, exit 2)
+            _flush_stdout()
+            if command:
+                interrupts.ending()
+            raise
+    except KeyboardInterrupt:
+        # one Ctrl-C raises once: this one landed while an outcome above was being told apart
+        rc, line = 130, _interrupted(state["prefix"], None)
+    if command:
+        interrupts.ending()
+    if line:
+        print(line, file=sys.stderr)
+    return rc
+
+
+def _interrupted(prefix: str, exc) -> str:
+    if isinstance(exc, Interrupted):  # it says what was kept
+        return f"{prefix}: {_one_line(exc)}"
+    return (f"{prefix}: interrupted (a run in progress, if any, is left as <name>.partial.csv; "
+            "finished results are complete)")
+
+
+def _flush_stdout() -> None:
+    """The command's output written out: part of its work, so a Ctrl-C while a full pipe holds
+    the flush is an interruption, and a reader that has gone is the command's error, not an
+    ``Exception ignored`` traceback from the interpreter's own flush at the end."""
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, ValueError):  # ValueError: stdout was closed
+        pass  # the caller's check (_stdout_gone) names a reader that has gone
+    except OSError as exc:  # stdout a file on a full disk
+        _drop_stdout()
+        full = write_failed(exc, "the standard output")
+        if full is None:
+            raise
+        raise full from exc
+
+
+def _stdout_gone() -> bool:
+    """Whether standard output is a pipe whose reader has closed it (``pza-cosim list | head
+    -1``: poll(2) reports POLLERR on the write end).  Then stdout is pointed at /dev/null, so
+    that what is still buffered cannot raise again when the interpreter flushes it."""
+    try:
+        fd = sys.stdout.fileno()
+        poller = select.poll()
+        poller.register(fd, select.POLLOUT)
+        gone = any(events & select.POLLERR for _, events in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # no real stdout (a test's capture)
+        return False
+    if gone:
+        _drop_stdout()
+    return gone
+
+
+def _drop_stdout() -> None:
+    """Point standard output at /dev/null: what is still buffered in it is dropped there when
+    the interpreter flushes it at the end (a reader that has gone, or a full pipe, would
+    otherwise raise or block again)."""
+    try:
+        fd = sys.stdout.fileno()
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, fd)
+        os.close(null)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+def _pipe_closed(prefix: str) -> str:
+    return (f"{prefix}: writing the standard output failed: its reader closed the pipe "
+            f"({errno.errorcode[errno.EPIPE]}); the output is cut short")
+
+
+def _outcome(argv, quiet: bool, debug: bool, state: dict, command: bool):
+    """Run the command: its status and its one line for stderr (None: no line)."""
+    prefix = state["prefix"]
+    stage, rc = "work", 0
     try:
         parser = make_parser()
         args = parser.parse_args(argv)
         args.quiet = quiet
-        prefix = f"pza-cosim {args.command}"
+        prefix = state["prefix"] = f"pza-cosim {args.command}"
         interrupts.install()
         threads.limit_blas_threads()  # a process of our own: no spinning BLAS threads
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
+        stage = "output"
+        _flush_stdout()
+        stage = "done"
+        if _stdout_gone():
+            return 1, _pipe_closed(prefix)
+        if command:
+            # decided: a Ctrl-C still pending is raised here, in this try
+            interrupts.ending()
+        return rc, None
     except KeyboardInterrupt as exc:
-        if isinstance(exc, Interrupted):  # it says what was kept
-            print(f"{prefix}: {_one_line(exc)}", file=sys.stderr)
-        else:
-            print(f"{prefix}: interrupted (a run in progress, if any, is left as "
-                  "<name>.partial.csv; finished results are complete)", file=sys.stderr)
-        return 130
+        if stage == "done":  # the work done, the output complete: a Ctrl-C changes nothing
+            return rc, None
+        if stage == "output":
+            _drop_stdout()  # what is left of it would hold the interpreter's end
+            return 130, (f"{prefix}: interrupted while its output was written to stdout (the "
+                         "output may be cut short); its work was done")
+        return 130, _interrupted(prefix, exc)
     except RunFailed as exc:
         _traceback(debug)
-        print(f"{prefix}: {_one_line(exc)}", file=sys.stderr)
-        return 1
+        return 1, f"{prefix}: {_one_line(exc)}"
     except _BAD_INPUT as exc:
         _traceback(debug)
+        if isinstance(exc, BrokenPipeError) and _stdout_gone():
+            return 1, _pipe_closed(prefix)
         full = write_failed(exc) if isinstance(exc, OSError) else None
         if full is not None:  # a full disk, a quota, an I/O error: not the user's input
-            print(f"{prefix}: {_one_line(full)}", file=sys.stderr)
-            return 1
+            return 1, f"{prefix}: {_one_line(full)}"
         text = _one_line(exc)
         if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in text:
             text = f"{exc.filename}: {text}"
         if isinstance(exc, MemoryError):
             text = f"out of memory ({text}); ask for fewer steps or points"
-        print(f"{prefix}: {text}", file=sys.stderr)
-        return 2
+        return 2, f"{prefix}: {text}"
     except Exception as exc:  # noqa: BLE001 - a bug: still one line, the traceback on --debug
         _traceback(debug)
-        print(f"{prefix}: internal error: {type(exc).__name__}: {_one_line(exc)} (run again "
-              "with --debug for the traceback)", file=sys.stderr)
-        return 3
+        return 3, (f"{prefix}: internal error: {type(exc).__name__}: {_one_line(exc)} (run "
+                   "again with --debug for the traceback)")
 
 
 def _traceback(debug: bool) -> None:

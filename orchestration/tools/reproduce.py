@@ -152,30 +152,33 @@ def reproduce(out_dir: Union[str, Path], *, workers: int = 2, fmu_dir=None,
             bar = None
     facts = None
     parallel = ex.kind != "here"
-    with ex, threads.blas_threads(1):
-        # the analyses (references only) run beside the co-simulations, first
-        facts_task = ex.submit(analysis, ids, label="the analyses") if parallel else None
-        runs = {ex.submit(_task, a, label=f"{a[0]}/{a[1]}"): a for a in tasks}
-        for d in ex.results():
-            if d.error is not None:
-                raise d.error
-            if d.task == facts_task:
-                facts = d.value
-                continue
-            if d.task not in runs:  # a plot
-                continue
-            r = d.value
-            results[r.scenario][r.run] = r
-            if parallel and len(results[r.scenario]) == len(get(r.scenario).run_names):
-                # a scenario complete: its plot is drawn by a worker while the others run
-                ex.submit(_plot_task, r.scenario, _in_run_order(r.scenario, results[r.scenario]),
-                          str(out_dir), label=f"the plot of {r.scenario}")
-            if bar:
-                bar.update(1)
-                if parallel:
-                    bar.set_postfix_str(f"{r.scenario}/{r.run}")
-    if bar:
-        bar.close()
+    try:
+        with ex, threads.blas_threads(1):
+            # the analyses (references only) run beside the co-simulations, first
+            facts_task = ex.submit(analysis, ids, label="the analyses") if parallel else None
+            runs = {ex.submit(_task, a, label=f"{a[0]}/{a[1]}"): a for a in tasks}
+            for d in ex.results():
+                if d.error is not None:
+                    raise d.error
+                if d.task == facts_task:
+                    facts = d.value
+                    continue
+                if d.task not in runs:  # a plot
+                    continue
+                r = d.value
+                results[r.scenario][r.run] = r
+                if parallel and len(results[r.scenario]) == len(get(r.scenario).run_names):
+                    # a scenario complete: its plot is drawn by a worker while the others run
+                    ex.submit(_plot_task, r.scenario,
+                              _in_run_order(r.scenario, results[r.scenario]), str(out_dir),
+                              label=f"the plot of {r.scenario}")
+                if bar:
+                    bar.update(1)
+                    if parallel:
+                        bar.set_postfix_str(f"{r.scenario}/{r.run}")
+    finally:  # closed before the command's own line, which is then the last one (an error)
+        if bar:
+            bar.close()
     sim_wall = time.perf_counter() - t0
     # keep the declared run order
     results = {sid: _in_run_order(sid, results[sid]) for sid in ids}

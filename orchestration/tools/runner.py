@@ -25,7 +25,7 @@ import numpy as np
 from orchestration.paper import metrics as M
 from orchestration.util import interrupts
 from orchestration.paper import references as R
-from orchestration.util.output import (Interrupted, RunFailed, RunFiles, atomic_path,
+from orchestration.util.output import (Interrupted, RunFailed, RunFiles,
                                        atomic_write_text, check_finite, clean, first_nonfinite,
                                        write_failed)
 from orchestration.paper.scenarios import SCENARIOS, UNIT, Scenario, get
@@ -460,8 +460,8 @@ def _measured(scn, run_name, system, res, csv_path, out_dir, t0, h, stop, bound,
                                  scn.step_of(run_name), run_name, guard=bound)
         if ref is not None and out_dir is not None:
             ref_csv = out_dir / f"{scn.id}_{run_name}_reference.csv"
-            with atomic_path(ref_csv) as tmp:
-                write_columns(tmp, ("time", OUTPUT), ref.time, ref[OUTPUT])
+            # atomic itself: through a second temporary file, a full disk named that one
+            write_columns(ref_csv, ("time", OUTPUT), ref.time, ref[OUTPUT])
     return RunResult(scn.id, run_name, clean(met), clean(ref_info), clean(dict(res.provenance)),
                      csv_path, ref_csv, res, ref)
 

@@ -8,6 +8,8 @@ references once too often: the host then dies with a segmentation fault instead 
 (docs/pythonfmu-workarounds.md).  :func:`install` replaces the SIGINT handler with one that
 raises only outside FMU code; inside, it tries again 5 ms later (SIGALRM), until the master's
 own code runs.
+
+:func:`ending` is the other end: once the command's outcome is decided, a Ctrl-C changes nothing.
 """
 from __future__ import annotations
 
@@ -17,7 +19,8 @@ import signal
 import sys
 import threading
 
-__all__ = ["install", "in_fmu_code", "quiet_interrupt_at_start", "raised"]
+__all__ = ["install", "in_fmu_code", "quiet_interrupt_at_start", "raised", "ending",
+           "is_command"]
 
 #: the module names under which the FMUs pack their sources (orchestration.components.build.package_name)
 _FMU_MODULE = re.compile(r"pza_\w+_[0-9a-f]{16}(\.|$)|fmu_\w+_[0-9a-f]{16}$")
@@ -59,7 +62,44 @@ def install() -> None:
         signal.signal(signal.SIGALRM, _handler)
 
 
-def _is_command() -> bool:
+def _race_note(unraisable) -> bool:
+    """Whether an unraisable exception is CPython's note of a signal that was delivered just
+    before its handler became ``SIG_IGN`` (``OSError: Signal 2 ignored due to race condition``,
+    bpo-43406), which :func:`ending` makes no line of."""
+    exc = unraisable.exc_value
+    return isinstance(exc, OSError) and "ignored due to race condition" in str(exc)
+
+
+def ending() -> None:
+    """The command's outcome is decided (its output flushed, its one line, if any, about to be
+    printed): from here to the end of the process a Ctrl-C changes nothing, and the command ends
+    with its own status and line (docs/reliability.md, "One error path").
+
+    What is left is the interpreter's end (threads joined, atexit, module teardown: ~0.15 s
+    after `pza-cosim list` under load); Python gives SIGINT back its default action in that
+    teardown, so a Ctrl-C there ended the process by SIGINT with no line, and one in an atexit
+    callback printed a traceback.  SIGINT is ignored instead (``SIG_IGN`` survives the
+    teardown), and the retry timer of :func:`_handler` cancelled: the Ctrl-C it would retry
+    came too late to interrupt anything.  A signal pending when this is called is handled by
+    the handler in place first (``signal.signal`` does that), so it may still raise
+    KeyboardInterrupt here: the caller reports that as an interruption.  Main thread only;
+    idempotent."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if not getattr(sys.unraisablehook, "_pza_ending", False):
+        previous = sys.unraisablehook
+
+        def hook(unraisable):
+            if not _race_note(unraisable):
+                previous(unraisable)
+        hook._pza_ending = True  # type: ignore[attr-defined]
+        sys.unraisablehook = hook
+    signal.setitimer(signal.ITIMER_REAL, 0)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGALRM, signal.SIG_IGN)
+
+
+def is_command() -> bool:
     """Whether this process is the ``pza-cosim`` command (the console script, or
     ``python -m orchestration.cli``; ``-m`` while the package is being found)."""
     argv0 = sys.argv[0] if sys.argv else ""
@@ -69,7 +109,7 @@ def _is_command() -> bool:
 
 def _quiet_hook(previous):
     def hook(tp, value, tb):
-        if issubclass(tp, KeyboardInterrupt) and _is_command() and "--debug" not in sys.argv:
+        if issubclass(tp, KeyboardInterrupt) and is_command() and "--debug" not in sys.argv:
             # Ctrl-C while the command starts (importing numpy, fmpy, matplotlib: ~1 s), before
             # main() has its own handler: one line, no traceback; Python then ends the process
             # by SIGINT as for any unhandled interrupt (status 130 in a shell)

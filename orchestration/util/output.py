@@ -236,8 +236,14 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     path = Path(path)
     check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
-                               dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
+                                   dir=path.parent)
+    except OSError as exc:  # no room even for an empty file: the line names the result, not
+        failed = write_failed(exc, path)  # the temporary name it was never given
+        if failed is None:
+            raise
+        raise failed from exc
     os.close(fd)
     os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; a result file gets the mode open() gives
     try:

@@ -425,6 +425,96 @@ def test_ctrl_c_while_the_command_starts_prints_no_traceback(tmp_path, delay):
         assert len(lines) <= 1 and (not lines or "interrupted" in lines[0]), err
 
 
+def _command(tmp_path, argv, unbuffered=False, stdout=subprocess.PIPE):
+    """``pza-cosim ARGV`` as a user starts it: stdout a pipe, block-buffered unless
+    ``unbuffered`` (this host sets PYTHONUNBUFFERED; a user's shell does not)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    env.pop("PYTHONUNBUFFERED", None)
+    if unbuffered:
+        env["PYTHONUNBUFFERED"] = "1"
+    return subprocess.Popen([sys.executable, "-m", "orchestration.cli", *map(str, argv)],
+                            cwd=tmp_path, env=env, stdout=stdout, stderr=subprocess.PIPE,
+                            bufsize=0)  # read(1) reads one byte, no more
+
+
+def _lines(err: bytes):
+    return [ln for ln in err.decode(errors="replace").splitlines() if ln.strip()]
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.003, 0.03, 0.1])
+def test_ctrl_c_once_list_has_printed_ends_with_its_own_status(tmp_path, delay):
+    """SIGINT ``delay`` s after the first byte of ``list``'s output reached the pipe: the output
+    is written out, what is left is the interpreter's end (~0.15 s under load), where Python
+    gives SIGINT back its default action.  Before: killed by SIGINT, no line (every delay).
+    Honest now: exit 0 and no line (the output was complete, nothing was left to interrupt),
+    or, when the Ctrl-C lands while the output is still being written, 130 and one line that
+    says so."""
+    import signal
+
+    p = _command(tmp_path, ["list"])
+    first = p.stdout.read(1)
+    assert first, "list printed nothing"
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    out = first + out
+    lines = _lines(err)
+    assert p.returncode in (0, 130), (p.returncode, lines)
+    if p.returncode == 0:
+        assert lines == [], lines
+        assert b"fig17" in out  # the whole list
+    else:
+        assert len(lines) == 1 and lines[0].startswith("pza-cosim list: interrupted"), lines
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.05])
+def test_ctrl_c_after_the_error_line_keeps_the_line_and_its_status(tmp_path, delay):
+    """The outcome is decided and its line printed before the end: a Ctrl-C then changes
+    nothing (before: killed by SIGINT after the line, so the status 2 was lost)."""
+    import signal
+
+    p = _command(tmp_path, ["run", "fig11", "--stop", "-1"])
+    first = p.stderr.readline()
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    _, rest = p.communicate(timeout=60)
+    lines = _lines(first + rest)
+    assert p.returncode == 2, (p.returncode, lines)
+    assert len(lines) == 1 and lines[0].startswith("pza-cosim run: --stop = -1.0 s"), lines
+
+
+def test_ctrl_c_after_help_keeps_its_status(tmp_path):
+    import signal
+
+    p = _command(tmp_path, ["--help"])
+    assert p.stdout.read(1)
+    time.sleep(0.01)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    lines = _lines(err)
+    assert (p.returncode, lines) == (0, []) or (
+        p.returncode == 130 and len(lines) == 1 and "interrupted" in lines[0]), \
+        (p.returncode, lines)
+
+
+@pytest.mark.parametrize("unbuffered", [False, True], ids=["buffered", "unbuffered"])
+def test_a_reader_that_closed_the_pipe_is_one_line(tmp_path, unbuffered):
+    """``pza-cosim list | head -0``: before, exit 2 (bad input) ``[Errno 32] Broken pipe``
+    unbuffered, exit 120 and an ``Exception ignored ... BrokenPipeError`` traceback from the
+    interpreter's flush buffered."""
+    r, w = os.pipe()
+    os.close(r)  # the reader has gone before the command writes
+    try:
+        p = _command(tmp_path, ["list"], unbuffered=unbuffered, stdout=w)
+    finally:
+        os.close(w)
+    _, err = p.communicate(timeout=60)
+    lines = _lines(err)
+    assert p.returncode == 1, (p.returncode, lines)
+    assert lines == ["pza-cosim list: writing the standard output failed: its reader closed "
+                     "the pipe (EPIPE); the output is cut short"], lines
+
+
 # ====================================================================== identification
 def _record_of(capsys, fmu_dir, tmp_path, scenario, run, name):
     import csv

@@ -123,9 +123,11 @@ class CSVRecorder(Observer):
 
     def finish(self):
         if self._file is not None:
-            self.flush()
-            self._file.close()
-            self._file = None
+            try:
+                self.flush()
+            finally:  # closed even when the last rows found no room (the error is the caller's)
+                f, self._file = self._file, None
+                f.close()
 
 
 class Guard(Observer):

@@ -286,6 +286,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
     partial_run, error, exc_kept, verdict, reason = False, None, None, "ok", None
     n_done = 0
     interrupted: Optional[BaseException] = None
+    escaping: Optional[BaseException] = None
     bar = None
     try:
         try:
@@ -355,14 +356,27 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         except KeyboardInterrupt as exc:
             partial_run, error, verdict = True, "interrupted (KeyboardInterrupt)", "error"
             interrupted = exc
+        except BaseException as exc:  # e.g. a sample's write on a full disk: the caller's
+            escaping = exc
+            raise
         finally:
             if bar is not None:
                 bar.close()
+            # what already ended the run (its error, an interruption, an exception on its
+            # way out: a full disk mid-run) is its reason; a recorder that then fails to
+            # finish (the same full disk) adds no line of its own, only a debug record
+            ended = escaping if escaping is not None else exc_kept or interrupted
+            unfinished = None
             for obs in recorders:
                 try:
                     obs.finish()
                 except Exception as exc:  # noqa: BLE001
-                    log.error("%s: observer %r failed to finish: %s", system.name, obs, exc)
+                    log.debug("%s: observer %r failed to finish: %s", system.name, obs, exc)
+                    unfinished = unfinished or exc
+            if unfinished is not None and ended is None and not partial_run:
+                # nothing else ended the run: its record is cut (the last rows' write failed),
+                # so it is no finished result: the caller names the file (write_failed)
+                raise unfinished
     finally:
         execution.close()
 
