@@ -284,8 +284,15 @@ def _lock(path: Path, what: str) -> int:
                              f"{' (' + holder + ')' if holder else ''}; wait for it to "
                              "finish or use another --out folder") from None
         raise
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+    except OSError as exc:  # a full disk: a write carries no file name, the line needs one
+        os.close(fd)
+        failed = write_failed(exc, path)
+        if failed is None:
+            raise
+        raise failed from exc
     return fd
 
 

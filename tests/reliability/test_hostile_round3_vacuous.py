@@ -14,9 +14,11 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -267,61 +269,137 @@ def test_the_plugin_shares_no_mutable_array_finds_the_csv_and_fails_a_failed_run
 
 
 # ====================================================================== corrupt or lost results
-def test_disk_full_is_a_failed_run_naming_the_file(fmu_dir, tmp_path):
-    """A 200 KiB tmpfs: before, exit 2 (bad input) with ``[Errno 28] No space left on
-    device`` naming no file, and partial.json still said the run was running."""
+#: a tqdm bar's text (``desc:  40%|####      | 2/5 [00:01<00:02, 1.9run/s]``), or its blank
+_PROGRESS = re.compile(r"^\S.*\d+%\|.*\|\s*\d+/\d+ \[|^\s*$")
+
+
+def _non_progress(err: str):
+    """The lines of stderr that are no progress bar (a bar redraws itself after ``\r``)."""
+    parts = (part.strip() for line in err.split("\n") for part in line.split("\r"))
+    return [part for part in parts if part and not _PROGRESS.match(part)]
+
+
+def _seen_last(err: str) -> str:
+    """The line a terminal shows last: what follows the last ``\r`` of the last line."""
+    return err.rstrip("\n").split("\n")[-1].split("\r")[-1].strip()
+
+
+@contextmanager
+def _small_disk(tmp_path, size: str, fill: int = 0):
+    """A tmpfs of ``size`` (mounted as root), ``fill`` bytes of it taken by a file."""
     full = tmp_path / "full"
     full.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(full)],
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(full)],
                       capture_output=True).returncode != 0:
         pytest.skip("no tmpfs can be mounted here (needs root)")
     try:
-        env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-        p = subprocess.run([sys.executable, "-m", "orchestration.cli", "run", "fig12", "--run",
-                            "MIMC", "--step", "0.002", "--stop", "10", "--fmu-dir",
-                            str(fmu_dir), "--out", str(full / "o"), "--quiet"],
-                           env=env, capture_output=True, text=True, timeout=300)
-        assert "Traceback" not in p.stderr, p.stderr
-        line = _last_line(p.stderr)
+        if fill:
+            (full / "filler").write_bytes(b"\0" * fill)
+        yield full
+    finally:
+        subprocess.run(["umount", str(full)], check=False)
+
+
+def _command(argv):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    p = subprocess.run([sys.executable, "-m", "orchestration.cli", *map(str, argv)], env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert "Traceback" not in p.stderr, p.stderr
+    return p
+
+
+@pytest.mark.parametrize("stop", [10, 6], ids=["mid-run", "at-the-last-write"])
+def test_disk_full_is_a_failed_run_naming_the_file(fmu_dir, tmp_path, stop):
+    """A 200 KiB tmpfs: before, exit 2 (bad input) with ``[Errno 28] No space left on
+    device`` naming no file, and partial.json still said the run was running; then the
+    engine's own ``observer <...CSVRecorder object at 0x...> failed to finish: [Errno 28]``
+    line came before the command's.  ``stop 6``: 3000 rows, fewer than a chunk, so the first
+    write of rows is the recorder's last (in finish): the run went on as finished and the
+    line named partial.json, the next write that found no room (had that one fitted, the cut
+    CSV would have been committed as the result)."""
+    with _small_disk(tmp_path, "200k") as full:
+        p = _command(["run", "fig12", "--run", "MIMC", "--step", "0.002", "--stop", stop,
+                      "--fmu-dir", fmu_dir, "--out", full / "o", "--quiet"])
         partial = full / "o" / "fig12_MIMC.partial.csv"
         assert p.returncode == 1, p.stderr
-        assert f"writing {partial} failed: No space left on device (ENOSPC)" in line, line
+        lines = _non_progress(p.stderr)
+        assert len(lines) == 1, p.stderr  # the contract's one line, nothing before it
+        assert f"writing {partial} failed: No space left on device (ENOSPC)" in lines[0], lines
+        assert lines[0].startswith("pza-cosim run: fig12/MIMC: "), lines
         assert partial.is_file()  # what was written is kept
         meta = full / "o" / "fig12_MIMC.partial.json"
         if meta.exists():  # rewritten in place, or removed: never "still running"
             text = meta.read_text()
             assert "still running" not in text and "ENOSPC" in text, text
         assert not (full / "o" / "fig12_MIMC.csv").exists()
-    finally:
-        subprocess.run(["umount", str(full)], check=False)
+
+
+def test_disk_full_during_reproduce_is_its_one_line(fmu_dir, tmp_path):
+    """``reproduce fig7`` (two worker processes, progress on) on a 200 KiB tmpfs: before, the
+    worker's engine line ``observer ... failed to finish: [Errno 28]`` came first, and the
+    progress bar, redrawn after the command's line, was what the terminal showed last."""
+    with _small_disk(tmp_path, "200k") as full:
+        p = _command(["reproduce", "fig7", "--workers", "2", "--fmu-dir", fmu_dir,
+                      "--out", full / "r"])
+        partial = full / "r" / "fig7_open-loop.partial.csv"
+        assert p.returncode == 1, p.stderr
+        lines = _non_progress(p.stderr)
+        assert lines == [f"pza-cosim reproduce: fig7/open-loop: writing {partial} failed: "
+                         "No space left on device (ENOSPC)"], p.stderr
+        assert _seen_last(p.stderr) == lines[0], p.stderr
+        assert partial.is_file()
 
 
 def test_disk_full_during_a_sweep_names_its_csv(fmu_dir, tmp_path):
     """A tmpfs all but full: before, ``writing None failed`` (a row's write carries no file
-    name), exit 1; now the line names sweep.csv."""
-    full = tmp_path / "full"
-    full.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=300k", "tmpfs", str(full)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("no tmpfs can be mounted here (needs root)")
-    try:
-        (full / "filler").write_bytes(b"\0" * 296_000)
-        env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-        p = subprocess.run([sys.executable, "-m", "orchestration.cli", "sweep", "fig11", "--run",
-                            "MIMC", "--grid", "plant.M=0.1:0.2:2", "--fmu-dir", str(fmu_dir),
-                            "--out", str(full / "sw"), "--quiet"],
-                           env=env, capture_output=True, text=True, timeout=300)
-        assert "Traceback" not in p.stderr, p.stderr
+    name), exit 1; now the line names sweep.csv, and it is the only line."""
+    with _small_disk(tmp_path, "300k", fill=296_000) as full:
+        p = _command(["sweep", "fig11", "--run", "MIMC", "--grid", "plant.M=0.1:0.2:2",
+                      "--fmu-dir", fmu_dir, "--out", full / "sw"])
         assert p.returncode == 1, p.stderr
         csv_path = full / "sw" / "sweep.csv"
-        assert f"writing {csv_path} failed: No space left on device (ENOSPC)" in \
-            _last_line(p.stderr), p.stderr
-    finally:
-        subprocess.run(["umount", str(full)], check=False)
+        lines = _non_progress(p.stderr)
+        assert lines == [f"pza-cosim sweep: writing {csv_path} failed: No space left on device "
+                         "(ENOSPC)"], p.stderr
+        assert _seen_last(p.stderr) == lines[0], p.stderr
+
+
+def test_a_record_cut_at_its_last_write_is_no_finished_run(fmu_dir, tmp_path, monkeypatch):
+    """The recorder's last write (in its finish) fails and every later write fits (a disk
+    freed meanwhile, a quota): before, the engine logged it and the run went on as finished,
+    its cut CSV committed as the result; now the run fails naming the partial CSV."""
+    from orchestration.engine.master import observers
+
+    finish = observers.CSVRecorder.finish
+
+    def full_at_finish(self):
+        self.flush = _enospc  # the rows still buffered find no room
+        finish(self)
+
+    monkeypatch.setattr(observers.CSVRecorder, "finish", full_at_finish)
+    with pytest.raises(WriteFailed, match=r"fig11/MIMC: writing .*fig11_MIMC\.partial\.csv "
+                                          r"failed: No space left on device \(ENOSPC\)"):
+        _runner.run("fig11", "MIMC", tmp_path / "o", stop=1.0, step=0.05, fmu_dir=fmu_dir,
+                    progress=False, with_reference=False)
+    assert not (tmp_path / "o" / "fig11_MIMC.csv").exists()
+    assert (tmp_path / "o" / "fig11_MIMC.partial.csv").is_file()
 
 
 def _enospc(*args, **kwargs):
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def test_the_folder_lock_on_a_full_disk_is_named(tmp_path, monkeypatch):
+    """The lock's pid written into a full disk (seen with 2 KiB left for a sweep): before,
+    ``writing None failed`` (a write carries no file name)."""
+    from orchestration.util import output
+
+    monkeypatch.setattr(output.os, "pwrite", _enospc)
+    lock = tmp_path / "o" / output.LOCK_NAME
+    (tmp_path / "o").mkdir()
+    with pytest.raises(WriteFailed, match=rf"writing {lock} failed: No space left on device"):
+        with output.FolderLock(tmp_path / "o"):
+            pass
 
 
 def test_an_atomic_write_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
