@@ -109,11 +109,19 @@ def is_command() -> bool:
 
 def _quiet_hook(previous):
     def hook(tp, value, tb):
-        if issubclass(tp, KeyboardInterrupt) and is_command() and "--debug" not in sys.argv:
+        # raised(): a KeyboardInterrupt that an extension's import turned into its own error
+        # (numpy: "Importing the numpy C-extensions failed ... PyCapsule_Import could not
+        # import module 'datetime'", 30 lines, the interrupt not chained)
+        interrupted = issubclass(tp, KeyboardInterrupt) or raised() > 0
+        if interrupted and is_command() and "--debug" not in sys.argv:
             # Ctrl-C while the command starts (importing numpy, fmpy, matplotlib: ~1 s), before
             # main() has its own handler: one line, no traceback; Python then ends the process
             # by SIGINT as for any unhandled interrupt (status 130 in a shell)
             sys.stderr.write("pza-cosim: interrupted while starting; nothing was run\n")
+            if not issubclass(tp, KeyboardInterrupt):  # the same end as a KeyboardInterrupt's
+                sys.stderr.flush()
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+                os.kill(os.getpid(), signal.SIGINT)
             return
         previous(tp, value, tb)
     hook._pza_quiet = True  # type: ignore[attr-defined]
@@ -127,3 +135,5 @@ def quiet_interrupt_at_start() -> None:
     the package elsewhere, in a notebook or a test, changes nothing); idempotent."""
     if not getattr(sys.excepthook, "_pza_quiet", False):
         sys.excepthook = _quiet_hook(sys.excepthook)
+    if is_command():
+        install()  # from here, a Ctrl-C is counted (raised()), whatever code it lands in

@@ -408,21 +408,32 @@ def test_a_deeply_nested_sweep_json_is_bad_input(fmu_dir, tmp_path, capsys):
     assert rc == 2 and "sweep.json" in line, line
 
 
-@pytest.mark.parametrize("delay", [0.15, 0.3, 0.45, 0.6, 0.8])
+@pytest.mark.parametrize("delay", [0.0, 0.15, 0.3, 0.6, 1.0])
 def test_ctrl_c_while_the_command_starts_prints_no_traceback(tmp_path, delay):
+    """SIGINT ``delay`` s after the package's hook is in (``-X importtime`` says when the first
+    module after it is imported: a fixed delay from the process's start could land, under load,
+    while Python itself still imports ``site`` or runpy finds the package, where no code of
+    pza-cosim runs yet and the interpreter's own traceback is what a user sees)."""
     import signal
 
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
-    p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "list"], cwd=tmp_path,
-                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "orchestration.cli", "list"],
+                         cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    for line in p.stderr:  # the hook is installed right after interrupts is imported
+        if line.startswith("import time:") and \
+                line.split("|")[-1].strip() == "orchestration.components":
+            break
+    else:
+        pytest.fail("orchestration.components was never imported")
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=30)
     assert "Traceback" not in err, err
-    assert p.returncode in (0, 130, -signal.SIGINT), (p.returncode, err)
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("import time:")]
+    assert p.returncode in (0, 130, -signal.SIGINT), (p.returncode, lines)
     if p.returncode != 0:
-        lines = [ln for ln in err.splitlines() if ln.strip()]
-        assert len(lines) <= 1 and (not lines or "interrupted" in lines[0]), err
+        assert len(lines) == 1 and "interrupted" in lines[0], lines
 
 
 def _command(tmp_path, argv, unbuffered=False, stdout=subprocess.PIPE):
