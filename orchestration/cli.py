@@ -897,6 +897,8 @@ def _flush_stdout() -> None:
     """The command's output written out: part of its work, so a Ctrl-C while a full pipe holds
     the flush is an interruption, and a reader that has gone is the command's error, not an
     ``Exception ignored`` traceback from the interpreter's own flush at the end."""
+    if sys.stdout is None:  # started with stdout closed (>&-): print() wrote nothing
+        return
     try:
         sys.stdout.flush()
     except (BrokenPipeError, ValueError):  # ValueError: stdout was closed
