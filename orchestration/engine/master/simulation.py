@@ -356,7 +356,7 @@ def simulate(system: System, stop_time: float, step: float, start_time: float = 
         except KeyboardInterrupt as exc:
             partial_run, error, verdict = True, "interrupted (KeyboardInterrupt)", "error"
             interrupted = exc
-        except BaseException as exc:  # e.g. a sample's write on a full disk: the caller's
+        except BaseException as exc:  # e.g. a sample's write on a full disk: on to the caller
             escaping = exc
             raise
         finally:
