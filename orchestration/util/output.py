@@ -236,8 +236,14 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     path = Path(path)
     check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
-                               dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}",
+                                   dir=path.parent)
+    except OSError as exc:  # no room even for an empty file: the line names the result, not
+        failed = write_failed(exc, path)  # the temporary name it was never given
+        if failed is None:
+            raise
+        raise failed from exc
     os.close(fd)
     os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; a result file gets the mode open() gives
     try:
@@ -278,8 +284,15 @@ def _lock(path: Path, what: str) -> int:
                              f"{' (' + holder + ')' if holder else ''}; wait for it to "
                              "finish or use another --out folder") from None
         raise
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}".encode(), 0)
+    except OSError as exc:  # a full disk: a write carries no file name, the line needs one
+        os.close(fd)
+        failed = write_failed(exc, path)
+        if failed is None:
+            raise
+        raise failed from exc
     return fd
 
 
