@@ -32,14 +32,17 @@ waits forever for a task whose worker died.  The pool here is small: a pipe per 
 from __future__ import annotations
 
 import ctypes
+import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
 import pickle
+import shutil
 import signal
 import socket
 import struct
 import sys
+import tempfile
 import threading
 import time
 from collections import deque
@@ -141,10 +144,16 @@ def _picklable(exc: BaseException) -> BaseException:
         return RuntimeError(f"{type(exc).__name__}: {exc}")
 
 
-def _worker_main(conn, parent_pid: int, initializer: Optional[Callable[[], None]]) -> None:
-    """A worker: tasks ``(id, pickled (fn, args))`` in, ``(id, ok, value or error)`` out."""
+def _worker_main(conn, parent_pid: int, initializer: Optional[Callable[[], None]],
+                 tmpdir: Optional[str] = None) -> None:
+    """A worker: tasks ``(id, pickled (fn, args))`` in, ``(id, ok, value or error)`` out.
+    Its temporary files go under ``tmpdir``, which the parent removes when it stops the pool
+    (a worker killed in FMU code cannot remove its own)."""
     try:
         _die_with_parent(parent_pid)
+        if tmpdir is not None:
+            tempfile.tempdir = tmpdir
+            os.environ["TMPDIR"] = tmpdir
         if initializer is not None:
             initializer()
         while True:
@@ -191,14 +200,16 @@ class _Task:
 
 
 class _Worker:
-    def __init__(self, ctx, initializer):
+    def __init__(self, ctx, initializer, tmpdir: Optional[str]):
         self.conn, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), initializer),
+        self.proc = ctx.Process(target=_worker_main,
+                                args=(child, os.getpid(), initializer, tmpdir),
                                 name="pza-worker", daemon=True)
         self.proc.start()
         child.close()
         self.task: Optional[_Task] = None
         self.deadline: Optional[float] = None
+        self.done = 0  # tasks finished
 
     def run(self, task: _Task) -> None:
         self.task = task
@@ -227,9 +238,15 @@ class _Worker:
 class _Pool:
     """Local worker processes (see the module doc for why not ProcessPoolExecutor)."""
 
-    def __init__(self, n: int, initializer):
+    def __init__(self, n: int, initializer, tasks_per_worker: Optional[int] = None,
+                 preload: Tuple[str, ...] = ()):
         self.n = n
         self.initializer = initializer
+        self.tasks_per_worker = tasks_per_worker
+        self.preload = preload
+        self.retired: List[_Worker] = []  # told to end after their last task; reaped below
+        # the workers' temporary folder: removed by close(), whatever became of the workers
+        self.tmpdir: Optional[str] = None
         # fork on Linux (as ProcessPoolExecutor there: nothing to import again), spawn elsewhere;
         # never forkserver, whose workers are not our children (the parent check below)
         self.ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux")
@@ -247,7 +264,12 @@ class _Pool:
             if w.task is None:
                 w.run(self.queue.popleft())
         while self.queue and len(self.workers) < self.n:
-            w = _Worker(self.ctx, self.initializer)
+            if self.tmpdir is None:
+                self.tmpdir = tempfile.mkdtemp(prefix="pza_workers_")
+                if self.ctx.get_start_method() == "fork":
+                    for name in self.preload:  # once here, not again in each fresh worker
+                        importlib.import_module(name)
+            w = _Worker(self.ctx, self.initializer, self.tmpdir)
             self.workers.append(w)
             w.run(self.queue.popleft())
 
@@ -281,8 +303,11 @@ class _Pool:
                 if got is not None:
                     tid, ok, value = got
                     task, w.task, w.deadline = w.task, None, None
+                    w.done += 1
                     done.append(Done(tid, task.label, value=value if ok else None,
                                      error=None if ok else value))
+                    if self.tasks_per_worker and w.done >= self.tasks_per_worker:
+                        self._retire(w)
                 elif ended or not w.proc.is_alive():
                     w.proc.join(5)
                     done.append(self._lost(w, process_end(w.proc.exitcode)))
@@ -291,12 +316,30 @@ class _Pool:
                       and now >= w.deadline]:
                 done.append(self._lost(w, f"the process was killed after the timeout of "
                                           f"{w.task.timeout:g} s"))
+            self._reap()
             self._dispatch()  # the freed workers start on the next tasks before we yield
             yield from done
 
+    def _retire(self, w: _Worker) -> None:
+        """A fresh process for the next task: ``w`` ends (nothing an FMU left in it is seen by
+        the next task)."""
+        self.workers.remove(w)
+        try:
+            w.conn.send(None)
+        except (OSError, ValueError):
+            pass
+        self.retired.append(w)
+
+    def _reap(self) -> None:
+        for w in [w for w in self.retired if not w.proc.is_alive()]:
+            self.retired.remove(w)
+            w.proc.join(0)
+            w.close()
+
     def close(self, abort: bool = False) -> None:
         self.queue.clear()
-        workers, self.workers = self.workers, []
+        workers, self.workers = self.workers + self.retired, []
+        self.retired = []
         if abort:
             for w in workers:
                 try:
@@ -317,6 +360,9 @@ class _Pool:
                 w.kill()
             else:
                 w.close()
+        if self.tmpdir is not None:  # what a killed worker left (its pza_check_* folder)
+            shutil.rmtree(self.tmpdir, ignore_errors=True)
+            self.tmpdir = None
 
 
 def _probe(address: str, timeout: float) -> None:
@@ -399,7 +445,16 @@ def _within(fn: Callable[[], Any], timeout: float, what: str) -> Any:
 
 
 class _Dask:
-    """The workers of an existing Dask scheduler."""
+    """The workers of an existing Dask scheduler.
+
+    Dask cannot stop a task that runs, so a task's timeout is kept here: at most as many tasks
+    are handed to the scheduler as its workers have threads (a task handed over starts at
+    once, and its timeout counts from then), and a task without a result past its timeout is
+    cancelled and given as a :class:`TaskLost`.  Its worker thread may go on until the FMU
+    returns, so it counts as busy from then on (we cannot see when it ends); when every thread
+    is held so, the tasks not yet handed over are :class:`TaskLost` too, rather than a hang.
+    A task whose workers died (Dask's ``KilledWorker``) is a :class:`TaskLost`.
+    """
 
     def __init__(self, address: str, timeout: float):
         _probe(address, timeout)
@@ -408,30 +463,77 @@ class _Dask:
         what = f"Dask scheduler {address}"
         self.client = _within(lambda: Client(address, timeout=timeout),
                               timeout + 5.0, what)
-        self.futures: Dict[Any, _Task] = {}
-        self.ac = None
+        self.pending: Deque[Tuple[_Task, Callable, tuple]] = deque()
+        self.futures: Dict[Any, Tuple[_Task, Optional[float]]] = {}
+        self.held = 0  # threads held by tasks cancelled past their timeout
 
     def submit(self, task: _Task, fn, args) -> None:
-        fut = self.client.submit(fn, *args, pure=False, key=f"pza-{task.tid}-{os.urandom(4).hex()}")
-        self.futures[fut] = task
-        if self.ac is not None:
-            self.ac.add(fut)
+        self.pending.append((task, fn, args))
+
+    def _slots(self) -> int:
+        try:
+            return max(1, sum(self.client.nthreads().values()))
+        except Exception:  # noqa: BLE001 - a scheduler that went away: the wait below says so
+            return 1
+
+    def _dispatch(self) -> List[Done]:
+        slots = self._slots() - self.held if self.pending else 0
+        if self.pending and slots <= 0:
+            lost = [Done(t.tid, t.label, error=TaskLost(
+                f"{t.label} was not run: every thread of the Dask scheduler's workers is held "
+                f"by a task cancelled past its timeout")) for t, _, _ in self.pending]
+            self.pending.clear()
+            return lost
+        while self.pending and len(self.futures) < slots:
+            task, fn, args = self.pending.popleft()
+            fut = self.client.submit(fn, *args, pure=False,
+                                     key=f"pza-{task.tid}-{os.urandom(4).hex()}")
+            deadline = time.monotonic() + task.timeout if task.timeout else None
+            self.futures[fut] = (task, deadline)
+        return []
 
     def results(self) -> Iterator[Done]:
-        from distributed import as_completed
+        from distributed import wait
 
-        while self.futures:
-            self.ac = as_completed(list(self.futures))
-            for fut in self.ac:
-                task = self.futures.pop(fut)
+        while self.pending or self.futures:
+            yield from self._dispatch()
+            if not self.futures:
+                continue
+            deadlines = [d for _, d in self.futures.values() if d is not None]
+            left = max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+            try:
+                finished, _ = wait(list(self.futures), timeout=left,
+                                   return_when="FIRST_COMPLETED")
+            except TimeoutError:  # distributed's wait: none finished within ``left``
+                finished = set()
+            except Exception as exc:  # noqa: BLE001 - futures the scheduler cancelled
+                if type(exc).__name__ != "FuturesCancelledError":
+                    raise
+                finished = {f for f in self.futures if f.status != "pending"}
+            out: List[Done] = []
+            for fut in finished:
+                task, _ = self.futures.pop(fut)
                 try:
-                    yield Done(task.tid, task.label, value=fut.result())
+                    out.append(Done(task.tid, task.label, value=fut.result()))
                 except Exception as exc:  # noqa: BLE001 - a task error, a worker lost
-                    yield Done(task.tid, task.label, error=exc)
-            self.ac = None
+                    if type(exc).__name__ == "KilledWorker":
+                        exc = TaskLost(f"the Dask workers running {task.label} died ({exc})")
+                    out.append(Done(task.tid, task.label, error=exc))
+            now = time.monotonic()
+            for fut, (task, deadline) in list(self.futures.items()):
+                if deadline is not None and now >= deadline and fut not in finished:
+                    del self.futures[fut]
+                    fut.cancel()
+                    self.held += 1
+                    out.append(Done(task.tid, task.label, error=TaskLost(
+                        f"no result after the timeout of {task.timeout:g} s on the Dask "
+                        f"scheduler while running {task.label}; the task was cancelled "
+                        f"(Dask cannot stop a running task: its worker may go on with it)")))
+            yield from out
 
     def close(self, abort: bool = False) -> None:
         try:
+            self.pending.clear()
             if abort and self.futures:
                 self.client.cancel(list(self.futures))
             self.futures.clear()
@@ -453,6 +555,12 @@ class Executor:
     unit : what a task is, in the description of a cap ("system": "2 system(s)").
     initializer : run in each local worker before its first task
         (default :func:`orchestration.util.threads.worker_init`).
+    tasks_per_worker : a local worker ends after this many tasks and a new process takes the
+        next (1: each task in a fresh process, so that nothing one task's FMU left in its
+        process is seen by the next); None: workers are reused.
+    preload : modules the tasks import, imported in this process before the first worker
+        starts, so that forked workers have them already (with ``tasks_per_worker=1`` each
+        fresh worker would import them again: scipy.signal alone takes about 0.5 s).
 
     Use it as a context manager: leaving it on an exception (a Ctrl-C) stops every worker at
     once; leaving it normally lets idle workers end.
@@ -461,7 +569,8 @@ class Executor:
     def __init__(self, workers: int = 0, scheduler: Optional[str] = None, *,
                  tasks: Optional[int] = None, connect_timeout: Optional[float] = None,
                  option: str = "--workers", unit: str = "task",
-                 initializer: Optional[Callable[[], None]] = threads.worker_init):
+                 initializer: Optional[Callable[[], None]] = threads.worker_init,
+                 tasks_per_worker: Optional[int] = None, preload: Tuple[str, ...] = ()):
         if workers is None or workers < 0:
             raise ValueError(f"{option} = {workers!r} must be >= 0")
         self.requested = workers
@@ -489,7 +598,7 @@ class Executor:
                        if limit == n]
                 self.capped = f"{option} {workers} capped to {n}: {', '.join(why)}"
             self.kind, self.workers = "processes", n
-            self._pool = _Pool(n, initializer)
+            self._pool = _Pool(n, initializer, tasks_per_worker, tuple(preload))
             self.description = f"on {n} local worker process{'es' if n > 1 else ''}" + (
                 f" ({self.capped})" if self.capped else "")
             self.summary = {"executor": "local processes", "workers": n,
@@ -499,8 +608,9 @@ class Executor:
     def submit(self, fn: Callable, *args, label: str = "", timeout: Optional[float] = None) \
             -> int:
         """Queue ``fn(*args)`` (a module-level function: it is pickled for the workers);
-        return its task number.  ``timeout`` [s] (local workers only): past it, the worker is
-        killed and the task's result is a :class:`TaskLost`."""
+        return its task number.  ``timeout`` [s] (not in this process): past it, a local
+        worker is killed, a Dask task cancelled, and the task's result is a
+        :class:`TaskLost`."""
         tid, self._next = self._next, self._next + 1
         label = label or f"task {tid}"
         if self.kind == "here":

@@ -9,6 +9,7 @@ answers HTTP is a clear error within the connect timeout.  The rogue FMU is
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 import socket
@@ -28,7 +29,7 @@ from orchestration.util.executor import Executor, SchedulerError, TaskLost, proc
 
 ROOT = Path(__file__).resolve().parents[2]
 ROGUE_SCRIPT = ROOT / "tests" / "faulty_fmu" / "fmu_rogue_block.py"
-MODES = {"clean": 0, "exits": 1, "segfaults": 2, "hangs": 3}
+MODES = {"clean": 0, "exits": 1, "segfaults": 2, "hangs": 3, "marks": 4, "marks_too": 4}
 
 
 # ====================================================================== the executor alone
@@ -37,6 +38,7 @@ def _task(k):
     if k == 1:
         os._exit(0)
     if k == 2:
+        faulthandler.disable()  # pytest's handler would print every thread's stack to the log
         os.kill(os.getpid(), signal.SIGSEGV)
     if k == 3:
         time.sleep(600)
@@ -164,6 +166,37 @@ def test_commands_end_on_a_silent_scheduler(tmp_path, fmu_dir, command):
     assert "Traceback" not in p.stderr
 
 
+def test_a_task_past_its_timeout_on_dask_is_lost_and_the_others_run():
+    """Before: the timeout was not applied on a scheduler (a hung run hung the command).
+    Standard-library tasks, so that the Dask workers need nothing of the tests."""
+    import operator
+
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        t0 = time.monotonic()
+        with Executor(scheduler=cluster.scheduler_address) as ex:
+            ex.submit(time.sleep, 600, label="system hangs", timeout=3.0)
+            for k in range(3):
+                ex.submit(operator.mul, k, 7, label=f"system s{k}", timeout=30.0)
+            done = {d.label: d for d in ex.results()}
+        wall = time.monotonic() - t0
+        assert wall < 30, wall
+        assert isinstance(done["system hangs"].error, TaskLost), done
+        assert "timeout of 3 s on the Dask scheduler" in str(done["system hangs"].error)
+        assert [done[f"system s{k}"].value for k in range(3)] == [0, 7, 14], done
+    # its one thread held by a hung task: the next task is lost, not waited for
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        with Executor(scheduler=cluster.scheduler_address) as ex:
+            ex.submit(time.sleep, 600, label="system hangs", timeout=2.0)
+            ex.submit(operator.mul, 1, 7, label="system late", timeout=30.0)
+            done = {d.label: d for d in ex.results()}
+    assert "timeout of 2 s" in str(done["system hangs"].error), done
+    assert isinstance(done["system late"].error, TaskLost), done
+    assert "held by a task cancelled past its timeout" in str(done["system late"].error)
+
+
 # ====================================================================== a check always reports
 @pytest.fixture(scope="module")
 def rogue_ssps(fmu_dir, tmp_path_factory):
@@ -239,6 +272,32 @@ def test_a_one_system_check_reports_by_default(rogue_ssps, fmu_dir, tmp_path, ro
     assert "0/1 assertion(s) passed" in p.stdout and junit.is_file()
 
 
+def test_each_system_runs_in_a_fresh_process(rogue_ssps, fmu_dir, tmp_path):
+    """Before: one local worker ran both systems, and the second saw what the first one's FMU
+    had left in the process (its mark: a RuntimeError, an ERROR line)."""
+    p, _ = _check([_spec(tmp_path, rogue_ssps, ["marks", "marks_too"]), "--fmu-dir", fmu_dir,
+                   "--workers", "1"])
+    assert p.returncode == 0, (p.returncode, p.stdout, p.stderr[-2000:])
+    assert "PASS  marks bounded" in p.stdout and "PASS  marks_too bounded" in p.stdout
+    # the same two systems in one process: the mark is seen, so the rogue block does work
+    p, _ = _check([_spec(tmp_path, rogue_ssps, ["marks", "marks_too"]), "--fmu-dir", fmu_dir,
+                   "--workers", "0"])
+    assert p.returncode == 1 and "another system ran in this process" in p.stdout, p.stdout
+
+
+def test_fresh_workers_alone():
+    with Executor(1, tasks=3, tasks_per_worker=1) as ex:
+        for k in range(3):
+            ex.submit(_pid, label=f"t{k}")
+        pids = [d.value for d in ex.results()]
+    with Executor(1, tasks=3) as ex:
+        for k in range(3):
+            ex.submit(_pid, label=f"t{k}")
+        reused = [d.value for d in ex.results()]
+    assert len(set(pids)) == 3 and os.getpid() not in pids, pids
+    assert len(set(reused)) == 1, reused
+
+
 def test_workers_0_runs_in_the_check_process(rogue_ssps, fmu_dir, tmp_path):
     """What --workers 0 gives up (docs/check.md): an FMU that ends the process ends the
     check, with no line and no JUnit file."""
@@ -266,7 +325,8 @@ def _alive(pid: int) -> bool:
 
 def _start_hanging_check(rogue_ssps, fmu_dir, tmp_path):
     spec = _spec(tmp_path, rogue_ssps, ["hangs", "clean"])
-    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    (tmp_path / "tmp").mkdir()  # the check's own temporary folder: what is left is seen here
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg", TMPDIR=str(tmp_path / "tmp"))
     p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "check", str(spec),
                           "--fmu-dir", str(fmu_dir), "--workers", "2"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -314,6 +374,8 @@ def test_one_ctrl_c_ends_check_and_its_workers_within_5_s(rogue_ssps, fmu_dir, t
     assert p.returncode == 130, err
     assert wall < 5.0, wall
     assert not left
+    # before: the worker killed in FMU code left its pza_check_* folder (the SSP unpacked)
+    assert not list((tmp_path / "tmp").iterdir()), list((tmp_path / "tmp").iterdir())
     lines = [x for x in err.splitlines() if x.strip() and not x.startswith("pza-cosim check: [")
              and "system(s)" not in x]
     assert lines == ["pza-cosim check: interrupted (a run in progress, if any, is left as "

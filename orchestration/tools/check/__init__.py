@@ -97,6 +97,10 @@ def _stderr_progress(text: str) -> None:
     print(f"pza-cosim check: {text}", file=sys.stderr, flush=True)
 
 
+#: what every run imports on its first use (the metrics, the FMUs' cores): imported once before
+#: the fresh worker processes are forked, each of which would import them again
+WORKER_MODULES = ("scipy.signal", "scipy.stats", "scipy.integrate", "scipy.interpolate",
+                  "scipy.optimize")
 #: the default limit of one system's run (co-simulation or reference) in a child process [s]
 DEFAULT_TIMEOUT = 900.0
 
@@ -116,7 +120,9 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
     scheduler : address of a Dask scheduler (its workers need pza-cosim and the FMUs at the
         spec's FMU folder); replaces the local processes.
     timeout : seconds one run may take in a worker process before it is killed and its
-        assertions are errors (None or 0: no limit; not applied with ``workers=0``).
+        assertions are errors (None or 0: no limit; not applied with ``workers=0``; on a
+        ``scheduler`` the task is cancelled and reported, as Dask cannot stop a running
+        task).
     connect_timeout : seconds to reach the scheduler
         (:func:`orchestration.util.executor.connect_timeout_s`).
     plots : folder for a PNG of every failed assertion.
@@ -131,8 +137,10 @@ def run_check(spec: Spec, *, workers: Optional[int] = None, scheduler: Optional[
     need = _needed_signals(spec)
     fmu_dir = str(Path(spec.fmu_dir).resolve())
     # --workers 1000: not 1000 processes (the description says to what it was capped)
+    # each system (and reference) in a fresh process: what one system's FMU leaves in its
+    # process (a global, a loaded library, a handler) is never seen by the next
     ex = Executor(workers, scheduler, tasks=len(spec.systems), connect_timeout=connect_timeout,
-                  unit="system")
+                  unit="system", tasks_per_worker=1, preload=WORKER_MODULES)
     limit = timeout or None
     try:
         names = list(spec.systems)
@@ -206,8 +214,8 @@ def add_command(sub) -> None:
                         "that crashes or exits ends the check and --timeout does not apply")
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT, metavar="SECONDS",
                    help=f"the longest one system's run may take in its worker process; past "
-                        f"it the process is killed and its assertions are errors (default "
-                        f"{DEFAULT_TIMEOUT:g}; 0: no limit)")
+                        f"it the process is killed (on a --scheduler: the task cancelled) and "
+                        f"its assertions are errors (default {DEFAULT_TIMEOUT:g}; 0: no limit)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a Dask scheduler (tcp://host:port) instead of local processes; its "
                         "workers need pza-cosim installed and the FMUs at the FMU folder")
