@@ -289,10 +289,16 @@ def test_an_fmu_bomb_in_fmu_dir_is_refused_and_validate_says_so(fmu_dir, tmp_pat
     assert rc == 1 and "zeros.bin" in out and "ratio" in out, out
 
 
-def test_an_fmu_bomb_inside_an_ssp_is_refused(fmu_dir, fig11_ssp, tmp_path, capsys):
+def test_an_fmu_bomb_inside_an_ssp_is_refused(fmu_dir, fig11_ssp, tmp_path, capsys,
+                                              monkeypatch):
     """The FMUs an SSP carries are extracted with the same limits (they were not: a 1.7 MB
     SSP wrote 1.1 GiB)."""
+    import tempfile
     import zipfile
+
+    private = tmp_path / "tmp"  # what this run leaves, not what other processes make meanwhile
+    private.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
 
     ssp = tmp_path / "bomb.ssp"
     with zipfile.ZipFile(fig11_ssp) as zin, zipfile.ZipFile(ssp, "w") as zout:
@@ -303,10 +309,9 @@ def test_an_fmu_bomb_inside_an_ssp_is_refused(fmu_dir, fig11_ssp, tmp_path, caps
                 src.write_bytes(data)
                 data = _bomb_fmu(src, tmp_path / "b.fmu").read_bytes()
             zout.writestr(info, data)
-    before = set(Path(os.environ.get("TMPDIR", "/tmp")).glob("pza_fmu_*"))
     rc, line = _run_main(capsys, ["run", ssp, "--out", tmp_path / "out"])
     assert rc == 2 and "zeros.bin" in line and "ratio" in line, line
-    assert set(Path(os.environ.get("TMPDIR", "/tmp")).glob("pza_fmu_*")) <= before
+    assert not list(private.glob("pza_*")), list(private.iterdir())
 
 
 # ====================================================================== class 4: corrupt
