@@ -15,7 +15,7 @@ from typing import Optional, Tuple, Union
 __all__ = ["MAX_STEPS", "MAX_GRID_VALUES", "MAX_SWEEP_POINTS", "INT32_MIN", "INT32_MAX",
            "MAX_INPUT_BYTES", "MAX_TEXT_BYTES", "MAX_WORKERS",
            "LimitError", "InputFileError", "check_times", "check_points", "check_int32",
-           "check_input_file", "read_input", "cap_workers"]
+           "check_input_file", "file_kind", "read_input", "cap_workers"]
 
 #: the most bytes of an input record (a CSV of 10^6 samples of a few columns is ~60 MB)
 MAX_INPUT_BYTES = 256 << 20
@@ -44,7 +44,9 @@ class InputFileError(LimitError):
     larger than its limit; the message names the file."""
 
 
-def _kind(mode: int) -> str:
+def file_kind(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is that is not a regular file, as a message names it
+    ("a folder", "a FIFO (named pipe)", ...): the one wording of the input and output checks."""
     if stat.S_ISDIR(mode):
         return "a folder"
     if stat.S_ISFIFO(mode):
@@ -71,7 +73,7 @@ def check_input_file(path: Union[str, Path], what: str = "",
     except OSError as exc:
         raise InputFileError(f"{label}: cannot be read ({exc.strerror})") from None
     if not stat.S_ISREG(st.st_mode):
-        raise InputFileError(f"{label}: is {_kind(st.st_mode)}, not a regular file")
+        raise InputFileError(f"{label}: is {file_kind(st.st_mode)}, not a regular file")
     if st.st_size > max_bytes:
         raise InputFileError(f"{label}: {st.st_size} bytes, more than the limit of {max_bytes}")
     return p

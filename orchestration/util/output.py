@@ -33,6 +33,8 @@ from typing import Any, Dict, Iterator, Mapping, Optional, Union
 
 import numpy as np
 
+from orchestration.util.limits import file_kind
+
 __all__ = ["RunFailed", "WriteFailed", "Interrupted", "write_failed", "clean", "first_nonfinite", "check_finite", "OutputError", "OutputBusy",
            "check_out_dir", "check_out_file", "check_replaceable", "atomic_write_text",
            "atomic_path", "RunFiles", "FolderLock", "LOCK_NAME"]
@@ -171,18 +173,6 @@ def check_out_dir(path: Union[str, Path], what: str = "--out") -> Path:
     return p
 
 
-def _kind(mode: int) -> str:
-    if stat.S_ISDIR(mode):
-        return "a folder"
-    if stat.S_ISFIFO(mode):
-        return "a FIFO (named pipe)"
-    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
-        return "a device"
-    if stat.S_ISSOCK(mode):
-        return "a socket"
-    return "not a regular file"
-
-
 def check_replaceable(path: Union[str, Path], what: str = "output") -> Path:
     """Refuse ``path`` as the target of a write unless it is missing, a regular file or a
     symbolic link (which is replaced by a new file, never written through: the rename of
@@ -201,7 +191,7 @@ def check_replaceable(path: Union[str, Path], what: str = "output") -> Path:
         raise OutputError(f"{what} {p}: cannot be examined ({exc.strerror})") from None
     if stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode):
         return p
-    raise OutputError(f"{what} {p}: is {_kind(st.st_mode)}, not a regular file; pza-cosim "
+    raise OutputError(f"{what} {p}: is {file_kind(st.st_mode)}, not a regular file; pza-cosim "
                       "writes only regular files and replaces nothing else")
 
 
