@@ -28,26 +28,12 @@ _WINDOW_KINDS = ("step", "disturbance", "noise")
 _DEFAULT_OUTPUT = "output.y"
 
 
-@dataclass(frozen=True)
-class Window:
-    """An event window ``[start, end)`` as :class:`orchestration.paper.metrics.EventWindow` has it
-    (``kind`` step / disturbance / noise, ``size`` the disturbance amplitude [m], ``target``
-    the set point [m], ``tol`` the settling band as a fraction of the event size,
-    ``converges_to`` [m] what the output converges to when it is not the set point)."""
-
-    name: str
-    start: float
-    end: float
-    kind: str = "step"
-    size: Optional[float] = None
-    target: float = 0.0
-    tol: float = 0.02
-    converges_to: Optional[float] = None
-
-    def event_window(self):
-
-        return EventWindow(self.name, self.start, self.end, self.kind, self.size, self.target,
-                           self.tol, self.converges_to)
+#: An event window ``[start, end)``: the metrics' own
+#: :class:`orchestration.paper.metrics.EventWindow` (``kind`` step / disturbance / noise,
+#: ``size`` the disturbance amplitude [m], ``target`` the set point [m], ``tol`` the settling
+#: band as a fraction of the event size, ``converges_to`` [m] what the output converges to
+#: when it is not the set point), so that a spec's window is measured as a scenario's is.
+Window = EventWindow
 
 
 @dataclass(frozen=True)

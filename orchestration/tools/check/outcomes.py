@@ -130,7 +130,7 @@ def _metric(s: SystemSpec, run: RunData, metric: str, window: Optional[Window],
     if metric == "stable":
         if run.verdict == "unstable":
             return False
-        targets = [w.event_window().centre for w in s.windows.values()]
+        targets = [w.centre for w in s.windows.values()]
         scale = max([abs(w.size) for w in s.windows.values() if w.size] + [1e-6])
         stab = M.is_stable(t, y, verdict=run.verdict, t_from=s.quiet_from,
                            target=targets[-1] if targets else 0.0, scale=scale,
@@ -159,7 +159,7 @@ def _metric(s: SystemSpec, run: RunData, metric: str, window: Optional[Window],
     if metric == "max_error":
         m = _mask(t, window.start, window.end)
         return float(np.max(np.abs(y[m] - window.target))) if np.any(m) else None
-    wm = M.window_metrics(t, y, window.event_window())
+    wm = M.window_metrics(t, y, window)
     if metric == "rms":
         return M.rms(t, y, window.start, window.end, window.target)
     value = wm.get(metric)

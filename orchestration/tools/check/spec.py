@@ -226,9 +226,7 @@ def _system(item: Mapping[str, Any], i: int, top: Mapping[str, Any], base: Path,
         spec.run = run
         spec.step = spec.step if spec.step is not None else scn.step
         spec.stop = spec.stop if spec.stop is not None else scn.stop_time
-        spec.windows = {ew.name: Window(ew.name, ew.start, ew.end, ew.kind, ew.size, ew.target,
-                                        ew.tol, ew.converges_to)
-                        for ew in scn.windows_of(run)}
+        spec.windows = {ew.name: ew for ew in scn.windows_of(run)}
         spec.primary = scn.primary
         if "quiet_from" not in item:
             spec.quiet_from = scn.quiet_from
