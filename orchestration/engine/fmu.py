@@ -407,23 +407,30 @@ class FMUInstance:
     # the shared library's ctypes functions, with the value-reference and value arrays built
     # once: fmpy's Python layer (new ctypes arrays and a logging check per call) costs more
     # than the call itself.  A status above fmi2Warning raises FMUError as before.
-    def real_reader(self, vrs: Sequence[int]) -> Callable[[], List[float]]:
-        """``read()`` -> the values of ``vrs`` (one fmi2GetReal per call)."""
+    def _real_call(self, vrs: Sequence[int], op: str):
+        """What a precompiled fmi2GetReal or fmi2SetReal (``op`` "getReal" or "setReal") of
+        ``vrs`` calls: ``(fn, component, c_vrs, n, values, call)``, ``fn(component, c_vrs, n,
+        values)`` the shared library's function (FMI 3.0: fmi3GetFloat64 / fmi3SetFloat64, whose
+        extra nValues argument is n), ``values`` the array it reads or fills, ``call`` the
+        function's name in an :class:`FMUError`."""
         from fmpy.fmi2 import fmi2Real, fmi2ValueReference
 
         n = len(vrs)
         c_vrs = (fmi2ValueReference * n)(*vrs)
         values = (fmi2Real * n)()
-        component = self._slave.component
-        call = self._names["getReal"]
-        if self._v3:  # fmi3GetFloat64(instance, vrs, nvr, values, nValues)
-            get3 = self._slave.dll.fmi3GetFloat64
+        dll = self._slave.dll
+        if self._v3:  # fmi3GetFloat64 / fmi3SetFloat64(instance, vrs, nvr, values, nValues)
+            f3 = dll.fmi3GetFloat64 if op == "getReal" else dll.fmi3SetFloat64
 
             def fn(component, c_vrs, n, values):
-                return get3(component, c_vrs, n, values, n)
+                return f3(component, c_vrs, n, values, n)
         else:
-            fn = self._slave.dll.fmi2GetReal
+            fn = dll.fmi2GetReal if op == "getReal" else dll.fmi2SetReal
+        return fn, self._slave.component, c_vrs, n, values, self._names[op]
 
+    def real_reader(self, vrs: Sequence[int]) -> Callable[[], List[float]]:
+        """``read()`` -> the values of ``vrs`` (one fmi2GetReal per call)."""
+        fn, component, c_vrs, n, values, call = self._real_call(vrs, "getReal")
         seen = self._seen
         pairs = list(enumerate(vrs))
 
@@ -466,20 +473,7 @@ class FMUInstance:
 
     def real_writer(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
         """``write(values)``: one fmi2SetReal of ``vrs``."""
-        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
-
-        n = len(vrs)
-        c_vrs = (fmi2ValueReference * n)(*vrs)
-        values = (fmi2Real * n)()
-        component = self._slave.component
-        call = self._names["setReal"]
-        if self._v3:  # fmi3SetFloat64(instance, vrs, nvr, values, nValues)
-            set3 = self._slave.dll.fmi3SetFloat64
-
-            def fn(component, c_vrs, n, values):
-                return set3(component, c_vrs, n, values, n)
-        else:
-            fn = self._slave.dll.fmi2SetReal
+        fn, component, c_vrs, n, values, call = self._real_call(vrs, "setReal")
 
         def write(vals: Sequence[float]) -> None:
             values[:] = vals
