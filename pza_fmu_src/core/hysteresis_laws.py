@@ -49,7 +49,7 @@ from typing import List, Mapping
 
 from .paper import K as _K_PAPER, T as _T_PAPER
 from .plant_strong import (MAX_RK_STEPS, REST_TOL, RK_TOL, X_FLOOR, StrongCouplingError,
-                           _zero_time, dopri)
+                           _named, _not_at_rest, _overflowed, _zero_time, dopri)
 
 __all__ = ["LITERAL", "STEADY_DAHL", "BOUC_WEN", "LAWS", "LAW_DESCRIPTION", "BW_PARAMETERS",
            "check_law", "bouc_wen_advance", "advance_steady", "steady_at_rest", "advance_bouc_wen"]
@@ -192,22 +192,14 @@ def advance_steady(state: List[float], coef, u: float, u_rate: float, h: float,
         new, k1, k7, err = dopri(f, t, dt, x, v, p1, p2)
         steps += 1
         if steps > MAX_RK_STEPS:
-            raise StrongCouplingError(
-                f"the plant needs more than {MAX_RK_STEPS} internal steps in one communication "
-                f"step of {h!r} s (rate {rate!r} 1/s): it does not come to rest "
-                f"(parameter 'D' = {D!r} N.s/m too small?)")
+            raise _not_at_rest(h, rate, D)
         sc = max(scale, abs(new[0]))
         e = max(abs(err[0]) / sc, abs(err[1]) / (rate * sc),
                 abs(b1 * err[2] + b0 * err[3]) * invK / sc,
                 (ab1 * abs(err[3]) + b0 * (a2 * abs(err[2]) + a1 * abs(err[3]))) * invK)
         e /= RK_TOL
         if not math.isfinite(e):
-            raise StrongCouplingError(
-                f"the plant's motion overflowed (state {new!r}) under input 'u' = {u!r} V, "
-                f"'u_rate' = {u_rate!r} V/s with the steady Dahl law, parameters "
-                + ", ".join(f"'{n}' = {c!r}" for n, c in zip(
-                    ("T", "K", "D", "M", "a1", "a2", "b1", "b0", "u_p"), coef))
-                + ": it is no longer finite")
+            raise _overflowed(new, u, u_rate, "the steady Dahl law, parameters " + _named(coef))
         if not e <= 1.0:
             dt *= max(0.2, 0.9 * e ** -0.2)
             continue
@@ -310,9 +302,7 @@ def advance_bouc_wen(state: List[float], coef, u: float, u_rate: float, h: float
         sc = max(scale, abs(new[0]), abs(new[2]))
         e = max(abs(err[0]) / sc, abs(err[1]) / (rate * sc), abs(err[2]) / sc) / RK_TOL
         if not math.isfinite(e):
-            raise StrongCouplingError(
-                f"the plant's motion overflowed (state {new!r}) under input 'u' = {u!r} V, "
-                f"'u_rate' = {u_rate!r} V/s with the Bouc-Wen law: it is no longer finite")
+            raise _overflowed(new, u, u_rate, "the Bouc-Wen law")
         if not e <= 1.0:
             dt *= max(0.2, 0.9 * e ** -0.2)
             continue

@@ -76,6 +76,32 @@ class StrongCouplingError(ValueError):
     """The integration would take more than ``MAX_RK_STEPS`` steps within one call."""
 
 
+#: the names of ``coef`` of :func:`advance` (and of the steady Dahl law's integrator), in order
+COEF_NAMES = ("T", "K", "D", "M", "a1", "a2", "b1", "b0", "u_p")
+
+
+def _not_at_rest(h: float, rate: float, D: float) -> StrongCouplingError:
+    """The refusal of a step of ``h`` [s] that needs more than ``MAX_RK_STEPS`` internal steps
+    at ``rate`` [1/s] (a Dahl-type law whose motion does not die out, ``D`` [N.s/m])."""
+    return StrongCouplingError(
+        f"the plant needs more than {MAX_RK_STEPS} internal steps in one communication "
+        f"step of {h!r} s (rate {rate!r} 1/s): it does not come to rest "
+        f"(parameter 'D' = {D!r} N.s/m too small?)")
+
+
+def _overflowed(state, u: float, u_rate: float, law: str) -> StrongCouplingError:
+    """The refusal of a motion no longer finite after a step from ``state`` under ``u`` [V]
+    and ``u_rate`` [V/s]; ``law`` says which law with which parameters (:func:`_named`)."""
+    return StrongCouplingError(
+        f"the plant's motion overflowed (state {state!r}) under input 'u' = {u!r} V, "
+        f"'u_rate' = {u_rate!r} V/s with {law}: it is no longer finite")
+
+
+def _named(coef) -> str:
+    """``coef`` (:data:`COEF_NAMES`) as "'T' = 1.0, 'K' = 2.0, ..." for a message."""
+    return ", ".join(f"'{n}' = {c!r}" for n, c in zip(COEF_NAMES, coef))
+
+
 def _rk_step(c, s, t, dt, x, v, p1, p2):
     """One Dormand-Prince step of length ``dt`` from ``(x, v, p1, p2)`` at ``t``.
 
@@ -201,21 +227,13 @@ def advance(state: List[float], coef, u: float, u_rate: float, h: float,
         new, acc0, acc1, err = _rk_step(c, s, t, dt, x, v, p1, p2)
         steps += 1
         if steps > MAX_RK_STEPS:
-            raise StrongCouplingError(
-                f"the plant needs more than {MAX_RK_STEPS} internal steps in one "
-                f"communication step of {h!r} s (rate {rate!r} 1/s): it does not come to rest "
-                f"(parameter 'D' = {D!r} N.s/m too small?)")
+            raise _not_at_rest(h, rate, D)
         sc = max(scale, abs(new[0]))
         e = max(abs(err[0]) / sc, abs(err[1]) / (rate * sc),
                 abs(b1 * err[2] + b0 * s * err[3]) * invK / sc, ab1 * abs(err[3]) * invK)
         e /= RK_TOL
         if not math.isfinite(e):
-            raise StrongCouplingError(
-                f"the plant's motion overflowed (state {new!r}) under input 'u' = {u!r} V, "
-                f"'u_rate' = {u_rate!r} V/s with parameters "
-                + ", ".join(f"'{n}' = {v!r}" for n, v in zip(
-                    ("T", "K", "D", "M", "a1", "a2", "b1", "b0", "u_p"), coef))
-                + ": it is no longer finite")
+            raise _overflowed(new, u, u_rate, "parameters " + _named(coef))
         if not e <= 1.0:
             dt *= max(0.2, 0.9 * e ** -0.2)
             continue
