@@ -145,6 +145,23 @@ static int find_on_path(const char *name, char *out, size_t size)
     return 0;
 }
 
+/* What the FMUs need of an interpreter, as Python that leaves in `missing` the modules it cannot
+ * give them and in `why` one line per module saying why: numpy, and scipy with scipy.linalg
+ * (found, not imported: 0.5 s and 29 MB; the FMUs that need it import it).  Part of QUERY (an
+ * interpreter to start) and of CHECK (the one this process runs in). */
+#define NEEDED_MODULES \
+    "missing, why = [], []\n" \
+    "for name in ('numpy', 'scipy'):\n" \
+    "    try:\n" \
+    "        __import__(name)\n" \
+    "        if name == 'scipy':\n" \
+    "            import importlib.util\n" \
+    "            if importlib.util.find_spec('scipy.linalg') is None:\n" \
+    "                raise ImportError('scipy has no scipy.linalg')\n" \
+    "    except Exception as e:\n" \
+    "        missing.append(name)\n" \
+    "        why.append(('%s: %s' % (type(e).__name__, e)).replace('\\n', ' '))\n"
+
 /* What an interpreter says of itself: one "PZA:key value" line per fact. */
 static const char QUERY[] =
     "import os, sys, sysconfig\n"
@@ -162,17 +179,7 @@ static const char QUERY[] =
     "print('PZA:home ' + home)\n"
     "print('PZA:path ' + repr([p for p in sys.path if p]))\n"
     "print('PZA:executable ' + repr(sys.executable))\n"
-    "missing, why = [], []\n"
-    "for name in ('numpy', 'scipy'):\n"
-    "    try:\n"
-    "        __import__(name)\n"
-    "        if name == 'scipy':\n"
-    "            import importlib.util\n"
-    "            if importlib.util.find_spec('scipy.linalg') is None:\n"
-    "                raise ImportError('scipy has no scipy.linalg')\n"
-    "    except Exception as e:\n"
-    "        missing.append(name)\n"
-    "        why.append('%s: %s' % (type(e).__name__, e))\n"
+    NEEDED_MODULES
     "if missing:\n"
     "    print('PZA:missing ' + ' '.join(missing) + '|' + '; '.join(why))\n"
     "else:\n"
@@ -516,21 +523,11 @@ static int run_python(const char *code, const char *arg, char *out, size_t size)
 
 /* ------------------------------------------------------------------ the interpreter, checked */
 /* What the FMUs need of the interpreter they run in, asked of it (a Python host's own too):
- * fields separated by \x1f: filesystem encoding, version, executable, missing modules, why.
- * scipy.linalg is found, not imported (0.5 s and 29 MB; the FMUs that need it import it). */
+ * fields separated by \x1f: filesystem encoding, version, executable, missing modules, why
+ * (NEEDED_MODULES). */
 static const char CHECK[] =
     "import sys\n"
-    "missing, why = [], []\n"
-    "for name in ('numpy', 'scipy'):\n"
-    "    try:\n"
-    "        __import__(name)\n"
-    "        if name == 'scipy':\n"
-    "            import importlib.util\n"
-    "            if importlib.util.find_spec('scipy.linalg') is None:\n"
-    "                raise ImportError('scipy has no scipy.linalg')\n"
-    "    except Exception as e:\n"
-    "        missing.append(name)\n"
-    "        why.append(('%s: %s' % (type(e).__name__, e)).replace('\\n', ' '))\n"
+    NEEDED_MODULES
     "enc = sys.getfilesystemencoding().lower().replace('-', '').replace('_', '')\n"
     "result = '\\x1f'.join([enc, '%d.%d.%d' % sys.version_info[:3], sys.executable or 'python',\n"
     "                       ' '.join(missing), '; '.join(why)])\n";
