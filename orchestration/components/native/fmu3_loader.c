@@ -129,19 +129,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate)
 {
     char why[4096];
-    pthread_mutex_lock(&lock);
-    int loaded = load();
-    if (loaded && !resolve_python_api()) {
-        const char *(*get_version)(void) =
-            (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
-        char version[32] = "?";
-        if (get_version) sscanf(get_version(), "%31s", version);
-        fail("the Python of this process (Python %s) lacks functions of the C API the FMUs "
-             "use: they need CPython %d.%d or newer", version, MIN_MAJOR, MIN_MINOR);
-        loaded = 0;
-    }
-    snprintf(why, sizeof why, "%s", problem);
-    pthread_mutex_unlock(&lock);
+    int loaded = load_checked(why, sizeof why);
     if (!loaded) { refuse3(instanceEnvironment, logMessage, why); return NULL; }
 
     char *resources = resources_folder(resourcePath, why, sizeof why);
@@ -176,12 +164,10 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(
     if (c) {
         remember(c, e, instanceName, instanceEnvironment, (void *)logMessage);
     } else {
-        e->live--;
-        e->owed++; /* pythonfmu3 inserted the entry before it failed */
+        let_go(e); /* pythonfmu3 inserted the entry before it failed */
         snprintf(why, sizeof why, IMPLEMENTATION_NAME " could not instantiate the model: its "
                  "module imports, its class failed (" IMPLEMENTATION_NAME " 0.3.4 logs no "
                  "reason for a failed instantiation)");
-        if (e->live == 0) settle(e);
     }
     py.GILState_Release(gil);
     free(path);
@@ -227,16 +213,7 @@ EXPORT void fmi3FreeInstance(fmi3Instance c)
     struct instance *inst = unlink_live(c);
     if (!inst) { refuse_stale("fmi3FreeInstance", c); return; }
     p_fmi3FreeInstance(c);
-    struct entry *e = inst->entry;
-    void *ref = bury(inst);
-    if (python_alive()) {
-        int gil = py.GILState_Ensure();
-        e->live--;
-        e->owed++;
-        if (e->live == 0) settle(e);
-        py.GILState_Release(gil);
-    }
-    if (ref) dlclose(ref);
+    forget(inst);
 }
 
 /* the serialized state, sealed (fmu_loader.c, "sealed serialized states") */

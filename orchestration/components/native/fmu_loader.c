@@ -535,15 +535,22 @@ static const char CHECK[] =
 static int python_checked = 0; /* the interpreter of this process passed CHECK */
 static int fs_utf8 = 0;        /* and its filesystem encoding is UTF-8 */
 
+/* The version of the Python this process runs ("3.11.7"; "?" when it has no Py_GetVersion). */
+static void own_version(char out[32])
+{
+    const char *(*get_version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT,
+                                                                     "Py_GetVersion");
+    strcpy(out, "?");
+    if (get_version) sscanf(get_version(), "%31s", out);
+}
+
 /* Whether the interpreter of this process can run the FMUs; message in why when not.  Called
  * with the GIL held. */
 static int check_python(char *why, size_t size)
 {
     if (python_checked) return 1;
-    const char *(*get_version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT,
-                                                                     "Py_GetVersion");
-    char version[32] = "?";
-    if (get_version) sscanf(get_version(), "%31s", version);
+    char version[32];
+    own_version(version);
     if (!recent_enough(version)) {
         snprintf(why, size, "the Python of this process is Python %s, older than the FMUs "
                  "support (Python %d.%d or newer with numpy and scipy)", version, MIN_MAJOR,
@@ -1096,6 +1103,48 @@ static char *resources_folder(const char *location, char *why, size_t size)
     return NULL;
 }
 
+/* ------------------------------------------------------------ instantiate and free (fmi2, fmi3) */
+/* The implementation loaded and the C API of the Python it runs in resolved (under the lock);
+ * 0 with the reason in why when not. */
+static int load_checked(char *why, size_t size)
+{
+    pthread_mutex_lock(&lock);
+    int loaded = load();
+    if (loaded && !resolve_python_api()) {
+        char version[32];
+        own_version(version);
+        fail("the Python of this process (Python %s) lacks functions of the C API the FMUs "
+             "use: they need CPython %d.%d or newer", version, MIN_MAJOR, MIN_MINOR);
+        loaded = 0;
+    }
+    snprintf(why, size, "%s", problem);
+    pthread_mutex_unlock(&lock);
+    return loaded;
+}
+
+/* One instance of e's FMU less (freed, or failed after the implementation inserted the entry):
+ * the entry owes one take-back, settled once none of its instances is alive.  GIL held. */
+static void let_go(struct entry *e)
+{
+    e->live--;
+    e->owed++;
+    if (e->live == 0) settle(e);
+}
+
+/* After the implementation freed inst's instance: its record buried, its entry let go (when
+ * Python still runs), this binary's own reference dropped with the last instance. */
+static void forget(struct instance *inst)
+{
+    struct entry *e = inst->entry;
+    void *ref = bury(inst);
+    if (python_alive()) {
+        int gil = py.GILState_Ensure();
+        let_go(e);
+        py.GILState_Release(gil);
+    }
+    if (ref) dlclose(ref);
+}
+
 #ifndef PZA_FMI3
 EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                                      fmi2String fmuGUID, fmi2String fmuResourceLocation,
@@ -1103,19 +1152,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
                                      fmi2Boolean loggingOn)
 {
     char why[4096];
-    pthread_mutex_lock(&lock);
-    int loaded = load();
-    if (loaded && !resolve_python_api()) {
-        const char *(*get_version)(void) =
-            (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
-        char version[32] = "?";
-        if (get_version) sscanf(get_version(), "%31s", version);
-        fail("the Python of this process (Python %s) lacks functions of the C API the FMUs "
-             "use: they need CPython %d.%d or newer", version, MIN_MAJOR, MIN_MINOR);
-        loaded = 0;
-    }
-    snprintf(why, sizeof why, "%s", problem);
-    pthread_mutex_unlock(&lock);
+    int loaded = load_checked(why, sizeof why);
     if (!loaded) { refuse(functions, instanceName, why); return NULL; }
 
     char *resources = resources_folder(fmuResourceLocation, why, sizeof why);
@@ -1149,9 +1186,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType,
         remember(c, e, instanceName, functions ? functions->componentEnvironment : NULL,
                  functions ? (void *)functions->logger : NULL);
     } else {
-        e->live--;
-        e->owed++; /* pythonfmu inserted the entry before it failed */
-        if (e->live == 0) settle(e);
+        let_go(e); /* pythonfmu inserted the entry before it failed */
     }
     py.GILState_Release(gil);
     if (!c && !loggingOn)
@@ -1167,16 +1202,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c)
     struct instance *inst = unlink_live(c);
     if (!inst) { refuse_stale("fmi2FreeInstance", c); return; }
     p_fmi2FreeInstance(c);
-    struct entry *e = inst->entry;
-    void *ref = bury(inst);
-    if (python_alive()) {
-        int gil = py.GILState_Ensure();
-        e->live--;
-        e->owed++;
-        if (e->live == 0) settle(e);
-        py.GILState_Release(gil);
-    }
-    if (ref) dlclose(ref);
+    forget(inst);
 }
 
 /* every other function takes the component that fmi2Instantiate returned: refused when it is
