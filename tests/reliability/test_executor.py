@@ -264,17 +264,45 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _workers_of(p, n: int = 2, within: float = 60.0) -> list:
+    """The child processes of ``p`` once there are ``n`` of them (or what there is after
+    ``within`` [s])."""
+    deadline = time.monotonic() + within
+    workers = []
+    while time.monotonic() < deadline and len(workers) < n:
+        time.sleep(0.5)
+        workers = _children(p.pid)
+    return workers
+
+
+def _ctrl_c(pids) -> None:
+    """SIGINT to every one of ``pids``, as a terminal sends Ctrl-C to its foreground group."""
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+
+
+def _outliving(workers, within: float) -> list:
+    """The workers still alive after ``within`` [s] (0: now), killed so that they are not left
+    to the next test."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    left = [w for w in workers if _alive(w)]
+    for w in left:
+        os.kill(w, signal.SIGKILL)
+    return left
+
+
 def _start_hanging_check(rogue_ssps, fmu_dir, tmp_path):
     spec = _spec(tmp_path, rogue_ssps, ["hangs", "clean"])
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
     p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", "check", str(spec),
                           "--fmu-dir", str(fmu_dir), "--workers", "2"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    workers = []
-    while time.monotonic() < deadline and len(workers) < 2:
-        time.sleep(0.5)
-        workers = _children(p.pid)
+    workers = _workers_of(p)
     assert len(workers) == 2, "the check did not start its two workers"
     time.sleep(3.0)  # the hanging system reaches its sleep in FMU code
     return p, workers
@@ -285,12 +313,7 @@ def test_kill_9_of_check_takes_its_workers_with_it(rogue_ssps, fmu_dir, tmp_path
     p, workers = _start_hanging_check(rogue_ssps, fmu_dir, tmp_path)
     p.kill()
     p.communicate(timeout=30)
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and any(_alive(w) for w in workers):
-        time.sleep(0.1)
-    left = [w for w in workers if _alive(w)]
-    for w in left:  # do not leave them to the next test
-        os.kill(w, signal.SIGKILL)
+    left = _outliving(workers, 5.0)
     assert not left, f"workers {left} outlived their parent"
 
 
@@ -298,19 +321,13 @@ def test_kill_9_of_check_takes_its_workers_with_it(rogue_ssps, fmu_dir, tmp_path
 def test_one_ctrl_c_ends_check_and_its_workers_within_5_s(rogue_ssps, fmu_dir, tmp_path):
     p, workers = _start_hanging_check(rogue_ssps, fmu_dir, tmp_path)
     t0 = time.monotonic()
-    for pid in [p.pid] + workers:  # as a terminal does: the whole foreground group
-        try:
-            os.kill(pid, signal.SIGINT)
-        except ProcessLookupError:
-            pass
+    _ctrl_c([p.pid] + workers)
     try:
         _, err = p.communicate(timeout=30)
     finally:
         p.kill()
     wall = time.monotonic() - t0
-    left = [w for w in workers if _alive(w)]
-    for w in left:
-        os.kill(w, signal.SIGKILL)
+    left = _outliving(workers, 0.0)
     assert p.returncode == 130, err
     assert wall < 5.0, wall
     assert not left
@@ -350,33 +367,20 @@ def test_sweep_and_reproduce_take_their_workers_with_them(fmu_dir, tmp_path, com
     p = subprocess.Popen([sys.executable, "-m", "orchestration.cli", *argv, "--fmu-dir",
                           str(fmu_dir), "--workers", "2", "--quiet"], env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
-    workers = []
-    while time.monotonic() < deadline and len(workers) < 2:
-        time.sleep(0.5)
-        workers = _children(p.pid)
+    workers = _workers_of(p)
     assert len(workers) >= 2, f"the {command} did not start its workers"
     time.sleep(2.0)
     t0 = time.monotonic()
     if how == "kill-9":
         p.kill()
     else:
-        for pid in [p.pid] + workers:
-            try:
-                os.kill(pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
+        _ctrl_c([p.pid] + workers)
     try:
         _, err = p.communicate(timeout=30)
     finally:
         p.kill()
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and any(_alive(w) for w in workers):
-        time.sleep(0.1)
+    left = _outliving(workers, 5.0)
     wall = time.monotonic() - t0
-    left = [w for w in workers if _alive(w)]
-    for w in left:
-        os.kill(w, signal.SIGKILL)
     assert not left, f"workers {left} outlived the {command}"
     assert wall < 5.0, wall
     if how == "ctrl-c":
