@@ -9,24 +9,13 @@
  * printed on stderr.
  */
 #include <dlfcn.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi2Functions.h"
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    fprintf(stderr, "[%s] %s (%d): ", category, name, (int)status);
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fputc('\n', stderr);
-}
+#include "host_logger.h"
 
 #define CHECK(call)                                                                  \
     do {                                                                             \

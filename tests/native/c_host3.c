@@ -17,12 +17,7 @@
 
 #include "fmi3Functions.h"
 
-static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category,
-                   fmi3String message)
-{
-    fprintf(stderr, "[%s] %s (%d): %s\n", category ? category : "", (const char *)env,
-            (int)status, message ? message : "");
-}
+#include "host_logger.h"
 
 #define CHECK(call)                                                                  \
     do {                                                                             \

@@ -20,7 +20,6 @@
  * is a signal.  What the FMU logs is printed on stderr as "[category] name (status): message".
  */
 #include <dlfcn.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -32,12 +31,7 @@
 typedef fmi3Instance instance_t;
 typedef fmi3FMUState state_t;
 typedef fmi3Status status_t;
-static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category,
-                   fmi3String message)
-{
-    fprintf(stderr, "[%s] %s (%d): %s\n", category ? category : "", (const char *)env,
-            (int)status, message ? message : "");
-}
+#include "host_logger.h"
 #else
 #include "fmi2Functions.h"
 #define PLATFORM "linux64"
@@ -45,17 +39,7 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
 typedef fmi2Component instance_t;
 typedef fmi2FMUstate state_t;
 typedef fmi2Status status_t;
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                   fmi2String category, fmi2String message, ...)
-{
-    va_list ap;
-    (void)env;
-    fprintf(stderr, "[%s] %s (%d): ", category ? category : "", name ? name : "", (int)status);
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fputc('\n', stderr);
-}
+#include "host_logger.h"
 static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 #endif
 
