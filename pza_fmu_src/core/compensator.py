@@ -12,9 +12,10 @@ compensator therefore carries its own model of the actuator: the linear part (``
 ``K``, ``T``: the model it inverts against, integrated exactly like the plant's, see
 :class:`~.plant.PiezoPlant` with hysteresis off) driven by ``u``, and the Dahl law of eq. 25
 (``a1``, ``a2``, ``b1``, ``b0``, ``u_p``) driven by the model's displacement :math:`x_m`,
-advanced exactly in the x-domain along it (internal sub-steps with
+advanced exactly in the x-domain along it (the path sampled at internal sub-steps with
 :math:`\omega h \le 1/2` so that the model's reversals are found; a reversal inside a
-sub-step is placed at the extremum of the cubic Hermite interpolant of :math:`x_m`).
+sub-step is placed at the extremum of the cubic Hermite interpolant of :math:`x_m`; one exact
+Dahl step per monotone piece of the path).
 
 With the compensator's parameters equal to the plant's, the plant's x equals :math:`x_m` but
 for the hold of :math:`u_c` over each communication step; with other parameters (mismatch)
@@ -44,10 +45,11 @@ from __future__ import annotations
 import math
 from typing import Dict, List, Mapping, Sequence
 
+import numpy as np
+
 from . import hysteresis_laws as laws
 from .controllers import NO_LIMIT
-from .plant import (BW_PARAMETERS, PAPER_PARAMETERS, PiezoPlant, dahl_step, _turning_point,
-                    check_parameters)
+from .plant import PiezoPlant, dahl_step, _turning_point, model_parameters
 
 __all__ = ["DahlCompensator"]
 
@@ -55,6 +57,28 @@ __all__ = ["DahlCompensator"]
 _OMEGA_SUB = 0.5
 #: at most this many sub-steps per communication step (bounded work)
 _SUB_MAX = 1000
+
+
+def _monotone_pieces(xs: List[float], ms: List[float], turns) -> List[float]:
+    """The ends of the monotone pieces [m] of the path sampled at ``xs`` [m] with the slopes
+    ``ms`` [m per sub-step]: a reversal inside each sub-step ``k`` in ``turns`` (the velocity
+    changes sign) at the extremum of the cubic Hermite interpolant, and one wherever the
+    samples' increments change sign (a dip between two samples of one velocity sign);
+    increments of one sign are one piece."""
+    path = [xs[0]]
+    last, direction = xs[0], 0.0
+    for k in range(len(xs) - 1):
+        points = (_turning_point(xs[k], xs[k + 1], ms[k], ms[k + 1]), xs[k + 1]) \
+            if k in turns else (xs[k + 1],)
+        for y in points:
+            if y == last:
+                continue
+            step = 1.0 if y > last else -1.0
+            if step != direction and direction != 0.0:
+                path.append(last)
+            direction, last = step, y
+    path.append(last)
+    return path
 
 
 class DahlCompensator:
@@ -68,14 +92,7 @@ class DahlCompensator:
 
     def __init__(self, hysteresis_law: int = laws.LITERAL, u_min: float = -NO_LIMIT,
                  u_max: float = NO_LIMIT, **params: float):
-        unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
-        if unknown:
-            raise TypeError(f"unknown compensator parameter(s): {', '.join(sorted(unknown))}")
-        p = dict(PAPER_PARAMETERS)
-        p.update(BW_PARAMETERS)
-        p.update({k: float(v) for k, v in params.items()})
-        check_parameters(p)
-        self.law = laws.check_law(hysteresis_law, p)
+        p, self.law = model_parameters(params, hysteresis_law, "compensator")
         if p["T"] == 0.0:
             raise ValueError("parameter 'T' = 0.0 is invalid: must be nonzero (u_c = u + F_h/T)")
         for name, value in (("u_min", u_min), ("u_max", u_max)):
@@ -175,58 +192,53 @@ class DahlCompensator:
             self.model.step(u, h, u_rate)
             self.u = u + u_rate * h
             return
-        if self.law == laws.STEADY_DAHL:
-            self._step_steady(u, h, u_rate)
-            return
-        n = min(_SUB_MAX, max(1, int(math.ceil(h * self.model.omega / _OMEGA_SUB))))
-        delta = h / n
-        a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho
-        p1, p2, s = self._p1, self._p2, self._s
-        model = self.model
-        for k in range(n):
-            x0, v0 = model.x, model.v
-            model.step(u + u_rate * k * delta, delta, u_rate)
-            x1, v1 = model.x, model.v
-            xa = x0
-            if v0 * v1 < 0.0:
-                xt = _turning_point(x0, x1, v0 * delta, v1 * delta)
-                if xt != xa:
-                    p1, p2 = dahl_step(p1, p2, xt - xa, a1, a2, up, rho)
-                    s = 1.0 if xt > xa else -1.0
-                xa = xt
-            if x1 != xa:
-                p1, p2 = dahl_step(p1, p2, x1 - xa, a1, a2, up, rho)
-                s = 1.0 if x1 > xa else -1.0
-        self._p1, self._p2, self._s = p1, p2, s
+        self._follow_path(u, h, u_rate)
         self.u = u + u_rate * h
 
-    def _step_steady(self, u: float, h: float, u_rate: float) -> None:
-        """The steady Dahl law along the model's path: the space-domain law advanced by the
-        path length |dx| with the input u_p sgn(dx) on each monotone piece."""
+    def _follow_path(self, u: float, h: float, u_rate: float) -> None:
+        r"""Advance the linear model by ``h`` and the Dahl state along the model's path.
+
+        The path is sampled at ``n`` sub-steps with :math:`\omega \delta \le 1/2` (all at
+        once, :meth:`.PiezoPlant.linear_path`); a sign change of the velocity between two
+        samples is a reversal, placed at the extremum of the cubic Hermite interpolant, and
+        between reversals the path is monotone (as it is between two samples of one velocity
+        sign when :math:`\omega \delta \le 1/2`).  The Dahl law is rate independent and,
+        along a monotone piece, the exact flow of a linear x-domain equation
+        (:func:`.plant.dahl_step`), so one exact step per monotone piece is the same as one per
+        sub-step (to rounding), at one or two steps per communication step instead of ``n``.
+        The steady law (1) takes the path length ``|dx|`` with the input ``u_p sgn(dx)``,
+        eq. 25 (0) the signed ``dx``."""
         p = self.params
-        n = min(_SUB_MAX, max(1, int(math.ceil(h * self.model.omega / _OMEGA_SUB))))
+        model = self.model
+        n = min(_SUB_MAX, max(1, int(math.ceil(h * model.omega / _OMEGA_SUB))))
         delta = h / n
+        xs, vs = model.linear_path(u, h, n, u_rate)
+        x0 = model.x
+        model.step(u, h, u_rate)
+        xs[0], xs[-1] = x0, model.x  # the path ends where the model is, bit for bit
+        q = vs[:-1] * vs[1:]
+        d = xs[1:] - xs[:-1]
+        if q.min() >= 0.0 and (d.min() > 0.0 or d.max() < 0.0):
+            path = [x0, model.x]  # one monotone piece: the usual step
+        else:
+            path = _monotone_pieces(xs.tolist(), (vs * delta).tolist(),
+                                    set(np.flatnonzero(q < 0.0).tolist()))
         a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho
         p1, p2, s = self._p1, self._p2, self._s
-        model = self.model
-        for k in range(n):
-            x0, v0 = model.x, model.v
-            model.step(u + u_rate * k * delta, delta, u_rate)
-            x1, v1 = model.x, model.v
-            xa = x0
-            path = [x1]
-            if v0 * v1 < 0.0:
-                path.insert(0, _turning_point(x0, x1, v0 * delta, v1 * delta))
-            for xb in path:
-                if xb > xa:
-                    p1, p2 = dahl_step(p1, p2, xb - xa, a1, a2, up, rho)
-                    s = 1.0
-                elif xb < xa:
+        steady = self.law == laws.STEADY_DAHL
+        xa = path[0]
+        for xb in path[1:]:
+            if xb > xa:
+                p1, p2 = dahl_step(p1, p2, xb - xa, a1, a2, up, rho)
+                s = 1.0
+            elif xb < xa:
+                if steady:  # the path length, with the input u_p sgn(dx)
                     p1, p2 = dahl_step(p1, p2, xa - xb, a1, a2, -up, rho)
-                    s = -1.0
-                xa = xb
+                else:
+                    p1, p2 = dahl_step(p1, p2, xb - xa, a1, a2, up, rho)
+                s = -1.0
+            xa = xb
         self._p1, self._p2, self._s = p1, p2, s
-        self.u = u + u_rate * h
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> Dict[str, List[float]]:

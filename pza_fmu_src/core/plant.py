@@ -118,7 +118,7 @@ from .paper import PLANT
 from .plant_strong import advance as _advance_general
 
 __all__ = ["PAPER_PARAMETERS", "BW_PARAMETERS", "PiezoPlant", "dynamics", "output",
-           "check_parameters"]
+           "model_parameters", "check_parameters"]
 
 #: The paper's parameters: eq. 31 (M, D, K, T) and eq. 26-28 (Dahl), from :mod:`.paper`.
 PAPER_PARAMETERS: Dict[str, float] = dict(PLANT)
@@ -182,6 +182,21 @@ def check_parameters(params: Mapping[str, float]) -> None:
     for name, rule, reason in rules:
         if not rule(params[name]):
             raise ValueError(f"parameter '{name}' = {params[name]!r} is invalid: {reason}")
+
+
+def model_parameters(params: Mapping[str, float], hysteresis_law,
+                     owner: str) -> Tuple[Dict[str, float], int]:
+    """``(p, law)``: the defaults (:data:`PAPER_PARAMETERS`, :data:`BW_PARAMETERS`) updated by
+    ``params`` and checked, and the law checked (:func:`.hysteresis_laws.check_law`); an unknown
+    name is a ``TypeError`` naming the ``owner`` ("plant", "compensator")."""
+    unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
+    if unknown:
+        raise TypeError(f"unknown {owner} parameter(s): {', '.join(sorted(unknown))}")
+    p = dict(PAPER_PARAMETERS)
+    p.update(BW_PARAMETERS)
+    p.update({k: float(v) for k, v in params.items()})
+    check_parameters(p)
+    return p, laws.check_law(hysteresis_law, p)
 
 
 def _sgn(v: float) -> float:
@@ -320,14 +335,7 @@ class PiezoPlant:
 
     def __init__(self, *, hysteresis: bool = True, x0: float = 0.0, v0: float = 0.0,
                  hysteresis_law: int = laws.LITERAL, **params: float):
-        unknown = set(params) - set(PAPER_PARAMETERS) - set(BW_PARAMETERS)
-        if unknown:
-            raise TypeError(f"unknown plant parameter(s): {', '.join(sorted(unknown))}")
-        p = dict(PAPER_PARAMETERS)
-        p.update(BW_PARAMETERS)
-        p.update({k: float(v) for k, v in params.items()})
-        check_parameters(p)
-        self.law = laws.check_law(hysteresis_law, p)
+        p, self.law = model_parameters(params, hysteresis_law, "plant")
         for name, value in (("x0", x0), ("v0", v0)):
             if not math.isfinite(value):
                 raise ValueError(f"initial condition '{name}' = {value!r} is invalid: must be finite")
@@ -346,6 +354,7 @@ class PiezoPlant:
         self._coef = (p["T"], p["K"], p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"],
                       p["a1"] + math.sqrt(p["a2"]), self.omega, 1.0 / self.omega)
         self._cache: Dict[float, Any] = {}
+        self._paths: Dict[Tuple[float, int], Any] = {}  # linear_path's maps per (h, n)
         self._x = float(x0)
         self._v = float(v0)
         self._p1 = 0.0
@@ -433,6 +442,43 @@ class PiezoPlant:
         # input a0 + a1 r + a2 r^2/2 (r = t/delta) enters through columns 2, 3, 4
         return (float(E[0, 0]), float(E[0, 1]), float(E[1, 0]), float(E[1, 1]),
                 float(E[0, 3]), float(E[1, 3]), float(2.0 * E[0, 4]), float(2.0 * E[1, 4]))
+
+    def linear_path(self, u: float, h: float, n: int, u_rate: float = 0.0):
+        """``(x, v)``: arrays [m], [m/s] of the linear part (``F_h = 0``) at ``t_k = k h / n``,
+        ``k = 0 .. n``, from the current state under ``u + u_rate t``; the state is unchanged.
+
+        Each point is the exact map of :meth:`step` (hysteresis off) over ``t_k`` from the
+        start, evaluated for all ``k`` at once (numpy arrays): the maps for ``(h, n)`` are
+        computed once and cached.  ``n`` >= 1."""
+        key = (h, n)
+        maps = self._paths.get(key)
+        if maps is None:
+            if len(self._paths) >= _CACHE_MAX:
+                self._paths.clear()
+            # the maps at t_k from the sub-step's one (a single matrix exponential: scipy's
+            # expm costs 10 us to 10 ms a call on a loaded machine, by its BLAS threads):
+            # Phi(t_k) = Phi(delta)^k, and the response g_k to the unit ramp forcing t from
+            # rest, sub-step by sub-step about the equilibrium [t_k / K, 0] of each start
+            delta = h / n
+            F11, F12, F21, F22, H1x, H1v = self._maps(delta)[:6]
+            K = self._coef[1]
+            a, b, c, d = 1.0, 0.0, 0.0, 1.0
+            gx = gv = 0.0
+            rows = [(a, b, c, d, gx, gv)]
+            for k in range(n):
+                a, b, c, d = F11 * a + F12 * c, F11 * b + F12 * d, F21 * a + F22 * c, \
+                    F21 * b + F22 * d
+                xe = k * delta / K
+                gx, gv = (xe + F11 * (gx - xe) + F12 * gv + H1x * delta,
+                          F21 * (gx - xe) + F22 * gv + H1v * delta)
+                rows.append((a, b, c, d, gx, gv))
+            r = np.array(rows)
+            # [x; v] = maps @ [x0 - xe, v0, T u_rate] (+ xe for x): one product per call
+            maps = self._paths[key] = np.concatenate((r[:, [0, 1, 4]], r[:, [2, 3, 5]]))
+        T, K = self._coef[0], self._coef[1]
+        xe = T * u / K
+        xv = maps @ np.array((self._x - xe, self._v, T * u_rate))
+        return xv[:n + 1] + xe, xv[n + 1:]
 
     def _level(self, delta: float) -> Tuple[float, ...]:
         """Coefficients of one sub-step size: the end map and the x-row of the mid map."""
