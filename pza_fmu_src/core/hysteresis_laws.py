@@ -52,7 +52,8 @@ from .plant_strong import (MAX_RK_STEPS, REST_TOL, RK_TOL, X_FLOOR, StrongCoupli
                            _zero_time, dopri)
 
 __all__ = ["LITERAL", "STEADY_DAHL", "BOUC_WEN", "LAWS", "LAW_DESCRIPTION", "BW_PARAMETERS",
-           "check_law", "bouc_wen_advance", "advance_steady", "steady_at_rest", "advance_bouc_wen"]
+           "check_law", "bouc_wen_advance", "bouc_wen_ramp", "advance_steady", "steady_at_rest",
+           "advance_bouc_wen"]
 
 LITERAL, STEADY_DAHL, BOUC_WEN = 0, 1, 2
 #: value -> what it is
@@ -103,6 +104,32 @@ def _phi(q: float, xi: float) -> float:
     return -math.expm1(-z) / q
 
 
+def _bouc_wen_branch(h: float, du: float, d: float, alpha: float, beta: float, gamma: float):
+    r"""``(xi, q, slope, xi_star)`` of :func:`bouc_wen_advance` for ``du != 0``: the branch
+    ``h`` keeps its sign on over the progress ``xi = |du|``, where :math:`h(\xi) = h +
+    \mathrm{slope}\,(1 - e^{-q \xi})/q`, and ``xi_star``, the progress at which it reaches zero
+    (inf: never)."""
+    sig = 1.0 if du > 0.0 else -1.0
+    xi = du * sig
+    drive = sig * alpha * d  # dh/dxi at h = 0
+    if h == 0.0:
+        sg = 1.0 if drive > 0.0 else (-1.0 if drive < 0.0 else 0.0)
+    else:
+        sg = 1.0 if h > 0.0 else -1.0
+    q = beta + sig * gamma * sg
+    slope = drive - q * h
+    xi_star = math.inf
+    if h != 0.0 and slope * h < 0.0 and drive * h < 0.0:
+        # heading for zero and beyond: where h = 0, phi* = -h / slope
+        phi_star = -h / slope
+        z = q * phi_star
+        if q == 0.0:
+            xi_star = phi_star
+        elif z < 1.0:
+            xi_star = -math.log1p(-z) / q
+    return xi, q, slope, xi_star
+
+
 def bouc_wen_advance(h: float, du: float, d: float, alpha: float, beta: float,
                      gamma: float) -> float:
     r"""``h`` after a monotone voltage change ``du`` [V], exactly.
@@ -115,32 +142,25 @@ def bouc_wen_advance(h: float, du: float, d: float, alpha: float, beta: float,
     the other sign."""
     if du == 0.0:
         return h
-    sig = 1.0 if du > 0.0 else -1.0
-    xi = du * sig
-    drive = sig * alpha * d  # dh/dxi at h = 0
-    if h == 0.0:
-        sg = 1.0 if drive > 0.0 else (-1.0 if drive < 0.0 else 0.0)
-    else:
-        sg = 1.0 if h > 0.0 else -1.0
-    q = beta + sig * gamma * sg
-    slope = drive - q * h
-    if h != 0.0 and slope * h < 0.0 and drive * h < 0.0:
-        # heading for zero and beyond: where h = 0, phi* = -h / slope
-        phi_star = -h / slope
-        z = q * phi_star
-        if q == 0.0:
-            xi_star = phi_star
-        elif z < 1.0:
-            xi_star = -math.log1p(-z) / q
-        else:
-            xi_star = math.inf
-        if xi_star < xi:
-            xi -= xi_star
-            h = 0.0
-            sg = 1.0 if drive > 0.0 else -1.0
-            q = beta + sig * gamma * sg
-            slope = drive
+    xi, q, slope, xi_star = _bouc_wen_branch(h, du, d, alpha, beta, gamma)
+    if xi_star < xi:
+        # the rest of the change on the branch that leaves zero
+        _, q, slope, _ = _bouc_wen_branch(0.0, du, d, alpha, beta, gamma)
+        return slope * _phi(q, xi - xi_star)
     return h + slope * _phi(q, xi)
+
+
+def bouc_wen_ramp(h: float, du: float, d: float, alpha: float, beta: float, gamma: float):
+    r"""``(h_inf, q)`` [m, 1/V]: ``h`` along the monotone voltage change ``du`` [V] is
+    :math:`h_\infty + (h - h_\infty) e^{-q \xi}` (:math:`\xi = |u - u_0|`, the branch of
+    :func:`bouc_wen_advance`), or ``None`` where it is not one exponential: ``h`` crosses
+    zero within ``du``, or ``q <= 0`` (``h`` linear in :math:`\xi`), or ``du = 0``."""
+    if du == 0.0:
+        return None
+    xi, q, slope, xi_star = _bouc_wen_branch(h, du, d, alpha, beta, gamma)
+    if xi_star < xi or not q > 0.0:
+        return None
+    return h + slope / q, q
 
 
 # ====================================================================== time-domain integrators

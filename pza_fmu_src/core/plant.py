@@ -115,7 +115,7 @@ import numpy as np
 
 from . import hysteresis_laws as laws
 from .paper import PLANT
-from .plant_strong import advance as _advance_general
+from .plant_strong import X_FLOOR as _X_FLOOR, advance as _advance_general
 
 __all__ = ["PAPER_PARAMETERS", "BW_PARAMETERS", "PiezoPlant", "dynamics", "output",
            "model_parameters", "check_parameters"]
@@ -567,14 +567,18 @@ class PiezoPlant:
             # the input's jump at the communication point moves h as a fast ramp would
             hb = laws.bouc_wen_advance(self._p1, u - self.u, d, alpha, beta, gamma)
             state[2] = hb
+            lin = self._lin.get(h)
+            if lin is None:
+                if len(self._lin) >= _CACHE_MAX:
+                    self._lin.clear()
+                lin = self._lin[h] = self._maps(h)[:4]
             if u_rate != 0.0:
-                state = laws.advance_bouc_wen(state, self._bwcoef, u, u_rate, h, self.omega)
+                ramp = self._bouc_wen_ramp(u, u_rate, h, hb, lin)
+                if ramp is None:
+                    state = laws.advance_bouc_wen(state, self._bwcoef, u, u_rate, h, self.omega)
+                else:
+                    state[0], state[1], state[2] = ramp
             else:  # h constant over the step: the exact linear map under T u - K h
-                lin = self._lin.get(h)
-                if lin is None:
-                    if len(self._lin) >= _CACHE_MAX:
-                        self._lin.clear()
-                    lin = self._lin[h] = self._maps(h)[:4]
                 P11, P12, P21, P22 = lin
                 xe = T * u / K - hb
                 dx = self._x - xe
@@ -583,6 +587,47 @@ class PiezoPlant:
                 state[1] = P21 * dx + P22 * v
         self._x, self._v, self._p1, self._p2, self._s, self._stuck, self._dt = state
         self.substeps += 1
+
+    def _bouc_wen_ramp(self, u: float, u_rate: float, h: float, hb: float, lin):
+        r"""``(x, v, h_bw)`` after a Bouc-Wen step under the ramp ``u + u_rate t``, in closed
+        form, or ``None`` where the closed form does not hold or is ill-conditioned (then
+        :func:`.hysteresis_laws.advance_bouc_wen` integrates the step).
+
+        ``h_bw`` depends on the voltage path only: along the ramp it is
+        :math:`h_\infty + B e^{-\lambda t}`, :math:`B = h_0 - h_\infty`, :math:`\lambda = q
+        |\dot u|` (:func:`.hysteresis_laws.bouc_wen_ramp`: one exponential while ``h_bw`` keeps
+        its sign).  The forcing :math:`T u(t) - K h_{bw}(t)` of the linear part is then a
+        ramp plus an exponential, whose particular solution is
+        :math:`x_p = X_0 + V t + C e^{-\lambda t}`, :math:`V = T \dot u / K`,
+        :math:`X_0 = (T u - K h_\infty - D V)/K`, :math:`C = -K B / (M\lambda^2 - D\lambda +
+        K)`, and :math:`z(h) = z_p(h) + \Phi(h)(z_0 - z_p(0))` with the exact map
+        :math:`\Phi` of :meth:`step` (``lin``).  The terms :math:`h_\infty`, ``C`` can be
+        large where they nearly cancel (``q`` near 0, ``lambda`` near a real pole); the form is
+        used only while they stay within 1e6 of the response scale, so that its rounding
+        (1e-16 of them) stays below the integrator's tolerance ``RK_TOL`` (1e-9)."""
+        T, K, D, M, d, alpha, beta, gamma = self._bwcoef
+        br = laws.bouc_wen_ramp(hb, u_rate * h, d, alpha, beta, gamma)
+        if br is None:
+            return None
+        h_inf, q = br
+        lam = q * abs(u_rate)
+        den = (M * lam - D) * lam + K
+        scale = max(abs(self._x), abs(T * u) / K, abs(T * (u + u_rate * h)) / K, abs(hb),
+                    _X_FLOOR)
+        if den == 0.0:
+            return None
+        C = -K * (hb - h_inf) / den
+        if not max(abs(h_inf), abs(C), abs(lam * C) / self.omega) <= 1e6 * scale:
+            return None
+        V = T * u_rate / K
+        X0 = (T * u - K * h_inf - D * V) / K
+        P11, P12, P21, P22 = lin
+        dx = self._x - X0 - C
+        dv = self._v - V + lam * C
+        E = math.exp(-lam * h)
+        x = X0 + V * h + C * E + P11 * dx + P12 * dv
+        v = V - lam * C * E + P21 * dx + P22 * dv
+        return x, v, laws.bouc_wen_advance(hb, u_rate * h, d, alpha, beta, gamma)
 
     def _weak(self, u: float, u_rate: float, h: float) -> bool:
         """Is the coupling weak over the coming step (the fast scheme accurate)?"""
