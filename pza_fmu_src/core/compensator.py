@@ -45,8 +45,6 @@ from __future__ import annotations
 import math
 from typing import Dict, List, Mapping, Sequence
 
-import numpy as np
-
 from . import hysteresis_laws as laws
 from .controllers import NO_LIMIT
 from .plant import PiezoPlant, dahl_step, _turning_point, model_parameters
@@ -57,26 +55,22 @@ __all__ = ["DahlCompensator"]
 _OMEGA_SUB = 0.5
 #: at most this many sub-steps per communication step (bounded work)
 _SUB_MAX = 1000
+#: a sub-step holding a reversal is sampled again at this many points (_reversals)
+_REFINE = 8
 
 
-def _monotone_pieces(xs: List[float], ms: List[float], turns) -> List[float]:
-    """The ends of the monotone pieces [m] of the path sampled at ``xs`` [m] with the slopes
-    ``ms`` [m per sub-step]: a reversal inside each sub-step ``k`` in ``turns`` (the velocity
-    changes sign) at the extremum of the cubic Hermite interpolant, and one wherever the
-    samples' increments change sign (a dip between two samples of one velocity sign);
-    increments of one sign are one piece."""
-    path = [xs[0]]
-    last, direction = xs[0], 0.0
-    for k in range(len(xs) - 1):
-        points = (_turning_point(xs[k], xs[k + 1], ms[k], ms[k + 1]), xs[k + 1]) \
-            if k in turns else (xs[k + 1],)
-        for y in points:
-            if y == last:
-                continue
-            step = 1.0 if y > last else -1.0
-            if step != direction and direction != 0.0:
-                path.append(last)
-            direction, last = step, y
+def _monotone_pieces(points: List[float]) -> List[float]:
+    """The ends [m] of the monotone pieces of the path through ``points`` [m]: increments of
+    one sign are one piece, a zero increment changes nothing."""
+    path = [points[0]]
+    last, direction = points[0], 0.0
+    for y in points[1:]:
+        if y == last:
+            continue
+        step = 1.0 if y > last else -1.0
+        if step != direction and direction != 0.0:
+            path.append(last)
+        direction, last = step, y
     path.append(last)
     return path
 
@@ -221,8 +215,7 @@ class DahlCompensator:
         if q.min() >= 0.0 and (d.min() > 0.0 or d.max() < 0.0):
             path = [x0, model.x]  # one monotone piece: the usual step
         else:
-            path = _monotone_pieces(xs.tolist(), (vs * delta).tolist(),
-                                    set(np.flatnonzero(q < 0.0).tolist()))
+            path = _monotone_pieces(self._reversals(u, u_rate, delta, xs.tolist(), vs.tolist()))
         a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho
         p1, p2, s = self._p1, self._p2, self._s
         steady = self.law == laws.STEADY_DAHL
@@ -239,6 +232,33 @@ class DahlCompensator:
                 s = -1.0
             xa = xb
         self._p1, self._p2, self._s = p1, p2, s
+
+    def _reversals(self, u: float, u_rate: float, delta: float, xs: List[float],
+                   vs: List[float]) -> List[float]:
+        """The path through the samples ``xs`` [m] (velocities ``vs`` [m/s], ``delta`` [s]
+        apart) with its reversals: a sub-step whose velocity changes sign, or whose increment
+        is against the velocity at an end (a dip between samples), is sampled again at
+        ``_REFINE`` points from its start, and a sign change of the velocity between two of
+        those is placed at the extremum of their cubic Hermite interpolant.  (At the coarse
+        samples, ``omega delta = 1/2``, that extremum is off by about 1e-5 of the loop's force
+        range; at the fine ones by (1/``_REFINE``)^4 of that.)"""
+        points = [xs[0]]
+        fine = delta / _REFINE
+        for k in range(len(xs) - 1):
+            xa, xb, va, vb = xs[k], xs[k + 1], vs[k], vs[k + 1]
+            if va * vb < 0.0 or (xb - xa) * va < 0.0 or (xb - xa) * vb < 0.0:
+                fx, fv = self.model.linear_path(u + u_rate * k * delta, delta, _REFINE, u_rate,
+                                                start=(xa, va))
+                fx, fv = fx.tolist(), fv.tolist()
+                fx[-1], fv[-1] = xb, vb
+                for j in range(_REFINE):
+                    if fv[j] * fv[j + 1] < 0.0:
+                        points.append(_turning_point(fx[j], fx[j + 1], fv[j] * fine,
+                                                     fv[j + 1] * fine))
+                    points.append(fx[j + 1])
+            else:
+                points.append(xb)
+        return points
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> Dict[str, List[float]]:

@@ -443,9 +443,11 @@ class PiezoPlant:
         return (float(E[0, 0]), float(E[0, 1]), float(E[1, 0]), float(E[1, 1]),
                 float(E[0, 3]), float(E[1, 3]), float(2.0 * E[0, 4]), float(2.0 * E[1, 4]))
 
-    def linear_path(self, u: float, h: float, n: int, u_rate: float = 0.0):
+    def linear_path(self, u: float, h: float, n: int, u_rate: float = 0.0,
+                    start: Optional[Tuple[float, float]] = None):
         """``(x, v)``: arrays [m], [m/s] of the linear part (``F_h = 0``) at ``t_k = k h / n``,
-        ``k = 0 .. n``, from the current state under ``u + u_rate t``; the state is unchanged.
+        ``k = 0 .. n``, from the current state (or ``start = (x, v)``) under ``u + u_rate t``;
+        the state is unchanged.
 
         Each point is the exact map of :meth:`step` (hysteresis off) over ``t_k`` from the
         start, evaluated for all ``k`` at once (numpy arrays): the maps for ``(h, n)`` are
@@ -477,7 +479,8 @@ class PiezoPlant:
             maps = self._paths[key] = np.concatenate((r[:, [0, 1, 4]], r[:, [2, 3, 5]]))
         T, K = self._coef[0], self._coef[1]
         xe = T * u / K
-        xv = maps @ np.array((self._x - xe, self._v, T * u_rate))
+        x0, v0 = (self._x, self._v) if start is None else start
+        xv = maps @ np.array((x0 - xe, v0, T * u_rate))
         return xv[:n + 1] + xe, xv[n + 1:]
 
     def _level(self, delta: float) -> Tuple[float, ...]:

@@ -405,3 +405,64 @@ def test_fmu_limits_u_c_and_names_a_bad_range(fmu_package, fmu_instance):
         bad.close()
     text = str(info.value)
     assert "comp_range" in text and "'u_min'" in text and "10.0" in text
+
+
+# ------------------------------------------------------------------ long steps, in time
+IDENTIFIED = {k: v for k, v in load("bouc_wen_identified").items() if k != "hysteresis_law"}
+
+
+def _time_domain(law, p, inputs, rates, h):
+    """F_h at each communication point and the number of velocity reversals strictly inside
+    the steps, by solve_ivp of the linear model (eq. 31) and the Dahl law in time:
+    law 0 p1' = p2 x', p2' = -a2 p1 x' - a1 p2 |x'| + u_p x' (F = b1 p1 + b0 p2 sgn x'),
+    law 1 p1' = p2 |x'|, p2' = (-a2 p1 - a1 p2) |x'| + u_p x' (F = b1 p1 + b0 p2)."""
+    M_, D_, K_, T_ = p["M"], p["D"], p["K"], p["T"]
+    a1, a2, b1, b0, up = p["a1"], p["a2"], p["b1"], p["b0"], p["u_p"]
+
+    def rhs(t, y, u, r):
+        x, v, p1, p2 = y
+        a = (T_ * (u + r * t) - D_ * v - K_ * x) / M_
+        if law == 1:
+            return [v, a, p2 * abs(v), (-a2 * p1 - a1 * p2) * abs(v) + up * v]
+        return [v, a, p2 * v, -a2 * p1 * v - a1 * p2 * abs(v) + up * v]
+
+    y = np.zeros(4)
+    sc = abs(T_) * 100.0 / K_
+    atol = [sc * 1e-13, sc * 1e-13 * math.sqrt(K_ / M_), sc * sc * 1e-13, sc * 1e-13]
+    forces, reversals, s = [], 0, 0.0
+    for u, r in zip(inputs, rates):
+        sol = solve_ivp(rhs, (0.0, h), y, method="DOP853", rtol=1e-11, atol=atol,
+                        args=(float(u), float(r)), max_step=h / 400)
+        assert sol.success
+        v = sol.y[1]
+        reversals += int(np.sum(v[1:-1] * v[2:] < 0.0))
+        moving = np.flatnonzero(np.diff(sol.y[0]))
+        if moving.size:
+            s = 1.0 if sol.y[0][moving[-1] + 1] > sol.y[0][moving[-1]] else -1.0
+        y = sol.y[:, -1]
+        forces.append(b1 * y[2] + b0 * y[3] * (1.0 if law == 1 else s))
+    return np.array(forces), reversals
+
+
+@pytest.mark.parametrize("h", [0.05, 0.02], ids=["50ms", "20ms"])
+@pytest.mark.parametrize("law,params", [(1, IDENTIFIED), (0, REAL)], ids=["steady", "literal"])
+def test_long_steps_follow_the_time_domain_law(law, params, h):
+    """The compensation scenario's steps (50 ms, the PID's 20 ms: 40 to 80 sub-steps of the
+    model's path) under ramps whose rates miss the next value, as an extrapolating coupling's
+    do, so that the model reverses inside steps: F_h_model at each communication point is
+    the time-domain law integrated independently (solve_ivp)."""
+    n = int(round(3.0 / h))
+    t = np.arange(n) * h
+    u = 50.0 - 42.0 * np.cos(2 * np.pi * 0.5 * t)
+    rates = np.append(np.diff(u), 0.0) / h * (1.0 + 0.5 * np.sin(7.0 * np.arange(n)))
+    p = {k: params[k] for k in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")}
+    comp = DahlCompensator(hysteresis_law=law, **p)
+    got = []
+    for uk, rk in zip(u, rates):
+        comp.step(float(uk), h, float(rk))
+        got.append(comp.F_h)
+    ref, reversals = _time_domain(law, p, u, rates, h)
+    assert reversals >= 10  # the path reverses inside steps, not only at the drive's turns
+    # measured 1.8e-8 (steady, 50 ms); the reversals placed on the coarse samples alone were
+    # 7e-6 off (compensator._reversals)
+    assert np.max(np.abs(np.array(got) - ref)) <= 1e-7 * np.ptp(ref)

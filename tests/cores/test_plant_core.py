@@ -269,3 +269,22 @@ def test_bad_parameters_are_rejected_by_name(kwargs, name):
 def test_bad_step_arguments_are_rejected(u, h):
     with pytest.raises(ValueError):
         PiezoPlant().step(u, h)
+
+
+@pytest.mark.parametrize("start", [None, (3e-6, -2e-3)], ids=["own-state", "start"])
+def test_linear_path_is_the_ramp_response_and_leaves_the_state(start):
+    """PiezoPlant.linear_path: x, v of T/(M s^2 + D s + K) under u + u_rate t at t_k = k h / n
+    from the state (or ``start``), by solve_ivp; the plant's state is not changed."""
+    plant = PiezoPlant(hysteresis=False)
+    plant.step(40.0, 3e-3, 500.0)  # in motion
+    before = plant.get_state()
+    h, n, u, r = 0.05, 81, 41.5, -300.0
+    x, v = plant.linear_path(u, h, n, r, start=start)
+    assert plant.get_state() == before
+    y0 = [plant.x, plant.v] if start is None else list(start)
+    sol = solve_ivp(lambda t, y: [y[1], (T * (u + r * t) - D * y[1] - K * y[0]) / M], (0.0, h),
+                    y0, method="DOP853", rtol=1e-12, atol=[1e-20, 1e-17],
+                    t_eval=np.arange(n + 1) * h / n)
+    scale = np.ptp(sol.y[0])
+    assert np.max(np.abs(x - sol.y[0])) <= 1e-9 * scale
+    assert np.max(np.abs(v - sol.y[1])) <= 1e-9 * np.ptp(sol.y[1])

@@ -378,3 +378,35 @@ def test_dynamics_of_the_steady_law(X, u):
     assert got == pytest.approx(rhs_steady(0.0, X, u, 0.0, q), rel=1e-12, abs=1e-300)
     with pytest.raises(ValueError, match="'hysteresis_law' = 2"):
         dynamics(0.0, X, u, {"hysteresis_law": BOUC_WEN})
+
+
+@pytest.mark.parametrize("h", [2.5e-3, 0.02, 0.05])
+def test_bouc_wen_ramps_on_one_branch_are_the_closed_form(h, monkeypatch):
+    """Ramps that keep h_bw's sign (the compensation scenario's steps): the closed-form step
+    (PiezoPlant._bouc_wen_ramp), never the time integration, to 1e-11 of solve_ivp on
+    (x, v, h)."""
+    import pza_fmu_src.core.hysteresis_laws as laws
+
+    def no_integration(*args):
+        raise AssertionError("integrated in time: the closed form was not used")
+
+    monkeypatch.setattr(laws, "advance_bouc_wen", no_integration)
+    p = dict(PAPER, **BW)
+    n = int(round(1.0 / h))
+    t = np.arange(n) * h
+    u = 10.0 + 80.0 * t  # rising from 10 V, then rates that miss the next value
+    rates = np.full(n, 80.0) * (1.0 + 0.5 * np.sin(3.0 * np.arange(n)))
+    plant = PiezoPlant(hysteresis_law=BOUC_WEN, **p)
+    plant.step(10.0, h)  # the jump to 10 V from rest moves h_bw above zero
+    X, u_end = np.array([plant.x, plant.v, plant.p1]), 10.0
+    sc = abs(p["T"]) * 100.0 / p["K"]
+    atol = [sc * 1e-14, sc * 1e-14 * math.sqrt(p["K"] / p["M"]), sc * 1e-14]
+    err = 0.0
+    for uk, rk in zip(u, rates):
+        plant.step(float(uk), h, float(rk))
+        X[2] = bw_jump(X[2], u_end, float(uk), p)
+        sol = solve_ivp(rhs_bw, (0.0, h), X, method="DOP853", rtol=1e-12, atol=atol,
+                        args=(float(uk), float(rk), p))
+        X, u_end = sol.y[:, -1], float(uk + rk * h)
+        err = max(err, abs(plant.x - X[0]), abs(plant.p1 - X[2]))
+    assert err <= 1e-11 * sc  # measured 8e-14 (the time integration's tolerance: 1e-9)
