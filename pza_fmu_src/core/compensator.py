@@ -210,10 +210,11 @@ class DahlCompensator:
         x0 = model.x
         model.step(u, h, u_rate)
         xs[0], xs[-1] = x0, model.x  # the path ends where the model is, bit for bit
-        q = vs[:-1] * vs[1:]
         d = xs[1:] - xs[:-1]
-        if q.min() >= 0.0 and (d.min() > 0.0 or d.max() < 0.0):
-            path = [x0, model.x]  # one monotone piece: the usual step
+        if (d.min() >= 0.0 and vs.min() >= 0.0) or (d.max() <= 0.0 and vs.max() <= 0.0):
+            # samples and velocities of one sign: _reversals would find none, one piece (the
+            # usual step; also at rest)
+            path = [x0, model.x]
         else:
             path = _monotone_pieces(self._reversals(u, u_rate, delta, xs.tolist(), vs.tolist()))
         a1, a2, up, rho = p["a1"], p["a2"], p["u_p"], self._rho

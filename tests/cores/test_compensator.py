@@ -466,3 +466,18 @@ def test_long_steps_follow_the_time_domain_law(law, params, h):
     # measured 1.8e-8 (steady, 50 ms); the reversals placed on the coarse samples alone were
     # 7e-6 off (compensator._reversals)
     assert np.max(np.abs(np.array(got) - ref)) <= 1e-7 * np.ptp(ref)
+
+
+@pytest.mark.parametrize("law", [0, 1])
+def test_at_rest_nothing_moves_bit_for_bit(law):
+    """Held at 30 V until the model's motion has underflowed: further 50 ms steps leave x_model
+    and F_h_model exactly as they were (no Dahl step on a zero path)."""
+    p = {k: IDENTIFIED[k] for k in ("M", "D", "K", "T", "a1", "a2", "b1", "b0", "u_p")}
+    comp = DahlCompensator(hysteresis_law=law, **p)
+    for _ in range(200):
+        comp.step(30.0, 0.05)
+    x, F = comp.x_model, comp.F_h
+    assert x == pytest.approx(p["T"] * 30.0 / p["K"], rel=1e-12) and F != 0.0
+    for _ in range(20):
+        comp.step(30.0, 0.05)
+    assert (comp.x_model, comp.F_h) == (x, F)
