@@ -353,13 +353,14 @@ def test_initial_conditions_in_motion_match_solve_ivp(law):
         plant = PiezoPlant(hysteresis_law=law, x0=1e-5, v0=v0, **p)
         X = np.array([1e-5, v0, 0.0, 0.0] if law == STEADY else [1e-5, v0, 0.0])
         xs, refs = [], []
+        prev = 0.0  # the voltage h has followed (the plant starts at 0 V)
         for u in (0.0, 0.0, 40.0, 40.0, 10.0):
             plant.step(u, 1e-3)
             if law == STEADY:
                 X = solve_ivp(rhs_steady, (0, 1e-3), X, method="DOP853", rtol=1e-10,
                               atol=_atol(q), args=(u, 0.0, q)).y[:, -1]
             else:
-                X[2] = bw_jump(X[2], 0.0 if not refs else prev, u, q)
+                X[2] = bw_jump(X[2], prev, u, q)
                 X = solve_ivp(rhs_bw, (0, 1e-3), X, method="DOP853", rtol=1e-10, atol=1e-22,
                               args=(u, 0.0, q)).y[:, -1]
             prev = u
