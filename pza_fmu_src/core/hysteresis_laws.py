@@ -33,7 +33,9 @@ r"""The PiezoActuator's hysteresis laws beside eq. 25 as printed: steady Dahl an
    communication point moves ``h`` along the jump as an infinitely fast ramp would (the law is
    rate independent); within a step ``u`` ramps at ``u_rate`` (first-order hold; 0 for a
    zero-order hold, where ``h`` is then constant over the step and the step is the exact
-   linear map).  Admissible: ``bw_d > 0``, ``bw_alpha >= 0``, ``|bw_gamma| <= bw_beta`` (the
+   linear map; along a ramp that keeps ``h``'s sign ``h`` is one exponential in time,
+   :func:`bouc_wen_ramp`, and the plant's step is in closed form, else it is integrated by
+   :func:`advance_bouc_wen`).  Admissible: ``bw_d > 0``, ``bw_alpha >= 0``, ``|bw_gamma| <= bw_beta`` (the
    bounded class of Ikhouane and Rodellar: ``h`` stays within ``max(|h0|, alpha d / (beta -
    |gamma|))``).
 
