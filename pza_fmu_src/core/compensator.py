@@ -193,10 +193,11 @@ class DahlCompensator:
         r"""Advance the linear model by ``h`` and the Dahl state along the model's path.
 
         The path is sampled at ``n`` sub-steps with :math:`\omega \delta \le 1/2` (all at
-        once, :meth:`.PiezoPlant.linear_path`); a sign change of the velocity between two
-        samples is a reversal, placed at the extremum of the cubic Hermite interpolant, and
-        between reversals the path is monotone (as it is between two samples of one velocity
-        sign when :math:`\omega \delta \le 1/2`).  The Dahl law is rate independent and,
+        once, :meth:`.PiezoPlant.linear_path`); a sub-step that holds a reversal (the
+        velocity changes sign, or the increment is against it) is sampled again and the
+        reversal placed on the fine samples (:meth:`_reversals`), and between reversals the
+        path is monotone (as it is between two samples of one velocity sign when
+        :math:`\omega \delta \le 1/2`).  The Dahl law is rate independent and,
         along a monotone piece, the exact flow of a linear x-domain equation
         (:func:`.plant.dahl_step`), so one exact step per monotone piece is the same as one per
         sub-step (to rounding), at one or two steps per communication step instead of ``n``.
