@@ -231,7 +231,7 @@ class _NoPool:
     nothing."""
     asked = []
 
-    def __init__(self, n, initializer=None):
+    def __init__(self, n, *args):
         _NoPool.asked.append(n)
         raise RuntimeError("no pool in this test")
 
