@@ -477,22 +477,28 @@ def test_an_interrupt_is_deferred_out_of_fmu_code(fmu_dir):
     pkg = FMUPackage(Path(fmu_dir) / "Sum.fmu")
     try:
         pkg.instantiate("first").close()  # imports the FMU's package
-        cls = next(o for o in gc.get_objects() if isinstance(o, type) and o.__name__ == "Sum"
-                   and o.__module__.startswith("pza_Sum_"))
-        original = cls.output_y
+        # every Sum class this process has loaded (another build's Sum may have been loaded
+        # by an earlier test of this process, and would be the first found)
+        classes = [o for o in gc.get_objects() if isinstance(o, type) and o.__name__ == "Sum"
+                   and o.__module__.startswith("pza_Sum_")]
+        originals = {cls: cls.output_y for cls in classes}
 
-        def spy(self):
-            seen.append(interrupts.in_fmu_code(sys._getframe()))
-            return original(self)
+        def spy_of(original):
+            def spy(self):
+                seen.append(interrupts.in_fmu_code(sys._getframe()))
+                return original(self)
+            return spy
 
-        cls.output_y = spy
+        for cls, original in originals.items():
+            cls.output_y = spy_of(original)
         try:
             inst = pkg.instantiate("probe")
             inst.initialize(start_time=0.0, parameters={})
             inst.get("y")
             inst.close()
         finally:
-            cls.output_y = original
+            for cls, original in originals.items():
+                cls.output_y = original
     finally:
         pkg.cleanup()
     assert seen and all(seen), seen
