@@ -76,7 +76,9 @@ def write_failed(exc: BaseException, path: Union[str, Path, None] = None,
         if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
             name = errno.errorcode.get(exc.errno, str(exc.errno))
             where = path if path is not None else exc.filename
-            return WriteFailed(f"{label + ': ' if label else ''}writing {where} failed: "
+            what = f"writing {where}" if where is not None else \
+                "a write (of a file or the standard output: the system named none)"
+            return WriteFailed(f"{label + ': ' if label else ''}{what} failed: "
                                f"{exc.strerror or exc} ({name})")
         exc = exc.__cause__ or exc.__context__
     return None

@@ -402,6 +402,17 @@ def test_the_folder_lock_on_a_full_disk_is_named(tmp_path, monkeypatch):
             pass
 
 
+def test_a_write_the_system_names_no_file_for_says_so():
+    """A ``print`` to an unbuffered stdout on a full disk raises an OSError with no file name:
+    before, the line said ``writing None failed``."""
+    from orchestration.util.output import write_failed
+
+    line = str(write_failed(OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))))
+    assert "None" not in line, line
+    assert line == ("a write (of a file or the standard output: the system named none) failed: "
+                    "No space left on device (ENOSPC)"), line
+
+
 def test_an_atomic_write_on_a_full_disk_names_the_file(tmp_path, monkeypatch):
     monkeypatch.setattr(Path, "write_text", _enospc)
     with pytest.raises(WriteFailed, match=rf"writing {tmp_path / 'm.json'} failed: No space"):
