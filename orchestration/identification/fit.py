@@ -399,14 +399,8 @@ class StepIdentification:
             "std": self.std,
             "ci95": {p: [getattr(self, p) - _Z95 * sd, getattr(self, p) + _Z95 * sd]
                      for p, sd in self.std.items()},
-            "identifiability": {
-                "ci95": self.ci95,
-                "relative_ci95_half_width": self.rel_ci95,
-                "identified": self.identified,
-                "max_relative_ci95": MAX_RELATIVE_CI,
-                "condition_number": self.condition_number,
-                "warnings": self.warnings,
-                "note": "95 % intervals from the Jacobian of the step-response fit at the "
+            "identifiability": identifiability_json(
+                self, "95 % intervals from the Jacobian of the step-response fit at the "
                         "optimum, (J^T J)^-1 s^2 with s the larger of the fit's residual and "
                         f"the reference sensor noise ({self.noise_reference * 100:g} % of the "
                         "record's range); the half-width relative to the parameter (b0, whose "
@@ -417,7 +411,7 @@ class StepIdentification:
                         "residual relative to the range)"
                         + ("; the peak readings give a1, a2, b1 no interval (--readings fit "
                            "does)" if self.method == "peaks" else ""),
-            },
+            ),
         }
         return clean(out)
 
@@ -902,21 +896,15 @@ class LinearIdentification:
                       "for the input model of each record (input_hold), initial state fitted",
             "input_hold": {rec: {"hold": h, "source": src} for rec, h, src in
                            zip(self.records, self.input_holds, self.input_hold_sources)},
-            "identifiability": {
-                "ci95": self.ci95,
-                "relative_ci95_half_width": self.rel_ci95,
-                "identified": self.identified,
-                "max_relative_ci95": MAX_RELATIVE_CI,
-                "condition_number": self.condition_number,
-                "warnings": self.warnings,
-                "note": "95 % intervals from the Jacobian at the optimum, (J^T J)^-1 s^2 with s "
+            "identifiability": identifiability_json(
+                self, "95 % intervals from the Jacobian at the optimum, (J^T J)^-1 s^2 with s "
                         "the larger of the fit's residual and the reference sensor noise "
                         f"({self.noise_reference * 100:g} % of each record's range); a "
                         "parameter is identified when the half-width is at most "
                         f"{MAX_RELATIVE_CI * 100:g} % of its value; the condition number is "
                         "that of the Jacobian in the fit's variables (log-parameters, initial "
                         "states relative to each record's range)",
-            },
+            ),
             "scale_convention": f"{name} fixed to {value!r} {_UNITS[name]}; only k = T/K, "
                                 f"tau_prod = M/K, tau_sum = D/K are identifiable from u and x",
             "normalized": {**self.normalized(),
@@ -1020,6 +1008,15 @@ def normal_inverse(J: np.ndarray) -> np.ndarray:
         reach = (Vt[lost] != 0).any(axis=0)
         out[np.ix_(reach, reach)] = np.inf
     return out
+
+
+def identifiability_json(fit, note: str) -> Dict[str, object]:
+    """The ``_meta.identifiability`` record of a fit (step or sine): its intervals, their
+    half-widths, what is identified, the condition number, the warnings and ``note``, how
+    the intervals were made."""
+    return {"ci95": fit.ci95, "relative_ci95_half_width": fit.rel_ci95,
+            "identified": fit.identified, "max_relative_ci95": MAX_RELATIVE_CI,
+            "condition_number": fit.condition_number, "warnings": fit.warnings, "note": note}
 
 
 def identifiability(values: Dict[str, float], ci: Dict[str, List[float]],
