@@ -40,6 +40,17 @@ def dahl_x_domain(path, a1, a2, up):
     return p
 
 
+def _bouc_wen_h(h0: float, u0: float, u1: float) -> float:
+    """The reference: Bouc-Wen's h [m] carried from voltage u0 to u1 [V] by solve_ivp in the
+    voltage domain (dh/du on one monotone branch), independent of the cores."""
+    if u1 == u0:
+        return h0
+    s = 1.0 if u1 > u0 else -1.0
+    return solve_ivp(lambda _, y: [BW["bw_alpha"] * BW["bw_d"] - s * BW["bw_beta"] * y[0]
+                                   - BW["bw_gamma"] * abs(y[0])], (u0, u1), [h0],
+                     rtol=1e-12, atol=1e-22, method="DOP853").y[0, -1]
+
+
 def test_model_force_is_the_dahl_law_along_the_model_path():
     """A slow command up and down: the model's path is monotone in pieces; F_h_model is
     b1 p1 of the x-domain law integrated independently along it."""
@@ -264,11 +275,7 @@ def test_matched_compensator_of_each_law_makes_the_actuator_linear(law, params):
         # along the applied voltages in the voltage domain
         hb, u_prev = 0.0, 0.0
         for uk, uck in zip(u, uc):
-            if uck != u_prev:
-                s = 1.0 if uck > u_prev else -1.0
-                hb = solve_ivp(lambda _, y: [BW["bw_alpha"] * BW["bw_d"] - s * BW["bw_beta"] * y[0]
-                                             - BW["bw_gamma"] * abs(y[0])], (u_prev, uck), [hb],
-                               rtol=1e-12, atol=1e-22, method="DOP853").y[0, -1]
+            hb = _bouc_wen_h(hb, u_prev, uck)
             u_prev = uck
             assert T * uck - K * hb == pytest.approx(T * uk, abs=1e-8 * T * 100)
         assert err_comp <= 1e-9 * np.ptp(lin)
@@ -343,11 +350,7 @@ def test_clipped_bouc_wen_output_keeps_its_h_on_the_voltage_applied():
         at_hi += uc_free > 100.0 and uc == 100.0
         comp.step(uk, h)
         free.step(uk, h)
-        if uc != u_prev:
-            s = 1.0 if uc > u_prev else -1.0
-            hb = solve_ivp(lambda _, y: [BW["bw_alpha"] * BW["bw_d"] - s * BW["bw_beta"] * y[0]
-                                         - BW["bw_gamma"] * abs(y[0])], (u_prev, uc), [hb],
-                           rtol=1e-12, atol=1e-22, method="DOP853").y[0, -1]
+        hb = _bouc_wen_h(hb, u_prev, uc)
         u_prev = uc
         assert comp.F_h == pytest.approx(K * hb, abs=1e-9 * T * 100)
         if 0.0 < uc < 100.0:
